@@ -1,0 +1,94 @@
+"""``hgait preset | frames | plot | info``: the gait generator (SPEC sections 1-4)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..characteristics import format_table, measure, requested
+from ..gaitfile import preset_names, preset_text
+from ..io import write_text_atomic
+from ..plotting import plot_footprints, plot_timing, plot_walk
+from ..walk import plan_walk
+from .common import add_gait_arguments, gait_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("preset", help="write a shipped gait as an editable gait file")
+    p.add_argument("name", nargs="?", help=f"one of: {', '.join(preset_names())}")
+    p.add_argument("-o", "--output", type=Path, help="gait file to write (default: print)")
+    p.add_argument("--list", action="store_true", help="list the presets")
+    p.set_defaults(func=run_preset)
+
+    p = sub.add_parser("frames", help="write the pose frames of a walk (CSV or NPZ)")
+    add_gait_arguments(p)
+    p.add_argument("-o", "--output", type=Path, required=True, help="frames.csv or frames.npz")
+    p.set_defaults(func=run_frames)
+
+    p = sub.add_parser("plot", help="draw a walk (paper Fig. 9), its element timing (Fig. 7)")
+    add_gait_arguments(p)
+    p.add_argument("-o", "--out", type=Path, default=Path("."), help="output folder")
+    p.add_argument("--format", choices=("png", "svg"), default="png")
+    p.add_argument(
+        "--module", type=int, help="module for the timing chart (default: first steady)"
+    )
+    p.set_defaults(func=run_plot)
+
+    p = sub.add_parser("info", help="measure a walk's Table-1 figures beside the requested ones")
+    add_gait_arguments(p)
+    p.set_defaults(func=run_info)
+
+
+def run_preset(args: argparse.Namespace) -> int:
+    if args.list or not args.name:
+        print("\n".join(preset_names()))
+        return 0
+    text = preset_text(args.name)
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        write_text_atomic(args.output, text)
+        print(f"wrote {args.output}")
+    return 0
+
+
+def run_frames(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    walk = plan_walk(gait)
+    frames = walk.frames()
+    frames.save(args.output)
+    print(
+        f"wrote {args.output}: {len(frames)} frames at {gait.gait.rate:g} Hz, "
+        f"{len(walk.modules)} modules, {walk.duration:.3f} s"
+    )
+    return 0
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    walk = plan_walk(gait)
+    frames = walk.frames()
+    out: Path = args.out
+    ext = args.format
+    written = [
+        plot_walk(walk, out / f"walk.{ext}", frames),
+        plot_timing(walk, out / f"timing.{ext}", args.module),
+        plot_footprints(walk, out / f"footprints.{ext}", frames),
+    ]
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    walk = plan_walk(gait)
+    p = gait.gait
+    print(
+        f"gait '{p.name}' ({gait.source}): {len(walk.modules)} modules "
+        f"(start, {len(walk.steady)} steady, stop), module {p.module_duration:.4g} s, "
+        f"walk {walk.duration:.4g} s"
+    )
+    print(format_table(measure(walk), requested(walk)))
+    return 0

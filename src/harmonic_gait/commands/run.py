@@ -1,0 +1,25 @@
+"""``hgait run``: the main job (the paper's gait end to end on the shipped robot)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..pipeline import run_paper_job
+from .common import add_gait_arguments, add_robot_argument, gait_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="the main job: a gait end to end, figures and summary")
+    add_gait_arguments(p, steps=True)
+    add_robot_argument(p)
+    p.add_argument("-o", "--out", type=Path, default=Path("results"), help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    result = run_paper_job(args.out, gait=gait, robot=args.robot)
+    for path in result.files:
+        print(f"wrote {path}")
+    return 0

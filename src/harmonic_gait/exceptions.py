@@ -1,0 +1,60 @@
+"""One exception hierarchy for the package.
+
+Every error a *user* can cause (a wrong gait file, an unreachable pose, a robot
+model without the expected joints) is a :class:`HarmonicGaitError`. Its message
+is one line that names where the problem is (file, field), the offending value
+and what is allowed; the CLI prints it and exits with code 2, no traceback.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class HarmonicGaitError(Exception):
+    """Base class of every error raised on purpose by harmonic-gait."""
+
+
+class ConfigError(HarmonicGaitError, ValueError):
+    """A gait, robot or study file (or a ``--set`` override) is invalid.
+
+    Args:
+        source: file name (or ``"--set"``, ``"<library call>"``) the value came from.
+        field: dotted path of the offending field, e.g. ``"gait.speed"``.
+        value: the value received.
+        allowed: what would have been accepted, e.g. ``"> 0"``.
+    """
+
+    def __init__(self, source: str, field: str, value: Any, allowed: str) -> None:
+        self.source = source
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{source}: {field} = {value!r}: {allowed}")
+
+
+class GaitError(HarmonicGaitError, ValueError):
+    """A gait is well-formed but physically impossible (feet cross, foot underground)."""
+
+
+class RobotModelError(HarmonicGaitError):
+    """A robot model or robot file does not fit what harmonic-gait needs."""
+
+
+class UnreachablePoseError(HarmonicGaitError):
+    """Inverse kinematics cannot reach a frame (SPEC section 6).
+
+    Args:
+        time: time of the frame in [s].
+        target: short description of the target that is out of reach.
+        residual: norm of the remaining task error.
+    """
+
+    def __init__(self, time: float, target: str, residual: float, detail: str = "") -> None:
+        self.time = time
+        self.target = target
+        self.residual = residual
+        msg = f"t = {time:.4f} s: cannot reach {target} (residual {residual:.3g})"
+        if detail:
+            msg += f": {detail}"
+        super().__init__(msg)

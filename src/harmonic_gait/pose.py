@@ -1,0 +1,130 @@
+"""The pose vector S and foot poses (SPEC section 2, Conventions).
+
+S has 11 components, in this order::
+
+    swing_x, swing_y, swing_z, swing_roll, swing_pitch, swing_yaw,
+    com_x, com_y, body_roll, body_pitch, body_yaw
+
+``swing_*`` is the swing-foot sole centre and orientation in the world frame,
+``com_x, com_y`` the ground projection of the whole-robot centre of mass, and
+``body_*`` the extra body rotation on top of the orientation of SPEC section 5.
+Angles are in [rad], positions in [m]. A rotation built from roll, pitch, yaw is
+``Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+COMPONENTS: Final[tuple[str, ...]] = (
+    "swing_x",
+    "swing_y",
+    "swing_z",
+    "swing_roll",
+    "swing_pitch",
+    "swing_yaw",
+    "com_x",
+    "com_y",
+    "body_roll",
+    "body_pitch",
+    "body_yaw",
+)
+"""Names of the pose-vector components, in the order of S (SPEC section 2)."""
+
+INDEX: Final[dict[str, int]] = {name: i for i, name in enumerate(COMPONENTS)}
+"""Component name -> column of S."""
+
+N_COMPONENTS: Final[int] = len(COMPONENTS)
+
+LATERAL: Final[frozenset[str]] = frozenset(
+    {"swing_y", "swing_roll", "swing_yaw", "com_y", "body_roll", "body_yaw"}
+)
+"""Components whose element changes flip sign with the swing side (SPEC section 3)."""
+
+SIDES: Final[tuple[str, str]] = ("left", "right")
+LEFT: Final[int] = 1
+RIGHT: Final[int] = -1
+"""Swing side codes: +1 left, -1 right (the sign that mirrors lateral quantities)."""
+
+
+def side_name(side: int) -> str:
+    """``+1 -> "left"``, ``-1 -> "right"``."""
+    return "left" if side > 0 else "right"
+
+
+def rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """Rotation matrix ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (SPEC Conventions)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def rotation_rpy_batch(
+    roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Vectorised :func:`rotation_rpy`: arrays of shape (n,) -> (n, 3, 3)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    out = np.empty((np.shape(roll)[0], 3, 3))
+    out[:, 0, 0] = cy * cp
+    out[:, 0, 1] = cy * sp * sr - sy * cr
+    out[:, 0, 2] = cy * sp * cr + sy * sr
+    out[:, 1, 0] = sy * cp
+    out[:, 1, 1] = sy * sp * sr + cy * cr
+    out[:, 1, 2] = sy * sp * cr - cy * sr
+    out[:, 2, 0] = -sp
+    out[:, 2, 1] = cp * sr
+    out[:, 2, 2] = cp * cr
+    return out
+
+
+def rpy_from_rotation(R: NDArray[np.float64]) -> tuple[float, float, float]:
+    """Inverse of :func:`rotation_rpy` (pitch in (-pi/2, pi/2))."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True, slots=True)
+class FootPose:
+    """Pose of a sole centre in the world frame (SPEC Conventions).
+
+    Attributes:
+        x, y, z: sole-centre position in [m].
+        roll, pitch, yaw: orientation in [rad], ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+    def as_array(self) -> NDArray[np.float64]:
+        """``[x, y, z, roll, pitch, yaw]``."""
+        return np.array([self.x, self.y, self.z, self.roll, self.pitch, self.yaw])
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """Sole-centre position in [m], shape (3,)."""
+        return np.array([self.x, self.y, self.z])
+
+    @property
+    def rotation(self) -> NDArray[np.float64]:
+        """Rotation matrix of the foot frame in the world frame, shape (3, 3)."""
+        return rotation_rpy(self.roll, self.pitch, self.yaw)

@@ -1,0 +1,122 @@
+"""Gait files: presets, overrides, round trip, and every validation error as one clear line."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harmonic_gait.cli import main
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gaitfile import load_gait, load_preset, parse_override, preset_text
+from harmonic_gait.walk import plan_walk
+
+
+def _paper_with(tmp_path: Path, edit: str, name: str = "bad.toml") -> Path:
+    """The paper preset with ``edit`` (TOML lines) replacing/adding keys."""
+    data = tomllib.loads(preset_text("paper"))
+    patch = tomllib.loads(edit)
+    for table, values in patch.items():
+        if isinstance(values, list):
+            data[table] = values
+        else:
+            data.setdefault(table, {}).update(values)
+    path = tmp_path / name
+    import tomli_w
+
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def test_preset_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "paper.toml"
+    assert main(["preset", "paper", "-o", str(path)]) == 0
+    gait = load_gait(path)
+    assert gait.gait.step_length == 0.4 and gait.gait.speed == 0.08
+    saved = tmp_path / "again.toml"
+    gait.save(saved)
+    again = load_gait(saved)
+    np.testing.assert_array_equal(plan_walk(again).frames().pose, plan_walk(gait).frames().pose)
+
+
+def test_overrides_parse_toml_values() -> None:
+    assert parse_override("speed=0.1") == ("speed", 0.1)
+    assert parse_override("first_swing=right") == ("first_swing", "right")
+    assert parse_override("turns=[0.1, 0.2]") == ("turns", [0.1, 0.2])
+    gait = load_preset("paper", {"speed": 0.1, "timing.lift.t_b": 2.0})
+    assert gait.gait.speed == 0.1 and gait.timing.lift.t_b == 2.0
+
+
+CASES = [
+    # (TOML edit, field named in the message, a fragment of what is allowed)
+    ("[timing]\nlift = { t_b = 2.25, T = 0.0 }", "timing.lift.T", "greater than 0"),
+    ("[timing]\nlift = { t_b = 4.8, T = 0.5 }", "timing.lift", "must end within its module"),
+    (
+        "[timing]\ntransfer = { t_b = -1.0, T = 0.5 }",
+        "timing.transfer.t_b",
+        "greater than or equal to 0",
+    ),
+    (
+        "[[element]]\ncomponent = 'swing_w'\nt_b = 1.0\nT = 1.0\nH = 0.1",
+        "element.0.component",
+        "valid: swing_x",
+    ),
+    ("[gait]\nstep_lenght = 0.4", "gait.step_lenght", "valid keys here: name, step_length"),
+    ("[gait]\nspeed = nan", "gait.speed", "finite"),
+    ("[gait]\nlift_height = inf", "gait.lift_height", "finite"),
+    ("[gait]\nspeed = -0.08", "gait.speed", "greater than 0"),
+    (
+        "[[element]]\ncomponent = 'swing_z'\nt_b = 4.6\nT = 0.3\nH = -0.01\nmodules = 'all'",
+        "swing_z",
+        "below the ground",
+    ),
+    ("[gait]\nfoot_spacing = 0.12", "gait.foot_spacing", "foot_width"),
+    (
+        "[[element]]\ncomponent = 'com_x'\nt_b = 4.0\nT = 2.0\nH = 0.01",
+        "element.0",
+        "must end within its module",
+    ),
+    ("[gait]\nturn_per_step = 0.6", "gait.turn_per_step", "feet cross"),
+    ("[gait]\nk_h = 1.5", "gait.k_h", "less than or equal to 1"),
+]
+
+
+@pytest.mark.parametrize(("edit", "field", "allowed"), CASES)
+def test_bad_gait_file_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], edit: str, field: str, allowed: str
+) -> None:
+    path = _paper_with(tmp_path, edit)
+    rc = main(["info", "--gait", str(path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "\n" not in err and "Traceback" not in err
+    assert str(path) in err
+    assert field in err
+    assert allowed in err
+
+
+def test_bad_override_on_command_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["frames", "--set", "speed=-1", "-o", "x.csv"]) == 2
+    err = capsys.readouterr().err
+    assert "gait.speed = -1" in err and "greater than 0" in err
+    assert main(["info", "--set", "nonsense"]) == 2
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+    assert main(["info", "--preset", "nope"]) == 2
+    assert "available: paper" in capsys.readouterr().err
+
+
+def test_missing_and_malformed_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", "--gait", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[gait\nspeed = ")
+    assert main(["info", "--gait", str(broken)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_library_raises_config_error_with_fields() -> None:
+    with pytest.raises(ConfigError) as info:
+        load_preset("paper", {"steps": -3})
+    assert info.value.field == "gait.steps" and info.value.value == -3
