@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from .io import write_csv, write_npz
 from .pose import COMPONENTS, INDEX, side_name
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -136,53 +137,34 @@ class Frames:
 
     # -- files -------------------------------------------------------------------------
 
-    def to_table(self) -> NDArray[np.float64]:
-        """All :data:`CSV_COLUMNS` as one float array (swing side as +1/-1)."""
-        n = len(self)
-        return np.column_stack(
-            [
-                self.t,
-                self.module.astype(float),
-                self.swing_side.astype(float),
-                self.pose,
-                self.support,
-                np.full(n, self.com_z),
-                self.velocity,
-            ]
-        )
-
     def save(self, path: str | Path) -> Path:
         """Write to ``.csv`` (header :data:`CSV_COLUMNS`, swing side as ``left``/``right``)
         or ``.npz`` (one array per name). The file is written whole or not at all."""
-        from .io import atomic_path
-
         path = Path(path)
-        with atomic_path(path) as tmp:
-            if path.suffix.lower() == ".npz":
-                with open(tmp, "wb") as fh:
-                    np.savez_compressed(
-                        fh,
-                        t=self.t,
-                        module=self.module,
-                        swing_side=self.swing_side,
-                        pose=self.pose,
-                        velocity=self.velocity,
-                        acceleration=self.acceleration,
-                        support=self.support,
-                        com_z=np.float64(self.com_z),
-                        components=np.array(COMPONENTS),
-                    )
-            else:
-                table = self.to_table()
-                with open(tmp, "w", encoding="utf-8", newline="") as fh:
-                    fh.write(",".join(CSV_COLUMNS) + "\n")
-                    sides = np.where(self.swing_side > 0, "left", "right")
-                    body = np.char.mod("%.10g", table)
-                    body[:, 1] = self.module.astype(str)
-                    body[:, 2] = sides
-                    fh.write("\n".join(",".join(row) for row in body))
-                    fh.write("\n")
-        return path
+        if path.suffix.lower() == ".npz":
+            return write_npz(
+                path,
+                t=self.t,
+                module=self.module,
+                swing_side=self.swing_side,
+                pose=self.pose,
+                velocity=self.velocity,
+                acceleration=self.acceleration,
+                support=self.support,
+                com_z=np.float64(self.com_z),
+                components=np.array(COMPONENTS),
+            )
+        n = len(self)
+        columns = [
+            self.t,
+            self.module,
+            np.where(self.swing_side > 0, "left", "right"),
+            *self.pose.T,
+            *self.support.T,
+            np.full(n, self.com_z),
+            *self.velocity.T,
+        ]
+        return write_csv(path, CSV_COLUMNS, columns)
 
     @classmethod
     def load(cls, path: str | Path) -> Frames:

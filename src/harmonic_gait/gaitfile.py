@@ -37,19 +37,8 @@ from .pose import COMPONENTS
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
 
-Component = Literal[
-    "swing_x",
-    "swing_y",
-    "swing_z",
-    "swing_roll",
-    "swing_pitch",
-    "swing_yaw",
-    "com_x",
-    "com_y",
-    "body_roll",
-    "body_pitch",
-    "body_yaw",
-]
+Component = Literal[COMPONENTS]  # type: ignore[valid-type]
+"""A pose component name (SPEC section 2)."""
 
 
 class GaitParams(BaseModel):

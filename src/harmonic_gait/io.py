@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 
@@ -34,4 +34,46 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` whole or not at all."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_npz(path: str | Path, **arrays: object) -> Path:
+    """Write arrays to a compressed ``.npz`` file, whole or not at all."""
+    import numpy as np
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+    return Path(path)
+
+
+def write_csv(
+    path: str | Path,
+    header: Sequence[str],
+    columns: Sequence[object],
+    *,
+    float_format: str = "%.10g",
+) -> Path:
+    """Write columns (numeric arrays or sequences of strings) as CSV, whole or not at all.
+
+    Args:
+        path: the file to write.
+        header: one name per column.
+        columns: one array (n,) per column; float arrays are formatted with
+            ``float_format``, integer and string columns as they are.
+    """
+    import numpy as np
+
+    if len(header) != len(columns):
+        raise ValueError(f"{len(header)} names for {len(columns)} columns")
+    cells = []
+    for col in columns:
+        arr = np.asarray(col)
+        if arr.dtype.kind == "f":
+            cells.append(np.char.mod(float_format, arr))
+        else:
+            cells.append(arr.astype(str))
+    body = np.column_stack(cells) if cells else np.empty((0, 0), dtype=str)
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(header) + "\n")
+        fh.writelines(",".join(row) + "\n" for row in body)
     return Path(path)
