@@ -1,0 +1,868 @@
+"""Whole-body inverse kinematics (SPEC section 6).
+
+Unknowns: the floating-base pose (6) and the 12 leg joints, :math:`q \\in \\mathbb{R}^{18}`
+(velocity coordinates: base linear velocity in the world frame, base angular velocity
+in the base frame, then the leg joints). Equations, all in the world frame:
+
+.. math::
+
+    e(q) = \\begin{bmatrix}
+        p_L^* - p_L(q) \\\\ \\operatorname{vex}(R_L^* R_L(q)^T) \\\\
+        p_R^* - p_R(q) \\\\ \\operatorname{vex}(R_R^* R_R(q)^T) \\\\
+        c^* - c(q) \\\\ \\operatorname{vex}(R_b^* R_{base}(q)^T)
+    \\end{bmatrix} = 0 \\in \\mathbb{R}^{18},
+    \\qquad \\operatorname{vex}(E) = \\tfrac12 (E_{32}-E_{23},\\; E_{13}-E_{31},\\; E_{21}-E_{12})
+
+with :math:`p, R` the sole-centre sites (support and swing foot), :math:`c` the
+whole-robot CoM and :math:`R_b^*` the body orientation of SPEC section 5. Eighteen
+equations, eighteen unknowns: an exact solve. Newton's iteration
+
+.. math::
+
+    J(q)\\, \\Delta q = e(q), \\qquad q \\leftarrow q \\oplus \\Delta q,
+    \\qquad J = \\begin{bmatrix} J_{p,L} \\\\ J_{\\omega,L} \\\\ J_{p,R} \\\\ J_{\\omega,R}
+    \\\\ J_{c} \\\\ J_{\\omega,base} \\end{bmatrix}
+
+uses MuJoCo's Jacobians (``mj_jacSite``, ``mj_jacSubtreeCom``, ``mj_jacBody``); at a
+solution :math:`\\partial e / \\partial q = -J` exactly, so convergence is quadratic.
+:math:`\\oplus` is ``mj_integratePos`` (quaternion update of the free joint). A converged
+frame whose rotation errors are below 90 degrees, with all joints in range, is exact; any
+other outcome raises :class:`~harmonic_gait.exceptions.UnreachablePoseError`.
+
+Fast path (:class:`AnalyticLegs`): when each leg has intersecting hip axes (yaw, roll,
+pitch), a knee and intersecting ankle axes (pitch, roll) on a straight vertical line at
+zero angles -- the laboratory biped and Talos do -- the base orientation is fixed by
+:math:`R_b^*` and, for a given base position :math:`p`, each leg has a closed-form
+solution (Kajita et al., *Introduction to Humanoid Robotics*, section 2.5). The problem
+shrinks to the three equations :math:`c(p) = c^*`, solved by Broyden's method. The fast
+path is checked at build time on random configurations and tested against the Newton
+solver; when it fails on a frame, the Newton solver decides.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import ConfigError, UnreachablePoseError
+from .frames import Frames
+from .io import atomic_path
+from .orientation import body_rotation
+from .pose import rotation_rpy_batch
+from .robot import Robot
+
+Method = Literal["auto", "newton", "analytic"]
+
+
+def _vex_skew(E: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``vex((E - E^T) / 2)`` of a batch of 3x3 matrices, shape (..., 3)."""
+    return 0.5 * np.stack(
+        [E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0], E[..., 1, 0] - E[..., 0, 1]],
+        axis=-1,
+    )
+
+
+def rotation_angle(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Angle in [rad] of ``Ra Rb^T`` (geodesic distance of rotations), batched over (..., 3, 3)."""
+    E = Ra @ np.swapaxes(Rb, -1, -2)
+    c = np.clip((np.trace(E, axis1=-2, axis2=-1) - 1.0) * 0.5, -1.0, 1.0)
+    s = np.linalg.norm(_vex_skew(E), axis=-1)
+    return np.arctan2(s, c)
+
+
+@dataclass(slots=True)
+class FrameTargets:
+    """Targets of one IK frame (SPEC section 6), world frame.
+
+    Attributes:
+        left_position, right_position: sole-centre positions in [m], shape (3,).
+        left_rotation, right_rotation: sole frames, shape (3, 3).
+        com: whole-robot CoM in [m], shape (3,).
+        body_rotation: body orientation R_b (SPEC section 5), shape (3, 3).
+    """
+
+    left_position: NDArray[np.float64]
+    left_rotation: NDArray[np.float64]
+    right_position: NDArray[np.float64]
+    right_rotation: NDArray[np.float64]
+    com: NDArray[np.float64]
+    body_rotation: NDArray[np.float64]
+
+    def describe(self) -> str:
+        lp, rp, c = self.left_position, self.right_position, self.com
+        return (
+            f"left sole ({lp[0]:.3f}, {lp[1]:.3f}, {lp[2]:.3f}) m, right sole "
+            f"({rp[0]:.3f}, {rp[1]:.3f}, {rp[2]:.3f}) m, CoM ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m"
+        )
+
+
+@dataclass(slots=True)
+class FrameSolution:
+    """Outcome of one IK frame.
+
+    Attributes:
+        iterations: Newton (or Broyden) iterations taken.
+        residual: max-norm of the task error at the solution ([m] and [rad]).
+        method: ``"newton"`` or ``"analytic"``.
+    """
+
+    iterations: int
+    residual: float
+    method: str
+
+
+@dataclass
+class JointTrajectory:
+    """Joint trajectory of a walk: the output of IK (SPEC section 6).
+
+    Attributes:
+        t: time of each frame in [s], shape (n,).
+        base_position: origin of the base body (world) in [m], shape (n, 3).
+        base_quaternion: base orientation, quaternion (w, x, y, z), shape (n, 4).
+        joints: leg joint angles in [rad], shape (n, 12), left hip yaw -> ankle roll, then right.
+        joint_velocities: their time derivatives in [rad/s] (second-order finite
+            differences), shape (n, 12).
+        joint_names: the 12 joint names, in column order.
+        iterations: IK iterations per frame, shape (n,).
+        residual: max-norm task error per frame ([m], [rad]), shape (n,).
+        method: IK method per frame (``"newton"`` / ``"analytic"``).
+        robot: robot name.
+    """
+
+    t: NDArray[np.float64]
+    base_position: NDArray[np.float64]
+    base_quaternion: NDArray[np.float64]
+    joints: NDArray[np.float64]
+    joint_velocities: NDArray[np.float64]
+    joint_names: tuple[str, ...]
+    iterations: NDArray[np.int64]
+    residual: NDArray[np.float64]
+    method: tuple[str, ...] = ()
+    robot: str = ""
+    meta: dict[str, object] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """CSV header: ``t, base_x..base_qz, <12 joints>, d_<12 joints>``."""
+        return (
+            "t",
+            "base_x",
+            "base_y",
+            "base_z",
+            "base_qw",
+            "base_qx",
+            "base_qy",
+            "base_qz",
+            *self.joint_names,
+            *(f"d_{name}" for name in self.joint_names),
+        )
+
+    def qpos(self, robot: Robot, i: int) -> NDArray[np.float64]:
+        """Full MuJoCo ``qpos`` of frame ``i`` on ``robot``."""
+        return robot.qpos(self.base_position[i], self.base_quaternion[i], self.joints[i])
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``.csv`` (header :attr:`columns`) or ``.npz``, whole or not at all."""
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            if path.suffix.lower() == ".npz":
+                with open(tmp, "wb") as fh:
+                    np.savez_compressed(
+                        fh,
+                        t=self.t,
+                        base_position=self.base_position,
+                        base_quaternion=self.base_quaternion,
+                        joints=self.joints,
+                        joint_velocities=self.joint_velocities,
+                        joint_names=np.array(self.joint_names),
+                        iterations=self.iterations,
+                        residual=self.residual,
+                    )
+            else:
+                table = np.column_stack(
+                    [
+                        self.t,
+                        self.base_position,
+                        self.base_quaternion,
+                        self.joints,
+                        self.joint_velocities,
+                    ]
+                )
+                np.savetxt(
+                    tmp,
+                    table,
+                    delimiter=",",
+                    fmt="%.10g",
+                    header=",".join(self.columns),
+                    comments="",
+                )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> JointTrajectory:
+        """Read a file written by :meth:`save`."""
+        path = Path(path)
+        if path.suffix.lower() == ".npz":
+            with np.load(path) as z:
+                return cls(
+                    t=z["t"],
+                    base_position=z["base_position"],
+                    base_quaternion=z["base_quaternion"],
+                    joints=z["joints"],
+                    joint_velocities=z["joint_velocities"],
+                    joint_names=tuple(str(s) for s in z["joint_names"]),
+                    iterations=z["iterations"],
+                    residual=z["residual"],
+                )
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        names = tuple(header[8:20])
+        n = table.shape[0]
+        return cls(
+            t=table[:, 0],
+            base_position=table[:, 1:4],
+            base_quaternion=table[:, 4:8],
+            joints=table[:, 8:20],
+            joint_velocities=table[:, 20:32],
+            joint_names=names,
+            iterations=np.zeros(n, dtype=np.int64),
+            residual=np.full(n, np.nan),
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# analytic legs (fast path)
+# ---------------------------------------------------------------------------------------
+
+_EXPECTED_AXES = np.array(
+    [[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 1, 0], [1, 0, 0]], dtype=float
+)
+
+
+class _LegGeometry:
+    """Constants of one analytic leg, base frame at zero joint angles."""
+
+    def __init__(
+        self,
+        hip: NDArray[np.float64],
+        thigh: float,
+        shank: float,
+        ankle_from_sole: NDArray[np.float64],
+        sole_rotation0: NDArray[np.float64],
+        signs: NDArray[np.float64],
+    ) -> None:
+        self.hip = hip
+        self.A = thigh
+        self.B = shank
+        self.ankle_from_sole = ankle_from_sole  # ankle - sole at q = 0, base frame
+        self.R_s0 = sole_rotation0  # sole frame in the base frame at q = 0
+        self.signs = signs
+
+
+class AnalyticLegs:
+    """Closed-form 6-DOF leg IK for hip yaw-roll-pitch / knee / ankle pitch-roll legs.
+
+    With the hip axes meeting at the hip point :math:`h`, the ankle axes at the ankle
+    point :math:`a`, the knee on the line between them at zero angles, and the axes
+    along base z, x, y, y, y, x (product of exponentials):
+
+    .. math::
+
+        R_{sole} = R_{base} R_z(q_1) R_x(q_2) R_y(q_3 + q_4 + q_5) R_x(q_6) R_{s0}
+
+    Let :math:`R_7 = R^*_{sole} R_{s0}^T`, ankle :math:`a = p^*_{sole} + R_7 (a_0 - s_0)` and
+    :math:`r = R_7^T (p + R_{base} h - a)`. Then (Kajita's ``IK_leg``)
+    :math:`q_4 = \\arccos\\frac{|r|^2 - A^2 - B^2}{2AB}`,
+    :math:`q_6 = \\operatorname{atan2}(r_y, r_z)`,
+    :math:`q_5 = -\\operatorname{atan2}(r_x, \\operatorname{sign}(r_z)\\sqrt{r_y^2+r_z^2})
+    - \\arcsin(\\frac{A}{|r|}\\sin q_4)`, and :math:`q_1, q_2, q_3` from
+    :math:`R_{base}^T R_7 R_x(-q_6) R_y(-q_5-q_4) = R_z(q_1)R_x(q_2)R_y(q_3)`.
+
+    Use :meth:`from_robot` (returns ``None`` when the robot's legs do not fit).
+    """
+
+    def __init__(self, robot: Robot, legs: tuple[_LegGeometry, _LegGeometry]) -> None:
+        self.robot = robot
+        self.legs = legs
+
+    @classmethod
+    def from_robot(
+        cls, robot: Robot, *, samples: int = 50, tol: float = 1e-9
+    ) -> AnalyticLegs | None:
+        m = robot.model
+        d = mujoco.MjData(m)
+        q0 = robot.nominal_qpos.copy()
+        a = robot.base_qpos_adr
+        q0[a : a + 3] = 0.0
+        q0[a + 3 : a + 7] = (1, 0, 0, 0)
+        q0[robot.qpos_adr] = 0.0
+        d.qpos[:] = q0
+        mujoco.mj_kinematics(m, d)
+        geoms = []
+        for i, side in enumerate(("left", "right")):
+            leg = robot.legs[side]
+            jid = leg.joint_ids
+            anchors = d.xanchor[jid].copy()
+            axes = d.xaxis[jid].copy()
+            dots = np.einsum("ij,ij->i", axes, _EXPECTED_AXES)
+            if not np.allclose(np.abs(dots), 1.0, atol=1e-9):
+                return None
+            signs = np.sign(dots)
+            hip, knee, ankle = anchors[0], anchors[3], anchors[4]
+            if not (
+                np.allclose(anchors[1], hip, atol=1e-9)
+                and np.allclose(anchors[2], hip, atol=1e-9)
+                and np.allclose(anchors[5], ankle, atol=1e-9)
+                and np.allclose(knee[:2], hip[:2], atol=1e-9)
+                and np.allclose(ankle[:2], knee[:2], atol=1e-9)
+            ):
+                return None
+            A, B = hip[2] - knee[2], knee[2] - ankle[2]
+            if A <= 0 or B <= 0:
+                return None
+            sid = robot.sole_site_ids[i]
+            geoms.append(
+                _LegGeometry(
+                    hip=hip.copy(),
+                    thigh=float(A),
+                    shank=float(B),
+                    ankle_from_sole=ankle - d.site_xpos[sid],
+                    sole_rotation0=d.site_xmat[sid].reshape(3, 3).copy(),
+                    signs=signs,
+                )
+            )
+        fast = cls(robot, (geoms[0], geoms[1]))
+        # verify on random configurations: FK -> closed form -> same joints
+        rng = np.random.default_rng(0)
+        lo = np.where(np.isfinite(robot.joint_range[:, 0]), robot.joint_range[:, 0], -1.0)
+        hi = np.where(np.isfinite(robot.joint_range[:, 1]), robot.joint_range[:, 1], 1.0)
+        for _ in range(samples):
+            qj = rng.uniform(lo, hi)
+            qj[[3, 9]] = np.clip(np.abs(qj[[3, 9]]), 0.2, None) * np.sign(
+                fast.legs[0].signs[3]
+            )  # a bent knee: the closed form picks q4 >= 0
+            qj = np.clip(qj, lo, hi)
+            q = q0.copy()
+            q[robot.qpos_adr] = qj
+            q[a + 3 : a + 7] = rng.normal(size=4)
+            q[a + 3 : a + 7] /= np.linalg.norm(q[a + 3 : a + 7])
+            q[a : a + 3] = rng.normal(size=3)
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            Rb = d.xmat[robot.base_body_id].reshape(3, 3)
+            pb = d.xpos[robot.base_body_id]
+            for i in range(2):
+                sid = robot.sole_site_ids[i]
+                sol = fast.leg(i, pb, Rb, d.site_xpos[sid], d.site_xmat[sid].reshape(3, 3))
+                if sol is None or not np.allclose(sol, qj[6 * i : 6 * i + 6], atol=1e-6):
+                    return None
+        return fast
+
+    def leg(
+        self,
+        i: int,
+        base_position: NDArray[np.float64],
+        base_rotation: NDArray[np.float64],
+        sole_position: NDArray[np.float64],
+        sole_rotation: NDArray[np.float64],
+    ) -> list[float] | None:
+        """Joint angles of leg ``i`` (0 left, 1 right) in [rad], or ``None`` if out of reach."""
+        pre = self.prepare(i, base_rotation, sole_position, sole_rotation)
+        return self.leg_prepared(pre, base_position[0], base_position[1], base_position[2])
+
+    def prepare(
+        self,
+        i: int,
+        base_rotation: NDArray[np.float64],
+        sole_position: NDArray[np.float64],
+        sole_rotation: NDArray[np.float64],
+    ) -> tuple[object, ...]:
+        """Per-frame constants of leg ``i`` (everything but the base position)."""
+        g = self.legs[i]
+        R7 = sole_rotation @ g.R_s0.T
+        # ankle - sole turns with the chain: R_base R_chain = R7
+        ankle = sole_position + R7 @ g.ankle_from_sole
+        R7T = R7.T
+        c0 = R7T @ (base_rotation @ g.hip - ankle)
+        M = base_rotation.T @ R7
+        return (
+            tuple(R7T.ravel().tolist()),
+            tuple(c0.tolist()),
+            tuple(M.ravel().tolist()),
+            g.A,
+            g.B,
+            tuple(g.signs.tolist()),
+        )
+
+    @staticmethod
+    def leg_prepared(
+        pre: tuple[object, ...], px: float, py: float, pz: float
+    ) -> list[float] | None:
+        """Closed-form leg IK given :meth:`prepare` output and the base position in [m]."""
+        T, c0, M, A, B, s = pre  # type: ignore[misc]
+        T0, T1, T2, T3, T4, T5, T6, T7, T8 = T  # type: ignore[misc]
+        rx = T0 * px + T1 * py + T2 * pz + c0[0]  # type: ignore[index]
+        ry = T3 * px + T4 * py + T5 * pz + c0[1]  # type: ignore[index]
+        rz = T6 * px + T7 * py + T8 * pz + c0[2]  # type: ignore[index]
+        C2 = rx * rx + ry * ry + rz * rz
+        C = math.sqrt(C2)
+        c4 = (C2 - A * A - B * B) / (2.0 * A * B)  # type: ignore[operator]
+        if not -1.0 < c4 < 1.0:
+            return None
+        q4 = math.acos(c4)
+        q5a = math.asin((A / C) * math.sin(q4))  # type: ignore[operator]
+        q6 = math.atan2(ry, rz)
+        if q6 > math.pi / 2:
+            q6 -= math.pi
+        elif q6 < -math.pi / 2:
+            q6 += math.pi
+        q5 = -math.atan2(rx, math.copysign(math.sqrt(ry * ry + rz * rz), rz)) - q5a
+        a, b = -q6, -q5 - q4
+        ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        # N = Rx(a) Ry(b); R = M N; needed: R01, R11, R21, R20, R22
+        _m0, m1, m2, _m3, m4, m5, m6, m7, m8 = M  # type: ignore[misc]
+        n00, n02 = cb, sb
+        n10, n12 = sa * sb, -sa * cb
+        n20, n22 = -ca * sb, ca * cb
+        R01 = m1 * ca + m2 * sa
+        R11 = m4 * ca + m5 * sa
+        R21 = m7 * ca + m8 * sa
+        R20 = m6 * n00 + m7 * n10 + m8 * n20
+        R22 = m6 * n02 + m7 * n12 + m8 * n22
+        q1 = math.atan2(-R01, R11)
+        q2 = math.atan2(R21, -R01 * math.sin(q1) + R11 * math.cos(q1))
+        q3 = math.atan2(-R20, R22)
+        s0, s1, s2, s3, s4, s5 = s  # type: ignore[misc]
+        return [s0 * q1, s1 * q2, s2 * q3, s3 * q4, s4 * q5, s5 * q6]
+
+
+# ---------------------------------------------------------------------------------------
+# the solver
+# ---------------------------------------------------------------------------------------
+
+
+class WholeBodyIK:
+    """Whole-body IK of one robot (SPEC section 6): build once, then solve frames.
+
+    Args:
+        robot: the loaded robot.
+        tol: convergence threshold on the max-norm of the task error ([m] and [rad]).
+        max_iterations: Newton iterations allowed per frame.
+        max_step: largest change of any unknown in one Newton step ([m] or [rad]).
+        method: ``"auto"`` (the closed-form fast path when the robot's legs allow it,
+            Newton otherwise and as fallback), ``"newton"`` or ``"analytic"``.
+        limit_tolerance: slack on joint limits in [rad].
+
+    The solver keeps the last solution as the warm start of the next frame; :meth:`reset`
+    returns it to the robot's nominal bent-knee stance.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        tol: float = 1e-10,
+        max_iterations: int = 30,
+        max_step: float = 0.25,
+        method: Method = "auto",
+        limit_tolerance: float = 1e-9,
+    ) -> None:
+        if method not in ("auto", "newton", "analytic"):
+            raise ConfigError("<library call>", "method", method, "'auto', 'newton' or 'analytic'")
+        self.robot = robot
+        self.model = robot.model
+        self.data = mujoco.MjData(robot.model)
+        self.tol = float(tol)
+        self.max_iterations = int(max_iterations)
+        self.max_step = float(max_step)
+        self.limit_tolerance = float(limit_tolerance)
+        m = robot.model
+        b = robot.base_dof_adr
+        self.columns = np.concatenate([np.arange(b, b + 6), robot.dof_adr]).astype(np.int64)
+        self.analytic = AnalyticLegs.from_robot(robot) if method != "newton" else None
+        if method == "analytic" and self.analytic is None:
+            raise ConfigError(
+                str(robot.path),
+                "legs",
+                "analytic",
+                "the analytic fast path needs intersecting hip and ankle axes on a straight "
+                "leg (yaw, roll, pitch, knee, pitch, roll); use method='newton'",
+            )
+        self.method = method
+        # preallocated buffers
+        nv = m.nv
+        self._jp = np.zeros((3, nv))
+        self._jr = np.zeros((3, nv))
+        self._J = np.zeros((18, 18))
+        self._e = np.zeros(18)
+        self._dq = np.zeros(nv)
+        self._Rt = np.zeros((3, 3, 3))
+        self._Rc = np.zeros((3, 3, 3))
+        self._mass = m.body_mass.copy()
+        self._total_mass = float(self._mass.sum())
+        self._sl, self._sr = robot.sole_site_ids
+        self._base = robot.base_body_id
+        self._qa = robot.base_qpos_adr
+        self._lo = robot.joint_range[:, 0] - self.limit_tolerance
+        self._hi = robot.joint_range[:, 1] + self.limit_tolerance
+        self.qpos = robot.nominal_qpos.copy()
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------
+
+    def reset(self, qpos: NDArray[np.float64] | None = None) -> None:
+        """Warm start from ``qpos`` (default: the nominal bent-knee stance)."""
+        self.qpos[:] = self.robot.nominal_qpos if qpos is None else qpos
+        self._last_com: NDArray[np.float64] | None = None
+        self._offsets: list[NDArray[np.float64]] = []  # base position - CoM target history
+        self._joints: list[NDArray[np.float64]] = []  # leg joint history (Newton warm start)
+        self._Jinv = None  # Broyden inverse Jacobian of the fast path
+
+    # -- residual and Jacobian (public for tests) ----------------------------------------
+
+    def residual(self, qpos: NDArray[np.float64], targets: FrameTargets) -> NDArray[np.float64]:
+        """Task error :math:`e(q)` (18,) at ``qpos`` (see module docstring)."""
+        self.data.qpos[:] = qpos
+        self._evaluate(targets)
+        return self._e.copy()
+
+    def jacobian(self, qpos: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Task Jacobian :math:`J(q)` (18, 18): rows as :meth:`residual`, columns the base
+        velocity (linear world, angular base frame) then the 12 leg joints."""
+        d = self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        self._fill_jacobian()
+        return self._J.copy()
+
+    def _evaluate(self, tg: FrameTargets) -> float:
+        m, d, e = self.model, self.data, self._e
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        sl, sr = self._sl, self._sr
+        xpos = d.site_xpos
+        e[0:3] = tg.left_position - xpos[sl]
+        e[6:9] = tg.right_position - xpos[sr]
+        e[12:15] = tg.com - d.subtree_com[0]
+        Rc = self._Rc
+        Rc[0] = d.site_xmat[sl].reshape(3, 3)
+        Rc[1] = d.site_xmat[sr].reshape(3, 3)
+        Rc[2] = d.xmat[self._base].reshape(3, 3)
+        Rt = self._Rt
+        Rt[0] = tg.left_rotation
+        Rt[1] = tg.right_rotation
+        Rt[2] = tg.body_rotation
+        E = Rt @ Rc.transpose(0, 2, 1)
+        w = _vex_skew(E)
+        e[3:6] = w[0]
+        e[9:12] = w[1]
+        e[15:18] = w[2]
+        self._trace_ok = bool(np.all(np.trace(E, axis1=1, axis2=2) > 1.0))
+        return float(np.max(np.abs(e)))
+
+    def _fill_jacobian(self) -> None:
+        m, d, J, jp, jr, cols = self.model, self.data, self._J, self._jp, self._jr, self.columns
+        mujoco.mj_jacSite(m, d, jp, jr, self._sl)
+        J[0:3] = jp[:, cols]
+        J[3:6] = jr[:, cols]
+        mujoco.mj_jacSite(m, d, jp, jr, self._sr)
+        J[6:9] = jp[:, cols]
+        J[9:12] = jr[:, cols]
+        mujoco.mj_jacSubtreeCom(m, d, jp, 0)
+        J[12:15] = jp[:, cols]
+        mujoco.mj_jacBody(m, d, jp, jr, self._base)
+        J[15:18] = jr[:, cols]
+
+    # -- one frame -----------------------------------------------------------------------
+
+    def solve_frame(
+        self, t: float, targets: FrameTargets, *, method: Method | None = None
+    ) -> FrameSolution:
+        """Solve one frame, warm-started from the previous one; the solution is in
+        :attr:`qpos` (full MuJoCo ``qpos``).
+
+        Raises:
+            UnreachablePoseError: no convergence, or a joint out of its range.
+        """
+        method = self.method if method is None else method
+        if method != "newton" and self.analytic is not None:
+            sol = self._solve_analytic(targets)
+            if sol is not None:
+                self._check_limits(t, targets, sol.residual)
+                self._remember(targets)
+                return sol
+            if method == "analytic":
+                raise UnreachablePoseError(
+                    t, targets.describe(), float("nan"), "analytic legs out of reach"
+                )
+        sol = self._solve_newton(t, targets)
+        self._check_limits(t, targets, sol.residual)
+        self._remember(targets)
+        return sol
+
+    def _remember(self, tg: FrameTargets) -> None:
+        a = self._qa
+        off = self.qpos[a : a + 3] - tg.com
+        self._offsets.append(off)
+        if len(self._offsets) > 2:
+            del self._offsets[0]
+        self._joints.append(self.qpos[self.robot.qpos_adr])
+        if len(self._joints) > 2:
+            del self._joints[0]
+        self._last_com = tg.com
+
+    def _predict_base(self, tg: FrameTargets) -> NDArray[np.float64]:
+        a = self._qa
+        if not self._offsets:
+            kin = self.robot.forward(self.qpos, self.data)
+            return self.qpos[a : a + 3] + (tg.com - kin.com)
+        if len(self._offsets) == 1:
+            return tg.com + self._offsets[-1]
+        return tg.com + 2.0 * self._offsets[-1] - self._offsets[-2]
+
+    def _solve_newton(self, t: float, tg: FrameTargets) -> FrameSolution:
+        m, d = self.model, self.data
+        a = self._qa
+        q = self.qpos
+        if self._last_com is not None:
+            q[a : a + 3] += tg.com - self._last_com
+        if len(self._joints) == 2:  # linear extrapolation of the leg joints
+            q[self.robot.qpos_adr] += self._joints[1] - self._joints[0]
+        # the free joint carries the base-body pose: start on the orientation target
+        mujoco.mju_mat2Quat(q[a + 3 : a + 7], tg.body_rotation.reshape(-1))
+        d.qpos[:] = q
+        dq, cols = self._dq, self.columns
+        res = float("inf")
+        for it in range(self.max_iterations + 1):
+            res = self._evaluate(tg)
+            if res < self.tol and self._trace_ok:
+                q[:] = d.qpos
+                return FrameSolution(it, res, "newton")
+            if it == self.max_iterations:
+                break
+            self._fill_jacobian()
+            try:
+                step = np.linalg.solve(self._J, self._e)
+            except np.linalg.LinAlgError:
+                break
+            big = float(np.max(np.abs(step)))
+            if big > self.max_step:
+                step *= self.max_step / big
+            dq[cols] = step
+            mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
+        self.reset()  # do not warm-start the next frame from garbage
+        raise UnreachablePoseError(
+            t,
+            tg.describe(),
+            res,
+            f"Newton IK did not converge in {self.max_iterations} iterations (tol {self.tol:g})",
+        )
+
+    def _solve_analytic(self, tg: FrameTargets) -> FrameSolution | None:
+        fast = self.analytic
+        if fast is None:
+            return None
+        m, d = self.model, self.data
+        Rb = tg.body_rotation
+        pre_l = fast.prepare(0, Rb, tg.left_position, tg.left_rotation)
+        pre_r = fast.prepare(1, Rb, tg.right_position, tg.right_rotation)
+        a = self._qa
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, Rb.reshape(-1))
+        p = self._predict_base(tg)  # may run forward kinematics on self.data
+        q = d.qpos
+        q[:] = self.qpos
+        q[a + 3 : a + 7] = quat
+        adr = self.robot.qpos_adr
+        mass, M = self._mass, self._total_mass
+        Jinv = self._Jinv
+        f_old = p_old = None
+        for it in range(self.max_iterations + 1):
+            ql = fast.leg_prepared(pre_l, p[0], p[1], p[2])
+            qr = fast.leg_prepared(pre_r, p[0], p[1], p[2])
+            if ql is None or qr is None:
+                return None
+            q[a : a + 3] = p
+            q[adr] = ql + qr
+            mujoco.mj_kinematics(m, d)
+            f = mass @ d.xipos / M - tg.com
+            res = float(np.max(np.abs(f)))
+            if res < self.tol:
+                # safety net: the closed form must have put both soles on target
+                xs = d.site_xpos
+                err = max(
+                    np.abs(xs[self._sl] - tg.left_position).max(),
+                    np.abs(xs[self._sr] - tg.right_position).max(),
+                )
+                if not err < 1e-9:
+                    return None
+                self.qpos[:] = q
+                self._Jinv = Jinv
+                return FrameSolution(it, res, "analytic")
+            if it == self.max_iterations:
+                return None
+            if Jinv is None:
+                Jinv = self._fast_jacobian_inverse(pre_l, pre_r, p)
+                if Jinv is None:
+                    return None
+            elif f_old is not None and p_old is not None:
+                s = p - p_old
+                y = f - f_old
+                Jy = Jinv @ y
+                den = s @ Jy
+                if abs(den) > 1e-300:
+                    Jinv = Jinv + np.outer(s - Jy, s @ Jinv) / den
+            p_old, f_old = p, f
+            p = p - Jinv @ f
+        return None
+
+    def _fast_jacobian_inverse(
+        self,
+        pre_l: tuple[object, ...],
+        pre_r: tuple[object, ...],
+        p: NDArray[np.float64],
+    ) -> NDArray[np.float64] | None:
+        """Inverse of dc/dp by central differences (start of a walk only)."""
+        fast = self.analytic
+        if fast is None:
+            return None
+        m, d = self.model, self.data
+        a, adr = self._qa, self.robot.qpos_adr
+        h = 1e-6
+        J = np.empty((3, 3))
+        for k in range(3):
+            cs = []
+            for sgn in (1.0, -1.0):
+                pk = p.copy()
+                pk[k] += sgn * h
+                ql = fast.leg_prepared(pre_l, *pk)
+                qr = fast.leg_prepared(pre_r, *pk)
+                if ql is None or qr is None:
+                    return None
+                d.qpos[a : a + 3] = pk
+                d.qpos[adr] = ql + qr
+                mujoco.mj_kinematics(m, d)
+                cs.append(self._mass @ d.xipos / self._total_mass)
+            J[:, k] = (cs[0] - cs[1]) / (2 * h)
+        try:
+            return np.linalg.inv(J)
+        except np.linalg.LinAlgError:
+            return None
+
+    def _check_limits(self, t: float, tg: FrameTargets, residual: float) -> None:
+        qj = self.qpos[self.robot.qpos_adr]
+        bad = (qj < self._lo) | (qj > self._hi)
+        if bad.any():
+            k = int(np.argmax(bad))
+            lo, hi = self.robot.joint_range[k]
+            name = self.robot.joint_names[k]
+            self.reset()
+            raise UnreachablePoseError(
+                t,
+                tg.describe(),
+                residual,
+                f"joint {name} = {qj[k]:.4f} rad is outside its range [{lo:.4f}, {hi:.4f}] rad",
+            )
+
+    # -- a batch of frames ---------------------------------------------------------------
+
+    def targets_of(self, frames: Frames, k_h: float) -> list[FrameTargets]:
+        """Per-frame IK targets of ``frames`` (sole poses, CoM, R_b of SPEC section 5)."""
+        lf, rf = frames.left_foot, frames.right_foot
+        Rl = rotation_rpy_batch(lf[:, 3], lf[:, 4], lf[:, 5])
+        Rr = rotation_rpy_batch(rf[:, 3], rf[:, 4], rf[:, 5])
+        Rb = body_rotation(frames, k_h)
+        com = frames.com
+        return [
+            FrameTargets(
+                left_position=np.ascontiguousarray(lf[i, 0:3]),
+                left_rotation=Rl[i],
+                right_position=np.ascontiguousarray(rf[i, 0:3]),
+                right_rotation=Rr[i],
+                com=com[i],
+                body_rotation=Rb[i],
+            )
+            for i in range(len(frames))
+        ]
+
+    def solve_frames(
+        self, frames: Frames, k_h: float, *, method: Method | None = None, reset: bool = True
+    ) -> JointTrajectory:
+        """Joint trajectory of a whole batch of frames, each warm-started from the previous.
+
+        Args:
+            frames: pose frames (SPEC sections 2, 3).
+            k_h: under-rotation coefficient of SPEC section 5, ``0 <= k_h <= 1``.
+            method: override of the solver's method for this call.
+            reset: start from the nominal stance (default) rather than the last solution.
+
+        Raises:
+            UnreachablePoseError: the first frame that cannot be reached.
+        """
+        if reset:
+            self.reset()
+        targets = self.targets_of(frames, k_h)
+        n = len(frames)
+        a = self._qa
+        base_p = np.empty((n, 3))
+        base_q = np.empty((n, 4))
+        joints = np.empty((n, 12))
+        iters = np.empty(n, dtype=np.int64)
+        resid = np.empty(n)
+        methods = []
+        adr = self.robot.qpos_adr
+        t0 = _time.perf_counter()
+        for i, tg in enumerate(targets):
+            sol = self.solve_frame(float(frames.t[i]), tg, method=method)
+            base_p[i] = self.qpos[a : a + 3]
+            base_q[i] = self.qpos[a + 3 : a + 7]
+            joints[i] = self.qpos[adr]
+            iters[i] = sol.iterations
+            resid[i] = sol.residual
+            methods.append(sol.method)
+        elapsed = _time.perf_counter() - t0
+        if n >= 2:
+            vel = np.gradient(joints, frames.t, axis=0, edge_order=2 if n >= 3 else 1)
+        else:
+            vel = np.zeros_like(joints)
+        return JointTrajectory(
+            t=np.asarray(frames.t, dtype=float).copy(),
+            base_position=base_p,
+            base_quaternion=base_q,
+            joints=joints,
+            joint_velocities=vel,
+            joint_names=self.robot.joint_names,
+            iterations=iters,
+            residual=resid,
+            method=tuple(methods),
+            robot=self.robot.name,
+            meta={"k_h": float(k_h), "solve_seconds": elapsed},
+        )
+
+
+def solve_ik(robot: Robot, frames: Frames, k_h: float, **options: object) -> JointTrajectory:
+    """One-call IK of a batch of frames: ``WholeBodyIK(robot, **options).solve_frames(...)``."""
+    return WholeBodyIK(robot, **options).solve_frames(frames, k_h)  # type: ignore[arg-type]
+
+
+__all__ = [
+    "AnalyticLegs",
+    "FrameSolution",
+    "FrameTargets",
+    "JointTrajectory",
+    "WholeBodyIK",
+    "rotation_angle",
+    "solve_ik",
+]

@@ -1,0 +1,307 @@
+"""Robot files and the laboratory biped model (SPEC sections 6, 7, 11)."""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, RobotModelError
+from harmonic_gait.robot import LAB_BIPED, ROBOTS_DIR, load_robot, load_robot_config
+
+LEFT = [
+    "left_hip_yaw",
+    "left_hip_roll",
+    "left_hip_pitch",
+    "left_knee",
+    "left_ankle_pitch",
+    "left_ankle_roll",
+]
+RIGHT = [n.replace("left", "right") for n in LEFT]
+TALOS = ROBOTS_DIR / "talos.toml"
+
+
+@pytest.fixture(scope="module")
+def lab():
+    return load_robot()
+
+
+# -- the laboratory biped ----------------------------------------------------------------
+
+
+def test_lab_biped_mass_and_joints(lab):
+    assert lab.total_mass == pytest.approx(220.0, rel=0.01)
+    assert lab.joint_names == (*LEFT, *RIGHT)
+    assert lab.model.nq == 19 and lab.model.nv == 18
+    assert np.all(np.diff(lab.dof_adr) == 1)
+    m = lab.model
+    assert m.body_mass[m.body("body").id] == pytest.approx(152.0)
+    assert m.body_subtreemass[m.body("left_hip_yaw_link").id] == pytest.approx(34.0)
+    assert m.body_subtreemass[m.body("right_hip_yaw_link").id] == pytest.approx(34.0)
+    # inertias consistent with the shapes: positive, triangle inequality
+    inertia = m.body_inertia[1:]
+    assert np.all(inertia > 0)
+    assert np.all(inertia.sum(axis=1) - 2 * inertia.max(axis=1) >= -1e-12)
+
+
+def test_lab_biped_height_and_stance(lab):
+    d = mujoco.MjData(lab.model)
+    mujoco.mj_forward(lab.model, d)  # qpos0: straight legs, base at 1.12 m
+    top = d.geom_xpos[lab.model.geom("body_box").id][2] + lab.model.geom_size[0][2]
+    sole = d.site_xpos[lab.sole_site_ids[0]][2]
+    assert top - sole == pytest.approx(2.2, rel=0.02)
+    kin = lab.forward(lab.nominal_qpos)
+    assert kin.left_sole_position[1] - kin.right_sole_position[1] == pytest.approx(0.35)
+    np.testing.assert_allclose(kin.left_sole_position[[0, 2]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(kin.left_sole_rotation, np.eye(3), atol=1e-12)
+    assert lab.joints_of(lab.nominal_qpos)[3] > 0.5  # bent knee
+
+
+def test_lab_biped_sole_sites_match_mjcf_sites(lab):
+    d = lab.make_data()
+    for side in ("left", "right"):
+        ours = lab.legs[side].sole_site_id
+        mjcf = lab.model.site(f"{side}_sole").id
+        np.testing.assert_allclose(d.site_xpos[ours], d.site_xpos[mjcf], atol=1e-12)
+        np.testing.assert_allclose(d.site_xmat[ours], d.site_xmat[mjcf], atol=1e-12)
+
+
+def test_lab_biped_axes_intersect(lab):
+    d = lab.make_data()
+    for side in ("left", "right"):
+        ids = lab.legs[side].joint_ids
+        np.testing.assert_allclose(d.xanchor[ids[0]], d.xanchor[ids[1]], atol=1e-12)
+        np.testing.assert_allclose(d.xanchor[ids[0]], d.xanchor[ids[2]], atol=1e-12)
+        np.testing.assert_allclose(d.xanchor[ids[4]], d.xanchor[ids[5]], atol=1e-12)
+        knee, ankle = d.xanchor[ids[3]], d.xanchor[ids[4]]
+        assert np.linalg.norm(d.xanchor[ids[0]] - knee) == pytest.approx(0.5)
+        assert np.linalg.norm(knee - ankle) == pytest.approx(0.5)
+        assert np.linalg.norm(ankle - d.site_xpos[lab.legs[side].sole_site_id]) == (
+            pytest.approx(0.12)
+        )
+
+
+def test_lab_biped_actuators_and_sensors(lab):
+    m = lab.model
+    names = [m.actuator(i).name for i in range(m.nu)]
+    assert names == list(lab.joint_names)
+    for i in range(m.nu):
+        assert m.actuator_gainprm[i, 0] == pytest.approx(3e4)
+        assert m.actuator_biasprm[i, 2] == pytest.approx(-600.0)
+        j = m.actuator_trnid[i, 0]
+        np.testing.assert_allclose(m.actuator_ctrlrange[i], m.jnt_range[j])
+    for side in ("left", "right"):
+        assert m.sensor(f"{side}_foot_force").dim == 3
+        assert m.sensor(f"{side}_foot_torque").dim == 3
+
+
+def test_scene_standing_sensor_sign():
+    m = mujoco.MjModel.from_xml_path(str(ROBOTS_DIR / "lab_biped_scene.xml"))
+    d = mujoco.MjData(m)
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    fz_left = d.sensor("left_foot_force").data[2]
+    fz_right = d.sensor("right_foot_force").data[2]
+    weight_on_feet = (220.0 - 2 * 0.6) * 9.81
+    assert fz_left < 0 and fz_right < 0
+    assert fz_left + fz_right == pytest.approx(-weight_on_feet, rel=0.02)
+    assert abs(d.qpos[2] - 1.12) < 0.005  # the rubber pads compress by a few mm
+
+
+def test_lab_config_parses():
+    cfg = load_robot_config(LAB_BIPED)
+    assert cfg.com_height == pytest.approx(1.20)
+    assert cfg.legs.left.joints == LEFT
+
+
+# -- error cases --------------------------------------------------------------------------
+
+
+def write_variant(tmp_path: Path, old: str, new: str, name: str = "robot.toml") -> Path:
+    text = LAB_BIPED.read_text()
+    assert old in text
+    text = text.replace(old, new).replace(
+        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
+    )
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def one_line(exc: pytest.ExceptionInfo[BaseException]) -> str:
+    msg = str(exc.value)
+    assert "\n" not in msg
+    return msg
+
+
+def test_missing_joint_lists_valid_names(tmp_path):
+    path = write_variant(tmp_path, '"left_knee"', '"left_kne"')
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    msg = one_line(exc)
+    assert str(path) in msg and "legs.left.joints[3]" in msg and "'left_kne'" in msg
+    assert "left_knee" in msg and "right_ankle_roll" in msg
+
+
+def test_five_joints_in_a_leg(tmp_path):
+    path = write_variant(tmp_path, ', "left_ankle_roll"]', "]")
+    with pytest.raises(ConfigError) as exc:
+        load_robot(path)
+    msg = one_line(exc)
+    assert "legs.left.joints" in msg and "exactly 6 joints" in msg and "got 5" in msg
+
+
+def test_joint_that_is_not_a_hinge(tmp_path):
+    path = write_variant(tmp_path, '"right_hip_yaw"', '"root"')
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    assert "hinge" in one_line(exc) and "'root'" in str(exc.value)
+
+
+def test_foot_above_hip(tmp_path):
+    path = write_variant(
+        tmp_path, "sole_position = [0.0, 0.0, -0.12]   #", "sole_position = [0.0, 0.0, 1.5]   #"
+    )
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    msg = one_line(exc)
+    assert "legs.left.sole_position" in msg and "below the hip" in msg
+
+
+def test_foot_above_hip_in_a_small_mjcf(tmp_path):
+    # a model whose knee bends the other way up: the "foot" sits above the hip
+    xml = (
+        (ROBOTS_DIR / "lab_biped.xml")
+        .read_text()
+        .replace(
+            '<body name="left_shank" pos="0 0 -0.5">', '<body name="left_shank" pos="0 0 0.5">'
+        )
+        .replace(
+            '<body name="left_ankle_link" pos="0 0 -0.5">',
+            '<body name="left_ankle_link" pos="0 0 0.5">',
+        )
+    )
+    (tmp_path / "broken.xml").write_text(xml)
+    text = LAB_BIPED.read_text().replace('"lab_biped.xml"', '"broken.xml"')
+    text = text.replace("knee = 1.0", "knee = 0.0")
+    (tmp_path / "broken.toml").write_text(text)
+    with pytest.raises(RobotModelError, match="below the hip"):
+        load_robot(tmp_path / "broken.toml")
+
+
+def test_unknown_key(tmp_path):
+    path = write_variant(tmp_path, "com_height = 1.20", "com_height = 1.20\ncom_hieght = 1.0")
+    with pytest.raises(ConfigError) as exc:
+        load_robot(path)
+    msg = one_line(exc)
+    assert "com_hieght" in msg and "unknown key" in msg and "com_height" in msg
+
+
+def test_unknown_key_in_a_leg(tmp_path):
+    path = write_variant(tmp_path, 'foot_body = "left_foot"', 'foot_body = "left_foot"\nfoot = 1')
+    with pytest.raises(ConfigError, match=r"legs\.left\.foot.*valid keys"):
+        load_robot(path)
+
+
+def test_missing_files(tmp_path):
+    with pytest.raises(ConfigError, match="robot file"):
+        load_robot(tmp_path / "nope.toml")
+    text = LAB_BIPED.read_text().replace('"lab_biped.xml"', '"nowhere.xml"')
+    (tmp_path / "r.toml").write_text(text)
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(tmp_path / "r.toml")
+    assert "model = 'nowhere.xml'" in one_line(exc) and "not found" in str(exc.value)
+
+
+def test_missing_body(tmp_path):
+    path = write_variant(tmp_path, 'foot_body = "right_foot"', 'foot_body = "right_fot"')
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    assert "legs.right.foot_body" in one_line(exc) and "right_foot" in str(exc.value)
+
+
+def test_wrong_type_and_missing_key(tmp_path):
+    path = write_variant(tmp_path, "com_height = 1.20", 'com_height = "tall"')
+    with pytest.raises(ConfigError, match="com_height"):
+        load_robot(path)
+    path = write_variant(tmp_path, 'base_body = "body"', "", name="r2.toml")
+    with pytest.raises(ConfigError, match=r"base_body.*missing"):
+        load_robot(path)
+
+
+def test_unresolvable_package_uri(tmp_path):
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(
+        '<robot name="r"><link name="base"><visual><geometry>'
+        '<mesh filename="package://nopkg/meshes/a.stl"/></geometry></visual></link></robot>'
+    )
+    text = LAB_BIPED.read_text().replace('"lab_biped.xml"', '"r.urdf"')
+    (tmp_path / "r.toml").write_text(text)
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(tmp_path / "r.toml")
+    assert "package://nopkg/meshes/a.stl" in one_line(exc)
+
+
+def test_errors_share_the_package_base_class(tmp_path):
+    with pytest.raises(HarmonicGaitError):
+        load_robot(tmp_path / "nope.toml")
+
+
+# -- bring your own robot: Talos (URDF with package:// meshes) -----------------------------
+
+
+@pytest.fixture(scope="module")
+def talos():
+    try:
+        importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data not installed")
+    return load_robot(TALOS)
+
+
+def test_talos_loads(talos):
+    assert talos.model_path.name == "talos_reduced.urdf"
+    assert talos.model_path.is_file()
+    assert 80.0 < talos.total_mass < 100.0
+    assert talos.model.nmesh > 0  # package:// meshes resolved
+    assert talos.joint_names[0] == "leg_left_1_joint"
+    kin = talos.forward(talos.nominal_qpos)
+    assert kin.left_sole_position[1] - kin.right_sole_position[1] == pytest.approx(0.17)
+    np.testing.assert_allclose(
+        [kin.left_sole_position[2], kin.right_sole_position[2]], 0.0, atol=1e-12
+    )
+    assert 0.7 < kin.com[2] < 1.0
+
+
+def test_talos_wrong_joint_lists_its_joints(talos, tmp_path):
+    text = TALOS.read_text().replace('"leg_left_4_joint"', '"leg_left_knee"')
+    (tmp_path / "talos.toml").write_text(text)
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(tmp_path / "talos.toml")
+    assert "leg_left_4_joint" in one_line(exc) and "arm_left_1_joint" in str(exc.value)
+
+
+def test_talos_five_joints(talos, tmp_path):
+    text = TALOS.read_text().replace(', "leg_right_6_joint"]', "]")
+    (tmp_path / "talos.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"legs\.right\.joints.*exactly 6"):
+        load_robot(tmp_path / "talos.toml")
+
+
+def test_talos_foot_above_hip(talos, tmp_path):
+    text = TALOS.read_text().replace(
+        'foot_body = "leg_right_6_link"', 'foot_body = "leg_right_6_link"\nsole_position_x = 0'
+    )
+    (tmp_path / "t1.toml").write_text(text)
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_robot(tmp_path / "t1.toml")
+    text = TALOS.read_text().replace(
+        "sole_position = [0.0, 0.0, -0.107]\n\n[legs.right]",
+        "sole_position = [0.0, 0.0, 0.9]\n\n[legs.right]",
+    )
+    (tmp_path / "t2.toml").write_text(text)
+    with pytest.raises(RobotModelError, match=r"legs\.left\.sole_position.*below the hip"):
+        load_robot(tmp_path / "t2.toml")
