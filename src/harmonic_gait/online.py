@@ -18,15 +18,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .exceptions import ConfigError, HarmonicGaitError
 from .gaitfile import Gait
-from .pose import N_COMPONENTS
+from .pose import N_COMPONENTS, rotation_rpy
 from .walk import Module, ModuleKind, WalkState, plan_module
+
+if TYPE_CHECKING:
+    from .robot import Robot
 
 #: Parameters a running walk may change, with the ``[gait]`` key each one sets.
 TUNABLE: dict[str, str] = {
@@ -74,8 +77,8 @@ class OnlineGenerator:
     Args:
         gait: the gait to walk (its ``steps`` is ignored: the walk goes on until ``stop``).
         rate: tick rate in [Hz] (default: the gait's ``rate``).
-        solver: optional per-frame joint solver ``solver(t, pose, support, com_z) ->
-            joints (12,)`` (e.g. a warm-started whole-body IK).
+        solver: optional per-frame joint solver ``solver(frame, com_z) -> joints (12,)``
+            (e.g. :class:`JointSolver`, a warm-started whole-body IK).
         checker: optional ``checker(module, gait) -> None`` that raises to refuse a
             module (e.g. IK of its frames at a coarse rate).
 
@@ -90,8 +93,7 @@ class OnlineGenerator:
         gait: Gait,
         *,
         rate: float | None = None,
-        solver: Callable[[float, NDArray[np.float64], NDArray[np.float64], float], Any]
-        | None = None,
+        solver: Callable[[OnlineFrame, float], NDArray[np.float64]] | None = None,
         checker: Callable[[Module, Gait], None] | None = None,
     ) -> None:
         self.gait = gait
@@ -194,8 +196,21 @@ class OnlineGenerator:
             frame.module = module.index
             frame.swing_side = module.swing_side
         if self.solver is not None:
-            frame.joints = self.solver(t, frame.pose, frame.support, self.gait.gait.com_height)
+            frame.joints = self.solver(frame, self.gait.gait.com_height)
         return frame
+
+    # -- the streaming FrameSource protocol (harmonic_gait.streaming) ---------------
+
+    def next_frame(
+        self,
+    ) -> tuple[float, int, int, NDArray[np.float64], NDArray[np.float64] | None]:
+        """One tick as ``(t, module, swing_side, pose, joints or None)``."""
+        f = self.tick()
+        return f.t, f.module, f.swing_side, f.pose, f.joints
+
+    def command(self, cmd: Any) -> str:
+        """Apply a parsed streaming command (``cmd.name``, ``cmd.value``)."""
+        return self.request(cmd.name, cmd.value)
 
     def _apply_pending(self) -> None:
         if self._pending.overrides:
@@ -255,3 +270,72 @@ class OnlineGenerator:
         self._frame.support[:] = support.as_array()
         self._frame.module = -1
         self._frame.swing_side = s.next_swing
+
+
+class JointSolver:
+    """Warm-started whole-body IK per tick, and the IK check of a planned module.
+
+    Use as ``OnlineGenerator(gait, solver=js, checker=js.check)``.
+
+    Args:
+        robot: the robot (:func:`~harmonic_gait.robot.load_robot`).
+        k_h: under-rotation coefficient of SPEC section 5.
+        check_rate: frame rate in [Hz] at which :meth:`check` solves a planned module.
+    """
+
+    def __init__(self, robot: Robot, k_h: float, *, check_rate: float = 10.0) -> None:
+        from .ik import FrameTargets, WholeBodyIK
+
+        self.robot = robot
+        self.k_h = float(k_h)
+        self.check_rate = float(check_rate)
+        self.ik = WholeBodyIK(robot)
+        self._checker = WholeBodyIK(robot)
+        self._joints = np.zeros(12)
+        self._targets = FrameTargets(
+            left_position=np.zeros(3),
+            left_rotation=np.eye(3),
+            right_position=np.zeros(3),
+            right_rotation=np.eye(3),
+            com=np.zeros(3),
+            body_rotation=np.eye(3),
+        )
+        self._heading = np.zeros(1)
+        self._origin = np.zeros((1, 3))
+        self._com = np.zeros((1, 3))
+        self._angles = np.zeros((1, 3))
+
+    def __call__(self, frame: OnlineFrame, com_z: float) -> NDArray[np.float64]:
+        """Joint angles of ``frame`` in [rad], shape (12,) (reused between calls)."""
+        from .orientation import body_rotation_from
+
+        pose, support, tg = frame.pose, frame.support, self._targets
+        swing_left = frame.swing_side > 0
+        left = pose[0:6] if swing_left else support
+        right = support if swing_left else pose[0:6]
+        tg.left_position[:] = left[0:3]
+        tg.left_rotation[:] = rotation_rpy(left[3], left[4], left[5])
+        tg.right_position[:] = right[0:3]
+        tg.right_rotation[:] = rotation_rpy(right[3], right[4], right[5])
+        tg.com[0], tg.com[1], tg.com[2] = pose[6], pose[7], com_z
+        yl, yr = left[5], right[5]
+        self._heading[0] = yr + 0.5 * math.atan2(math.sin(yl - yr), math.cos(yl - yr))
+        self._origin[0, 0] = 0.5 * (left[0] + right[0])
+        self._origin[0, 1] = 0.5 * (left[1] + right[1])
+        self._com[0] = tg.com
+        self._angles[0] = pose[8:11]
+        tg.body_rotation[:] = body_rotation_from(
+            self._heading, self._origin, self._com, self._angles, self.k_h
+        )[0]
+        self.ik.solve_frame(frame.t, tg)
+        self._joints[:] = self.robot.joints_of(self.ik.qpos)
+        return self._joints
+
+    def check(self, module: Module, gait: Gait) -> None:
+        """Solve ``module`` at :attr:`check_rate`; raise if a frame is out of reach."""
+        from .walk import Walk
+
+        walk = Walk(modules=[module], com_z=gait.gait.com_height, gait=gait)
+        n = max(2, int(module.duration * self.check_rate) + 1)
+        frames = walk.evaluate(module.t_start + np.linspace(0.0, module.duration, n))
+        self._checker.solve_frames(frames, gait.gait.k_h)

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .frames import Frames
+    from .ik import JointTrajectory
     from .walk import Walk
 
 LEFT_COLOR = "tab:blue"
@@ -147,4 +148,32 @@ def plot_footprints(walk: Walk, path: str | Path, frames: Frames | None = None) 
     ax.legend(loc="upper left")
     ax.set_title("Footprints and CoM path (top view)")
     ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def plot_joints(traj: JointTrajectory, path: str | Path, walk: Walk | None = None) -> Path:
+    """Joint angles against time: one panel per joint kind, both legs in each.
+
+    Args:
+        traj: the joint trajectory from IK (SPEC section 6).
+        path: output file (``.png`` or ``.svg``).
+        walk: if given, its module boundaries are marked.
+    """
+    kinds = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(11, 12), sharex=True)
+    fig.suptitle(f"Joint angles from whole-body IK ({traj.robot or 'robot'})")
+    bounds = [m.t_start for m in walk.modules[1:]] if walk is not None else []
+    for k, (ax, kind) in enumerate(zip(axes, kinds, strict=True)):
+        ax.plot(traj.t, traj.joints[:, k], color=LEFT_COLOR, label=f"left ({traj.joint_names[k]})")
+        ax.plot(
+            traj.t,
+            traj.joints[:, 6 + k],
+            color=RIGHT_COLOR,
+            label=f"right ({traj.joint_names[6 + k]})",
+        )
+        ax.set_ylabel(f"{kind} [rad]")
+        mark_modules(ax, bounds)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8, ncols=2)
+    axes[-1].set_xlabel("t [s]")
     return save_figure(fig, path)

@@ -8,10 +8,12 @@ from pathlib import Path
 
 from ..characteristics import format_table, measure, requested
 from ..gaitfile import preset_names, preset_text
+from ..ik import WholeBodyIK
 from ..io import write_text_atomic
-from ..plotting import plot_footprints, plot_timing, plot_walk
+from ..plotting import plot_footprints, plot_joints, plot_timing, plot_walk
+from ..robot import load_robot
 from ..walk import plan_walk
-from .common import add_gait_arguments, gait_from_args
+from .common import add_gait_arguments, add_robot_argument, gait_from_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--module", type=int, help="module for the timing chart (default: first steady)"
     )
+    add_robot_argument(p)
+    p.add_argument("--no-joints", action="store_true", help="skip the joint-angle figure (IK)")
     p.set_defaults(func=run_plot)
 
     p = sub.add_parser("info", help="measure a walk's Table-1 figures beside the requested ones")
@@ -76,6 +80,9 @@ def run_plot(args: argparse.Namespace) -> int:
         plot_timing(walk, out / f"timing.{ext}", args.module),
         plot_footprints(walk, out / f"footprints.{ext}", frames),
     ]
+    if not args.no_joints:
+        traj = WholeBodyIK(load_robot(args.robot)).solve_frames(frames, gait.gait.k_h)
+        written.append(plot_joints(traj, out / f"joints.{ext}", walk))
     for path in written:
         print(f"wrote {path}")
     return 0

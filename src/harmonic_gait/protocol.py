@@ -1,0 +1,376 @@
+"""Wire formats of the real-time stream (SPEC section 10): frame datagrams and commands.
+
+Two formats live here, both documented byte for byte in ``docs/streaming.md``:
+
+* the **frame datagram**, one UDP datagram per tick, little-endian, fixed layout::
+
+      offset  size  type      field
+           0     4  char[4]   magic = "HGF1"
+           4     2  uint16    version = 1
+           6     2  uint16    flags (bit 0: joints present; other bits must be 0)
+           8     8  uint64    seq, 0 for the first frame of a stream, +1 per frame
+          16     8  uint64    send_ns, sender's monotonic clock [ns] just before send
+          24     8  float64   t, frame time [s]
+          32     4  int32     module, motion-module index (0 = start module)
+          36     1  int8      swing_side, +1 left, -1 right
+          37     3  uint8[3]  padding, 0
+          40    88  float64[11] pose S, :data:`~harmonic_gait.pose.COMPONENTS` order
+         128    96  float64[12] joints [rad] (only when flags bit 0 is set)
+
+  so a datagram is 128 bytes without joints and 224 bytes with them;
+
+* the **command line**, text (``speed 0.1``) or JSON (``{"cmd": "speed", "value": 0.1}``),
+  parsed into a :class:`Command`.
+
+The encoder is the per-tick path of the streamer: it packs into one preallocated
+``bytearray`` with precompiled :class:`struct.Struct` objects and writes the float
+arrays through numpy views of that buffer, so a tick allocates no new buffer.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import HarmonicGaitError
+from .pose import N_COMPONENTS
+
+MAGIC: Final[bytes] = b"HGF1"
+"""First four bytes of every frame datagram."""
+
+VERSION: Final[int] = 1
+"""Version of the frame layout this module writes and accepts."""
+
+FLAG_JOINTS: Final[int] = 0x0001
+"""``flags`` bit: the 12 joint angles follow the pose."""
+
+KNOWN_FLAGS: Final[int] = FLAG_JOINTS
+"""Every flag bit defined by :data:`VERSION`; a datagram with another bit set is rejected."""
+
+N_JOINTS: Final[int] = 12
+"""Number of leg joints carried by a frame (6 per leg, SPEC section 7 order)."""
+
+HEADER: Final[struct.Struct] = struct.Struct("<4sHHQQdib3x")
+"""Header layout: magic, version, flags, seq, send_ns, t, module, swing_side, padding."""
+
+SEND_NS: Final[struct.Struct] = struct.Struct("<Q")
+"""The ``send_ns`` field alone, patched in just before the datagram leaves."""
+
+SEND_NS_OFFSET: Final[int] = 16
+POSE_OFFSET: Final[int] = HEADER.size
+JOINTS_OFFSET: Final[int] = POSE_OFFSET + 8 * N_COMPONENTS
+SIZE_NO_JOINTS: Final[int] = JOINTS_OFFSET
+"""Datagram size in [bytes] without joints (128)."""
+SIZE_JOINTS: Final[int] = JOINTS_OFFSET + 8 * N_JOINTS
+"""Datagram size in [bytes] with joints (224)."""
+MAX_DATAGRAM: Final[int] = SIZE_JOINTS
+
+_U32_MAX: Final[int] = 2**31 - 1
+_U64_MAX: Final[int] = 2**64 - 1
+
+assert (SEND_NS_OFFSET, POSE_OFFSET, SIZE_NO_JOINTS, SIZE_JOINTS) == (16, 40, 128, 224)
+
+
+class ProtocolError(HarmonicGaitError, ValueError):
+    """A datagram or a frame does not fit the wire format.
+
+    The message names the field, what was received and what is accepted, e.g.
+    ``bad magic b'XXXX' (expected b'HGF1')``.
+    """
+
+
+class CommandError(ProtocolError):
+    """A command line cannot be parsed (unknown name, missing or bad value, bad JSON)."""
+
+
+# -- frame datagrams --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DecodedFrame:
+    """One frame as received.
+
+    Attributes:
+        seq: sequence number, 0 for the first frame of a stream.
+        send_ns: sender's monotonic clock when the datagram was sent, in [ns].
+        t: frame time in [s].
+        module: motion-module index (0 = start module).
+        swing_side: +1 when the left foot swings, -1 when the right foot swings.
+        pose: pose vector S, shape (11,), [m] and [rad], ``COMPONENTS`` order.
+        joints: 12 joint angles in [rad], or ``None`` when the frame carries none.
+        version: layout version of the datagram.
+        flags: raw ``flags`` field.
+    """
+
+    seq: int
+    send_ns: int
+    t: float
+    module: int
+    swing_side: int
+    pose: NDArray[np.float64]
+    joints: NDArray[np.float64] | None
+    version: int = VERSION
+    flags: int = 0
+
+
+class FrameEncoder:
+    """Packs frames into one reusable buffer (the streamer's per-tick path).
+
+    Usage per tick: :meth:`encode` the frame ahead of its deadline, then
+    :meth:`stamp` the send time and send the returned :class:`memoryview`.
+    The view stays valid (and is overwritten) until the next :meth:`encode`.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray(MAX_DATAGRAM)
+        self._view = memoryview(self._buf)
+        self._pose = np.frombuffer(self._buf, dtype="<f8", count=N_COMPONENTS, offset=POSE_OFFSET)
+        self._joints = np.frombuffer(self._buf, dtype="<f8", count=N_JOINTS, offset=JOINTS_OFFSET)
+        self._with_joints = self._view[:SIZE_JOINTS]
+        self._without_joints = self._view[:SIZE_NO_JOINTS]
+
+    def encode(
+        self,
+        seq: int,
+        t: float,
+        module: int,
+        swing_side: int,
+        pose: NDArray[np.float64],
+        joints: NDArray[np.float64] | None = None,
+        send_ns: int = 0,
+    ) -> memoryview:
+        """Pack one frame; return a view of the datagram bytes.
+
+        Args:
+            seq: sequence number, 0 <= seq < 2**64.
+            t: frame time in [s].
+            module: motion-module index, fits an int32.
+            swing_side: +1 (left) or -1 (right).
+            pose: pose vector S, shape (11,).
+            joints: joint angles in [rad], shape (12,), or ``None``.
+            send_ns: send time in [ns]; usually left 0 and set by :meth:`stamp`.
+
+        Returns:
+            A view of the 128- or 224-byte datagram inside the encoder's buffer.
+
+        Raises:
+            ProtocolError: a field has the wrong shape or is out of range.
+        """
+        if getattr(pose, "shape", None) != (N_COMPONENTS,):
+            raise ProtocolError(
+                f"pose has shape {getattr(pose, 'shape', type(pose).__name__)}, "
+                f"expected ({N_COMPONENTS},)"
+            )
+        if swing_side not in (1, -1):
+            raise ProtocolError(f"swing_side = {swing_side!r}, expected +1 (left) or -1 (right)")
+        if not -_U32_MAX - 1 <= module <= _U32_MAX:
+            raise ProtocolError(f"module = {module!r} does not fit an int32")
+        if not 0 <= seq <= _U64_MAX:
+            raise ProtocolError(f"seq = {seq!r} does not fit a uint64")
+        flags = 0
+        if joints is not None:
+            if getattr(joints, "shape", None) != (N_JOINTS,):
+                raise ProtocolError(
+                    f"joints has shape {getattr(joints, 'shape', type(joints).__name__)}, "
+                    f"expected ({N_JOINTS},) or None"
+                )
+            flags = FLAG_JOINTS
+            self._joints[:] = joints
+        HEADER.pack_into(self._buf, 0, MAGIC, VERSION, flags, seq, send_ns, t, module, swing_side)
+        self._pose[:] = pose
+        return self._with_joints if flags else self._without_joints
+
+    def stamp(self, send_ns: int) -> None:
+        """Overwrite the ``send_ns`` field of the packed frame, in [ns]."""
+        SEND_NS.pack_into(self._buf, SEND_NS_OFFSET, send_ns)
+
+
+def encode_frame(
+    seq: int,
+    t: float,
+    module: int,
+    swing_side: int,
+    pose: NDArray[np.float64],
+    joints: NDArray[np.float64] | None = None,
+    send_ns: int = 0,
+) -> bytes:
+    """Encode one frame into new ``bytes`` (convenience; the streamer uses :class:`FrameEncoder`).
+
+    Args and Raises: as :meth:`FrameEncoder.encode`.
+    """
+    return bytes(FrameEncoder().encode(seq, t, module, swing_side, pose, joints, send_ns))
+
+
+def decode_frame(data: bytes | bytearray | memoryview) -> DecodedFrame:
+    """Decode and validate one frame datagram.
+
+    This is the reference decoder for robot-side code: a C++ decoder must accept
+    and reject exactly what this function does.
+
+    Args:
+        data: the datagram payload.
+
+    Returns:
+        The decoded frame; ``pose`` and ``joints`` are new arrays (native byte order).
+
+    Raises:
+        ProtocolError: wrong magic, unsupported version, unknown flag bits, a size
+            that does not match the flags, or a swing side other than +1 / -1.
+    """
+    n = len(data)
+    if n < HEADER.size:
+        raise ProtocolError(
+            f"datagram of {n} bytes is shorter than the {HEADER.size}-byte header "
+            f"(frames are {SIZE_NO_JOINTS} or {SIZE_JOINTS} bytes)"
+        )
+    magic, version, flags, seq, send_ns, t, module, swing_side = HEADER.unpack_from(data, 0)
+    if magic != MAGIC:
+        raise ProtocolError(f"bad magic {bytes(magic)!r} (expected {MAGIC!r})")
+    if version != VERSION:
+        raise ProtocolError(f"unsupported version {version} (this decoder reads {VERSION})")
+    if flags & ~KNOWN_FLAGS:
+        raise ProtocolError(
+            f"unknown flag bits 0x{flags & ~KNOWN_FLAGS:04x} in flags 0x{flags:04x} "
+            f"(version {VERSION} defines 0x{KNOWN_FLAGS:04x})"
+        )
+    has_joints = bool(flags & FLAG_JOINTS)
+    expected = SIZE_JOINTS if has_joints else SIZE_NO_JOINTS
+    if n != expected:
+        raise ProtocolError(
+            f"datagram of {n} bytes, expected {expected} "
+            f"({'with' if has_joints else 'without'} joints, flags 0x{flags:04x})"
+        )
+    if swing_side not in (1, -1):
+        raise ProtocolError(f"swing_side = {swing_side}, expected +1 (left) or -1 (right)")
+    pose = np.frombuffer(data, dtype="<f8", count=N_COMPONENTS, offset=POSE_OFFSET).astype(
+        np.float64
+    )
+    joints = None
+    if has_joints:
+        joints = np.frombuffer(data, dtype="<f8", count=N_JOINTS, offset=JOINTS_OFFSET).astype(
+            np.float64
+        )
+    return DecodedFrame(seq, send_ns, t, module, swing_side, pose, joints, version, flags)
+
+
+# -- commands ---------------------------------------------------------------------------
+
+VALUE_COMMANDS: Final[dict[str, str]] = {
+    "speed": "mean walking speed in [m/s]",
+    "step_length": "step length L in [m]",
+    "lift_height": "swing-foot lift height in [m]",
+    "turn": "heading change per step in [rad], positive to the left",
+}
+"""Commands that take one number, with its meaning and unit."""
+
+PLAIN_COMMANDS: Final[dict[str, str]] = {
+    "start": "start walking (forwarded to the source)",
+    "stop": "stop walking, then end the stream (a second stop ends it at once)",
+    "stats": "reply with the pacing statistics so far",
+    "ping": "reply 'ok pong'",
+}
+"""Commands without a value."""
+
+COMMANDS: Final[tuple[str, ...]] = (*VALUE_COMMANDS, *PLAIN_COMMANDS)
+"""Every command name, in the order of ``docs/streaming.md``."""
+
+MAX_COMMAND_LINE: Final[int] = 512
+"""Longest command line accepted, in [bytes]."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """A parsed command.
+
+    Attributes:
+        name: one of :data:`COMMANDS`.
+        value: the number of a :data:`VALUE_COMMANDS` command, in the unit listed
+            there (SI); ``None`` for the others.
+    """
+
+    name: str
+    value: float | None = None
+
+    def __str__(self) -> str:
+        return self.name if self.value is None else f"{self.name} {self.value:g}"
+
+
+def _valid_names() -> str:
+    return ", ".join(COMMANDS)
+
+
+def _number(name: str, raw: object) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, int | float | str):
+        raise CommandError(f"{name}: value {raw!r} is not a number")
+    try:
+        value = float(raw)
+    except ValueError:
+        raise CommandError(f"{name}: value {raw!r} is not a number") from None
+    if not math.isfinite(value):
+        raise CommandError(f"{name}: value {raw!r} is not finite")
+    return value
+
+
+def _build(name: str, raw_value: object, has_value: bool) -> Command:
+    if name in VALUE_COMMANDS:
+        if not has_value:
+            raise CommandError(f"{name} needs a value ({VALUE_COMMANDS[name]}), e.g. '{name} 0.1'")
+        return Command(name, _number(name, raw_value))
+    if name in PLAIN_COMMANDS:
+        if has_value:
+            raise CommandError(f"{name} takes no value, got {raw_value!r}")
+        return Command(name)
+    raise CommandError(f"unknown command {name!r}; valid: {_valid_names()}")
+
+
+def parse_command(line: str | bytes) -> Command:
+    """Parse one command line, text or JSON.
+
+    Text form: ``NAME [VALUE]``, whitespace-separated, case-insensitive name,
+    e.g. ``speed 0.1``, ``stop``. JSON form: an object with ``"cmd"`` and, for the
+    value commands, ``"value"``, e.g. ``{"cmd": "speed", "value": 0.1}``.
+
+    Args:
+        line: the line, without or with its trailing newline.
+
+    Returns:
+        The command.
+
+    Raises:
+        CommandError: empty, too long, not UTF-8, bad JSON, unknown name, missing,
+            extra or non-finite value. The message says what was expected.
+    """
+    if isinstance(line, bytes | bytearray | memoryview):
+        if len(line) > MAX_COMMAND_LINE:
+            raise CommandError(f"command of {len(line)} bytes, at most {MAX_COMMAND_LINE}")
+        try:
+            line = bytes(line).decode("utf-8")
+        except UnicodeDecodeError:
+            raise CommandError("command is not UTF-8 text") from None
+    if len(line) > MAX_COMMAND_LINE:
+        raise CommandError(f"command of {len(line)} characters, at most {MAX_COMMAND_LINE}")
+    text = line.strip()
+    if not text:
+        raise CommandError(f"empty command; valid: {_valid_names()}")
+    if text.startswith("{"):
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise CommandError(f"bad JSON command: {exc.msg} at column {exc.colno}") from None
+        if not isinstance(obj, dict) or not isinstance(obj.get("cmd"), str):
+            raise CommandError('JSON command must be an object with a string "cmd" field')
+        extra = sorted(set(obj) - {"cmd", "value"})
+        if extra:
+            raise CommandError(f"JSON command has unknown fields {extra}; allowed: cmd, value")
+        return _build(obj["cmd"].strip().lower(), obj.get("value"), "value" in obj)
+    tokens = text.split()
+    if len(tokens) > 2:
+        raise CommandError(f"too many words in {text!r}: expected 'NAME [VALUE]'")
+    name = tokens[0].lower()
+    return _build(name, tokens[1] if len(tokens) == 2 else None, len(tokens) == 2)

@@ -1,0 +1,1046 @@
+"""Real-time frame streaming over UDP: pacing, commands, and the reference listener.
+
+SPEC section 10: frames are produced at a fixed rate, online, while the robot
+walks, and the parameters of the next step can change during the walk. This
+module is the transport for that:
+
+* :class:`Streamer` (and the one-call :func:`stream`) pulls one frame per tick
+  from a :class:`FrameSource`, sends it as one UDP datagram (format in
+  :mod:`harmonic_gait.protocol`), paced on the monotonic clock against absolute
+  deadlines ``t0 + k / rate``, and serves text commands on a second UDP socket;
+* :class:`Listener` (and :func:`listen`) receives and decodes the datagrams and
+  measures loss, reordering, rate, latency and jitter: it is the reference
+  decoder for robot-side code.
+
+Pacing (see ``docs/streaming.md`` for the full definition). Tick ``k`` has the
+deadline :math:`d_k = t_0 + k / f` on ``time.monotonic_ns()``. Its frame is
+computed and encoded *before* :math:`d_k`; the streamer then waits in
+``select()`` on the command socket (so commands are served in the idle time)
+until ``spin_s`` before :math:`d_k`, busy-waits to :math:`d_k`, stamps the send
+time and sends. Deadlines never move, so the long-run rate is exact; a late
+tick is sent at once and the following ticks keep their own deadlines (the
+stream catches up, no frame is skipped).
+
+Jitter of tick ``k`` is its lateness :math:`s_k - d_k \\ge 0` (:math:`s_k` the
+send time stamped into the datagram). A tick is a *deadline miss* when its
+lateness exceeds ``miss_fraction`` (default 0.5) times the period.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import math
+import os
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Final, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import ConfigError, HarmonicGaitError
+from .protocol import (
+    MAX_DATAGRAM,
+    Command,
+    CommandError,
+    DecodedFrame,
+    FrameEncoder,
+    ProtocolError,
+    decode_frame,
+    parse_command,
+)
+
+__all__ = [
+    "Command",
+    "FrameSource",
+    "FrameTuple",
+    "ListenStats",
+    "Listener",
+    "NsHistogram",
+    "StopReason",
+    "StreamStats",
+    "Streamer",
+    "TickerSource",
+    "listen",
+    "stream",
+]
+
+MAX_RATE_HZ: Final[float] = 10_000.0
+"""Highest frame rate accepted, in [Hz]."""
+
+MAX_COMMAND_DATAGRAM: Final[int] = 4096
+"""Longest command datagram accepted, in [bytes]; it may hold several lines."""
+
+REORDER_WINDOW: Final[int] = 4096
+"""How far back (in sequence numbers) the listener still recognises a late datagram."""
+
+_WHERE: Final[str] = "<library call>"
+
+
+# -- the frame source -------------------------------------------------------------------
+
+FrameTuple = tuple[float, int, int, NDArray[np.float64], NDArray[np.float64] | None]
+"""``(t [s], module, swing_side, pose (11,), joints (12,) [rad] or None)``."""
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """What the streamer pulls frames from (the online gait generator, or a replay).
+
+    ``next_frame`` is called once per tick, ahead of the tick's deadline; it should
+    take well under one period. ``command`` applies or queues a parsed command
+    (``speed``, ``step_length``, ``lift_height``, ``turn``, ``start``, ``stop``);
+    it refuses a command by raising a
+    :class:`~harmonic_gait.exceptions.HarmonicGaitError` subclass whose message is
+    sent back to the client. A command received while tick ``k`` waits for its
+    deadline can affect frames from ``k + 1`` on (frame ``k`` is already encoded).
+    """
+
+    def next_frame(self) -> FrameTuple:
+        """Return ``(t [s], module, swing_side, pose (11,), joints (12,) [rad] or None)``."""
+        ...
+
+    def command(self, cmd: Command) -> str | None:
+        """Apply or queue ``cmd``; raise a HarmonicGaitError subclass to refuse it.
+
+        May return a short acknowledgement, appended to the ``ok`` reply.
+        """
+        ...
+
+    @property
+    def finished(self) -> bool:
+        """``True`` once the source has no more frames."""
+        ...
+
+
+class TickerSource:
+    """Adapts a tick-style generator to :class:`FrameSource`.
+
+    The generator needs ``tick()`` returning an object with ``t``, ``module``,
+    ``swing_side``, ``pose`` and ``joints`` attributes, ``request(name, value)``
+    (raising a HarmonicGaitError to refuse, optionally returning an acknowledgement
+    string) and a ``finished`` property -- the shape of
+    ``harmonic_gait.online.OnlineGenerator``. Its arrays may be reused between
+    ticks: the encoder copies them before the next tick.
+
+    Args:
+        ticker: the generator.
+    """
+
+    def __init__(self, ticker: object) -> None:
+        self.ticker = ticker
+
+    def next_frame(self) -> FrameTuple:
+        """One ``ticker.tick()`` as a frame tuple."""
+        f = self.ticker.tick()  # type: ignore[attr-defined]
+        return f.t, f.module, f.swing_side, f.pose, f.joints
+
+    def command(self, cmd: Command) -> str | None:
+        """Forward to ``ticker.request(cmd.name, cmd.value)``."""
+        ack = self.ticker.request(cmd.name, cmd.value)  # type: ignore[attr-defined]
+        return ack if isinstance(ack, str) else None
+
+    @property
+    def finished(self) -> bool:
+        """``ticker.finished``."""
+        return bool(self.ticker.finished)  # type: ignore[attr-defined]
+
+
+# -- statistics -------------------------------------------------------------------------
+
+
+class NsHistogram:
+    """Fixed-memory histogram of non-negative durations in [ns], for percentiles.
+
+    Bins are ``resolution_ns`` wide up to ``range_ns``; larger values fall in a
+    last overflow bin. :meth:`add` is O(1) and allocation-free, so it can run on
+    every tick; :meth:`percentile` is O(bins). Count, sum, min and max are exact.
+
+    Args:
+        resolution_ns: bin width in [ns].
+        range_ns: upper end of the regular bins in [ns].
+    """
+
+    def __init__(self, resolution_ns: int = 1_000, range_ns: int = 20_000_000) -> None:
+        self.resolution_ns = int(resolution_ns)
+        self._last = int(range_ns) // self.resolution_ns
+        self._bins = np.zeros(self._last + 1, dtype=np.int64)
+        self.count = 0
+        self.sum_ns = 0
+        self.min_ns = 0
+        self.max_ns = 0
+
+    def add(self, value_ns: int) -> None:
+        """Add one value in [ns]; negative values count in the first bin (min stays exact)."""
+        i = value_ns // self.resolution_ns
+        if i < 0:
+            i = 0
+        elif i > self._last:
+            i = self._last
+        self._bins[i] += 1
+        if self.count == 0:
+            self.min_ns = self.max_ns = value_ns
+        elif value_ns > self.max_ns:
+            self.max_ns = value_ns
+        elif value_ns < self.min_ns:
+            self.min_ns = value_ns
+        self.count += 1
+        self.sum_ns += value_ns
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile in [ns] (inverted-CDF definition), 0 when empty.
+
+        Accurate to half a bin; clamped to the exact [min, max]. A percentile in
+        the overflow bin is reported as the maximum.
+        """
+        if self.count == 0:
+            return 0.0
+        target = max(1, math.ceil(q / 100.0 * self.count))
+        idx = int(np.searchsorted(np.cumsum(self._bins), target))
+        if idx >= self._last:
+            return float(self.max_ns)
+        value = (idx + 0.5) * self.resolution_ns
+        return float(min(max(value, self.min_ns), self.max_ns))
+
+    @property
+    def mean_ns(self) -> float:
+        """Mean in [ns], 0 when empty."""
+        return self.sum_ns / self.count if self.count else 0.0
+
+
+def _kv_line(obj: object, skip: tuple[str, ...] = ()) -> str:
+    """``key=value`` pairs of a stats dataclass; ``*_s`` fields printed as ``*_us``."""
+    parts = []
+    for f in fields(obj):  # type: ignore[arg-type]
+        if f.name in skip:
+            continue
+        value = getattr(obj, f.name)
+        if f.name.endswith("_s") and isinstance(value, float):
+            parts.append(f"{f.name[:-2]}_us={value * 1e6:.1f}")
+        elif isinstance(value, float):
+            parts.append(f"{f.name}={value:.3f}")
+        elif isinstance(value, enum.Enum):
+            parts.append(f"{f.name}={value.value}")
+        elif isinstance(value, str):
+            parts.append(f"{f.name}={value!r}")
+        else:
+            parts.append(f"{f.name}={value}")
+    return " ".join(parts)
+
+
+class StopReason(enum.StrEnum):
+    """Why a stream ended."""
+
+    FINISHED = "finished"
+    """The source reported ``finished``."""
+    DURATION = "duration"
+    """The requested duration elapsed."""
+    STOP_COMMAND = "stop_command"
+    """A ``stop`` command: the source finished after it, or a second ``stop`` arrived."""
+    STOP_REQUESTED = "stop_requested"
+    """:meth:`Streamer.request_stop` was called."""
+    INTERRUPTED = "interrupted"
+    """KeyboardInterrupt (Ctrl-C)."""
+
+
+@dataclass(frozen=True)
+class StreamStats:
+    """Pacing statistics of a stream (a snapshot while running, final at the end).
+
+    Attributes:
+        rate_hz: requested frame rate in [Hz].
+        ticks: number of frames sent (attempted; see ``send_errors``).
+        duration_s: time from the first to the last send in [s].
+        achieved_rate_hz: ``(ticks - 1) / duration_s`` in [Hz] (0 below two ticks).
+        misses: ticks whose lateness exceeded ``miss_threshold_s``.
+        miss_threshold_s: lateness above which a tick is a deadline miss, in [s]
+            (``miss_fraction`` x period).
+        jitter_p50_s: median lateness (send time - deadline) in [s].
+        jitter_p99_s: 99th-percentile lateness in [s].
+        jitter_max_s: largest lateness in [s].
+        source_mean_s: mean time of ``source.next_frame()`` in [s].
+        source_max_s: longest ``source.next_frame()`` in [s].
+        send_path_mean_s: mean cost of the send path (encode + stamp + send) in [s].
+        send_path_max_s: longest send path in [s].
+        send_errors: sends that failed (e.g. ICMP port unreachable: nobody listening).
+        commands_ok: commands accepted.
+        commands_refused: well-formed commands the source refused.
+        commands_malformed: command lines that could not be parsed.
+        realtime: whether the loop ran under ``SCHED_FIFO``.
+        stop_reason: why the stream ended; ``None`` while it runs.
+    """
+
+    rate_hz: float
+    ticks: int
+    duration_s: float
+    achieved_rate_hz: float
+    misses: int
+    miss_threshold_s: float
+    jitter_p50_s: float
+    jitter_p99_s: float
+    jitter_max_s: float
+    source_mean_s: float
+    source_max_s: float
+    send_path_mean_s: float
+    send_path_max_s: float
+    send_errors: int
+    commands_ok: int
+    commands_refused: int
+    commands_malformed: int
+    realtime: bool = False
+    stop_reason: StopReason | None = None
+
+    @property
+    def miss_ratio(self) -> float:
+        """``misses / ticks`` (0 when no tick was sent)."""
+        return self.misses / self.ticks if self.ticks else 0.0
+
+    def summary(self) -> str:
+        """One ``key=value`` line; durations in [us]. Also the reply to ``stats``."""
+        return _kv_line(self, skip=("miss_threshold_s",))
+
+
+# -- the streamer -----------------------------------------------------------------------
+
+
+def _check_port(field: str, port: int | None, *, allow_zero: bool) -> None:
+    low = 0 if allow_zero else 1
+    if port is None:
+        return
+    if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= 65535:
+        raise ConfigError(_WHERE, field, port, f"an integer port in [{low}, 65535]")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+class Streamer:
+    """Paced UDP sender of frames with a command socket; a context manager owning both.
+
+    Sockets are opened on construction and closed by :meth:`close` (or leaving
+    the ``with`` block). :meth:`run` streams until the source is finished, the
+    duration elapses, a ``stop`` command arrives or :meth:`request_stop` is called.
+
+    Args:
+        source: where frames come from.
+        host: destination host (IPv4 address or name, resolved once).
+        port: destination UDP port.
+        rate: frame rate in [Hz], 0 < rate <= 10000.
+        command_port: UDP port of the command socket, 0 for an ephemeral one (see
+            :attr:`command_address`), ``None`` for no command socket.
+        command_host: address the command socket binds to; the default accepts
+            commands from this machine only.
+        spin_s: how long before each deadline the streamer stops sleeping and
+            busy-waits, in [s]. Larger is more accurate and burns more CPU.
+        miss_fraction: lateness, as a fraction of the period, above which a tick
+            counts as a deadline miss.
+        progress: called with a :class:`StreamStats` snapshot about every
+            ``progress_every`` seconds, in the idle time between ticks.
+        progress_every: interval of ``progress`` calls in [s].
+        realtime: try to run :meth:`run` under ``SCHED_FIFO`` (Linux, needs
+            ``CAP_SYS_NICE`` or root; best effort: without the privilege the stream
+            runs at normal priority and :attr:`StreamStats.realtime` is ``False``).
+            On a loaded machine this is what keeps deadline misses rare.
+        realtime_priority: ``SCHED_FIFO`` priority (1-99) used with ``realtime``.
+        graceful_stop: on the first ``stop`` command, forward it to the source and
+            stream on until the source is finished (it walks its stop module); a
+            second ``stop``, or a source that refuses, ends the stream after the
+            current tick. ``False``: every ``stop`` ends the stream after the
+            current tick (the source is told first).
+
+    Raises:
+        ConfigError: a bad rate, port or timing option.
+        OSError: a socket cannot be created, resolved or bound.
+    """
+
+    def __init__(
+        self,
+        source: FrameSource,
+        host: str,
+        port: int,
+        rate: float,
+        *,
+        command_port: int | None = None,
+        command_host: str = "127.0.0.1",
+        spin_s: float = 0.0005,
+        miss_fraction: float = 0.5,
+        progress: Callable[[StreamStats], None] | None = None,
+        progress_every: float = 1.0,
+        realtime: bool = False,
+        realtime_priority: int = 10,
+        graceful_stop: bool = True,
+    ) -> None:
+        if not (isinstance(rate, int | float) and math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
+            raise ConfigError(_WHERE, "rate", rate, f"a frame rate in (0, {MAX_RATE_HZ:g}] Hz")
+        _check_port("port", port, allow_zero=False)
+        _check_port("command_port", command_port, allow_zero=True)
+        if not (math.isfinite(spin_s) and 0 <= spin_s < 1.0 / rate):
+            raise ConfigError(_WHERE, "spin_s", spin_s, f"in [0, period = {1.0 / rate:g} s)")
+        if not (math.isfinite(miss_fraction) and miss_fraction > 0):
+            raise ConfigError(_WHERE, "miss_fraction", miss_fraction, "> 0")
+        if not (isinstance(realtime_priority, int) and 1 <= realtime_priority <= 99):
+            raise ConfigError(
+                _WHERE, "realtime_priority", realtime_priority, "an integer in [1, 99]"
+            )
+        if not (math.isfinite(progress_every) and progress_every > 0):
+            raise ConfigError(_WHERE, "progress_every", progress_every, "> 0 s")
+        self.source = source
+        self.rate = float(rate)
+        self.period_ns = 1e9 / self.rate
+        self.spin_ns = int(spin_s * 1e9)
+        self.miss_ns = miss_fraction * self.period_ns
+        self.progress = progress
+        self.progress_every_ns = int(progress_every * 1e9)
+        self.realtime = realtime
+        self.realtime_priority = realtime_priority
+        self.graceful_stop = graceful_stop
+        self._realtime_active = False
+
+        self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._cmd: socket.socket | None = None
+        try:
+            self._sock.connect((host, port))
+            if command_port is not None:
+                self._cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self._cmd.bind((command_host, command_port))
+                self._cmd.setblocking(False)
+        except BaseException:
+            self.close()
+            raise
+        self.destination: tuple[str, int] = self._sock.getpeername()
+        """Resolved ``(address, port)`` frames are sent to."""
+
+        self._encoder = FrameEncoder()
+        self._stop_event = threading.Event()
+        self._reset()
+
+    # -- resources --
+
+    @property
+    def command_address(self) -> tuple[str, int] | None:
+        """``(address, port)`` the command socket is bound to, or ``None``."""
+        return None if self._cmd is None else self._cmd.getsockname()
+
+    def close(self) -> None:
+        """Close both sockets (idempotent)."""
+        for sock in (self._sock, self._cmd):
+            if sock is not None:
+                sock.close()
+        self._sock = self._cmd = None
+
+    def __enter__(self) -> Streamer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- control --
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to end after the current tick; safe from any thread."""
+        self._stop_event.set()
+
+    def _reset(self) -> None:
+        self._realtime_active = False
+        self._jitter = NsHistogram()
+        self._ticks = 0
+        self._misses = 0
+        self._first_send = 0
+        self._last_send = 0
+        self._source_sum = self._source_max = 0
+        self._send_sum = self._send_max = 0
+        self._send_errors = 0
+        self._ok = self._refused = self._malformed = 0
+        self._stop_command = False
+        self._stopping = False
+        self._stop_reason: StopReason | None = None
+
+    def stats(self) -> StreamStats:
+        """A snapshot of the pacing statistics (final once :meth:`run` has returned)."""
+        n = self._ticks
+        span = (self._last_send - self._first_send) / 1e9 if n > 1 else 0.0
+        return StreamStats(
+            rate_hz=self.rate,
+            ticks=n,
+            duration_s=span,
+            achieved_rate_hz=(n - 1) / span if span > 0 else 0.0,
+            misses=self._misses,
+            miss_threshold_s=self.miss_ns / 1e9,
+            jitter_p50_s=self._jitter.percentile(50) / 1e9,
+            jitter_p99_s=self._jitter.percentile(99) / 1e9,
+            jitter_max_s=self._jitter.max_ns / 1e9,
+            source_mean_s=self._source_sum / n / 1e9 if n else 0.0,
+            source_max_s=self._source_max / 1e9,
+            send_path_mean_s=self._send_sum / n / 1e9 if n else 0.0,
+            send_path_max_s=self._send_max / 1e9,
+            send_errors=self._send_errors,
+            commands_ok=self._ok,
+            commands_refused=self._refused,
+            commands_malformed=self._malformed,
+            realtime=self._realtime_active,
+            stop_reason=self._stop_reason,
+        )
+
+    # -- the loop --
+
+    def run(self, *, duration: float | None = None) -> StreamStats:
+        """Stream until the source is finished, ``duration`` elapses or a stop.
+
+        Args:
+            duration: stream length in [s] (``ceil(duration * rate)`` ticks), or
+                ``None`` for no limit.
+
+        Returns:
+            The final statistics, ``stop_reason`` set. Ctrl-C ends the stream
+            cleanly with ``StopReason.INTERRUPTED``.
+
+        Raises:
+            ConfigError: ``duration`` is not > 0.
+            ProtocolError: the source returned a frame of the wrong shape.
+            HarmonicGaitError: raised by ``source.next_frame()`` (the stream ends).
+        """
+        if duration is not None and not (math.isfinite(duration) and duration > 0):
+            raise ConfigError(_WHERE, "duration", duration, "> 0 s or None")
+        if self._sock is None:
+            raise HarmonicGaitError("Streamer.run() after close(): create a new Streamer")
+        self._reset()
+        self._stop_event.clear()
+        previous = self._enter_realtime() if self.realtime else None
+        try:
+            self._stop_reason = self._loop(duration)
+        except KeyboardInterrupt:
+            self._stop_reason = StopReason.INTERRUPTED
+        finally:
+            if previous is not None:
+                os.sched_setscheduler(0, *previous)
+        return self.stats()
+
+    def _enter_realtime(self) -> tuple[int, os.sched_param] | None:
+        """Switch the calling thread to ``SCHED_FIFO``; return the policy to restore."""
+        self._realtime_active = False
+        try:
+            previous = (os.sched_getscheduler(0), os.sched_getparam(0))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+        except (AttributeError, OSError):  # not Linux, or no privilege
+            return None
+        self._realtime_active = True
+        return previous
+
+    def _loop(self, duration: float | None) -> StopReason:
+        sock = self._sock
+        assert sock is not None  # checked by run()
+        source = self.source
+        encoder = self._encoder
+        jitter = self._jitter
+        clock = time.monotonic_ns
+        period_ns = self.period_ns
+        n_ticks = math.ceil(duration * self.rate - 1e-9) if duration is not None else None
+        # One period of lead time for the first frame.
+        t0 = clock() + int(period_ns)
+        self._next_progress = t0 + self.progress_every_ns
+        k = 0
+        while True:
+            if self._stop_event.is_set():
+                return StopReason.STOP_REQUESTED
+            if source.finished:
+                return StopReason.STOP_COMMAND if self._stopping else StopReason.FINISHED
+            if n_ticks is not None and k >= n_ticks:
+                return StopReason.DURATION
+            deadline = t0 + round(k * period_ns)
+
+            c0 = clock()
+            t, module, side, pose, joints = source.next_frame()
+            c1 = clock()
+            data = encoder.encode(k, t, module, side, pose, joints)
+            c2 = clock()
+
+            self._wait_until(deadline)
+
+            now = clock()
+            encoder.stamp(now)
+            try:
+                sock.send(data)
+            except OSError:
+                self._send_errors += 1
+            c3 = clock()
+
+            late = now - deadline
+            jitter.add(late)
+            if late > self.miss_ns:
+                self._misses += 1
+            if k == 0:
+                self._first_send = now
+            self._last_send = now
+            src = c1 - c0
+            send = (c2 - c1) + (c3 - now)
+            self._source_sum += src
+            self._send_sum += send
+            if src > self._source_max:
+                self._source_max = src
+            if send > self._send_max:
+                self._send_max = send
+            k += 1
+            self._ticks = k
+            if self._stop_command:
+                return StopReason.STOP_COMMAND
+
+    def _wait_until(self, deadline: int) -> None:
+        """Sleep (serving commands) until ``spin_ns`` before ``deadline``, then spin."""
+        clock = time.monotonic_ns
+        wake = deadline - self.spin_ns
+        cmd = self._cmd
+        now = clock()
+        if self.progress is not None and now >= self._next_progress and now < wake:
+            self._next_progress += self.progress_every_ns
+            self.progress(self.stats())
+            now = clock()
+        while now < wake:
+            timeout = (wake - now) / 1e9
+            if cmd is None:
+                time.sleep(timeout)
+            else:
+                readable, _, _ = select.select((cmd,), (), (), timeout)
+                if readable:
+                    self._serve_one(cmd)
+            now = clock()
+        while clock() < deadline:
+            pass
+
+    # -- commands --
+
+    def _serve_one(self, cmd_sock: socket.socket) -> None:
+        """Receive one command datagram and answer each of its lines."""
+        try:
+            data, addr = cmd_sock.recvfrom(MAX_COMMAND_DATAGRAM + 1)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # e.g. ICMP error from an earlier reply; nothing to answer
+            return
+        if len(data) > MAX_COMMAND_DATAGRAM:
+            replies = [f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes"]
+            self._malformed += 1
+        else:
+            lines = [line for line in data.split(b"\n") if line.strip()] or [data]
+            replies = [self.handle_line(line) for line in lines]
+        for reply in replies:
+            with contextlib.suppress(OSError):
+                cmd_sock.sendto(reply.encode("utf-8") + b"\n", addr)
+
+    def handle_line(self, line: str | bytes) -> str:
+        """Parse and execute one command line; return its one-line reply.
+
+        Replies are ``ok <what was done>`` or ``error <reason>``; nothing here
+        raises for a bad line or a refused command. Exposed so that another
+        transport (a TCP server, a GUI) can reuse the same semantics.
+        """
+        try:
+            cmd = parse_command(line)
+        except CommandError as exc:
+            self._malformed += 1
+            return f"error {_one_line(str(exc))}"
+        if cmd.name == "ping":
+            self._ok += 1
+            return "ok pong"
+        if cmd.name == "stats":
+            self._ok += 1
+            return f"ok stats {self.stats().summary()}"
+        if cmd.name == "stop":
+            return self._handle_stop(cmd)
+        try:
+            ack = self.source.command(cmd)
+        except HarmonicGaitError as exc:
+            self._refused += 1
+            return f"error {cmd.name} refused: {_one_line(str(exc))}"
+        self._ok += 1
+        return f"ok {cmd}: {_one_line(ack)}" if ack else f"ok {cmd}"
+
+    def _handle_stop(self, cmd: Command) -> str:
+        """``stop``: graceful (source finishes) the first time, immediate otherwise."""
+        self._ok += 1
+        if self.graceful_stop and not self._stopping:
+            try:
+                ack = self.source.command(cmd)
+            except HarmonicGaitError as exc:
+                self._stop_command = True
+                return (
+                    f"ok stop after seq {self._ticks} "
+                    f"(source refused a graceful stop: {_one_line(str(exc))})"
+                )
+            self._stopping = True
+            note = f": {_one_line(ack)}" if ack else ""
+            return f"ok stop when the source finishes{note}; send stop again to end now"
+        if not self._stopping:
+            with contextlib.suppress(HarmonicGaitError):  # told first, best effort
+                self.source.command(cmd)
+        self._stop_command = True
+        return f"ok stop after seq {self._ticks}"
+
+
+def stream(
+    source: FrameSource,
+    host: str,
+    port: int,
+    rate: float,
+    *,
+    command_port: int | None = None,
+    command_host: str = "127.0.0.1",
+    duration: float | None = None,
+    progress: Callable[[StreamStats], None] | None = None,
+    realtime: bool = False,
+    graceful_stop: bool = True,
+) -> StreamStats:
+    """Stream ``source`` to ``host:port`` at ``rate`` [Hz]; the CLI's ``hgait stream``.
+
+    Args:
+        source: where frames come from.
+        host: destination host.
+        port: destination UDP port.
+        rate: frame rate in [Hz].
+        command_port: UDP port for commands (``None``: no command socket).
+        command_host: address the command socket binds to.
+        duration: stream length in [s], ``None`` until the source finishes or stops.
+        progress: called with a :class:`StreamStats` snapshot about once a second.
+        realtime: best-effort ``SCHED_FIFO`` for the loop (see :class:`Streamer`).
+        graceful_stop: how ``stop`` ends the stream (see :class:`Streamer`).
+
+    Returns:
+        The final :class:`StreamStats`.
+
+    Raises:
+        ConfigError, ProtocolError, HarmonicGaitError, OSError: as :class:`Streamer`.
+    """
+    with Streamer(
+        source, host, port, rate, command_port=command_port, command_host=command_host,
+        progress=progress, realtime=realtime, graceful_stop=graceful_stop,
+    ) as streamer:  # fmt: skip
+        return streamer.run(duration=duration)
+
+
+# -- the listener -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ListenStats:
+    """What a listener saw.
+
+    Attributes:
+        received: valid frames received (duplicates included).
+        bad: datagrams rejected by the decoder (or by ``expect_joints``).
+        lost: sequence numbers skipped and not received later. Frames lost after
+            the last one received cannot be seen.
+        reordered: frames that arrived after a higher sequence number.
+        duplicates: frames whose sequence number had already been received.
+        restarts: times the sequence restarted at 0 (a new stream).
+        joints_frames: frames that carried joint angles.
+        first_seq: sequence number of the first frame received (-1: none).
+        last_seq: highest sequence number of the current stream (-1: none).
+        duration_s: time from the first to the last frame received in [s].
+        rate_hz: ``(received - 1) / duration_s`` in [Hz].
+        latency_p50_s: median one-way latency (receive time - ``send_ns``) in [s];
+            meaningful only when sender and listener share the monotonic clock
+            (same machine).
+        latency_p99_s: 99th-percentile latency in [s].
+        latency_max_s: largest latency in [s].
+        interarrival_mean_s: mean time between consecutive frames in [s].
+        interarrival_std_s: standard deviation of that time in [s].
+        jitter_s: RFC 3550 interarrival jitter in [s]: the smoothed
+            ``|(r_j - r_i) - (s_j - s_i)|`` of consecutive frames.
+        last_error: message of the last rejected datagram ("" if none).
+    """
+
+    received: int
+    bad: int
+    lost: int
+    reordered: int
+    duplicates: int
+    restarts: int
+    joints_frames: int
+    first_seq: int
+    last_seq: int
+    duration_s: float
+    rate_hz: float
+    latency_p50_s: float
+    latency_p99_s: float
+    latency_max_s: float
+    interarrival_mean_s: float
+    interarrival_std_s: float
+    jitter_s: float
+    last_error: str = ""
+
+    def summary(self) -> str:
+        """One ``key=value`` line; durations in [us]."""
+        return _kv_line(self)
+
+
+class _SequenceTracker:
+    """Loss / reordering / duplicate accounting on sequence numbers."""
+
+    def __init__(self) -> None:
+        self.lost = self.reordered = self.duplicates = self.restarts = 0
+        self.first = self.highest = -1
+        self._missing: set[int] = set()
+
+    def add(self, seq: int) -> None:
+        if self.highest < 0:
+            self.first = self.highest = seq
+            return
+        if seq == self.highest + 1:
+            self.highest = seq
+        elif seq > self.highest:
+            self._missing.update(range(self.highest + 1, seq))
+            self.lost += seq - self.highest - 1
+            self.highest = seq
+            if len(self._missing) > REORDER_WINDOW:
+                floor = seq - REORDER_WINDOW
+                self._missing = {s for s in self._missing if s >= floor}
+        elif seq in self._missing:
+            self._missing.discard(seq)
+            self.lost -= 1
+            self.reordered += 1
+        elif seq == 0 or seq < self.highest - REORDER_WINDOW:
+            self.restarts += 1
+            self._missing.clear()
+            self.highest = seq
+        else:
+            self.duplicates += 1
+
+
+class Listener:
+    """Receives frame datagrams on a UDP port; a context manager owning the socket.
+
+    Args:
+        port: UDP port to bind, 0 for an ephemeral one (see :attr:`address`).
+        host: address to bind.
+        rcvbuf: requested socket receive buffer in [bytes] (absorbs bursts while
+            the listener is busy).
+
+    Raises:
+        ConfigError: a bad port.
+        OSError: the socket cannot be bound.
+    """
+
+    def __init__(self, port: int, *, host: str = "127.0.0.1", rcvbuf: int = 1 << 20) -> None:
+        _check_port("port", port, allow_zero=True)
+        self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            self._sock.bind((host, port))
+        except BaseException:
+            self.close()
+            raise
+        self._stop_event = threading.Event()
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """``(address, port)`` the socket is bound to."""
+        if self._sock is None:
+            raise HarmonicGaitError("Listener is closed")
+        return self._sock.getsockname()
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> Listener:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return within about 0.1 s; safe from any thread."""
+        self._stop_event.set()
+
+    def run(
+        self,
+        *,
+        duration: float | None = None,
+        expect_joints: bool | None = None,
+        report_every: float | None = 1.0,
+        out: Callable[[str], object] = print,
+        idle_timeout: float | None = None,
+        max_frames: int | None = None,
+        on_frame: Callable[[DecodedFrame, int], object] | None = None,
+    ) -> ListenStats:
+        """Receive until ``duration``, ``idle_timeout``, ``max_frames`` or a stop.
+
+        Args:
+            duration: how long to listen in [s]; ``None`` for no limit.
+            expect_joints: ``True``/``False`` rejects frames without/with joints
+                (counted as ``bad``); ``None`` accepts both.
+            report_every: interval of the periodic summary line in [s]; ``None``
+                or 0 for only the final one.
+            out: where summary lines go.
+            idle_timeout: end when no datagram arrived for this long in [s], counted
+                from the last datagram (or from the start if none arrived yet).
+            max_frames: end after this many valid frames.
+            on_frame: called with each valid frame and its receive time [ns].
+
+        Returns:
+            The statistics. Ctrl-C ends listening cleanly.
+        """
+        sock = self._sock
+        if sock is None:
+            raise HarmonicGaitError("Listener.run() after close(): create a new Listener")
+        for name, value in (("duration", duration), ("idle_timeout", idle_timeout)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(_WHERE, name, value, "> 0 s or None")
+        self._stop_event.clear()
+        clock = time.monotonic_ns
+        start = clock()
+        end = start + int(duration * 1e9) if duration is not None else None
+        idle_ns = int(idle_timeout * 1e9) if idle_timeout is not None else None
+        report_ns = int(report_every * 1e9) if report_every else None
+        next_report = start + report_ns if report_ns else None
+
+        buf = bytearray(MAX_DATAGRAM + 1)
+        view = memoryview(buf)
+        seqs = _SequenceTracker()
+        latency = NsHistogram()
+        st = _ArrivalStats()
+        st.last_activity = start
+        try:
+            while not self._stop_event.is_set():
+                now = clock()
+                limits = [now + 100_000_000]  # wake at least every 0.1 s for request_stop
+                if end is not None:
+                    limits.append(end)
+                if idle_ns is not None:
+                    limits.append(st.last_activity + idle_ns)
+                if next_report is not None:
+                    if now >= next_report:
+                        out("listen: " + st.result(seqs, latency).summary())
+                        next_report += report_ns  # type: ignore[operator]
+                    limits.append(next_report)
+                if end is not None and now >= end:
+                    break
+                if idle_ns is not None and now >= st.last_activity + idle_ns:
+                    break
+                sock.settimeout(max(min(limits) - now, 1_000) / 1e9)
+                try:
+                    n = sock.recv_into(buf)
+                except TimeoutError:
+                    continue
+                recv_ns = clock()
+                st.last_activity = recv_ns
+                try:
+                    frame = decode_frame(view[:n])
+                    if expect_joints is not None and (frame.joints is not None) != expect_joints:
+                        raise ProtocolError(
+                            f"frame seq {frame.seq} "
+                            f"{'has no' if expect_joints else 'has'} joints "
+                            f"(listening with expect_joints={expect_joints})"
+                        )
+                except ProtocolError as exc:
+                    st.bad += 1
+                    st.last_error = str(exc)
+                    continue
+                restarts = seqs.restarts
+                seqs.add(frame.seq)
+                if seqs.restarts != restarts:
+                    st.prev_recv = None  # a new stream: no interarrival across the gap
+                latency.add(recv_ns - frame.send_ns)
+                st.add(recv_ns, frame.send_ns, frame.joints is not None)
+                if on_frame is not None:
+                    on_frame(frame, recv_ns)
+                if max_frames is not None and st.received >= max_frames:
+                    break
+        except KeyboardInterrupt:
+            pass
+        result = st.result(seqs, latency)
+        if report_every is not None:
+            out("listen: final: " + result.summary())
+        return result
+
+
+class _ArrivalStats:
+    """Running arrival statistics of the listener (Welford and RFC 3550)."""
+
+    def __init__(self) -> None:
+        self.received = self.bad = self.joints = 0
+        self.last_error = ""
+        self.last_activity = 0
+        self.first_recv = self.last_recv = 0
+        self.prev_recv: int | None = None
+        self.prev_send = 0
+        self.n_int = 0
+        self.mean_int = 0.0
+        self.m2_int = 0.0
+        self.jitter = 0.0
+
+    def add(self, recv_ns: int, send_ns: int, has_joints: bool) -> None:
+        if self.received == 0:
+            self.first_recv = recv_ns
+        self.received += 1
+        self.joints += has_joints
+        self.last_recv = recv_ns
+        if self.prev_recv is not None:
+            interval = recv_ns - self.prev_recv
+            self.n_int += 1
+            delta = interval - self.mean_int
+            self.mean_int += delta / self.n_int
+            self.m2_int += delta * (interval - self.mean_int)
+            d = abs(interval - (send_ns - self.prev_send))
+            self.jitter += (d - self.jitter) / 16.0
+        self.prev_recv = recv_ns
+        self.prev_send = send_ns
+
+    def result(self, seqs: _SequenceTracker, latency: NsHistogram) -> ListenStats:
+        span = (self.last_recv - self.first_recv) / 1e9 if self.received > 1 else 0.0
+        std = math.sqrt(self.m2_int / (self.n_int - 1)) if self.n_int > 1 else 0.0
+        return ListenStats(
+            received=self.received,
+            bad=self.bad,
+            lost=seqs.lost,
+            reordered=seqs.reordered,
+            duplicates=seqs.duplicates,
+            restarts=seqs.restarts,
+            joints_frames=self.joints,
+            first_seq=seqs.first,
+            last_seq=seqs.highest,
+            duration_s=span,
+            rate_hz=(self.received - 1) / span if span > 0 else 0.0,
+            latency_p50_s=latency.percentile(50) / 1e9,
+            latency_p99_s=latency.percentile(99) / 1e9,
+            latency_max_s=latency.max_ns / 1e9,
+            interarrival_mean_s=self.mean_int / 1e9,
+            interarrival_std_s=std / 1e9,
+            jitter_s=self.jitter / 1e9,
+            last_error=self.last_error,
+        )
+
+
+def listen(
+    port: int,
+    *,
+    host: str = "127.0.0.1",
+    duration: float | None = None,
+    expect_joints: bool | None = None,
+    report_every: float | None = 1.0,
+    out: Callable[[str], object] = print,
+    idle_timeout: float | None = None,
+) -> ListenStats:
+    """Listen for frames on ``host:port``; the CLI's ``hgait listen --port PORT``.
+
+    Prints a summary line every ``report_every`` seconds and at the end. See
+    :meth:`Listener.run` for the arguments.
+
+    Returns:
+        The :class:`ListenStats`.
+    """
+    with Listener(port, host=host) as listener:
+        return listener.run(
+            duration=duration,
+            expect_joints=expect_joints,
+            report_every=report_every,
+            out=out,
+            idle_timeout=idle_timeout,
+        )

@@ -1,0 +1,619 @@
+"""Tests of the real-time stream: wire format, commands, pacing, listener (loopback only)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
+from harmonic_gait.pose import N_COMPONENTS
+from harmonic_gait.protocol import (
+    HEADER,
+    MAGIC,
+    SIZE_JOINTS,
+    SIZE_NO_JOINTS,
+    VERSION,
+    Command,
+    CommandError,
+    FrameEncoder,
+    ProtocolError,
+    decode_frame,
+    encode_frame,
+    parse_command,
+)
+from harmonic_gait.streaming import (
+    FrameSource,
+    Listener,
+    ListenStats,
+    NsHistogram,
+    StopReason,
+    Streamer,
+    TickerSource,
+    listen,
+    stream,
+)
+
+LOOPBACK = "127.0.0.1"
+
+
+# -- a deterministic fake source ----------------------------------------------------------
+
+
+def fake_pose(t: float, speed: float) -> np.ndarray:
+    """Sinusoids of known phase; ``com_x`` (index 6) carries the current speed."""
+    pose = 0.01 * np.sin(2.0 * math.pi * 0.5 * t + np.arange(N_COMPONENTS))
+    pose[6] = speed
+    return pose
+
+
+def fake_joints(t: float) -> np.ndarray:
+    return 0.1 * np.cos(2.0 * math.pi * 0.5 * t + np.arange(12))
+
+
+class FakeSource:
+    """Frames at ``rate`` from sinusoids; records commands; refuses negative values.
+
+    ``stop`` makes it finish ``stop_after`` frames later (a stand-in for the stop
+    module); ``stop_after=None`` ignores ``stop``.
+    """
+
+    def __init__(
+        self,
+        rate: float = 500.0,
+        n_frames: int | None = None,
+        joints: bool = True,
+        stop_after: int | None = 25,
+    ) -> None:
+        self.dt = 1.0 / rate
+        self.k = 0
+        self.n_frames = n_frames
+        self.joints = joints
+        self.stop_after = stop_after
+        self.commands: list[Command] = []
+        self.speed = 0.08
+
+    def next_frame(self):
+        t = self.k * self.dt
+        self.k += 1
+        module = int(t // 1.0)
+        side = 1 if module % 2 == 0 else -1
+        joints = fake_joints(t) if self.joints else None
+        return t, module, side, fake_pose(t, self.speed), joints
+
+    def command(self, cmd: Command) -> None:
+        if cmd.value is not None and cmd.value < 0:
+            raise ConfigError("<command>", cmd.name, cmd.value, ">= 0")
+        self.commands.append(cmd)
+        if cmd.name == "speed":
+            self.speed = cmd.value
+        if cmd.name == "stop" and self.stop_after is not None:
+            self.n_frames = self.k + self.stop_after
+
+    @property
+    def finished(self) -> bool:
+        return self.n_frames is not None and self.k >= self.n_frames
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((LOOPBACK, 0))
+        return s.getsockname()[1]
+
+
+def test_fake_source_satisfies_the_protocol():
+    assert isinstance(FakeSource(), FrameSource)
+
+
+# -- wire format ---------------------------------------------------------------------------
+
+
+def test_layout_matches_the_documented_offsets():
+    pose = np.arange(11.0) + 0.5
+    joints = -np.arange(12.0)
+    data = encode_frame(2**40 + 7, 12.25, -3, -1, pose, joints, send_ns=123456789)
+    assert len(data) == SIZE_JOINTS == 224
+    assert HEADER.size == 40
+    # Read each field at the offset docs/streaming.md gives, independently of the decoder.
+    assert data[0:4] == b"HGF1"
+    assert struct.unpack_from("<H", data, 4)[0] == 1
+    assert struct.unpack_from("<H", data, 6)[0] == 1
+    assert struct.unpack_from("<Q", data, 8)[0] == 2**40 + 7
+    assert struct.unpack_from("<Q", data, 16)[0] == 123456789
+    assert struct.unpack_from("<d", data, 24)[0] == 12.25
+    assert struct.unpack_from("<i", data, 32)[0] == -3
+    assert struct.unpack_from("<b", data, 36)[0] == -1
+    assert data[37:40] == b"\0\0\0"
+    assert struct.unpack_from("<11d", data, 40) == tuple(pose)
+    assert struct.unpack_from("<12d", data, 128) == tuple(joints)
+    short = encode_frame(0, 0.0, 0, 1, pose)
+    assert len(short) == SIZE_NO_JOINTS == 128
+    assert struct.unpack_from("<H", short, 6)[0] == 0
+
+
+@pytest.mark.parametrize("with_joints", [True, False])
+def test_round_trip(with_joints):
+    pose = np.array([0.1, -0.2, 0.04, 0.0, 1e-9, -3.0, 0.4, -0.145, 0.05, 0.0, math.pi])
+    joints = np.linspace(-1.0, 1.0, 12) if with_joints else None
+    data = encode_frame(2**64 - 1, 1234.5678, 2**31 - 1, -1, pose, joints, send_ns=2**63)
+    frame = decode_frame(data)
+    assert (frame.seq, frame.send_ns, frame.t) == (2**64 - 1, 2**63, 1234.5678)
+    assert (frame.module, frame.swing_side, frame.version) == (2**31 - 1, -1, VERSION)
+    np.testing.assert_array_equal(frame.pose, pose)
+    if with_joints:
+        np.testing.assert_array_equal(frame.joints, joints)
+    else:
+        assert frame.joints is None
+
+
+def test_encoder_reuses_its_buffer_and_stamp_patches_only_send_ns():
+    enc = FrameEncoder()
+    pose = fake_pose(0.3, 0.1)
+    a = enc.encode(5, 0.3, 1, 1, pose, fake_joints(0.3))
+    before = bytes(a)
+    enc.stamp(987654321)
+    after = bytes(a)
+    assert after[16:24] == struct.pack("<Q", 987654321)
+    assert before[:16] == after[:16] and before[24:] == after[24:]
+    b = enc.encode(6, 0.4, 1, 1, pose, None)
+    assert b.obj is a.obj  # same underlying bytearray, no per-tick buffer
+    assert decode_frame(b).seq == 6 and decode_frame(b).joints is None
+
+
+def _datagram(**fields):
+    values = dict(magic=MAGIC, version=VERSION, flags=0, seq=1, send_ns=0, t=0.0, module=0, side=1)
+    values.update(fields)
+    head = HEADER.pack(*values.values())
+    return head + bytes(8 * 11)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        (b"", "shorter than the 40-byte header"),
+        (b"HGF1" + bytes(20), "shorter than the 40-byte header"),
+        (_datagram(magic=b"XXXX"), r"bad magic b'XXXX' \(expected b'HGF1'\)"),
+        (_datagram(version=2), "unsupported version 2"),
+        (_datagram(flags=0x0004), "unknown flag bits 0x0004"),
+        (_datagram()[:-1], "datagram of 127 bytes, expected 128"),
+        (_datagram() + b"\0", "datagram of 129 bytes, expected 128"),
+        (_datagram(flags=1), "datagram of 128 bytes, expected 224 .with joints"),
+        (_datagram(side=0), r"swing_side = 0, expected \+1"),
+    ],
+)
+def test_decoder_rejects_bad_datagrams(data, match):
+    with pytest.raises(ProtocolError, match=match):
+        decode_frame(data)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(pose=np.zeros(10)), r"pose has shape \(10,\), expected \(11,\)"),
+        (dict(pose=[0.0] * 11), "pose has shape list"),
+        (dict(joints=np.zeros((2, 6))), r"joints has shape \(2, 6\)"),
+        (dict(swing_side=0), "swing_side = 0"),
+        (dict(module=2**31), "does not fit an int32"),
+        (dict(seq=-1), "does not fit a uint64"),
+    ],
+)
+def test_encoder_rejects_bad_frames(kwargs, match):
+    args = dict(seq=0, t=0.0, module=0, swing_side=1, pose=np.zeros(11), joints=None)
+    args.update(kwargs)
+    with pytest.raises(ProtocolError, match=match):
+        FrameEncoder().encode(**args)
+
+
+# -- command parsing -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("line", "expected"),
+    [
+        ("speed 0.1", Command("speed", 0.1)),
+        ("  STEP_LENGTH   0.3 \n", Command("step_length", 0.3)),
+        (b"lift_height 5e-2\r\n", Command("lift_height", 0.05)),
+        ("turn -0.1", Command("turn", -0.1)),
+        ("start", Command("start")),
+        ("stop", Command("stop")),
+        ("stats", Command("stats")),
+        ("ping", Command("ping")),
+        ('{"cmd": "speed", "value": 0.1}', Command("speed", 0.1)),
+        ('{"cmd": "turn", "value": "0.2"}', Command("turn", 0.2)),
+        ('{"cmd": "stop"}', Command("stop")),
+    ],
+)
+def test_parse_command(line, expected):
+    assert parse_command(line) == expected
+
+
+@pytest.mark.parametrize(
+    ("line", "match"),
+    [
+        ("", "empty command; valid: speed, step_length"),
+        ("fly 3", "unknown command 'fly'; valid: speed"),
+        ("speed", r"speed needs a value \(mean walking speed in \[m/s\]\)"),
+        ("speed fast", "speed: value 'fast' is not a number"),
+        ("speed nan", "is not finite"),
+        ("speed 0.1 0.2", "too many words"),
+        ("stop now", "stop takes no value"),
+        (b"\xff\xfe", "not UTF-8"),
+        ("x" * 600, "at most 512"),
+        ("{bad json", "bad JSON command"),
+        ("[1, 2]", "unknown command"),
+        ('{"value": 1}', 'string "cmd" field'),
+        ('{"cmd": "speed", "value": true}', "is not a number"),
+        ('{"cmd": "speed", "value": 1, "x": 2}', "unknown fields"),
+        ('{"cmd": "ping", "value": 1}', "ping takes no value"),
+    ],
+)
+def test_parse_command_rejects(line, match):
+    with pytest.raises(CommandError, match=match):
+        parse_command(line)
+
+
+# -- statistics ----------------------------------------------------------------------------
+
+
+def test_histogram_percentiles_match_numpy_reference():
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.exponential(30_000.0, 5000), rng.uniform(0, 2e6, 50)]).astype(
+        np.int64
+    )
+    hist = NsHistogram(resolution_ns=1_000)
+    for v in values:
+        hist.add(int(v))
+    for q in (1, 50, 90, 99, 99.9, 100):
+        ref = np.percentile(values, q, method="inverted_cdf")
+        assert abs(hist.percentile(q) - ref) <= 1_000, q
+    assert (hist.count, hist.min_ns, hist.max_ns) == (len(values), values.min(), values.max())
+    assert hist.mean_ns == pytest.approx(values.mean())
+
+
+def test_histogram_overflow_and_empty():
+    hist = NsHistogram(resolution_ns=1_000, range_ns=10_000)
+    assert hist.percentile(50) == 0.0
+    for v in (1_000, 2_000, 5_000_000):
+        hist.add(v)
+    assert hist.percentile(100) == 5_000_000
+    assert hist.percentile(50) == pytest.approx(2_500)
+
+
+# -- listener accounting -------------------------------------------------------------------
+
+
+def _run_listener_in_thread(listener: Listener, **kwargs):
+    box: dict[str, ListenStats] = {}
+    thread = threading.Thread(target=lambda: box.setdefault("stats", listener.run(**kwargs)))
+    thread.start()
+    return thread, box
+
+
+def test_listener_counts_loss_reordering_duplicates_and_bad_datagrams():
+    pose = fake_pose(0.0, 0.1)
+    frames = []
+    with Listener(0) as listener, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        thread, box = _run_listener_in_thread(
+            listener,
+            duration=5.0,
+            idle_timeout=0.5,
+            expect_joints=True,
+            report_every=None,
+            on_frame=lambda f, _: frames.append(f.seq),
+        )
+        for seq in (0, 1, 3, 2, 2, 6):
+            tx.sendto(
+                encode_frame(seq, seq * 0.002, 0, 1, pose, fake_joints(0.0)), listener.address
+            )
+        tx.sendto(b"HGF1 garbage", listener.address)
+        tx.sendto(encode_frame(7, 0.014, 0, 1, pose, None), listener.address)  # no joints
+        tx.sendto(encode_frame(0, 0.0, 0, 1, pose, fake_joints(0.0)), listener.address)
+        thread.join(timeout=10.0)
+    assert not thread.is_alive()
+    st = box["stats"]
+    assert frames == [0, 1, 3, 2, 2, 6, 0]
+    assert (st.received, st.lost, st.reordered, st.duplicates) == (7, 2, 1, 1)  # 4, 5 lost
+    assert (st.bad, st.restarts, st.first_seq, st.last_seq) == (2, 1, 0, 0)
+    assert "has no joints" in st.last_error
+
+
+def test_listen_prints_periodic_and_final_summaries():
+    lines: list[str] = []
+    st = listen(free_udp_port(), duration=0.35, report_every=0.1, out=lines.append)
+    assert st.received == 0
+    assert len(lines) >= 3
+    assert lines[-1].startswith("listen: final: received=0 bad=0 lost=0")
+
+
+# -- streaming -----------------------------------------------------------------------------
+
+_LISTENER_PROCESS = """
+import dataclasses, json, sys
+from harmonic_gait.streaming import Listener
+with Listener(0, host="127.0.0.1") as listener:
+    print(listener.address[1], flush=True)
+    stats = listener.run(duration=float(sys.argv[1]), idle_timeout=1.0, expect_joints=True,
+                         report_every=None)
+print(json.dumps(dataclasses.asdict(stats)), flush=True)
+"""
+
+
+def _stream_to_listener_process(rate: float, duration: float):
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _LISTENER_PROCESS, str(duration + 10.0)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = int(proc.stdout.readline())
+        stats = stream(FakeSource(rate), LOOPBACK, port, rate, duration=duration, realtime=True)
+        out, _ = proc.communicate(timeout=20.0)
+    finally:
+        proc.kill()
+        proc.wait()
+    return stats, ListenStats(**json.loads(out.strip().splitlines()[-1]))
+
+
+def test_500hz_stream_with_joints_meets_the_targets():
+    """Issue 7 targets: no loss or reordering, misses <= 1 % of ticks, p99 jitter < 1 ms.
+
+    Loss, reordering and the rate are asserted on every run. The timing targets are a
+    property of the machine too: another process can hold both cores of a CI runner
+    for milliseconds. So the streamer asks for SCHED_FIFO (best effort), and the timing
+    targets must hold in one of at most three 3-s runs; every attempt is reported.
+    """
+    rate, duration = 500.0, 3.0
+    attempts = []
+    for _ in range(3):
+        stats, heard = _stream_to_listener_process(rate, duration)
+        assert stats.stop_reason is StopReason.DURATION
+        assert stats.ticks == 1500 and stats.send_errors == 0
+        assert stats.achieved_rate_hz == pytest.approx(rate, rel=2e-3)
+        assert heard.received == stats.ticks, heard.summary()
+        assert (heard.lost, heard.reordered, heard.duplicates, heard.bad) == (0, 0, 0, 0)
+        assert heard.joints_frames == heard.received
+        assert heard.rate_hz == pytest.approx(rate, rel=1e-2)
+        attempts.append(stats.summary())
+        if stats.misses <= 0.01 * stats.ticks and stats.jitter_p99_s < 1e-3:
+            break
+    else:
+        pytest.fail("timing targets missed in 3 runs:\n" + "\n".join(attempts))
+
+
+def _command_client(address):
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(3.0)
+
+    def ask(payload: bytes | str, n_replies: int = 1) -> list[str]:
+        client.sendto(payload.encode() if isinstance(payload, str) else payload, address)
+        return [client.recv(4096).decode().rstrip("\n") for _ in range(n_replies)]
+
+    return client, ask
+
+
+def test_commands_reach_the_source_bad_ones_are_answered_and_stop_ends_the_stream():
+    rate = 200.0
+    source = FakeSource(rate)
+    received: list[tuple[int, float]] = []
+    with (
+        Listener(0) as listener,
+        Streamer(source, LOOPBACK, listener.address[1], rate, command_port=0) as streamer,
+    ):
+        l_thread, l_box = _run_listener_in_thread(
+            listener,
+            duration=15.0,
+            idle_timeout=1.0,
+            report_every=None,
+            on_frame=lambda f, _: received.append((f.seq, f.pose[6])),
+        )
+        s_box = {}
+        s_thread = threading.Thread(
+            target=lambda: s_box.setdefault("stats", streamer.run(duration=10.0))
+        )
+        s_thread.start()
+        client, ask = _command_client(streamer.command_address)
+        with client:
+            assert ask("ping") == ["ok pong"]
+            assert ask("speed 0.25") == ["ok speed 0.25"]
+            assert ask('{"cmd": "turn", "value": 0.1}') == ["ok turn 0.1"]
+            assert ask("step_length 0.3\nlift_height 0.05\n", 2) == [
+                "ok step_length 0.3",
+                "ok lift_height 0.05",
+            ]
+            assert ask("speed fast")[0].startswith("error speed: value 'fast' is not a number")
+            assert ask("jump")[0].startswith("error unknown command 'jump'; valid:")
+            assert ask(b"\xff\x00garbage")[0] == "error command is not UTF-8 text"
+            assert ask("{not json")[0].startswith("error bad JSON command")
+            refused = ask("step_length -1")[0]
+            assert refused == "error step_length refused: <command>: step_length = -1.0: >= 0"
+            stats_reply = ask("stats")[0]
+            assert stats_reply.startswith("ok stats rate_hz=200.000 ticks=")
+            assert "commands_malformed=4" in stats_reply and "commands_refused=1" in stats_reply
+            n_before_stop = len(received)
+            time.sleep(0.1)  # the stream goes on after the bad commands
+            assert len(received) > n_before_stop
+            stop_reply = ask("stop")[0]
+            assert stop_reply == "ok stop when the source finishes; send stop again to end now"
+            s_thread.join(timeout=3.0)
+        assert not s_thread.is_alive()
+        l_thread.join(timeout=5.0)
+        assert not l_thread.is_alive()
+
+    stats = s_box["stats"]
+    assert stats.stop_reason is StopReason.STOP_COMMAND
+    assert (stats.commands_ok, stats.commands_refused, stats.commands_malformed) == (7, 1, 4)
+    assert source.commands == [
+        Command("speed", 0.25),
+        Command("turn", 0.1),
+        Command("step_length", 0.3),
+        Command("lift_height", 0.05),
+        Command("stop"),
+    ]
+    assert stats.ticks == source.n_frames  # streamed until the source finished its stop
+    heard = l_box["stats"]
+    assert heard.received == stats.ticks and heard.lost == 0
+    assert heard.last_seq == stats.ticks - 1
+    speeds = [speed for _, speed in received]
+    assert speeds[0] == 0.08 and speeds[-1] == 0.25  # the command changed what was sent
+    assert speeds == sorted(speeds)  # one switch, never back
+
+
+def _streamer_in_thread(streamer: Streamer, duration: float = 10.0):
+    box = {}
+    thread = threading.Thread(
+        target=lambda: box.setdefault("stats", streamer.run(duration=duration))
+    )
+    thread.start()
+    return thread, box
+
+
+@pytest.mark.parametrize("graceful", [True, False])
+def test_second_stop_or_non_graceful_stop_ends_the_stream_at_once(graceful):
+    source = FakeSource(500.0, stop_after=None)  # keeps walking after "stop"
+    with Streamer(
+        source, LOOPBACK, free_udp_port(), 500.0, command_port=0, graceful_stop=graceful
+    ) as streamer:
+        thread, box = _streamer_in_thread(streamer)
+        client, ask = _command_client(streamer.command_address)
+        with client:
+            if graceful:
+                assert ask("stop")[0].startswith("ok stop when the source finishes")
+                time.sleep(0.05)
+                assert thread.is_alive()
+            reply = ask("stop")[0]
+        thread.join(timeout=3.0)
+    assert not thread.is_alive()
+    assert reply.startswith("ok stop after seq ")
+    stats = box["stats"]
+    assert stats.stop_reason is StopReason.STOP_COMMAND
+    assert stats.ticks == int(reply.split()[-1]) + 1
+    assert source.commands == [Command("stop")]
+
+
+class FakeTicker:
+    """The shape of an online generator: tick(), request(), finished."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.k, self.requests = n, 0, []
+
+    def tick(self):
+        self.k += 1
+        frame = dataclasses.make_dataclass("F", ["t", "module", "swing_side", "pose", "joints"])
+        return frame(self.k * 0.002, -1, 1, fake_pose(0.0, 0.0), None)
+
+    def request(self, name, value=None):
+        if name == "turn" and abs(value) > 0.5:
+            raise ConfigError("command", name, value, "|turn| <= 0.5 rad")
+        self.requests.append((name, value))
+        return f"{name} = {value:g} from the next module"
+
+    @property
+    def finished(self) -> bool:
+        return self.k >= self.n
+
+
+def test_ticker_source_adapts_a_tick_generator_and_acks_reach_the_client():
+    ticker = FakeTicker(10_000)
+    with Streamer(
+        TickerSource(ticker), LOOPBACK, free_udp_port(), 500.0, command_port=0
+    ) as streamer:
+        thread, box = _streamer_in_thread(streamer)
+        client, ask = _command_client(streamer.command_address)
+        with client:
+            ok = ask("speed 0.1")[0]
+            bad = ask("turn 2")[0]
+            streamer.request_stop()
+        thread.join(timeout=3.0)
+    assert ok == "ok speed 0.1: speed = 0.1 from the next module"
+    assert bad == "error turn refused: command: turn = 2.0: |turn| <= 0.5 rad"
+    assert ticker.requests == [("speed", 0.1)]
+    assert box["stats"].ticks == ticker.k
+
+
+def test_stream_ends_when_the_source_is_finished_even_without_a_listener():
+    source = FakeSource(1000.0, n_frames=50, joints=False)
+    with Streamer(source, LOOPBACK, free_udp_port(), 1000.0) as streamer:
+        stats = streamer.run(duration=5.0)
+    assert stats.stop_reason is StopReason.FINISHED
+    assert stats.ticks == 50  # ICMP "port unreachable" only counts as send errors
+    assert stats.send_errors <= stats.ticks
+
+
+def test_request_stop_from_another_thread_and_progress():
+    snapshots = []
+    with Streamer(
+        FakeSource(500.0),
+        LOOPBACK,
+        free_udp_port(),
+        500.0,
+        progress=snapshots.append,
+        progress_every=0.05,
+    ) as streamer:
+        timer = threading.Timer(0.3, streamer.request_stop)
+        timer.start()
+        stats = streamer.run(duration=10.0)
+        timer.join()
+    assert stats.stop_reason is StopReason.STOP_REQUESTED
+    assert 0.2 * 500 < stats.ticks < 2.0 * 500
+    assert len(snapshots) >= 3 and all(s.stop_reason is None for s in snapshots)
+    assert snapshots[-1].ticks <= stats.ticks
+
+
+def test_source_errors_end_the_stream_with_the_error():
+    class Unreachable(FakeSource):
+        def next_frame(self):
+            if self.k == 10:
+                raise UnreachablePoseError(0.02, "swing foot", 0.3)
+            return super().next_frame()
+
+    class WrongShape(FakeSource):
+        def next_frame(self):
+            return 0.0, 0, 1, np.zeros(10), None
+
+    with (
+        Streamer(Unreachable(), LOOPBACK, free_udp_port(), 1000.0) as streamer,
+        pytest.raises(UnreachablePoseError, match="cannot reach swing foot"),
+    ):
+        streamer.run(duration=1.0)
+    with (
+        Streamer(WrongShape(), LOOPBACK, free_udp_port(), 1000.0) as streamer,
+        pytest.raises(ProtocolError, match="pose has shape"),
+    ):
+        streamer.run(duration=1.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        (dict(rate=0.0), "rate"),
+        (dict(rate=-5.0), "rate"),
+        (dict(rate=math.inf), "rate"),
+        (dict(rate=1e6), "rate"),
+        (dict(port=0), "port"),
+        (dict(port=70000), "port"),
+        (dict(command_port=-1), "command_port"),
+        (dict(spin_s=0.01), "spin_s"),
+    ],
+)
+def test_streamer_rejects_bad_options(kwargs, field):
+    args = dict(source=FakeSource(), host=LOOPBACK, port=9, rate=500.0)
+    args.update(kwargs)
+    with pytest.raises(ConfigError, match=f"{field} = "):
+        Streamer(**args)
+
+
+def test_sockets_are_closed_by_the_context_manager():
+    with Streamer(FakeSource(), LOOPBACK, 9, 500.0, command_port=0) as streamer:
+        address = streamer.command_address
+    assert streamer.command_address is None
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(address)  # the port is free again
