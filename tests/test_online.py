@@ -120,3 +120,43 @@ def test_refusal_by_checker_keeps_last_good_parameters() -> None:
     while gen.tick().module < 1:
         pass
     assert gen.gait.gait.step_length == 0.3
+
+
+def test_steps_option_stops_by_itself_like_the_batch_walk() -> None:
+    gait = load_preset("paper")
+    gen = OnlineGenerator(gait, rate=50, steps=2)
+    gen.request("start")
+    rows = _run(gen)
+    walk = plan_walk(gait, steps=2)
+    walking = rows[:, 0] < walk.duration
+    np.testing.assert_allclose(
+        rows[walking, 3:14], walk.evaluate(rows[walking, 0]).pose, atol=1e-12
+    )
+    assert [m.kind for m in gen.modules] == ["start", "steady", "steady", "stop"]
+
+
+def test_joint_solver_matches_batch_ik_and_refuses_unreachable_step() -> None:
+    from harmonic_gait.ik import WholeBodyIK
+    from harmonic_gait.online import JointSolver
+    from harmonic_gait.robot import load_robot
+
+    gait = load_preset("paper")
+    robot = load_robot()
+    js = JointSolver(robot, gait.gait.k_h)
+    gen = OnlineGenerator(gait, rate=50, solver=js, checker=js.check, steps=1)
+    gen.request("start")
+    times, joints = [], []
+    while not gen.finished:
+        f = gen.tick()
+        times.append(f.t)
+        joints.append(f.joints.copy())
+    t = np.asarray(times)
+    walk = plan_walk(gait, steps=1)
+    keep = t < walk.duration
+    batch = WholeBodyIK(robot).solve_frames(walk.evaluate(t[keep]), gait.gait.k_h)
+    np.testing.assert_allclose(np.asarray(joints)[keep], batch.joints, atol=1e-9)
+    # a step the legs cannot make is refused when asked, not when it would be walked
+    gen2 = OnlineGenerator(gait, rate=50, solver=js, checker=js.check)
+    with pytest.raises(ConfigError, match="cannot reach"):
+        gen2.request("step_length", 1.2)
+    assert gen2.gait.gait.step_length == 0.4

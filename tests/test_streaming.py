@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import socket
@@ -38,7 +37,6 @@ from harmonic_gait.streaming import (
     NsHistogram,
     StopReason,
     Streamer,
-    TickerSource,
     listen,
     stream,
 )
@@ -499,33 +497,13 @@ def test_second_stop_or_non_graceful_stop_ends_the_stream_at_once(graceful):
     assert source.commands == [Command("stop")]
 
 
-class FakeTicker:
-    """The shape of an online generator: tick(), request(), finished."""
+def test_online_generator_is_a_frame_source_and_acks_reach_the_client():
+    from harmonic_gait.gaitfile import load_preset
+    from harmonic_gait.online import OnlineGenerator
 
-    def __init__(self, n: int) -> None:
-        self.n, self.k, self.requests = n, 0, []
-
-    def tick(self):
-        self.k += 1
-        frame = dataclasses.make_dataclass("F", ["t", "module", "swing_side", "pose", "joints"])
-        return frame(self.k * 0.002, -1, 1, fake_pose(0.0, 0.0), None)
-
-    def request(self, name, value=None):
-        if name == "turn" and abs(value) > 0.5:
-            raise ConfigError("command", name, value, "|turn| <= 0.5 rad")
-        self.requests.append((name, value))
-        return f"{name} = {value:g} from the next module"
-
-    @property
-    def finished(self) -> bool:
-        return self.k >= self.n
-
-
-def test_ticker_source_adapts_a_tick_generator_and_acks_reach_the_client():
-    ticker = FakeTicker(10_000)
-    with Streamer(
-        TickerSource(ticker), LOOPBACK, free_udp_port(), 500.0, command_port=0
-    ) as streamer:
+    gen = OnlineGenerator(load_preset("paper"), rate=500.0)
+    assert isinstance(gen, FrameSource)
+    with Streamer(gen, LOOPBACK, free_udp_port(), 500.0, command_port=0) as streamer:
         thread, box = _streamer_in_thread(streamer)
         client, ask = _command_client(streamer.command_address)
         with client:
@@ -534,9 +512,10 @@ def test_ticker_source_adapts_a_tick_generator_and_acks_reach_the_client():
             streamer.request_stop()
         thread.join(timeout=3.0)
     assert ok == "ok speed 0.1: speed = 0.1 from the next module"
-    assert bad == "error turn refused: command: turn = 2.0: |turn| <= 0.5 rad"
-    assert ticker.requests == [("speed", 0.1)]
-    assert box["stats"].ticks == ticker.k
+    assert bad.startswith("error turn refused:")
+    assert "gait.turn_per_step = 2.0: Input should be less than or equal to 1" in bad
+    assert gen._pending.overrides == {"speed": 0.1}
+    assert box["stats"].ticks == gen._tick
 
 
 def test_stream_ends_when_the_source_is_finished_even_without_a_listener():

@@ -37,7 +37,6 @@ TUNABLE: dict[str, str] = {
     "step_length": "step_length",
     "lift_height": "lift_height",
     "turn": "turn_per_step",
-    "turn_per_step": "turn_per_step",
     "body_tilt": "body_tilt",
     "com_shift": "com_shift",
 }
@@ -81,6 +80,8 @@ class OnlineGenerator:
             (e.g. :class:`JointSolver`, a warm-started whole-body IK).
         checker: optional ``checker(module, gait) -> None`` that raises to refuse a
             module (e.g. IK of its frames at a coarse rate).
+        steps: if given, stop by itself after this many steady modules (as the batch
+            walk with ``steps`` does); otherwise walk until a ``stop`` command.
 
     Example:
         >>> gen = OnlineGenerator(load_preset("paper"), rate=500)
@@ -95,6 +96,7 @@ class OnlineGenerator:
         rate: float | None = None,
         solver: Callable[[OnlineFrame, float], NDArray[np.float64]] | None = None,
         checker: Callable[[Module, Gait], None] | None = None,
+        steps: int | None = None,
     ) -> None:
         self.gait = gait
         self.rate = float(gait.gait.rate if rate is None else rate)
@@ -102,6 +104,7 @@ class OnlineGenerator:
             raise ConfigError("<library call>", "rate", rate, "must be > 0 Hz")
         self.solver = solver
         self.checker = checker
+        self.steps = steps
         self.state = WalkState.standing(gait)
         self.module: Module | None = None
         self.modules: list[Module] = []
@@ -247,6 +250,9 @@ class OnlineGenerator:
             self._finished = True
             return None
         self._apply_pending()
+        steady = sum(m.kind == "steady" for m in self.modules)
+        if self.steps is not None and steady >= self.steps:
+            self._pending.stop = True
         kind: ModuleKind = "stop" if self._pending.stop else "steady"
         if kind == "stop":
             self._pending.stop = False

@@ -266,6 +266,8 @@ VALUE_COMMANDS: Final[dict[str, str]] = {
     "step_length": "step length L in [m]",
     "lift_height": "swing-foot lift height in [m]",
     "turn": "heading change per step in [rad], positive to the left",
+    "body_tilt": "extra frontal body tilt in [rad], + toward the support foot",
+    "com_shift": "CoM lateral shift per step in [m]",
 }
 """Commands that take one number, with its meaning and unit."""
 

@@ -65,7 +65,6 @@ __all__ = [
     "StopReason",
     "StreamStats",
     "Streamer",
-    "TickerSource",
     "listen",
     "stream",
 ]
@@ -116,39 +115,6 @@ class FrameSource(Protocol):
     def finished(self) -> bool:
         """``True`` once the source has no more frames."""
         ...
-
-
-class TickerSource:
-    """Adapts a tick-style generator to :class:`FrameSource`.
-
-    The generator needs ``tick()`` returning an object with ``t``, ``module``,
-    ``swing_side``, ``pose`` and ``joints`` attributes, ``request(name, value)``
-    (raising a HarmonicGaitError to refuse, optionally returning an acknowledgement
-    string) and a ``finished`` property -- the shape of
-    ``harmonic_gait.online.OnlineGenerator``. Its arrays may be reused between
-    ticks: the encoder copies them before the next tick.
-
-    Args:
-        ticker: the generator.
-    """
-
-    def __init__(self, ticker: object) -> None:
-        self.ticker = ticker
-
-    def next_frame(self) -> FrameTuple:
-        """One ``ticker.tick()`` as a frame tuple."""
-        f = self.ticker.tick()  # type: ignore[attr-defined]
-        return f.t, f.module, f.swing_side, f.pose, f.joints
-
-    def command(self, cmd: Command) -> str | None:
-        """Forward to ``ticker.request(cmd.name, cmd.value)``."""
-        ack = self.ticker.request(cmd.name, cmd.value)  # type: ignore[attr-defined]
-        return ack if isinstance(ack, str) else None
-
-    @property
-    def finished(self) -> bool:
-        """``ticker.finished``."""
-        return bool(self.ticker.finished)  # type: ignore[attr-defined]
 
 
 # -- statistics -------------------------------------------------------------------------

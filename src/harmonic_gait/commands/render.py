@@ -1,0 +1,155 @@
+"""``hgait render``: a video (and stills) of a walk, replayed kinematically (issue 3, item 6).
+
+Plans the walk, solves whole-body IK and renders the kinematic replay: the IK base pose
+drives the free joint directly, no physics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..exceptions import ConfigError
+from ..render import (
+    CAMERA_PRESETS,
+    CameraSpec,
+    Markers,
+    kinematic_replay,
+    render_stills,
+    render_video,
+)
+from ..robot import load_robot
+from ..walk import plan_walk
+from .common import add_gait_arguments, add_robot_argument, gait_from_args
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"640x480"`` -> ``(640, 480)``.
+
+    Raises:
+        ConfigError: not ``WIDTHxHEIGHT`` with positive integers.
+    """
+    parts = text.lower().split("x")
+    try:
+        width, height = (int(p) for p in parts)
+    except ValueError:
+        raise ConfigError("--size", "size", text, "WIDTHxHEIGHT in pixels, e.g. 640x480") from None
+    if width <= 0 or height <= 0:
+        raise ConfigError("--size", "size", text, "WIDTHxHEIGHT with positive integers")
+    return width, height
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "render",
+        help="render a video (and stills) of a walk: IK replayed kinematically, no physics",
+        description=(
+            "Plan the walk, solve whole-body IK and render the kinematic replay offscreen "
+            "(MUJOCO_GL, default egl) to an H.264 MP4 and/or PNG stills."
+        ),
+    )
+    add_gait_arguments(p)
+    add_robot_argument(p)
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        help="video file (.mp4, .mkv, .mov); default walk.mp4 unless only --still is given",
+    )
+    p.add_argument("--fps", type=float, default=30.0, help="video frame rate [Hz] (default 30)")
+    p.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
+    p.add_argument(
+        "--camera",
+        default="three_quarter",
+        metavar="SPEC",
+        help=(
+            f"a view ({', '.join(CAMERA_PRESETS)}) and/or KEY=VALUE options, e.g. "
+            "'side,distance=5' or 'azimuth=120,elevation=-20' (default three_quarter)"
+        ),
+    )
+    p.add_argument("--no-footprints", action="store_true", help="do not draw the footholds")
+    p.add_argument("--com", action="store_true", help="draw the CoM and its ground projection")
+    p.add_argument(
+        "--still", type=float, nargs="+", metavar="T", help="also write PNG stills at times T [s]"
+    )
+    p.add_argument(
+        "--still-out",
+        type=Path,
+        metavar="DIR",
+        help="folder of the stills (default: the video's folder, or .)",
+    )
+    p.add_argument("--sheet", action="store_true", help="write the stills as one contact sheet")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_render)
+
+
+def run_render(args: argparse.Namespace) -> int:
+    width, height = parse_size(args.size)
+    camera = CameraSpec.parse(args.camera)
+    output: Path | None = args.output
+    if output is None and not args.still:
+        output = Path("walk.mp4")
+    gait = gait_from_args(args)
+    walk = plan_walk(gait)
+    robot = load_robot(args.robot)
+    # IK at the video rate unless --rate asks for another one (the video resamples)
+    replay = kinematic_replay(walk, robot, rate=args.fps if args.rate is None else None)
+    markers = Markers(
+        footprints=None if args.no_footprints else replay.footprints,
+        footprint_size=(gait.gait.foot_length, gait.gait.foot_width),
+        com=args.com,
+    )
+    print(
+        f"walk: {len(walk.modules)} modules, {walk.duration:.2f} s; IK: {len(replay.times)} "
+        f"frames in {float(replay.trajectory.meta.get('solve_seconds', 0.0)):.2f} s"
+    )
+    if output is not None:
+        from tqdm import tqdm
+
+        with tqdm(
+            total=0, unit="frame", desc="render", disable=args.quiet, file=sys.stderr
+        ) as bar:
+
+            def progress(done: int, total: int) -> None:
+                bar.total = total
+                bar.update(done - bar.n)
+
+            t0 = time.perf_counter()
+            render_video(
+                robot,
+                replay.qpos,
+                replay.times,
+                output,
+                fps=args.fps,
+                width=width,
+                height=height,
+                camera=camera,
+                markers=markers,
+                progress=progress,
+            )
+            elapsed = time.perf_counter() - t0
+            frames = bar.n
+        print(
+            f"wrote {output}: {frames} frames, {width}x{height} at {args.fps:g} fps "
+            f"({1000.0 * elapsed / max(frames, 1):.1f} ms per frame)"
+        )
+    if args.still:
+        folder = args.still_out or (output.parent if output is not None else Path("."))
+        target = folder / ("contact_sheet.png" if args.sheet else "still_{i:02d}_t{t:07.3f}s.png")
+        written = render_stills(
+            robot,
+            replay.qpos,
+            replay.times,
+            args.still,
+            target,
+            sheet=args.sheet,
+            width=width,
+            height=height,
+            camera=camera,
+            markers=markers,
+        )
+        for path in written:
+            print(f"wrote {path}")
+    return 0
