@@ -69,3 +69,28 @@ def test_preset_prints_and_lists(capsys: pytest.CaptureFixture[str]) -> None:
     assert "paper" in capsys.readouterr().out.split()
     assert main(["preset", "paper"]) == 0
     assert "Table 2" in capsys.readouterr().out
+
+
+def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
+    import json
+
+    assert main(["run", "--steps", "1", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["gait"]["steps"] == 1
+    measured = summary["characteristics"]["measured"]
+    assert measured["step_length"] == pytest.approx(0.4, rel=0.01)
+    assert summary["ik"]["max_residual"] < 1e-8
+    for name in ("walk.png", "timing.png", "footprints.png", "joints.png", "frames.csv"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_ik_command_header(tmp_path: Path) -> None:
+    out = tmp_path / "joints.csv"
+    assert main(["ik", "--steps", "0", "--rate", "20", "-o", str(out)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:8] == [
+        "t", "base_x", "base_y", "base_z", "base_qw", "base_qx", "base_qy", "base_qz"
+    ]  # fmt: skip
+    legs = [f"{s}_{j}" for s in ("left", "right") for j in (
+        "hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")]  # fmt: skip
+    assert header[8:20] == legs

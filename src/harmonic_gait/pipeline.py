@@ -14,10 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .characteristics import measure, requested
 from .gaitfile import Gait, load_preset
+from .ik import WholeBodyIK
 from .io import write_text_atomic
-from .plotting import plot_footprints, plot_timing, plot_walk
+from .plotting import plot_footprints, plot_joints, plot_timing, plot_walk
+from .robot import load_robot
 from .walk import plan_walk
 
 
@@ -70,6 +74,33 @@ def run_paper_job(
         "measured": c.as_dict(),
     }
     log(f"walk: {len(walk.modules)} modules, {walk.duration:.1f} s, {len(frames)} frames")
+
+    robot_model = load_robot(robot)
+    t_ik = time.perf_counter()
+    traj = WholeBodyIK(robot_model).solve_frames(frames, gait.gait.k_h)
+    ik_s = time.perf_counter() - t_ik
+    result.files.append(traj.save(out / "joints.csv"))
+    result.files.append(plot_joints(traj, out / "joints.png", walk))
+    lo, hi = robot_model.joint_range[:, 0], robot_model.joint_range[:, 1]
+    margin = np.minimum(traj.joints - lo, hi - traj.joints).min(axis=0)
+    result.summary["ik"] = {
+        "robot": robot_model.name,
+        "frames": len(traj),
+        "max_residual": float(traj.residual.max()),
+        "mean_iterations": float(traj.iterations.mean()),
+        "us_per_frame": 1e6 * ik_s / len(traj),
+        "knee_range_rad": [
+            float(traj.joints[:, [3, 9]].min()),
+            float(traj.joints[:, [3, 9]].max()),
+        ],
+        "min_joint_limit_margin_rad": dict(
+            zip(traj.joint_names, (float(m) for m in margin), strict=True)
+        ),
+    }
+    log(
+        f"ik: {len(traj)} frames on {robot_model.name}, residual <= "
+        f"{traj.residual.max():.1g}, {1e6 * ik_s / len(traj):.0f} us/frame"
+    )
     result.summary["elapsed_s"] = time.perf_counter() - t0
     summary_path = out / "summary.json"
     write_text_atomic(summary_path, json.dumps(result.summary, indent=2) + "\n")
