@@ -5,6 +5,11 @@ The pipeline (SPEC sections 1-10): elements -> gait (modules) -> frames (pose ve
 -> optimisation.
 """
 
+import os as _os
+
+# MuJoCo picks its OpenGL backend when first imported: headless rendering by default.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
 from .exceptions import (
     ConfigError,
     GaitError,

@@ -7,7 +7,6 @@ drives the free joint directly, no physics.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -16,9 +15,11 @@ from ..render import (
     CAMERA_PRESETS,
     CameraSpec,
     Markers,
+    check_video_output,
     kinematic_replay,
     render_stills,
     render_video,
+    video_times,
 )
 from ..robot import load_robot
 from ..walk import plan_walk
@@ -91,6 +92,8 @@ def run_render(args: argparse.Namespace) -> int:
     output: Path | None = args.output
     if output is None and not args.still:
         output = Path("walk.mp4")
+    if output is not None:
+        check_video_output(output, width, height, args.fps)
     gait = gait_from_args(args)
     walk = plan_walk(gait)
     robot = load_robot(args.robot)
@@ -105,37 +108,7 @@ def run_render(args: argparse.Namespace) -> int:
         f"walk: {len(walk.modules)} modules, {walk.duration:.2f} s; IK: {len(replay.times)} "
         f"frames in {float(replay.trajectory.meta.get('solve_seconds', 0.0)):.2f} s"
     )
-    if output is not None:
-        from tqdm import tqdm
-
-        with tqdm(
-            total=0, unit="frame", desc="render", disable=args.quiet, file=sys.stderr
-        ) as bar:
-
-            def progress(done: int, total: int) -> None:
-                bar.total = total
-                bar.update(done - bar.n)
-
-            t0 = time.perf_counter()
-            render_video(
-                robot,
-                replay.qpos,
-                replay.times,
-                output,
-                fps=args.fps,
-                width=width,
-                height=height,
-                camera=camera,
-                markers=markers,
-                progress=progress,
-            )
-            elapsed = time.perf_counter() - t0
-            frames = bar.n
-        print(
-            f"wrote {output}: {frames} frames, {width}x{height} at {args.fps:g} fps "
-            f"({1000.0 * elapsed / max(frames, 1):.1f} ms per frame)"
-        )
-    if args.still:
+    if args.still:  # first: cheap, and it checks the times before a long video render
         folder = args.still_out or (output.parent if output is not None else Path("."))
         target = folder / ("contact_sheet.png" if args.sheet else "still_{i:02d}_t{t:07.3f}s.png")
         written = render_stills(
@@ -152,4 +125,27 @@ def run_render(args: argparse.Namespace) -> int:
         )
         for path in written:
             print(f"wrote {path}")
+    if output is not None:
+        from tqdm import tqdm
+
+        total = len(video_times(replay.times, args.fps))
+        with tqdm(total=total, unit="frame", desc="render", disable=args.quiet) as bar:
+            t0 = time.perf_counter()
+            render_video(
+                robot,
+                replay.qpos,
+                replay.times,
+                output,
+                fps=args.fps,
+                width=width,
+                height=height,
+                camera=camera,
+                markers=markers,
+                progress=lambda done, _total: bar.update(done - bar.n),
+            )
+            elapsed = time.perf_counter() - t0
+        print(
+            f"wrote {output}: {total} frames, {width}x{height} at {args.fps:g} fps "
+            f"({1000.0 * elapsed / total:.1f} ms per frame)"
+        )
     return 0

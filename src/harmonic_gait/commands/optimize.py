@@ -1,0 +1,125 @@
+"""``hgait optimize``: tune a gait against the foot moments (SPEC section 8)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from ..exceptions import ConfigError
+from ..optimize import _redact, default_storage, optimise
+from ..study import StudySpec, load_study, load_study_preset
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "optimize",
+        help="tune a gait against the foot moments (Optuna; resumable, parallel)",
+        description=(
+            "Run or resume the study of a study file (TOML): every finished trial is kept in "
+            "the storage, so the same command continues a killed run. Writes best_gait.toml, "
+            "report.md and trials.csv into --out."
+        ),
+    )
+    p.add_argument(
+        "study",
+        nargs="?",
+        help="study file (TOML), or the name of a shipped study (paper)",
+    )
+    p.add_argument("--preset-study", metavar="NAME", help="run a shipped study (paper)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--trials", type=int, metavar="N", help="budget of finished trials")
+    p.add_argument("--jobs", type=int, default=1, metavar="J", help="worker processes (default 1)")
+    p.add_argument(
+        "--storage",
+        metavar="URL",
+        help="Optuna RDB storage: sqlite:///study.db (default: OUT/study.db) or "
+        "postgresql+psycopg2://user:pw@host:port/db to share a study between machines",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-report", action="store_true", help="no report.md and figures")
+    p.set_defaults(func=run_optimize)
+
+
+def study_from_args(args: argparse.Namespace) -> StudySpec:
+    """The study a command line names: a file, a shipped name, or ``--preset-study``."""
+    if args.preset_study and args.study:
+        raise ConfigError(
+            "hgait optimize", "study", args.study, "give a study file or --preset-study, not both"
+        )
+    name = args.preset_study
+    if (
+        name is None
+        and args.study is not None
+        and not Path(args.study).exists()
+        and not args.study.endswith(".toml")
+    ):
+        name = args.study
+    if name is not None:
+        return load_study_preset(name)
+    if args.study is None:
+        raise ConfigError("hgait optimize", "study", None, "a study file, or --preset-study paper")
+    return load_study(args.study)
+
+
+def _command_line() -> str | None:
+    """``hgait ...`` as typed, when run from the ``hgait`` script (for best_gait.toml)."""
+    if Path(sys.argv[0]).name in ("hgait", "hgait.exe"):
+        return shlex.join(["hgait", *sys.argv[1:]])
+    return None
+
+
+def run_optimize(args: argparse.Namespace) -> int:
+    study = study_from_args(args)
+    url = args.storage or default_storage(args.out)
+    budget = study.trials if args.trials is None else args.trials
+    print(
+        f"study '{study.name}' ({study.source}): {len(study.parameters)} parameters, "
+        f"{study.sampler}, objective {study.objective}, {study.steps} steady steps per trial, "
+        f"budget {budget} trials, {args.jobs} job(s); storage {_redact(url)}",
+        flush=True,
+    )
+    result = optimise(
+        study,
+        out=args.out,
+        storage=url,
+        trials=args.trials,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+        report=not args.no_report,
+        command=_command_line(),
+    )
+    c = result.counts
+    print(
+        f"{c.finished} trials finished ({c.complete} feasible, {c.pruned} infeasible, "
+        f"{c.failed} failed or lost) in {result.wall_time:.1f} s"
+    )
+    print(
+        f"starting gait: {result.start_value:.4g}; best: {result.best_value:.4g} "
+        f"(trial {result.best_number}, {result.ratio:.3f} of the start)"
+    )
+    for path in result.files:
+        print(f"wrote {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m harmonic_gait.commands.optimize ...``: the same as ``hgait optimize ...``."""
+    from ..exceptions import HarmonicGaitError
+
+    parser = argparse.ArgumentParser(prog="hgait")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["optimize", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args) or 0)
+    except HarmonicGaitError as exc:
+        print(f"hgait: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hgait: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

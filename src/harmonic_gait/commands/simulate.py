@@ -1,0 +1,102 @@
+"""``hgait simulate``: replay a walk on the detailed model and measure it (SPEC sections 7, 8)."""
+
+from __future__ import annotations
+
+import os
+
+if "DISPLAY" not in os.environ:  # headless offscreen rendering for --video
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..robot import load_robot
+from ..sim_plots import (
+    plot_fig9_comparison,
+    plot_foot_loads,
+    plot_zmp_paths,
+    render_video,
+)
+from ..simulation import SimOptions, Simulator, simulate_walk
+from ..walk import plan_walk
+from .common import add_gait_arguments, add_robot_argument, gait_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulate a walk on the detailed model: foot moments, ZMP, falls, criteria",
+    )
+    add_gait_arguments(p)
+    add_robot_argument(p)
+    p.add_argument("-o", "--out", type=Path, default=Path("simulation"), help="output folder")
+    p.add_argument("--video", action="store_true", help="also write walk.mp4 (needs imageio)")
+    p.add_argument(
+        "--decimation",
+        type=int,
+        default=5,
+        metavar="N",
+        help="write every N-th simulation step to series.npz/.csv (default 5; criteria use all)",
+    )
+    p.add_argument("--format", choices=("png", "svg"), default="png", help="figure format")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    robot = load_robot(args.robot)
+    walk = plan_walk(gait)
+    sim = Simulator(robot)
+    bar = tqdm(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)
+
+    def progress(done: float, total: float) -> None:
+        bar.n = round(min(done, total), 3)
+        bar.refresh()
+
+    try:
+        result = simulate_walk(walk, simulator=sim, options=SimOptions(progress=progress))
+    finally:
+        bar.close()
+    out: Path = args.out
+    ext = args.format
+    written = result.save(out, decimation=args.decimation)
+    written += [
+        plot_foot_loads(result, out / f"foot_loads.{ext}"),
+        plot_zmp_paths(result, out / f"zmp_top.{ext}"),
+        plot_fig9_comparison(result, out / f"fig9_comparison.{ext}"),
+    ]
+    if args.video:
+        vbar = tqdm(unit="frame", desc="video", leave=False)
+
+        def vprogress(k: int, n: int) -> None:
+            vbar.total = n
+            vbar.update(k - vbar.n)
+
+        try:
+            written.append(render_video(sim.model, result, out / "walk.mp4", progress=vprogress))
+        finally:
+            vbar.close()
+    c = result.criteria
+    status = (
+        f"FELL at {result.fall.time:.2f} s ({result.fall.cause}: {result.fall.detail})"
+        if result.fall
+        else "no fall"
+    )
+    print(
+        f"{robot.name}, gait '{gait.gait.name}': {status}; {c.steps_completed} steps, "
+        f"{c.distance:.2f} m, mean speed {c.mean_speed:.4f} m/s"
+    )
+    print(
+        f"foot moment (steady, feet in contact): peak {c.peak_foot_moment:.1f} N m, "
+        f"RMS {c.rms_foot_moment:.1f} N m; single support: peak {c.single_support.peak:.1f} "
+        f"N m, RMS {c.single_support.rms:.1f} N m"
+    )
+    print(
+        f"simulated {result.simulated_time:.1f} s at {result.realtime_factor:.1f}x real time "
+        f"(IK {result.wall_time['ik']:.2f} s)"
+    )
+    for path in written:
+        print(f"wrote {path}")
+    return 0
