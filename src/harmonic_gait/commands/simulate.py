@@ -75,7 +75,15 @@ def run(args: argparse.Namespace) -> int:
             vbar.update(k - vbar.n)
 
         try:
-            written.append(render_video(sim.model, result, out / "walk.mp4", progress=vprogress))
+            written.append(
+                render_video(
+                    sim.robot,
+                    result,
+                    out / "walk.mp4",
+                    footprints=walk.footholds(),
+                    progress=vprogress,
+                )
+            )
         finally:
             vbar.close()
     c = result.criteria

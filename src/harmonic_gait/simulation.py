@@ -1,0 +1,1052 @@
+"""The detailed model ("imitation model"): a walk replayed by a simulated robot (SPEC section 7).
+
+The floating-base robot stands on a flat floor (z = 0, gravity, time step of the robot
+file's ``[simulation]`` table, see :mod:`harmonic_gait.drives`) in a scene built with
+:class:`mujoco.MjSpec` around the robot model. Every hinge joint gets an
+electro-hydraulic servo drive (first-order lag on the command, stiff position loop,
+torque limit, flow limit); the soles get compliant "rubber pad" contact. The leg drives
+track the joint trajectory of IK (SPEC section 6), interpolated from the frame rate to
+the simulation rate; every other joint is held at its nominal angle.
+
+Speed (SPEC section 11): the control array of the whole walk is built before the run,
+the run is :func:`mujoco.rollout.rollout` (a C loop) in chunks, and every measurement is
+a MuJoCo sensor recorded by the rollout; falls are looked for between chunks, on every
+step of the chunk. Nothing loops over contacts in Python.
+
+Measurements (SPEC section 7), per foot, from a ``contact`` sensor (``reduce=netforce``:
+net force :math:`F` and torque :math:`T` of all contacts between the foot subtree and the
+floor, about their force-weighted centroid :math:`p`, world frame). The ground reaction
+on the foot is minus the reported wrench (checked by the standing test: the reported
+force points into the floor). Its moment about the sole centre :math:`c`, in the foot
+frame :math:`R_f`, is what a sole-level six-axis sensor reads:
+
+.. math::
+
+    F_{grf} = -F, \\qquad M_c = -T + (p - c) \\times F_{grf}, \\qquad
+    F^f = R_f^T F_{grf}, \\quad M^f = R_f^T M_c, \\qquad
+    \\mathrm{CoP} = (-M^f_y / F^f_z,\\; M^f_x / F^f_z).
+
+The whole-robot ZMP on the floor follows from the total ground wrench about the world
+origin :math:`M_O = \\sum_{feet} (-T + p \\times F_{grf})`:
+:math:`x_{zmp} = -M_{O,y}/F_z`, :math:`y_{zmp} = M_{O,x}/F_z`.
+
+The six-axis force-torque sensors of a real robot are MuJoCo ``force`` / ``torque``
+sensors at a site inside the foot: the robot model's own, when it has them on a site of
+the foot subtree (the laboratory biped: at the sole centre, between pad and foot), else
+added at the sole-centre site (between foot and ankle). A MuJoCo force sensor reports the
+force that the parent body exerts on the site's body, in the site frame; standing, the
+laboratory biped's sole sensors read :math:`F_z \\approx -m g / 2` each (tested), so the
+ground reaction is minus the reading, plus the pad's own weight (0.6 kg).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+from numpy.typing import NDArray
+
+from .criteria import Criteria, compute_criteria
+from .drives import SimulationConfig, add_drive, hermite, slew_limit
+from .exceptions import ConfigError, HarmonicGaitError
+from .io import atomic_path, write_text_atomic
+from .pose import SIDES
+from .robot import Robot, load_robot
+
+if TYPE_CHECKING:
+    from .frames import Frames
+    from .gaitfile import Gait
+    from .ik import JointTrajectory
+    from .walk import Walk
+
+FLOOR = "hg_floor"
+"""Name of the floor geom of the scene (the plane z = 0)."""
+
+_CONTACT_DATA = 1 | 2 | 4 | 16  # found, force, torque, pos
+_REDUCE_NETFORCE = 3
+_SOLE_PRIORITY = 5
+_FALL_CAUSES = ("base_drop", "tilt", "other_contact")
+SETTLE_DAMPING = (5.0e3, 1.0e3)
+"""Viscous damping of the free base against the world while settling: linear [N s/m],
+angular [N m s/rad]; about critical for the laboratory biped on its pads."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimOptions:
+    """How to run a simulation (the robot's physics lives in its ``[simulation]`` table).
+
+    Attributes:
+        config: physics parameters; ``None`` takes the robot file's ``[simulation]``
+            table (defaults: the laboratory biped, :mod:`harmonic_gait.drives`).
+        rate: frame rate of IK in [Hz] (``None``: the gait's ``rate``).
+        log_decimation: keep every n-th simulation step in the time series (1: all).
+        chunk_duration: simulated time per rollout call in [s]; falls are checked
+            between chunks (on every step of the chunk) and the run stops at the first.
+        contact_threshold: normal force in [N] above which a foot counts as in contact.
+        stop_on_fall: stop at the first fall (the time series end there).
+        progress: called after each chunk with ``(simulated time, total time)`` in [s].
+    """
+
+    config: SimulationConfig | None = None
+    rate: float | None = None
+    log_decimation: int = 1
+    chunk_duration: float = 0.5
+    contact_threshold: float = 10.0
+    stop_on_fall: bool = True
+    progress: Callable[[float, float], None] | None = None
+
+
+@dataclass(frozen=True)
+class FallEvent:
+    """A detected fall.
+
+    Attributes:
+        time: time of the first failing step in [s] (walk time, t = 0 at the first frame).
+        cause: ``"base_drop"``, ``"tilt"`` or ``"other_contact"``.
+        detail: one line with the measured value and the threshold.
+    """
+
+    time: float
+    cause: str
+    detail: str
+
+
+@dataclass
+class SimSeries:
+    """Measurements of a run, one row per logged step (SPEC section 7). World frame unless
+    stated; feet index 0 = left, 1 = right.
+
+    Attributes:
+        t: walk time in [s], shape (n,).
+        module: planned module index, shape (n,).
+        swing_side: planned swing side (+1 left, -1 right), shape (n,).
+        single_support: the plan has the swing foot off the ground, shape (n,).
+        foot_force: ground reaction on each foot, foot frame, [N], shape (n, 2, 3).
+        foot_moment: its moment about the sole centre, foot frame, [N m], shape (n, 2, 3).
+        cop: centre of pressure in the foot frame ``(-M_y/F_z, M_x/F_z)`` [m] (NaN out of
+            contact), shape (n, 2, 2).
+        cop_world: the same point in the world frame (x, y) [m], shape (n, 2, 2).
+        sole_position: measured sole centres [m], shape (n, 2, 3).
+        contact: foot in contact (normal force above the threshold), shape (n, 2).
+        ft_force, ft_torque: the feet's six-axis sensors as the robot reports them (sensor
+            site frame; see the module docstring for the sign) [N], [N m], shape (n, 2, 3).
+        zmp: whole-robot ZMP on the floor [m] (NaN when airborne), shape (n, 2).
+        base_position: base-body origin [m], shape (n, 3).
+        base_quaternion: base orientation (w, x, y, z), shape (n, 4).
+        base_rpy: base roll, pitch, yaw [rad], ``R = Rz Ry Rx``, shape (n, 3).
+        com: whole-robot centre of mass [m], shape (n, 3).
+        joints: leg joint angles [rad], shape (n, 12) (left hip yaw -> ankle roll, right).
+        joint_velocities: [rad/s], shape (n, 12).
+        command: joint-angle command sent to the drives [rad], shape (n, 12).
+        drive_command: lagged command inside the drives [rad], shape (n, 12).
+        torque: drive torques [N m], shape (n, 12).
+        qpos: full MuJoCo ``qpos`` (for replay and video), shape (n, nq).
+        joint_names: the 12 leg joints.
+    """
+
+    t: NDArray[np.float64]
+    module: NDArray[np.int64]
+    swing_side: NDArray[np.int64]
+    single_support: NDArray[np.bool_]
+    foot_force: NDArray[np.float64]
+    foot_moment: NDArray[np.float64]
+    cop: NDArray[np.float64]
+    cop_world: NDArray[np.float64]
+    sole_position: NDArray[np.float64]
+    contact: NDArray[np.bool_]
+    ft_force: NDArray[np.float64]
+    ft_torque: NDArray[np.float64]
+    zmp: NDArray[np.float64]
+    base_position: NDArray[np.float64]
+    base_quaternion: NDArray[np.float64]
+    base_rpy: NDArray[np.float64]
+    com: NDArray[np.float64]
+    joints: NDArray[np.float64]
+    joint_velocities: NDArray[np.float64]
+    command: NDArray[np.float64]
+    drive_command: NDArray[np.float64]
+    torque: NDArray[np.float64]
+    qpos: NDArray[np.float64]
+    joint_names: tuple[str, ...] = ()
+
+    _ARRAYS = (
+        "t",
+        "module",
+        "swing_side",
+        "single_support",
+        "foot_force",
+        "foot_moment",
+        "cop",
+        "cop_world",
+        "sole_position",
+        "contact",
+        "ft_force",
+        "ft_torque",
+        "zmp",
+        "base_position",
+        "base_quaternion",
+        "base_rpy",
+        "com",
+        "joints",
+        "joint_velocities",
+        "command",
+        "drive_command",
+        "torque",
+        "qpos",
+    )
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def horizontal_moment(self) -> NDArray[np.float64]:
+        """:math:`\\sqrt{M_x^2 + M_y^2}` of each foot in [N m], shape (n, 2) (SPEC section 8)."""
+        return np.hypot(self.foot_moment[..., 0], self.foot_moment[..., 1])
+
+    @classmethod
+    def concatenate(cls, parts: list[SimSeries], joint_names: tuple[str, ...]) -> SimSeries:
+        """Join chunks in time order."""
+        return cls(
+            **{k: np.concatenate([getattr(p, k) for p in parts]) for k in cls._ARRAYS},
+            joint_names=joint_names,
+        )
+
+    def head(self, n: int) -> SimSeries:
+        """The first ``n`` rows."""
+        return SimSeries(
+            **{k: getattr(self, k)[:n] for k in self._ARRAYS}, joint_names=self.joint_names
+        )
+
+    def columns(self) -> list[str]:
+        """CSV header of :meth:`to_table`."""
+        cols = ["t", "module", "swing_side", "single_support"]
+        for side in SIDES:
+            cols += [f"{side}_F{a}" for a in "xyz"] + [f"{side}_M{a}" for a in "xyz"]
+            cols += [f"{side}_cop_x", f"{side}_cop_y", f"{side}_contact"]
+            cols += [f"{side}_ft_f{a}" for a in "xyz"] + [f"{side}_ft_t{a}" for a in "xyz"]
+        cols += ["zmp_x", "zmp_y", "base_x", "base_y", "base_z"]
+        cols += ["base_qw", "base_qx", "base_qy", "base_qz", "base_roll", "base_pitch", "base_yaw"]
+        cols += ["com_x", "com_y", "com_z"]
+        for prefix in ("q_", "dq_", "u_", "a_", "tau_"):
+            cols += [prefix + j for j in self.joint_names]
+        return cols
+
+    def to_table(self) -> NDArray[np.float64]:
+        """All series as one float array, columns :meth:`columns`."""
+        n = len(self)
+        feet = []
+        for i in range(2):
+            feet += [
+                self.foot_force[:, i],
+                self.foot_moment[:, i],
+                self.cop[:, i],
+                self.contact[:, i, None].astype(float),
+                self.ft_force[:, i],
+                self.ft_torque[:, i],
+            ]
+        return np.column_stack(
+            [
+                self.t,
+                self.module.astype(float),
+                self.swing_side.astype(float),
+                self.single_support.astype(float).reshape(n, 1),
+                *feet,
+                self.zmp,
+                self.base_position,
+                self.base_quaternion,
+                self.base_rpy,
+                self.com,
+                self.joints,
+                self.joint_velocities,
+                self.command,
+                self.drive_command,
+                self.torque,
+            ]
+        )
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of a simulated walk.
+
+    Attributes:
+        status: ``"completed"`` (the whole trajectory ran) or ``"fell"``.
+        fall: the fall, or ``None``.
+        series: the measured time series, up to the fall.
+        criteria: the SPEC section 8 criteria.
+        config: the physics parameters used.
+        duration: planned duration of the trajectory in [s].
+        wall_time: wall-clock seconds of the simulation proper (build, controls, rollout,
+            measurements), and ``ik``: of IK (0 when the trajectory was given).
+        robot: robot name; ``gait``: gait name (empty when unknown).
+        trajectory: the joint trajectory that was replayed.
+        walk, frames: the walk and its frames when known (for figures).
+        velocity_limit_hits: simulation steps where the command rate was limited.
+    """
+
+    status: Literal["completed", "fell"]
+    fall: FallEvent | None
+    series: SimSeries
+    criteria: Criteria
+    config: SimulationConfig
+    duration: float
+    wall_time: dict[str, float]
+    robot: str
+    gait: str = ""
+    trajectory: JointTrajectory | None = None
+    walk: Walk | None = None
+    frames: Frames | None = None
+    velocity_limit_hits: int = 0
+
+    @property
+    def fell(self) -> bool:
+        """The robot fell."""
+        return self.fall is not None
+
+    @property
+    def simulated_time(self) -> float:
+        """Walk time covered by the run in [s]."""
+        return float(self.series.t[-1]) if len(self.series) else 0.0
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated time per wall-clock second of the simulation (IK excluded)."""
+        wall = self.wall_time.get("simulation", 0.0)
+        return self.simulated_time / wall if wall > 0 else math.inf
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (``summary.json`` of ``hgait simulate``); NaN -> ``None``."""
+        c = self.criteria
+        out: dict[str, Any] = {
+            "robot": self.robot,
+            "gait": self.gait,
+            "status": self.status,
+            "fell": self.fell,
+            "fall_time_s": self.fall.time if self.fall else None,
+            "fall_cause": self.fall.cause if self.fall else None,
+            "fall_detail": self.fall.detail if self.fall else None,
+            "duration_s": self.duration,
+            "simulated_s": self.simulated_time,
+            "steps_completed": c.steps_completed,
+            "distance_m": c.distance,
+            "mean_speed_mps": c.mean_speed,
+            "peak_foot_moment_Nm": c.peak_foot_moment,
+            "rms_foot_moment_Nm": c.rms_foot_moment,
+            "realtime_factor": self.realtime_factor,
+            "wall_time_s": dict(self.wall_time),
+            "velocity_limit_hits": self.velocity_limit_hits,
+            "criteria": c.as_dict(),
+            "simulation": self.config.model_dump(),
+        }
+        return _json_clean(out)
+
+    def save(self, out: str | Path, *, decimation: int = 5) -> list[Path]:
+        """Write ``summary.json`` and the time series (``series.npz``, ``series.csv``,
+        every ``decimation``-th logged step) into ``out``; each file whole or not at all.
+
+        The criteria in the summary are computed from every logged step, not the files.
+        """
+        out = Path(out)
+        step = max(1, int(decimation))
+        s = self.series
+        idx = np.arange(0, len(s), step)
+        written = [write_text_atomic(out / "summary.json", json.dumps(self.summary(), indent=2))]
+        path = out / "series.npz"
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            arrays = {k: getattr(s, k)[idx] for k in SimSeries._ARRAYS}
+            np.savez_compressed(fh, **arrays, joint_names=np.array(s.joint_names))
+        written.append(path)
+        path = out / "series.csv"
+        table = s.to_table()[idx]
+        with atomic_path(path) as tmp:
+            np.savetxt(
+                tmp, table, delimiter=",", fmt="%.7g", header=",".join(s.columns()), comments=""
+            )
+        written.append(path)
+        return written
+
+
+def _json_clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+# ---------------------------------------------------------------------------------------
+# the scene
+# ---------------------------------------------------------------------------------------
+
+
+def simulation_config(robot: Robot) -> SimulationConfig:
+    """The validated ``[simulation]`` table of ``robot``'s file (defaults when absent).
+
+    Raises:
+        ConfigError: unknown key or invalid value in the table.
+    """
+    table = getattr(robot.config, "simulation", None) or {}
+    return SimulationConfig.from_table(dict(table), str(robot.path))
+
+
+def _in_subtree(body: Any, root: str) -> bool:
+    b = body
+    while b is not None and b.name != "world":
+        if b.name == root:
+            return True
+        b = b.parent
+    return False
+
+
+class Simulator:
+    """The robot on a floor with servo drives and sensors, compiled once, run many times.
+
+    Args:
+        robot: the loaded robot (its model is not modified; the scene is a copy).
+        config: physics parameters (default: the robot file's ``[simulation]`` table).
+
+    Attributes:
+        model: the compiled scene; ``data``: its working :class:`mujoco.MjData`.
+        settle_model: the scene with its free base damped against the world (used for
+            the settling phase only, :data:`SETTLE_DAMPING`).
+        actuated_joints: joints with a drive, the 12 leg joints first (actuator order).
+    """
+
+    def __init__(self, robot: Robot, config: SimulationConfig | None = None) -> None:
+        self.robot = robot
+        self.config = simulation_config(robot) if config is None else config
+        self._build()
+
+    # -- building ----------------------------------------------------------------------
+
+    def _build(self) -> None:
+        robot, cfg = self.robot, self.config
+        spec = robot.spec.copy()
+        for act in list(spec.actuators):
+            spec.delete(act)
+        spec.option.timestep = cfg.timestep
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        spec.option.gravity = [0.0, 0.0, -9.81]
+        foot_bodies = {robot.legs[s].foot_body for s in SIDES}
+        # contacts: soles collide with the floor (and each other); every other robot geom
+        # collides with the floor only, so that a fall is seen (FallConfig.other_contact)
+        c = cfg.contact
+        for g in spec.geoms:
+            body = g.parent
+            if any(_in_subtree(body, f) for f in foot_bodies):
+                if g.contype or g.conaffinity:
+                    g.contype, g.conaffinity = 1, 1
+                    g.solref = list(c.solref)
+                    g.solimp = list(c.solimp)
+                    g.friction = list(c.friction)
+                    g.priority = _SOLE_PRIORITY
+                    g.condim = 3
+            else:
+                g.contype, g.conaffinity = 2, 0
+        world = spec.worldbody
+        floor = world.add_geom()
+        floor.name = FLOOR
+        floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+        floor.size = [50.0, 50.0, 0.05]
+        floor.contype, floor.conaffinity = 3, 3
+        floor.friction = list(c.friction)
+        tex = spec.add_texture()
+        tex.name, tex.type = "hg_grid", mujoco.mjtTexture.mjTEXTURE_2D
+        tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
+        tex.rgb1, tex.rgb2 = [0.82, 0.82, 0.80], [0.66, 0.66, 0.64]
+        tex.width = tex.height = 512
+        mat = spec.add_material()
+        mat.name, mat.texrepeat = "hg_floor", [0.5, 0.5]
+        mat.texuniform = True
+        textures = list(mat.textures)
+        textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "hg_grid"
+        mat.textures = textures
+        floor.material = "hg_floor"
+        spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
+        spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+        light = world.add_light()
+        light.name = "hg_light"
+        light.pos = [0.0, -2.0, 5.0]
+        light.dir = [0.0, 0.3, -1.0]
+        light.castshadow = False
+        light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+        # drives: leg joints first, then every other hinge joint held at its nominal angle
+        m0 = robot.model
+        legs = list(robot.joint_names)
+        others = [
+            m0.joint(j).name
+            for j in range(m0.njnt)
+            if m0.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and m0.joint(j).name not in legs
+        ]
+        self.actuated_joints: tuple[str, ...] = tuple(legs + others)
+        for name in self.actuated_joints:
+            add_drive(spec, name, cfg.drive)
+        self._add_sensors(spec)
+        try:
+            self.model = spec.compile()
+        except Exception as exc:
+            raise HarmonicGaitError(
+                f"{robot.path}: cannot build the simulation scene: {exc}"
+            ) from None
+        self.spec = spec
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._hold = np.array(
+            [robot.nominal_qpos[m0.jnt_qposadr[m0.joint(j).id]] for j in others], dtype=float
+        )
+        self._sens = {
+            m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
+            for i in range(m.nsensor)
+        }
+        self._nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        # settling model: the same robot with viscous damping of its free base against the
+        # world, so that it comes to rest in its static equilibrium on the pads (damping
+        # does not move the equilibrium)
+        self.settle_model = copy.copy(m)
+        b = self.robot.base_dof_adr
+        self.settle_model.dof_damping[b : b + 3] += SETTLE_DAMPING[0]
+        self.settle_model.dof_damping[b + 3 : b + 6] += SETTLE_DAMPING[1]
+        self._qpos_off = 1
+        self._act_off = 1 + m.nq + m.nv
+
+    def _add_sensors(self, spec: mujoco.MjSpec) -> None:
+        robot = self.robot
+        OBJ = mujoco.mjtObj
+        SENS = mujoco.mjtSensor
+
+        def add(
+            name: str,
+            typ: Any,
+            objtype: Any = OBJ.mjOBJ_UNKNOWN,
+            objname: str = "",
+            reftype: Any = OBJ.mjOBJ_UNKNOWN,
+            refname: str = "",
+            intprm: tuple[int, ...] = (),
+        ) -> None:
+            s = spec.add_sensor()
+            s.name, s.type, s.objtype, s.objname = name, typ, objtype, objname
+            s.reftype, s.refname = reftype, refname
+            if intprm:
+                prm = np.zeros(len(s.intprm), dtype=np.int32)
+                prm[: len(intprm)] = intprm
+                s.intprm = prm
+
+        # the robot's own foot force/torque sensors, if any (kept as they are)
+        self.ft_sensor_names: dict[str, tuple[str, str]] = {}
+        own: dict[str, dict[Any, str]] = {side: {} for side in SIDES}
+        for s in spec.sensors:
+            if s.type in (SENS.mjSENS_FORCE, SENS.mjSENS_TORQUE) and s.objtype == OBJ.mjOBJ_SITE:
+                site = spec.site(s.objname)
+                for side in SIDES:
+                    if site is not None and _in_subtree(site.parent, robot.legs[side].foot_body):
+                        own[side].setdefault(s.type, s.name)
+        add("hg_clock", SENS.mjSENS_CLOCK)
+        for side in SIDES:
+            leg = robot.legs[side]
+            site = f"hg_{side}_sole"
+            add(
+                f"hg_{side}_contact",
+                SENS.mjSENS_CONTACT,
+                OBJ.mjOBJ_XBODY,
+                leg.foot_body,
+                OBJ.mjOBJ_GEOM,
+                FLOOR,
+                (_CONTACT_DATA, _REDUCE_NETFORCE, 1),
+            )
+            add(f"hg_{side}_sole_pos", SENS.mjSENS_FRAMEPOS, OBJ.mjOBJ_SITE, site)
+            add(f"hg_{side}_sole_quat", SENS.mjSENS_FRAMEQUAT, OBJ.mjOBJ_SITE, site)
+            if SENS.mjSENS_FORCE in own[side] and SENS.mjSENS_TORQUE in own[side]:
+                names = (own[side][SENS.mjSENS_FORCE], own[side][SENS.mjSENS_TORQUE])
+            else:
+                names = (f"hg_{side}_ft_force", f"hg_{side}_ft_torque")
+                add(names[0], SENS.mjSENS_FORCE, OBJ.mjOBJ_SITE, site)
+                add(names[1], SENS.mjSENS_TORQUE, OBJ.mjOBJ_SITE, site)
+            self.ft_sensor_names[side] = names
+        add(
+            "hg_all_contact",
+            SENS.mjSENS_CONTACT,
+            OBJ.mjOBJ_XBODY,
+            robot.base_body,
+            OBJ.mjOBJ_GEOM,
+            FLOOR,
+            (1, _REDUCE_NETFORCE, 1),
+        )
+        add("hg_base_pos", SENS.mjSENS_FRAMEPOS, OBJ.mjOBJ_XBODY, robot.base_body)
+        add("hg_base_quat", SENS.mjSENS_FRAMEQUAT, OBJ.mjOBJ_XBODY, robot.base_body)
+        add("hg_com", SENS.mjSENS_SUBTREECOM, OBJ.mjOBJ_BODY, robot.base_body)
+        for j in robot.joint_names:
+            add(f"hg_q_{j}", SENS.mjSENS_JOINTPOS, OBJ.mjOBJ_JOINT, j)
+        for j in robot.joint_names:
+            add(f"hg_dq_{j}", SENS.mjSENS_JOINTVEL, OBJ.mjOBJ_JOINT, j)
+        for j in robot.joint_names:
+            add(f"hg_tau_{j}", SENS.mjSENS_ACTUATORFRC, OBJ.mjOBJ_ACTUATOR, j)
+
+    def _block(self, sd: NDArray[np.float64], name: str, count: int = 1) -> NDArray[np.float64]:
+        """Columns of sensor ``name`` (and the ``count - 1`` sensors after it)."""
+        adr, dim = self._sens[name]
+        return sd[:, adr : adr + dim * count]
+
+    # -- running -----------------------------------------------------------------------
+
+    def controls(
+        self, trajectory: JointTrajectory, t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], int]:
+        """Drive commands at the simulation times ``t`` [s], shape (len(t), nu), and the
+        number of steps where the flow (velocity) limit acted (:func:`~.drives.slew_limit`)."""
+        legs = hermite(trajectory.t, trajectory.joints, trajectory.joint_velocities, t)
+        legs, hits = slew_limit(legs, self.config.timestep, self.config.drive.velocity_limit)
+        if self._hold.size:
+            hold = np.broadcast_to(self._hold, (t.shape[0], self._hold.size))
+            return np.hstack([legs, hold]), hits
+        return np.ascontiguousarray(legs), hits
+
+    def initial_state(
+        self, trajectory: JointTrajectory, u0: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Full physics state at the first frame: IK pose, at rest, drives at the command."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = trajectory.qpos(self.robot, 0)
+        d.qvel[:] = 0.0
+        d.act[:] = u0 if m.na else d.act
+        d.ctrl[:] = u0
+        mujoco.mj_forward(m, d)
+        state = np.empty(self._nstate)
+        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        return state
+
+    def run(
+        self,
+        trajectory: JointTrajectory,
+        *,
+        frames: Frames | None = None,
+        walk: Walk | None = None,
+        options: SimOptions | None = None,
+        gait_name: str = "",
+        ik_seconds: float = 0.0,
+    ) -> SimulationResult:
+        """Replay ``trajectory`` (settle, then walk) and measure it.
+
+        Args:
+            trajectory: joint trajectory of IK (SPEC section 6).
+            frames: the frames it was solved from (module, swing side, single support of
+                each step); without them every step counts as steady double support.
+            walk: the walk (module kinds, for the criteria).
+            options: run options.
+        """
+        opts = options or SimOptions()
+        if opts.log_decimation < 1:
+            raise ConfigError("<library call>", "log_decimation", opts.log_decimation, ">= 1")
+        if not opts.chunk_duration > 0:
+            raise ConfigError("<library call>", "chunk_duration", opts.chunk_duration, "> 0 s")
+        t_wall = time.perf_counter()
+        m, d, cfg = self.model, self.data, self.config
+        dt = cfg.timestep
+        duration = float(trajectory.t[-1] - trajectory.t[0])
+        t0 = float(trajectory.t[0])
+        n_walk = math.floor(duration / dt + 1e-9) + 1
+        t_sim = t0 + dt * np.arange(n_walk)
+        ctrl, hits = self.controls(trajectory, t_sim)
+        plan = _Plan.build(trajectory, frames, t_sim)
+        state = self.initial_state(trajectory, ctrl[0])
+        # settle: hold the first command
+        n_settle = round(cfg.settle_time / dt)
+        warm = None
+        if n_settle:
+            st, _ = mujoco.rollout.rollout(
+                self.settle_model,
+                d,
+                state,
+                np.broadcast_to(ctrl[0], (1, n_settle, m.nu)),
+                nstep=n_settle,
+            )
+            state = st[0, -1].copy()
+            warm = d.qacc_warmstart.copy()
+        state[0] = t0
+        chunk = max(1, round(opts.chunk_duration / dt))
+        parts: list[SimSeries] = []
+        fall: FallEvent | None = None
+        k = 0
+        while k < n_walk:
+            n = min(chunk, n_walk - k)
+            st, sd = mujoco.rollout.rollout(
+                m, d, state, ctrl[None, k : k + n], nstep=n, initial_warmstart=warm
+            )
+            st, sd = st[0], sd[0]
+            series, event = self._measure(st, sd, state, ctrl[k : k + n], plan, k, opts)
+            state = st[-1].copy()
+            warm = d.qacc_warmstart.copy()
+            if event is not None and fall is None:
+                fall = event
+            if fall is not None and opts.stop_on_fall:
+                keep = int(np.searchsorted(series.t, fall.time, side="right"))
+                parts.append(series.head(keep))
+                k += n
+                break
+            parts.append(series)
+            k += n
+            if opts.progress is not None:
+                opts.progress(float(t_sim[min(k, n_walk) - 1] - t0), duration)
+        series = SimSeries.concatenate(parts, self.robot.joint_names)
+        if opts.log_decimation > 1:
+            idx = np.arange(0, len(series), opts.log_decimation)
+            series = SimSeries(
+                **{a: getattr(series, a)[idx] for a in SimSeries._ARRAYS},
+                joint_names=series.joint_names,
+            )
+        wall = time.perf_counter() - t_wall
+        crit = compute_criteria(
+            series,
+            walk=walk,
+            end_time=fall.time if fall else duration,
+            torque_limit=cfg.drive.torque_limit,
+            velocity_limit=cfg.drive.velocity_limit,
+            foot_size=_foot_size(walk),
+        )
+        return SimulationResult(
+            status="fell" if fall else "completed",
+            fall=fall,
+            series=series,
+            criteria=crit,
+            config=cfg,
+            duration=duration,
+            wall_time={"simulation": wall, "ik": ik_seconds},
+            robot=self.robot.name,
+            gait=gait_name,
+            trajectory=trajectory,
+            walk=walk,
+            frames=frames,
+            velocity_limit_hits=hits,
+        )
+
+    def foot_wrenches(self, sensordata: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """Ground reaction on each foot from rows of ``sensordata`` (module docstring).
+
+        Returns a dict of arrays (feet index 0 = left, 1 = right): ``force`` and ``moment``
+        about the sole centre in the foot frame [N], [N m], shape (n, 2, 3); ``found``:
+        number of foot-floor contacts, (n, 2); ``sole_position`` (n, 2, 3) and
+        ``sole_rotation`` (n, 2, 3, 3) of the sole frames; ``total_force`` and
+        ``total_moment``: the ground wrench on the robot about the world origin, (n, 3).
+        """
+        sd = np.atleast_2d(sensordata)
+        n = sd.shape[0]
+        out = {
+            "force": np.empty((n, 2, 3)),
+            "moment": np.empty((n, 2, 3)),
+            "found": np.empty((n, 2)),
+            "sole_position": np.empty((n, 2, 3)),
+            "sole_rotation": np.empty((n, 2, 3, 3)),
+            "total_force": np.zeros((n, 3)),
+            "total_moment": np.zeros((n, 3)),
+        }
+        for i, side in enumerate(SIDES):
+            cs = self._block(sd, f"hg_{side}_contact")
+            has = (cs[:, 0] > 0)[:, None]
+            fw = np.where(has, -cs[:, 1:4], 0.0)  # ground on foot = -(reported)
+            tw = np.where(has, -cs[:, 4:7], 0.0)
+            p = np.where(has, cs[:, 7:10], 0.0)
+            c = self._block(sd, f"hg_{side}_sole_pos")
+            R = _quat_to_mat(self._block(sd, f"hg_{side}_sole_quat"))
+            mc = tw + np.cross(p - c, fw)
+            out["force"][:, i] = np.einsum("nji,nj->ni", R, fw)
+            out["moment"][:, i] = np.einsum("nji,nj->ni", R, mc)
+            out["found"][:, i] = cs[:, 0]
+            out["sole_position"][:, i] = c
+            out["sole_rotation"][:, i] = R
+            out["total_force"] += fw
+            out["total_moment"] += tw + np.cross(p, fw)
+        return out
+
+    def _measure(
+        self,
+        st: NDArray[np.float64],
+        sd: NDArray[np.float64],
+        state0: NDArray[np.float64],
+        ctrl: NDArray[np.float64],
+        plan: _Plan,
+        k0: int,
+        opts: SimOptions,
+    ) -> tuple[SimSeries, FallEvent | None]:
+        """Derived measurements of one chunk and the first fall in it (module docstring).
+
+        Sensor row ``i`` is computed by ``mj_step`` before it integrates, i.e. at the state
+        *before* step ``i`` (its clock reads that time); state row ``i`` is after it.
+        """
+        m = self.model
+        n = sd.shape[0]
+        t = self._block(sd, "hg_clock")[:, 0]
+        w = self.foot_wrenches(sd)
+        force, moment, found = w["force"], w["moment"], w["found"]
+        contact = force[:, :, 2] > opts.contact_threshold
+        sole = w["sole_position"]
+        R = w["sole_rotation"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cop = np.stack([-moment[:, :, 1], moment[:, :, 0]], axis=-1) / force[:, :, 2:3]
+            cop[~contact] = np.nan
+            fz = w["total_force"][:, 2]
+            zmp = np.stack([-w["total_moment"][:, 1], w["total_moment"][:, 0]], axis=-1)
+            zmp /= fz[:, None]
+            zmp[fz <= opts.contact_threshold] = np.nan
+        cop3 = np.concatenate([np.nan_to_num(cop), np.zeros((n, 2, 1))], axis=-1)
+        cop_world = (sole + np.einsum("nfij,nfj->nfi", R, cop3))[:, :, :2]
+        cop_world[~contact] = np.nan
+        ftf = np.stack([self._block(sd, self.ft_sensor_names[s][0]) for s in SIDES], axis=1)
+        ftt = np.stack([self._block(sd, self.ft_sensor_names[s][1]) for s in SIDES], axis=1)
+        base_p = self._block(sd, "hg_base_pos")
+        base_q = self._block(sd, "hg_base_quat")
+        joints = self._block(sd, f"hg_q_{self.robot.joint_names[0]}", 12)
+        dq = self._block(sd, f"hg_dq_{self.robot.joint_names[0]}", 12)
+        tau = self._block(sd, f"hg_tau_{self.robot.joint_names[0]}", 12)
+        # the lagged command at the time of each sensor row (state before the step)
+        if m.na:
+            a = np.vstack(
+                [
+                    state0[None, self._act_off : self._act_off + 12],
+                    st[:-1, self._act_off : self._act_off + 12],
+                ]
+            )
+        else:
+            a = ctrl[:, :12].copy()
+        qpos = np.vstack([state0[None, 1 : 1 + m.nq], st[:-1, 1 : 1 + m.nq]])
+        idx = slice(k0, k0 + n)
+        series = SimSeries(
+            t=t.copy(),
+            module=plan.module[idx],
+            swing_side=plan.swing_side[idx],
+            single_support=plan.single_support[idx],
+            foot_force=force,
+            foot_moment=moment,
+            cop=cop,
+            cop_world=cop_world,
+            sole_position=sole.copy(),
+            contact=contact,
+            ft_force=ftf,
+            ft_torque=ftt,
+            zmp=zmp,
+            base_position=base_p.copy(),
+            base_quaternion=base_q.copy(),
+            base_rpy=_quat_to_rpy(base_q),
+            com=self._block(sd, "hg_com").copy(),
+            joints=joints.copy(),
+            joint_velocities=dq.copy(),
+            command=ctrl[:, :12].copy(),
+            drive_command=a,
+            torque=tau.copy(),
+            qpos=qpos,
+            joint_names=self.robot.joint_names,
+        )
+        # falls
+        fc = self.config.fall
+        drop = plan.base_z[idx] - base_p[:, 2]
+        up = _quat_to_mat(base_q)[:, :, 2]
+        cos_tilt = np.clip(np.einsum("ni,ni->n", up, plan.base_up[idx]), -1.0, 1.0)
+        tilt = np.arccos(cos_tilt)
+        other = self._block(sd, "hg_all_contact")[:, 0] - found.sum(axis=1)
+        bad = np.stack(
+            [drop > fc.base_drop, tilt > fc.tilt, (other > 0) & fc.other_contact], axis=1
+        )
+        rows = np.flatnonzero(bad.any(axis=1))
+        event = None
+        if rows.size:
+            r = int(rows[0])
+            cause = _FALL_CAUSES[int(np.argmax(bad[r]))]
+            if cause == "base_drop":
+                detail = f"base {drop[r]:.3f} m below its planned height (limit {fc.base_drop} m)"
+            elif cause == "tilt":
+                detail = f"base tilted {tilt[r]:.3f} rad from its planned attitude (limit {fc.tilt} rad)"
+            else:
+                detail = (
+                    f"{int(other[r])} contact(s) between the floor and a body other than a foot"
+                )
+            event = FallEvent(time=float(t[r]), cause=cause, detail=detail)
+        return series, event
+
+
+@dataclass
+class _Plan:
+    """Planned quantities at every simulation step."""
+
+    module: NDArray[np.int64]
+    swing_side: NDArray[np.int64]
+    single_support: NDArray[np.bool_]
+    base_z: NDArray[np.float64]
+    base_up: NDArray[np.float64]
+
+    @classmethod
+    def build(
+        cls, trajectory: JointTrajectory, frames: Frames | None, t: NDArray[np.float64]
+    ) -> _Plan:
+        tf = trajectory.t
+        i = np.clip(np.searchsorted(tf, t + 1e-9, side="right") - 1, 0, len(tf) - 1)
+        base_z = np.interp(t, tf, trajectory.base_position[:, 2])
+        up_f = _quat_to_mat(trajectory.base_quaternion)[:, :, 2]
+        up = np.stack([np.interp(t, tf, up_f[:, k]) for k in range(3)], axis=1)
+        up /= np.linalg.norm(up, axis=1, keepdims=True)
+        n = t.shape[0]
+        if frames is None:
+            module = np.zeros(n, dtype=np.int64)
+            side = np.ones(n, dtype=np.int64)
+            single = np.zeros(n, dtype=bool)
+        else:
+            if len(frames) != len(tf):
+                raise ConfigError(
+                    "<library call>",
+                    "frames",
+                    len(frames),
+                    f"{len(tf)} frames (one per trajectory sample)",
+                )
+            module = frames.module[i].astype(np.int64)
+            side = frames.swing_side[i].astype(np.int64)
+            lift = frames.swing_foot[:, 2] - frames.support[:, 2]
+            single = lift[i] > 1e-4
+        return cls(
+            module=module, swing_side=side, single_support=single, base_z=base_z, base_up=up
+        )
+
+
+def _foot_size(walk: Walk | None) -> tuple[float, float]:
+    if walk is None:
+        return (0.32, 0.18)
+    p = walk.gait.gait
+    return (float(p.foot_length), float(p.foot_width))
+
+
+def _quat_to_mat(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrices of unit quaternions (w, x, y, z), shape (n, 4) -> (n, 3, 3)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    R = np.empty((q.shape[0], 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - w * z)
+    R[:, 0, 2] = 2 * (x * z + w * y)
+    R[:, 1, 0] = 2 * (x * y + w * z)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - w * x)
+    R[:, 2, 0] = 2 * (x * z - w * y)
+    R[:, 2, 1] = 2 * (y * z + w * x)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def _quat_to_rpy(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Roll, pitch, yaw (``R = Rz Ry Rx``, SPEC Conventions) of quaternions, (n, 4) -> (n, 3)."""
+    R = _quat_to_mat(q)
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+# ---------------------------------------------------------------------------------------
+# one call
+# ---------------------------------------------------------------------------------------
+
+
+def standing_trajectory(robot: Robot, duration: float, rate: float = 100.0) -> JointTrajectory:
+    """The nominal standing pose held for ``duration`` [s] (frames at ``rate`` [Hz])."""
+    from .ik import JointTrajectory
+
+    n = math.floor(duration * rate + 1e-9) + 1
+    q = robot.nominal_qpos
+    a = robot.base_qpos_adr
+    return JointTrajectory(
+        t=np.arange(n) / rate,
+        base_position=np.tile(q[a : a + 3], (n, 1)),
+        base_quaternion=np.tile(q[a + 3 : a + 7], (n, 1)),
+        joints=np.tile(robot.joints_of(q), (n, 1)),
+        joint_velocities=np.zeros((n, 12)),
+        joint_names=robot.joint_names,
+        iterations=np.zeros(n, dtype=np.int64),
+        residual=np.zeros(n),
+        method=("nominal",) * n,
+        robot=robot.name,
+    )
+
+
+def _as_robot(robot: Robot | str | Path | None) -> Robot:
+    return robot if isinstance(robot, Robot) else load_robot(robot)
+
+
+def simulate_trajectory(
+    trajectory: JointTrajectory,
+    robot: Robot | str | Path | None = None,
+    *,
+    frames: Frames | None = None,
+    walk: Walk | None = None,
+    options: SimOptions | None = None,
+) -> SimulationResult:
+    """Replay a joint trajectory on the detailed model (see :class:`Simulator`)."""
+    opts = options or SimOptions()
+    sim = Simulator(_as_robot(robot), opts.config)
+    return sim.run(trajectory, frames=frames, walk=walk, options=opts)
+
+
+def simulate_walk(
+    gait_or_walk: Gait | Walk,
+    robot: Robot | str | Path | None = None,
+    *,
+    steps: int | None = None,
+    options: SimOptions | None = None,
+    simulator: Simulator | None = None,
+) -> SimulationResult:
+    """Plan (if given a gait), solve IK and simulate a walk: the one call of SPEC section 7.
+
+    Args:
+        gait_or_walk: a validated gait (planned with ``steps`` steady steps) or a walk.
+        robot: a loaded robot, a robot file, or ``None`` for the laboratory biped.
+        steps: steady steps when planning from a gait (default: the gait's).
+        options: run options (physics from the robot file unless ``options.config``).
+        simulator: a prebuilt :class:`Simulator` to reuse in a loop (its robot and
+            config win over ``robot`` and ``options.config``).
+
+    Raises:
+        UnreachablePoseError: IK cannot reach a frame (the trial is infeasible).
+        ConfigError, GaitError: the gait cannot be planned.
+    """
+    from .ik import WholeBodyIK
+    from .walk import Walk, plan_walk
+
+    opts = options or SimOptions()
+    walk = gait_or_walk if isinstance(gait_or_walk, Walk) else plan_walk(gait_or_walk, steps)
+    sim = simulator or Simulator(_as_robot(robot), opts.config)
+    frames = walk.frames(opts.rate)
+    t_ik = time.perf_counter()
+    trajectory = WholeBodyIK(sim.robot).solve_frames(frames, walk.gait.gait.k_h)
+    ik_seconds = time.perf_counter() - t_ik
+    return sim.run(
+        trajectory,
+        frames=frames,
+        walk=walk,
+        options=opts,
+        gait_name=walk.gait.gait.name,
+        ik_seconds=ik_seconds,
+    )
+
+
+__all__ = [
+    "FLOOR",
+    "FallEvent",
+    "SimOptions",
+    "SimSeries",
+    "SimulationResult",
+    "Simulator",
+    "simulate_trajectory",
+    "simulate_walk",
+    "simulation_config",
+    "standing_trajectory",
+]

@@ -1,0 +1,325 @@
+"""Tests of the detailed model (SPEC sections 7, 8, 11): simulation, measurements, criteria."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+
+if "DISPLAY" not in os.environ:  # offscreen rendering for the video test
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+import numpy as np
+import pytest
+
+from harmonic_gait.drives import SimulationConfig, hermite, slew_limit
+from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
+from harmonic_gait.gaitfile import load_preset
+from harmonic_gait.robot import LAB_BIPED, ROBOTS_DIR, load_robot
+from harmonic_gait.simulation import (
+    FLOOR,
+    SimOptions,
+    Simulator,
+    simulate_trajectory,
+    simulate_walk,
+    simulation_config,
+    standing_trajectory,
+)
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def sim(robot):
+    return Simulator(robot)
+
+
+@pytest.fixture(scope="module")
+def standing(sim):
+    return sim.run(standing_trajectory(sim.robot, 1.0))
+
+
+@pytest.fixture(scope="module")
+def paper_walk(sim):
+    return simulate_walk(load_preset("paper"), steps=10, simulator=sim)
+
+
+# -- drive model -----------------------------------------------------------------------
+
+
+def test_drives_are_compiled_as_lagged_position_servos(sim):
+    m, d = sim.model, sim.config.drive
+    assert m.nu == 12 and m.na == 12
+    assert tuple(sim.actuated_joints) == sim.robot.joint_names
+    assert np.all(m.actuator_dyntype == mujoco.mjtDyn.mjDYN_FILTEREXACT)
+    np.testing.assert_allclose(m.actuator_dynprm[:, 0], 1.0 / (2 * math.pi * d.bandwidth))
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], d.kp)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 1:3], np.tile([-d.kp, -d.kv], (12, 1)))
+    np.testing.assert_allclose(m.actuator_forcerange, np.tile([-3000.0, 3000.0], (12, 1)))
+    assert m.opt.timestep == pytest.approx(0.001)
+
+
+def test_hermite_reproduces_a_cubic_and_clamps():
+    tf = np.linspace(0.0, 1.0, 11)
+    f = lambda t: 2 * t**3 - t**2 + 0.5 * t  # noqa: E731
+    df = lambda t: 6 * t**2 - 2 * t + 0.5  # noqa: E731
+    t = np.linspace(-0.1, 1.1, 301)
+    y = hermite(tf, f(tf)[:, None], df(tf)[:, None], t)[:, 0]
+    inside = (t >= 0) & (t <= 1)
+    np.testing.assert_allclose(y[inside], f(t[inside]), atol=1e-12)
+    assert y[0] == pytest.approx(f(0.0)) and y[-1] == pytest.approx(f(1.0))
+
+
+def test_slew_limit_bounds_the_command_rate():
+    u = np.zeros((10, 2))
+    u[3:, 0] = 1.0  # a step
+    out, hits = slew_limit(u, 0.01, 10.0)  # 0.1 rad per step
+    assert hits == 7  # steps 3..9 ramp at 0.1 rad each
+    assert np.max(np.abs(np.diff(out, axis=0))) <= 0.1 + 1e-12
+    np.testing.assert_allclose(out[-1], [0.7, 0.0])
+    same, none = slew_limit(u * 0.05, 0.01, 10.0)
+    assert none == 0 and same is not None
+
+
+# -- configuration ---------------------------------------------------------------------
+
+
+def test_simulation_table_is_validated():
+    with pytest.raises(ConfigError, match=r"simulation\.drive\.kp"):
+        SimulationConfig.from_table({"drive": {"kp": -1.0}}, "robot.toml")
+    with pytest.raises(ConfigError, match=r"simulation\.drive\.stiffness.*valid keys"):
+        SimulationConfig.from_table({"drive": {"stiffness": 1.0}}, "robot.toml")
+    cfg = SimulationConfig.from_table({"contact": {"solref": [0.01, 0.8]}})
+    assert cfg.contact.solref == (0.01, 0.8) and cfg.drive.kp == 3.0e4
+
+
+def test_robot_file_carries_a_simulation_table(tmp_path, robot):
+    text = LAB_BIPED.read_text(encoding="utf-8").replace(
+        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
+    )
+    text = text[: text.index("[simulation]")]  # replace the shipped table
+    text += "\n[simulation]\ntimestep = 0.002\n[simulation.drive]\nkp = 2.0e4\nbandwidth = 0\n"
+    path = tmp_path / "biped.toml"
+    path.write_text(text, encoding="utf-8")
+    other = load_robot(path)
+    cfg = simulation_config(other)
+    assert cfg.drive.kp == 2.0e4 and cfg.timestep == 0.002
+    m = Simulator(other).model
+    assert m.opt.timestep == 0.002 and m.na == 0  # no lag: no actuator state
+    assert simulation_config(robot) == SimulationConfig()
+
+
+# -- standing still --------------------------------------------------------------------
+
+
+def test_standing_forces_carry_the_weight(standing, robot):
+    s = standing.series
+    assert not standing.fell
+    weight = robot.total_mass * G
+    fz = s.foot_force[:, :, 2].sum(axis=1)
+    np.testing.assert_allclose(fz, weight, rtol=0.01)
+    assert s.contact.all()
+    np.testing.assert_allclose(s.foot_force[:, 0], s.foot_force[:, 1], atol=1e-6)  # symmetric
+
+
+def test_standing_moments_match_the_com_offset(standing):
+    """Static equilibrium: the ground wrench balances gravity through the measured CoM."""
+    s = standing.series
+    g = np.column_stack([s.com[:, :2], np.zeros(len(s))])  # CoM on the floor
+    total = np.zeros((len(s), 3))
+    for i in range(2):
+        # feet are flat and yaw-free: foot frame == world axes
+        total += s.foot_moment[:, i] + np.cross(s.sole_position[:, i] - g, s.foot_force[:, i])
+    weight = s.foot_force[:, :, 2].sum(axis=1)
+    assert np.max(np.abs(total[:, :2])) < 0.001 * weight.max()  # within a 1 mm lever
+    # each foot: the CoP lies under the CoM in x
+    for i in range(2):
+        my_expected = -(s.com[:, 0] - s.sole_position[:, i, 0]) * s.foot_force[:, i, 2]
+        np.testing.assert_allclose(s.foot_moment[:, i, 1], my_expected, atol=2.0)
+    np.testing.assert_allclose(s.zmp, s.com[:, :2], atol=1e-3)
+    assert abs(s.foot_moment[-1, 0, 1]) > 5.0  # the CoM really is off the sole centres
+
+
+def test_ft_sensor_reads_minus_the_ground_reaction(standing, robot):
+    """The lab biped's sole sensors (pad -> foot) read -F_grf plus the pad weight."""
+    s = standing.series
+    pad = 0.6 * G
+    np.testing.assert_allclose(s.ft_force[:, :, 2], -(s.foot_force[:, :, 2] - pad), atol=0.5)
+    np.testing.assert_allclose(s.ft_torque[:, :, :2], -s.foot_moment[:, :, :2], atol=0.5)
+
+
+def test_contact_sensor_matches_plain_contact_force_loop(sim):
+    """The compiled foot wrench equals a per-contact ``mj_contactForce`` sum (reference)."""
+    robot = sim.robot
+    gait = load_preset("paper")
+    from harmonic_gait.ik import WholeBodyIK
+    from harmonic_gait.walk import plan_walk
+
+    walk = plan_walk(gait, 0)
+    frames = walk.frames()
+    traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)
+    m, d = sim.model, sim.data
+    t = np.arange(3300) * m.opt.timestep
+    ctrl, _ = sim.controls(traj, t)
+    mujoco.mj_setState(m, d, sim.initial_state(traj, ctrl[0]), mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    floor = m.geom(FLOOR).id
+    checked = 0
+    for k in range(t.size):
+        d.ctrl[:] = ctrl[k]
+        mujoco.mj_step(m, d)
+        if k % 300 != 299:
+            continue
+        mujoco.mj_forward(m, d)
+        fast = sim.foot_wrenches(d.sensordata.copy())
+        for i, side in enumerate(("left", "right")):
+            foot = robot.legs[side].foot_body_id
+            site = robot.legs[side].sole_site_id
+            c, R = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)
+            f_ref, m_ref = np.zeros(3), np.zeros(3)
+            for j in range(d.ncon):
+                con = d.contact[j]
+                g1, g2 = int(con.geom1), int(con.geom2)
+                other = g2 if g1 == floor else g1 if g2 == floor else -1
+                if other < 0 or m.body_rootid[m.geom_bodyid[other]] != m.body_rootid[foot]:
+                    continue
+                b = int(m.geom_bodyid[other])
+                while b not in (foot, 0):
+                    b = int(m.body_parentid[b])
+                if b != foot:
+                    continue
+                f6 = np.zeros(6)
+                mujoco.mj_contactForce(m, d, j, f6)
+                frame = con.frame.reshape(3, 3)
+                sign = 1.0 if g1 == floor else -1.0  # force of geom1 on geom2, normal 1 -> 2
+                fw = sign * frame.T @ f6[:3]
+                tw = sign * frame.T @ f6[3:]
+                f_ref += fw
+                m_ref += tw + np.cross(con.pos - c, fw)
+            np.testing.assert_allclose(fast["force"][0, i], R.T @ f_ref, atol=1e-6 * 2200)
+            np.testing.assert_allclose(fast["moment"][0, i], R.T @ m_ref, atol=1e-6 * 2200)
+            checked += f_ref[2] > 0
+    assert checked >= 12  # both feet, including single support with a tilting foot
+
+
+# -- runs ------------------------------------------------------------------------------
+
+
+def test_runs_are_bit_for_bit_repeatable(sim):
+    traj = standing_trajectory(sim.robot, 0.6)
+    a = sim.run(traj).series
+    b = simulate_trajectory(traj, sim.robot).series
+    for name in ("foot_force", "foot_moment", "qpos", "torque", "com"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+
+
+def test_impossible_gait_is_reported_as_a_fall(sim):
+    """CoM kept between the feet in single support: the robot topples toward the lifted foot."""
+    gait = load_preset("paper", {"com_shift": 0.0})
+    res = simulate_walk(gait, steps=1, simulator=sim)
+    assert res.fell and res.status == "fell"
+    assert 2.25 < res.fall.time < 5.0  # after lift-off (t = 2.25 s), within the start module
+    assert res.fall.cause in ("tilt", "base_drop", "other_contact")
+    assert res.fall.detail
+    assert res.series.t[-1] == pytest.approx(res.fall.time)
+    summary = res.summary()
+    assert summary["fell"] is True and summary["fall_time_s"] == pytest.approx(res.fall.time)
+    assert summary["steps_completed"] == 0
+
+
+def test_unreachable_frame_raises(sim):
+    with pytest.raises(UnreachablePoseError):
+        simulate_walk(load_preset("paper", {"body_tilt": 0.4}), steps=1, simulator=sim)
+
+
+def test_paper_walk_stands_and_keeps_its_speed(paper_walk):
+    res = paper_walk
+    c = res.criteria
+    assert not res.fell, res.fall
+    assert c.steps_completed == 12  # start, 10 steady, stop
+    assert c.mean_speed == pytest.approx(0.08, rel=0.05)
+    assert c.distance == pytest.approx(11 * 0.4, rel=0.05)
+    # the optimisation baseline (SPEC section 11: ~290 / 170 N m with drives)
+    assert 200.0 < c.single_support.peak < 400.0
+    assert 120.0 < c.single_support.rms < 220.0
+    assert c.peak_foot_moment >= c.single_support.peak - 1e-9
+    assert 0.0 < c.zmp_margin_min < 0.09
+    assert c.torque_peak_max < 3000.0 and not c.velocity_limit_exceeded
+    print(
+        f"\npaper walk, 10 steps: single-support peak {c.single_support.peak:.1f} N m, "
+        f"RMS {c.single_support.rms:.1f} N m; steady peak {c.peak_foot_moment:.1f}, "
+        f"RMS {c.rms_foot_moment:.1f}; speed {c.mean_speed:.4f} m/s; "
+        f"{res.realtime_factor:.1f}x real time"
+    )
+
+
+def test_summary_and_files(paper_walk, tmp_path):
+    files = paper_walk.save(tmp_path, decimation=20)
+    names = {p.name for p in files}
+    assert names == {"summary.json", "series.npz", "series.csv"}
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "fell",
+        "fall_time_s",
+        "steps_completed",
+        "distance_m",
+        "mean_speed_mps",
+        "peak_foot_moment_Nm",
+        "rms_foot_moment_Nm",
+        "realtime_factor",
+    ):
+        assert key in summary
+    assert summary["fell"] is False and summary["fall_time_s"] is None
+    header = (tmp_path / "series.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["t", "module", "swing_side", "single_support"]
+    assert "left_Mx" in header and "tau_right_knee" in header
+    with np.load(tmp_path / "series.npz") as z:
+        assert z["foot_moment"].shape[1:] == (2, 3)
+        assert z["t"].shape[0] == len(paper_walk.series.t[::20])
+
+
+def test_cli_writes_figures_and_summary(tmp_path):
+    from harmonic_gait.commands import simulate
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    simulate.add_parser(sub)
+    args = parser.parse_args(["simulate", "--steps", "0", "--out", str(tmp_path)])
+    assert args.func(args) == 0
+    for name in (
+        "summary.json",
+        "series.csv",
+        "foot_loads.png",
+        "zmp_top.png",
+        "fig9_comparison.png",
+    ):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert json.loads((tmp_path / "summary.json").read_text())["fell"] is False
+
+
+def test_video(sim, standing, tmp_path):
+    pytest.importorskip("imageio")
+    pytest.importorskip("imageio_ffmpeg")
+    try:
+        mujoco.Renderer(sim.model, height=64, width=64).close()
+    except Exception as exc:  # no GL backend in this process (MUJOCO_GL read at import)
+        pytest.skip(f"no offscreen GL context: {exc}")
+    from harmonic_gait.sim_plots import render_video
+
+    path = render_video(sim.model, standing, tmp_path / "stand.mp4", fps=5, width=320, height=240)
+    assert path.stat().st_size > 1000
+
+
+def test_chunked_rollout_equals_one_rollout(sim):
+    """Chunks (fall checks between them) do not change the run: the warm start carries."""
+    gait = load_preset("paper")
+    a = simulate_walk(gait, steps=0, simulator=sim, options=SimOptions(chunk_duration=0.25))
+    b = simulate_walk(gait, steps=0, simulator=sim, options=SimOptions(chunk_duration=100.0))
+    assert np.array_equal(a.series.qpos, b.series.qpos)
+    assert np.array_equal(a.series.foot_moment, b.series.foot_moment)
