@@ -80,7 +80,20 @@ def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
     measured = summary["characteristics"]["measured"]
     assert measured["step_length"] == pytest.approx(0.4, rel=0.01)
     assert summary["ik"]["max_residual"] < 1e-8
-    for name in ("walk.png", "timing.png", "footprints.png", "joints.png", "frames.csv"):
+    sim = summary["simulation"]
+    assert sim["fell"] is False and sim["steps_completed"] == 3
+    assert 50 < sim["peak_foot_moment_Nm"] < 1000
+    for name in (
+        "walk.png",
+        "timing.png",
+        "footprints.png",
+        "joints.png",
+        "frames.csv",
+        "foot_loads.png",
+        "zmp_top.png",
+        "fig9_comparison.png",
+        "simulation/series.npz",
+    ):
         assert (tmp_path / name).stat().st_size > 1000
 
 

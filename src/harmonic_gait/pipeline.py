@@ -1,8 +1,9 @@
 """The main job: the paper's gait end to end on the shipped robot (README, first command).
 
-:func:`run_paper_job` plans the walk, writes its frames, figures and measured Table-1
-figures, and runs each later stage of the pipeline (IK, simulation) that is available,
-writing everything into one folder with a ``summary.json``.
+:func:`run_paper_job` plans the walk (SPEC sections 1-4), writes its frames, figures and
+measured Table-1 figures, solves the whole-body IK (sections 5, 6), replays the joint
+trajectory on the detailed model (section 7) and reports the foot-moment criteria
+(section 8), writing everything into one folder with a ``summary.json``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from .ik import WholeBodyIK
 from .io import write_text_atomic
 from .plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 from .robot import load_robot
+from .sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
+from .simulation import Simulator
 from .walk import plan_walk
 
 
@@ -100,6 +103,23 @@ def run_paper_job(
     log(
         f"ik: {len(traj)} frames on {robot_model.name}, residual <= "
         f"{traj.residual.max():.1g}, {1e6 * ik_s / len(traj):.0f} us/frame"
+    )
+
+    sim = Simulator(robot_model)
+    sim_result = sim.run(traj, frames=frames, walk=walk, gait_name=gait.gait.name, ik_seconds=ik_s)
+    result.files += sim_result.save(out / "simulation")
+    result.files += [
+        plot_foot_loads(sim_result, out / "foot_loads.png"),
+        plot_zmp_paths(sim_result, out / "zmp_top.png"),
+        plot_fig9_comparison(sim_result, out / "fig9_comparison.png"),
+    ]
+    result.summary["simulation"] = sim_result.summary()
+    c = sim_result.criteria
+    status = f"FELL at {sim_result.fall.time:.2f} s" if sim_result.fall else "no fall"
+    log(
+        f"simulation: {status}, mean speed {c.mean_speed:.4f} m/s, single-support foot "
+        f"moment peak {c.single_support.peak:.0f} N m / RMS {c.single_support.rms:.0f} N m, "
+        f"{sim_result.realtime_factor:.0f}x real time"
     )
     result.summary["elapsed_s"] = time.perf_counter() - t0
     summary_path = out / "summary.json"
