@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from .exceptions import ConfigError, UnreachablePoseError
 from .frames import Frames
-from .io import atomic_path
+from .io import write_csv, write_npz
 from .orientation import body_rotation
 from .pose import rotation_rpy_batch
 from .robot import Robot
@@ -174,39 +174,26 @@ class JointTrajectory:
     def save(self, path: str | Path) -> Path:
         """Write ``.csv`` (header :attr:`columns`) or ``.npz``, whole or not at all."""
         path = Path(path)
-        with atomic_path(path) as tmp:
-            if path.suffix.lower() == ".npz":
-                with open(tmp, "wb") as fh:
-                    np.savez_compressed(
-                        fh,
-                        t=self.t,
-                        base_position=self.base_position,
-                        base_quaternion=self.base_quaternion,
-                        joints=self.joints,
-                        joint_velocities=self.joint_velocities,
-                        joint_names=np.array(self.joint_names),
-                        iterations=self.iterations,
-                        residual=self.residual,
-                    )
-            else:
-                table = np.column_stack(
-                    [
-                        self.t,
-                        self.base_position,
-                        self.base_quaternion,
-                        self.joints,
-                        self.joint_velocities,
-                    ]
-                )
-                np.savetxt(
-                    tmp,
-                    table,
-                    delimiter=",",
-                    fmt="%.10g",
-                    header=",".join(self.columns),
-                    comments="",
-                )
-        return path
+        if path.suffix.lower() == ".npz":
+            return write_npz(
+                path,
+                t=self.t,
+                base_position=self.base_position,
+                base_quaternion=self.base_quaternion,
+                joints=self.joints,
+                joint_velocities=self.joint_velocities,
+                joint_names=np.array(self.joint_names),
+                iterations=self.iterations,
+                residual=self.residual,
+            )
+        columns = [
+            self.t,
+            *self.base_position.T,
+            *self.base_quaternion.T,
+            *self.joints.T,
+            *self.joint_velocities.T,
+        ]
+        return write_csv(path, self.columns, columns)
 
     @classmethod
     def load(cls, path: str | Path) -> JointTrajectory:

@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from .criteria import Criteria, compute_criteria
 from .drives import SimulationConfig, add_drive, hermite, slew_limit
 from .exceptions import ConfigError, HarmonicGaitError
-from .io import atomic_path, write_text_atomic
+from .io import write_csv, write_npz, write_text_atomic
 from .pose import SIDES
 from .robot import Robot, load_robot
 
@@ -360,18 +360,12 @@ class SimulationResult:
         s = self.series
         idx = np.arange(0, len(s), step)
         written = [write_text_atomic(out / "summary.json", json.dumps(self.summary(), indent=2))]
-        path = out / "series.npz"
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            arrays = {k: getattr(s, k)[idx] for k in SimSeries._ARRAYS}
-            np.savez_compressed(fh, **arrays, joint_names=np.array(s.joint_names))
-        written.append(path)
-        path = out / "series.csv"
+        arrays = {k: getattr(s, k)[idx] for k in SimSeries._ARRAYS}
+        written.append(
+            write_npz(out / "series.npz", **arrays, joint_names=np.array(s.joint_names))
+        )
         table = s.to_table()[idx]
-        with atomic_path(path) as tmp:
-            np.savetxt(
-                tmp, table, delimiter=",", fmt="%.7g", header=",".join(s.columns()), comments=""
-            )
-        written.append(path)
+        written.append(write_csv(out / "series.csv", s.columns(), table.T, float_format="%.7g"))
         return written
 
 
