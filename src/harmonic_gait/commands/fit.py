@@ -1,0 +1,106 @@
+"""``hgait fit`` and ``hgait compare``: gaits from the simplified model (SPEC sections 7-9)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..compare import SPECIAL_NAMES, compare_gaits
+from ..fit import fit_gait, plot_fit
+from ..gaitfile import parse_override, preset_names
+from ..io import write_text_atomic
+from .common import add_gait_arguments, add_robot_argument, gait_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="fit harmonic elements to the simplified model (LIP) at a speed and step",
+        description=(
+            "Least-squares fit of the element parameters of a steady module to the periodic "
+            "linear-inverted-pendulum module at the gait's speed and step (SPEC section 9). "
+            "Set the speed and step with --set speed=V --set step_length=L; the CoM height "
+            "comes from --robot's file if given (unless --set com_height=...), else from the "
+            "base gait."
+        ),
+    )
+    add_gait_arguments(p, steps=False)
+    add_robot_argument(p)
+    p.add_argument("-o", "--output", type=Path, required=True, help="gait file to write")
+    p.add_argument("--plot", type=Path, metavar="FILE", help="figure of the fit (.png/.svg)")
+    p.add_argument("--json", type=Path, metavar="FILE", help="fit summary (residuals, status)")
+    p.add_argument(
+        "--layers", type=int, default=2, help="zero-net element pairs on com_x, com_y (0-4)"
+    )
+    p.add_argument(
+        "--zmp-inset", type=float, default=0.0, metavar="M", help="pendulum ZMP inset [m]"
+    )
+    p.set_defaults(func=run_fit)
+
+    p = sub.add_parser(
+        "compare",
+        help="simulate gaits side by side: foot moments, ZMP margin, speed, falls",
+        description=(
+            "Each GAIT is a gait file, a preset "
+            f"({', '.join(preset_names())}), 'fitted' (the harmonic fit of the simplified "
+            "model at the base gait's speed and step on the robot) or 'zmp' (the "
+            "simplified model's trajectories used directly). The base gait of 'fitted' and "
+            "'zmp' is --preset/--gait (default: paper)."
+        ),
+    )
+    p.add_argument("gaits", nargs="+", metavar="GAIT", help="gait file, preset, fitted or zmp")
+    add_gait_arguments(p, steps=False)
+    add_robot_argument(p)
+    p.add_argument("--steps", type=int, default=10, metavar="N", help="steady steps (10)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write compare.png/.json/.csv here")
+    p.set_defaults(func=run_compare)
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    base = gait_from_args(args)
+    overrides = dict(parse_override(text) for text in args.overrides)
+    com_height = base.gait.com_height if "com_height" in overrides else None
+    fit = fit_gait(
+        base,
+        com_height=com_height,
+        robot=args.robot,
+        layers=args.layers,
+        zmp_inset=args.zmp_inset,
+    )
+    fit.save(args.output)
+    p = fit.gait.gait
+    print(
+        f"fit of the pendulum module: v = {p.speed:g} m/s, L = {p.step_length:g} m, "
+        f"z_c = {p.com_height:g} m, module {p.module_duration:.4g} s, "
+        f"{fit.layers} layer pair(s) on com_x and com_y"
+    )
+    print(fit.format_residuals())
+    print(f"com_shift = {p.com_shift:.4f} m, lift_height = {p.lift_height:.4f} m")
+    print(f"wrote {args.output}")
+    if args.plot is not None:
+        print(f"wrote {plot_fit(fit, args.plot)}")
+    if args.json is not None:
+        write_text_atomic(args.json, json.dumps(fit.summary(), indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    base = gait_from_args(args)
+    specs = [g for g in args.gaits]
+    table = compare_gaits(
+        specs,
+        robot=args.robot,
+        steps=args.steps,
+        base=base,
+        log=lambda msg: print(msg, flush=True),
+    )
+    print(table.format())
+    if args.out is not None:
+        for path in table.save(args.out):
+            print(f"wrote {path}")
+    return 0
+
+
+__all__ = ["SPECIAL_NAMES", "add_parser"]

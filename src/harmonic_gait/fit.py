@@ -1,0 +1,915 @@
+"""The harmonic fit: gait elements identified from the simplified model (SPEC section 9).
+
+The paper starts from the CoM and swing-foot curves of a simplified model walking at a
+constant mean speed (its Figs. 3 and 4) and approximates them piecewise by harmonic
+elements. Here the simplified model is the periodic linear inverted pendulum of
+:func:`harmonic_gait.lipm.solve_periodic`; the approximation is a least-squares
+identification of the element parameters of one steady module of
+:func:`harmonic_gait.walk.plan_module`.
+
+Target (module time :math:`\\tau \\in [0, T_m]`, positions relative to the support
+sole centre, left-swing module, ``n`` samples): the pendulum's ``com_x``, ``com_y`` and
+the swing foot's ``swing_x``, ``swing_z``. Model: the same four columns of the generated
+module, a sum of elements (SPEC section 1),
+
+.. math::
+
+    s_i(\\tau; \\theta) = s_i(0) + \\sum_j \\Delta s_{ij}(\\tau; t_{b,j}, T_j, H_j),
+    \\qquad
+    \\hat\\theta = \\arg\\min_\\theta \\sum_i \\sum_k
+        \\big(s_i(\\tau_k; \\theta) - s_i^{LIP}(\\tau_k)\\big)^2,
+
+solved by :func:`scipy.optimize.least_squares` (trust-region reflective) per component,
+from two starts (the base gait's timing and the pendulum's phases), keeping the better.
+
+Parameters, per component (SPEC section 9; gait-file names in brackets):
+
+- ``com_x``: the ``com_forward`` window; its change is fixed to ``L`` by the walk's
+  geometry.
+- ``com_y``: the ``com_sideways`` window and ``com_shift`` (the module's lateral CoM
+  change).
+- ``swing_x``: the ``transfer`` window (change fixed to ``2L``).
+- ``swing_z``: the ``lift``, ``lower_fast`` and ``lower_slow`` windows, ``lift_height``
+  and ``lower_fast_fraction``.
+- layers (the paper's layering of corrective motions): ``layers`` pairs of harmonic
+  ``[[element]]`` entries on each of ``com_x`` and ``com_y`` (``com_x_layer1_on``,
+  ``com_x_layer1_off``, ...; steady modules, ``com_y`` mirrored with the swing side),
+  ``+h`` over one window and ``-h`` over a later one -- ``t_b``, ``T`` of both and ``h``
+  are fitted. They carry what the generated elements cannot: the pendulum's CoM keeps
+  moving in single support (forward over the support foot and on; sideways further onto
+  the support foot and back) and leaves the module with a velocity.
+
+A pair has a zero net change because :func:`~harmonic_gait.walk.plan_module` starts every
+module from the *planned* CoM target of the previous one (extra elements are not carried
+over): an element with a net change would make the CoM jump at the next module boundary.
+For the same reason ``com_x`` at a module boundary is the rear foot's ``x`` exactly,
+while the pendulum is ahead of it (3.1 cm at the paper's 0.08 m/s, 7.9 cm at 0.25 m/s)
+and moving: that difference is the floor of the ``com_x`` residual (its ``max``), and
+it grows with speed.
+
+Windows stay inside the module through the parametrisation: an ordered chain of times
+:math:`0 \\le b_0 \\le b_1 \\le \\dots \\le T_m` is written as
+:math:`b_k = b_{k-1} + f_k (T_m - b_{k-1})` with box bounds :math:`0 \\le f_k \\le 1`,
+so every window ``[t_b, t_b + T]`` lies in ``[0, T_m]`` and windows in one chain keep
+their order (lift before the lowering; the pair's halves in sequence).
+
+The fitted gait keeps the base gait's other settings (foot spacing, body tilt, K_H,
+steps, ...); the body-tilt windows follow the swing foot as in the paper's Table 2
+(``tilt`` = ``lift``, ``tilt_return`` from the start of ``lower_fast`` to the end of
+``lower_slow``), and ``turn`` follows ``transfer``. Its ``timing.module_duration`` is the
+fitted module's ``T_m``, so windows in the file are in seconds of that module.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import scipy.optimize
+from numpy.typing import NDArray
+
+from .elements import evaluate_element
+from .exceptions import ConfigError
+from .gaitfile import WINDOW_NAMES, Gait, load_preset
+from .lipm import PeriodicGait, solve_periodic
+from .pose import INDEX, LEFT
+from .robot import Robot, load_robot_config
+from .walk import plan_walk
+
+FloatArray = NDArray[np.float64]
+
+FIT_COMPONENTS: Final[tuple[str, ...]] = ("com_x", "com_y", "swing_x", "swing_z")
+"""The components the fit reproduces (SPEC section 9)."""
+
+_SOURCE: Final[str] = "<library call>"
+_MIN_FRACTION: Final[float] = 1e-3
+"""Smallest duration fraction of a chain (keeps every ``T > 0``)."""
+
+
+# -- the target: one steady module of the pendulum --------------------------------------
+
+
+@dataclass(frozen=True)
+class FitTarget:
+    """The simplified model's curves of one steady left-swing module (SPEC section 9).
+
+    Positions are relative to the support sole centre (x forward, y left); ``tau`` is
+    the time since the start of the module.
+
+    Attributes:
+        tau: sample times in [s], shape (n,), ``0 .. T_m``.
+        curves: ``com_x, com_y, swing_x, swing_z`` in [m], shape (n, 4)
+            (:data:`FIT_COMPONENTS` order).
+        rates: their time derivatives in [m/s], shape (n, 4).
+        model: the periodic pendulum solution the curves come from.
+    """
+
+    tau: FloatArray
+    curves: FloatArray
+    rates: FloatArray
+    model: PeriodicGait
+
+    @property
+    def module_duration(self) -> float:
+        """``T_m = L / v`` in [s]."""
+        return self.model.module_duration
+
+
+def periodic_target(model: PeriodicGait, samples: int = 401) -> FitTarget:
+    """Sample one module of a periodic pendulum gait relative to its support foot.
+
+    Args:
+        model: from :func:`~harmonic_gait.lipm.solve_periodic` (any swing side; a
+            right-swing module is mirrored to the left-swing convention of the fit).
+        samples: number of samples over ``[0, T_m]``, >= 20.
+
+    Raises:
+        ConfigError: on fewer than 20 samples.
+    """
+    if not isinstance(samples, int) or samples < 20:
+        raise ConfigError(_SOURCE, "fit.samples", samples, "expected an integer >= 20")
+    T_m = model.module_duration
+    tau = np.linspace(0.0, T_m, samples)
+    support = model.footholds["support"]
+    sol = model.evaluate(tau, wrap=False)
+    sw = model.swing(tau, wrap=False)
+    com = sol.com - support
+    curves = np.column_stack(
+        [com[:, 0], com[:, 1], sw.position[:, 0] - support[0], sw.position[:, 2]]
+    )
+    rates = np.column_stack(
+        [sol.com_velocity[:, 0], sol.com_velocity[:, 1], sw.velocity[:, 0], sw.velocity[:, 2]]
+    )
+    if model.swing_side != LEFT:
+        curves[:, 1] *= -1.0
+        rates[:, 1] *= -1.0
+    return FitTarget(tau=tau, curves=curves, rates=rates, model=model)
+
+
+# -- parametrisation -----------------------------------------------------------------
+
+
+def _chain(fractions: FloatArray, T_m: float) -> FloatArray:
+    """Ordered times ``b_k = b_{k-1} + f_k (T_m - b_{k-1})``, ``b_{-1} = 0``."""
+    out = np.empty(len(fractions))
+    b = 0.0
+    for k, f in enumerate(fractions):
+        b = b + f * (T_m - b)
+        out[k] = b
+    return out
+
+
+def _unchain(times: Sequence[float], T_m: float) -> FloatArray:
+    """Inverse of :func:`_chain` (times clipped into the module and sorted)."""
+    out = np.empty(len(times))
+    b = 0.0
+    for k, t in enumerate(times):
+        t = min(max(float(t), b), T_m)
+        room = T_m - b
+        out[k] = (t - b) / room if room > 0 else 0.0
+        b = t
+    return out
+
+
+def _window_bounds(n: int, durations: Sequence[int]) -> tuple[FloatArray, FloatArray]:
+    """Bounds of a chain of ``n`` fractions; the indices in ``durations`` must be > 0."""
+    lo = np.zeros(n)
+    hi = np.ones(n)
+    for k in durations:
+        lo[k] = _MIN_FRACTION
+    return lo, hi
+
+
+def _clip_seed(seed: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
+    span = hi - lo
+    return np.clip(seed, lo + 1e-6 * span, hi - 1e-6 * span)
+
+
+_Elements = list[tuple[str, str, float, float, float]]
+"""``[(name, kind, t_b, T, H), ...]`` in module time [s]."""
+
+
+@dataclass(frozen=True)
+class _Group:
+    """One component's fit problem: parameter names, bounds, starts and element builder.
+
+    ``build(theta)`` returns the component's start value and its elements
+    ``[(name, kind, t_b, T, H), ...]`` in module time [s] (left-swing module, support
+    foot frame).
+    """
+
+    component: str
+    names: tuple[str, ...]
+    lower: FloatArray
+    upper: FloatArray
+    seeds: tuple[FloatArray, ...]
+    build: Callable[[FloatArray], tuple[float, _Elements]]
+    layer_slice: slice
+    """Where the layer pairs sit in ``theta`` (5 entries per pair)."""
+
+
+def _layer_names(component: str, k: int) -> tuple[str, str]:
+    return f"{component}_layer{k}_on", f"{component}_layer{k}_off"
+
+
+def _add_layers(
+    component: str,
+    th: FloatArray,
+    T_m: float,
+    layers: int,
+    T_min: float,
+) -> _Elements:
+    """The zero-net element pairs of ``th`` (per pair: ``(u, f)`` of each half, ``H``).
+
+    A half's window is ``t_b = u (T_m - T_min)``, ``T = T_min + f (T_m - T_min - t_b)``:
+    inside the module and never shorter than ``T_min``.
+    """
+    out: _Elements = []
+    span = T_m - T_min
+    for k in range(layers):
+        u1, f1, u2, f2, h = (float(x) for x in th[5 * k : 5 * k + 5])
+        on, off = _layer_names(component, k + 1)
+        b1, b2 = u1 * span, u2 * span
+        out.append((on, "harmonic", b1, T_min + f1 * (span - b1), h))
+        out.append((off, "harmonic", b2, T_min + f2 * (span - b2), -h))
+    return out
+
+
+def _layer_bounds(layers: int, h_max: float) -> tuple[FloatArray, FloatArray, tuple[str, ...]]:
+    lo, hi = [], []
+    names: list[str] = []
+    for k in range(layers):
+        lo += [0.0, 0.0, 0.0, 0.0, -h_max]
+        hi += [1.0, 1.0, 1.0, 1.0, h_max]
+        names += [f"layer{k + 1}.{n}" for n in ("on.u", "on.f", "off.u", "off.f", "H")]
+    return np.array(lo), np.array(hi), tuple(names)
+
+
+def _layer_seed(
+    a0: float, a1: float, b0: float, b1: float, T_m: float, T_min: float, h: float
+) -> FloatArray:
+    """``(u, f)`` of two windows ``[a0, a1]``, ``[b0, b1]`` (see :func:`_add_layers`) and ``h``."""
+    span = T_m - T_min
+    out = []
+    for t0, t1 in ((a0, a1), (b0, b1)):
+        t0 = min(max(t0, 0.0), span)
+        T = min(max(t1 - t0, T_min), T_m - t0)
+        room = span - t0
+        out += [t0 / span, (T - T_min) / room if room > 0 else 0.0]
+    return np.array([*out, h])
+
+
+def _random_seeds(
+    rng: np.random.Generator, lo: FloatArray, hi: FloatArray, count: int, h_idx: Sequence[int]
+) -> list[FloatArray]:
+    """Random starts: chain fractions uniform in their bounds, layer changes small."""
+    seeds = []
+    for _ in range(count):
+        s = rng.uniform(lo, hi)
+        for i in h_idx:
+            s[i] = rng.uniform(-0.2, 0.2) * hi[i]
+        seeds.append(s)
+    return seeds
+
+
+def _groups(
+    base: Gait,
+    T_m: float,
+    T_ds: float,
+    step_length: float,
+    foot_spacing: float,
+    target: FitTarget,
+    layers: int,
+    restarts: int,
+    seed: int,
+    T_min: float,
+) -> list[_Group]:
+    """The four fit problems (see the module docstring)."""
+    L, w = step_length, foot_spacing
+    tm = base.timing
+    scale = T_m / tm.module_duration
+    rng = np.random.default_rng(seed)
+
+    def base_window(name: str) -> tuple[float, float]:
+        win = getattr(tm, name)
+        t_b = min(win.t_b * scale, T_m)
+        return t_b, min(win.T * scale, T_m - t_b)
+
+    T_ss = T_m - T_ds
+    groups: list[_Group] = []
+    l_lo, l_hi, l_names = _layer_bounds(layers, 0.5 * L)
+
+    # -- com_x: forward window (change L) + layers
+    def build_x(th: FloatArray) -> tuple[float, _Elements]:
+        b = _chain(th[0:2], T_m)
+        els: _Elements = [("com_forward", "harmonic", b[0], b[1] - b[0], L)]
+        return -L, els + _add_layers("com_x", th[2:], T_m, layers, T_min)
+
+    lo, hi = _window_bounds(2, [1])
+    lo, hi = np.concatenate([lo, l_lo]), np.concatenate([hi, l_hi])
+    fb, fT = base_window("com_forward")
+    # layer starts: a push ahead late in single support and back (the pendulum's lead)
+    layer_seed = np.tile(
+        _layer_seed(T_ds, T_m - 0.2 * T_ss, T_m - 0.2 * T_ss, T_m, T_m, T_min, 0.0), layers
+    )
+    seeds = [
+        np.concatenate([_unchain([fb, fb + fT], T_m), layer_seed]),
+        np.concatenate([_unchain([0.0, min(T_ds * 1.15, T_m)], T_m), layer_seed]),
+    ]
+    h_idx = [2 + 5 * k + 4 for k in range(layers)]
+    seeds += _random_seeds(rng, lo, hi, restarts, h_idx)
+    groups.append(
+        _Group(
+            "com_x",
+            ("com_forward.t_b", "com_forward.end", *(f"com_x.{n}" for n in l_names)),
+            lo,
+            hi,
+            tuple(_clip_seed(s, lo, hi) for s in seeds),
+            build_x,
+            slice(2, None),
+        )
+    )
+
+    # -- com_y: sideways window, com_shift + layers (mirrored with the swing side)
+    def build_y(th: FloatArray) -> tuple[float, _Elements]:
+        b = _chain(th[0:2], T_m)
+        shift = float(th[2])
+        start = w - 0.5 * (w - shift)  # (w - shift)/2 inside the rear (left) foot
+        els: _Elements = [("com_sideways", "harmonic", b[0], b[1] - b[0], -shift)]
+        return start, els + _add_layers("com_y", th[3:], T_m, layers, T_min)
+
+    y0 = float(target.curves[0, 1])
+    shift0 = min(max(2.0 * y0 - w, 0.0), w)
+    lo, hi = _window_bounds(2, [1])
+    lo = np.concatenate([lo, [0.0], l_lo])
+    hi = np.concatenate([hi, [w], l_hi])
+    sb, sT = base_window("com_sideways")
+    sway = np.tile(
+        _layer_seed(T_ds * 0.8, T_ds + 0.3 * T_ss, T_m - 0.4 * T_ss, T_m, T_m, T_min, 0.0), layers
+    )
+    if layers:
+        sway[4] = -0.5 * (w - shift0)
+    seeds = [
+        np.concatenate([_unchain([sb, sb + sT], T_m), [base.gait.com_shift], sway]),
+        np.concatenate([_unchain([0.0, min(T_ds * 1.1, T_m)], T_m), [shift0], sway]),
+    ]
+    h_idx = [3 + 5 * k + 4 for k in range(layers)]
+    seeds += _random_seeds(rng, lo, hi, restarts, h_idx)
+    groups.append(
+        _Group(
+            "com_y",
+            (
+                "com_sideways.t_b",
+                "com_sideways.end",
+                "com_shift",
+                *(f"com_y.{n}" for n in l_names),
+            ),
+            lo,
+            hi,
+            tuple(_clip_seed(s, lo, hi) for s in seeds),
+            build_y,
+            slice(3, None),
+        )
+    )
+
+    # -- swing_x: transfer window (change 2L)
+    def build_sx(th: FloatArray) -> tuple[float, _Elements]:
+        b = _chain(th[0:2], T_m)
+        return -L, [("transfer", "harmonic", b[0], b[1] - b[0], 2.0 * L)]
+
+    lo, hi = _window_bounds(2, [1])
+    xb, xT = base_window("transfer")
+    seeds = [_unchain([xb, xb + xT], T_m), _unchain([T_ds, T_m], T_m)]
+    groups.append(
+        _Group(
+            "swing_x",
+            ("transfer.t_b", "transfer.end"),
+            lo,
+            hi,
+            tuple(_clip_seed(s, lo, hi) for s in seeds),
+            build_sx,
+            slice(2, 2),
+        )
+    )
+
+    # -- swing_z: lift, fast and slow lowering, lift height, fast fraction
+    def build_sz(th: FloatArray) -> tuple[float, _Elements]:
+        b = _chain(th[0:6], T_m)
+        h, f = float(th[6]), float(th[7])
+        return 0.0, [
+            ("lift", "harmonic", b[0], b[1] - b[0], h),
+            ("lower_fast", "harmonic", b[2], b[3] - b[2], -f * h),
+            ("lower_slow", "harmonic", b[4], b[5] - b[4], -(1.0 - f) * h),
+        ]
+
+    lo, hi = _window_bounds(6, [1, 3, 5])
+    lo = np.concatenate([lo, [0.0, 0.0]])
+    hi = np.concatenate([hi, [1.0, 1.0]])
+    times = []
+    for name in ("lift", "lower_fast", "lower_slow"):
+        t_b, T = base_window(name)
+        times += [t_b, t_b + T]
+    peak = float(np.max(target.curves[:, 3]))
+    phases = [T_ds, T_ds + 0.45 * T_ss, T_ds + 0.55 * T_ss, T_ds + 0.85 * T_ss]
+    phases += [T_ds + 0.85 * T_ss, T_m]
+    seeds = [
+        np.concatenate([_unchain(times, T_m), [base.gait.lift_height, tm.lower_fast_fraction]]),
+        np.concatenate([_unchain(phases, T_m), [peak, 0.8]]),
+    ]
+    groups.append(
+        _Group(
+            "swing_z",
+            (
+                "lift.t_b",
+                "lift.end",
+                "lower_fast.t_b",
+                "lower_fast.end",
+                "lower_slow.t_b",
+                "lower_slow.end",
+                "lift_height",
+                "lower_fast_fraction",
+            ),
+            lo,
+            hi,
+            tuple(_clip_seed(s, lo, hi) for s in seeds),
+            build_sz,
+            slice(8, 8),
+        )
+    )
+    return groups
+
+
+def _evaluate_group(
+    group: _Group, theta: FloatArray, tau: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Position and velocity of the group's component at module times ``tau``."""
+    start, els = group.build(theta)
+    pos = np.full(tau.shape, start)
+    vel = np.zeros(tau.shape)
+    for _, kind, t_b, T, H in els:
+        p, v, _ = evaluate_element(kind, t_b, max(T, 1e-12), H, tau)
+        pos += p
+        vel += v
+    return pos, vel
+
+
+# -- results -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ComponentResidual:
+    """Fit residual of one component over the module (SPEC section 9).
+
+    Attributes:
+        component: ``com_x``, ``com_y``, ``swing_x`` or ``swing_z``.
+        rms: root-mean-square of (fitted - model) in [m].
+        max: largest ``|fitted - model|`` in [m].
+        t_max: module time of the largest error in [s].
+    """
+
+    component: str
+    rms: float
+    max: float
+    t_max: float
+
+
+@dataclass
+class HarmonicFit:
+    """Outcome of :func:`fit_gait`: the fitted gait, the model it reproduces, the residuals.
+
+    Attributes:
+        gait: the fitted gait (save it with ``fit.gait.save(path)``).
+        target: the simplified model's curves.
+        fitted: the fitted gait's curves at ``target.tau``, shape (n, 4), taken from a
+            steady module of :func:`~harmonic_gait.walk.plan_walk` of ``gait`` (not from
+            the optimiser's own evaluation).
+        residuals: per component, :class:`ComponentResidual`.
+        parameters: fitted values by name (chain ends as ``<window>.end``), in [s] / [m].
+        layers: zero-net element pairs layered on each of ``com_x`` and ``com_y``.
+        status: per component, the :func:`scipy.optimize.least_squares` status and
+            message, evaluations, and which start won.
+        lipm: the pendulum options used (double support, ZMP inset, shape).
+    """
+
+    gait: Gait
+    target: FitTarget
+    fitted: FloatArray
+    residuals: dict[str, ComponentResidual]
+    parameters: dict[str, float]
+    layers: int
+    status: dict[str, dict[str, Any]] = field(default_factory=dict)
+    lipm: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def com_rms(self) -> float:
+        """Largest RMS of ``com_x`` and ``com_y`` in [m]."""
+        return max(self.residuals["com_x"].rms, self.residuals["com_y"].rms)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted gait file (whole or not at all)."""
+        return self.gait.save(path)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: gait figures, residuals, parameters, status."""
+        p = self.gait.gait
+        return {
+            "gait": {
+                "name": p.name,
+                "speed": p.speed,
+                "step_length": p.step_length,
+                "com_height": p.com_height,
+                "module_duration": p.module_duration,
+                "com_shift": p.com_shift,
+                "lift_height": p.lift_height,
+            },
+            "lipm": dict(self.lipm),
+            "layers": self.layers,
+            "residuals": {
+                k: {"rms_m": r.rms, "max_m": r.max, "t_max_s": r.t_max}
+                for k, r in self.residuals.items()
+            },
+            "parameters": dict(self.parameters),
+            "status": dict(self.status),
+        }
+
+    def format_residuals(self) -> str:
+        """The residual table as text (one row per component, [mm])."""
+        lines = [f"{'component':<10} {'RMS [mm]':>9} {'max [mm]':>9} {'at t [s]':>9}"]
+        for r in self.residuals.values():
+            lines.append(f"{r.component:<10} {1e3 * r.rms:9.2f} {1e3 * r.max:9.2f} {r.t_max:9.3f}")
+        return "\n".join(lines)
+
+
+# -- the fit -------------------------------------------------------------------------
+
+
+def _robot_com_height(robot: Robot | str | Path | None) -> float | None:
+    if robot is None:
+        return None
+    if isinstance(robot, Robot):
+        return float(robot.com_height)
+    return float(load_robot_config(robot).com_height)
+
+
+def fit_gait(
+    base: Gait | None = None,
+    *,
+    speed: float | None = None,
+    step_length: float | None = None,
+    com_height: float | None = None,
+    robot: Robot | str | Path | None = None,
+    double_support: float | None = None,
+    zmp_inset: float = 0.0,
+    zmp_shape: str = "linear",
+    layers: int = 2,
+    velocity_weight: float = 0.0,
+    min_layer_duration: float | None = None,
+    restarts: int = 8,
+    max_nfev: int = 300,
+    samples: int = 401,
+    seed: int = 0,
+    name: str | None = None,
+) -> HarmonicFit:
+    """Identify a gait's element parameters from the simplified model (SPEC section 9).
+
+    Solves the periodic pendulum module (:func:`~harmonic_gait.lipm.solve_periodic`) at
+    ``speed`` and ``step_length`` with the base gait's foot spacing and lift, fits the
+    element parameters of a steady module to its ``com_x``, ``com_y``, ``swing_x``,
+    ``swing_z`` (module docstring), builds the gait and measures the residual on a
+    steady module of the planned walk. The cost per component is
+
+    .. math::
+
+        \\frac{1}{n} \\sum_k (s(\\tau_k) - s^{LIP}(\\tau_k))^2
+        + \\frac{\\lambda^2}{n} \\sum_k (\\dot s(\\tau_k) - \\dot s^{LIP}(\\tau_k))^2,
+
+    ``lambda = velocity_weight`` in [s]; a positive weight keeps the layered elements from
+    buying position accuracy with fast back-and-forth motions.
+
+    Args:
+        base: the gait whose other settings the fitted gait keeps (default: the
+            ``paper`` preset).
+        speed: mean speed in [m/s] (default: the base gait's).
+        step_length: step length ``L`` in [m] (default: the base gait's).
+        com_height: CoM height ``z_c`` in [m]; default: the robot file's ``com_height``
+            when ``robot`` is given, else the base gait's.
+        robot: a loaded robot or a robot file (only its ``com_height`` is used).
+        double_support: the pendulum's double-support share of the module; default: the
+            base gait's lift start ``timing.lift.t_b / timing.module_duration`` (0.45 for
+            the paper).
+        zmp_inset: the pendulum's ZMP target moved this far from the sole centre toward
+            the midline in [m] (0: the ZMP on the sole centre, zero foot moment).
+        zmp_shape: the pendulum's double-support ZMP ramp, ``"linear"`` or ``"cosine"``.
+        layers: zero-net element pairs layered on each of ``com_x`` and ``com_y``
+            (0 .. 4).
+        velocity_weight: ``lambda`` of the cost in [s], >= 0.
+        min_layer_duration: shortest window of a layer element in [s]; default the
+            pendulum's time constant ``1 / omega = sqrt(z_c / g)`` (0.35 s at 1.2 m), its
+            fastest motion. Shorter layers would buy residual with near-jumps of the CoM
+            at the module boundaries (see the module docstring).
+        restarts: random starts per CoM component besides the two systematic ones.
+        max_nfev: residual evaluations allowed per start.
+        samples: samples of the module in the fit.
+        seed: seed of the random starts (the fit is deterministic for a given seed).
+        name: the fitted gait's name (default ``"fit-v<speed>-L<step>"``).
+
+    Returns:
+        The :class:`HarmonicFit`.
+
+    Raises:
+        ConfigError: on an invalid speed, step, height, option or pendulum option, or if
+            the fitted gait does not validate.
+        GaitError: if the fitted gait cannot be planned.
+    """
+    base = base if base is not None else load_preset("paper")
+    p = base.gait
+    if isinstance(layers, bool) or not isinstance(layers, int) or not 0 <= layers <= 4:
+        raise ConfigError(_SOURCE, "fit.layers", layers, "expected an integer 0 .. 4")
+    if not (math.isfinite(velocity_weight) and velocity_weight >= 0.0):
+        raise ConfigError(_SOURCE, "fit.velocity_weight", velocity_weight, "expected >= 0 [s]")
+    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+        raise ConfigError(_SOURCE, "fit.restarts", restarts, "expected an integer >= 0")
+    v = float(p.speed if speed is None else speed)
+    L = float(p.step_length if step_length is None else step_length)
+    if com_height is None:
+        com_height = _robot_com_height(robot)
+    z_c = float(p.com_height if com_height is None else com_height)
+    if double_support is None:
+        double_support = base.timing.lift.t_b / base.timing.module_duration
+    model = solve_periodic(
+        v,
+        L,
+        p.foot_spacing,
+        z_c,
+        double_support=double_support,
+        shape=zmp_shape,  # type: ignore[arg-type]
+        zmp_inset=zmp_inset,
+        swing_side=LEFT,
+        lift_height=p.lift_height,
+    )
+    target = periodic_target(model, samples)
+    T_m = model.module_duration
+    T_ds = model.double_support * T_m
+    omega = model.omega
+    T_min = (1.0 / omega) if min_layer_duration is None else float(min_layer_duration)
+    if not 0.0 < T_min < T_m:
+        raise ConfigError(
+            _SOURCE,
+            "fit.min_layer_duration",
+            min_layer_duration,
+            f"expected 0 < T < T_m = {T_m:g} s",
+        )
+    groups = _groups(base, T_m, T_ds, L, p.foot_spacing, target, layers, restarts, seed, T_min)
+
+    thetas: dict[str, FloatArray] = {}
+    status: dict[str, dict[str, Any]] = {}
+    scale = 1.0 / math.sqrt(target.tau.size)
+    lam = float(velocity_weight)
+    for group in groups:
+        col = FIT_COMPONENTS.index(group.component)
+        y, dy = target.curves[:, col], target.rates[:, col]
+
+        def fun(
+            th: FloatArray, g: _Group = group, y: FloatArray = y, dy: FloatArray = dy
+        ) -> FloatArray:
+            pos, vel = _evaluate_group(g, th, target.tau)
+            if lam == 0.0:
+                return (pos - y) * scale
+            return np.concatenate([pos - y, lam * (vel - dy)]) * scale
+
+        best: Any = None
+        best_seed = -1
+        for i, start in enumerate(group.seeds):
+            res = scipy.optimize.least_squares(
+                fun,
+                start,
+                bounds=(group.lower, group.upper),
+                method="trf",
+                x_scale="jac",
+                xtol=1e-8,
+                ftol=1e-9,
+                gtol=1e-9,
+                max_nfev=max_nfev,
+            )
+            if best is None or res.cost < best.cost:
+                best, best_seed = res, i
+        thetas[group.component] = best.x
+        status[group.component] = {
+            "status": int(best.status),
+            "message": str(best.message),
+            "nfev": int(best.nfev),
+            "starts": len(group.seeds),
+            "best_start": ("base gait", "pendulum phases")[best_seed]
+            if best_seed < 2
+            else f"random {best_seed - 1}",
+            "cost": float(best.cost),
+        }
+
+    gait, parameters = _build_gait(base, groups, thetas, v=v, L=L, z_c=z_c, T_m=T_m, name=name)
+    fitted = module_curves(gait, target.tau)
+    residuals = {}
+    for i, comp in enumerate(FIT_COMPONENTS):
+        err = fitted[:, i] - target.curves[:, i]
+        j = int(np.argmax(np.abs(err)))
+        residuals[comp] = ComponentResidual(
+            component=comp,
+            rms=float(np.sqrt(np.mean(err**2))),
+            max=float(abs(err[j])),
+            t_max=float(target.tau[j]),
+        )
+    return HarmonicFit(
+        gait=gait,
+        target=target,
+        fitted=fitted,
+        residuals=residuals,
+        parameters=parameters,
+        layers=layers,
+        status=status,
+        lipm={
+            "speed": v,
+            "step_length": L,
+            "foot_spacing": p.foot_spacing,
+            "com_height": z_c,
+            "double_support": model.double_support,
+            "zmp_inset": float(zmp_inset),
+            "zmp_shape": zmp_shape,
+            "lift_height": p.lift_height,
+            "velocity_weight": lam,
+            "min_layer_duration": T_min,
+        },
+    )
+
+
+def _build_gait(
+    base: Gait,
+    groups: list[_Group],
+    thetas: dict[str, FloatArray],
+    *,
+    v: float,
+    L: float,
+    z_c: float,
+    T_m: float,
+    name: str | None,
+) -> tuple[Gait, dict[str, float]]:
+    """The fitted gait document, validated, and the fitted parameters by name."""
+    data = base.to_dict()
+    rescale = T_m / base.timing.module_duration
+    timing = data["timing"]
+    for win in WINDOW_NAMES:
+        timing[win] = {"t_b": timing[win]["t_b"] * rescale, "T": timing[win]["T"] * rescale}
+    timing["module_duration"] = T_m
+
+    built = {g.component: g.build(thetas[g.component]) for g in groups}
+    windows: dict[str, tuple[float, float]] = {}
+    layered: _Elements = []
+    for comp in FIT_COMPONENTS:
+        for el_name, kind, t_b, T, H in built[comp][1]:
+            if "_layer" in el_name:
+                layered.append((el_name, kind, t_b, T, H))
+            else:
+                windows[el_name] = (t_b, T)
+    th_y, th_z = thetas["com_y"], thetas["swing_z"]
+    com_shift = float(th_y[2])
+    lift_height = float(th_z[6])
+    fast_fraction = float(th_z[7])
+    # the body tilt follows the swing foot (Table 2), the turn follows the transfer
+    windows["tilt"] = windows["lift"]
+    lf_b = windows["lower_fast"][0]
+    ls_end = windows["lower_slow"][0] + windows["lower_slow"][1]
+    windows["tilt_return"] = (lf_b, max(ls_end - lf_b, _MIN_FRACTION * T_m))
+    windows["turn"] = windows["transfer"]
+
+    parameters: dict[str, float] = {}
+    for win, (t_b, T) in windows.items():
+        t_b, T = _clean_window(t_b, T, T_m)
+        timing[win] = {"t_b": t_b, "T": T}
+        parameters[f"timing.{win}.t_b"] = t_b
+        parameters[f"timing.{win}.T"] = T
+    timing["lower_fast_fraction"] = fast_fraction
+
+    kept = []
+    for el in data.get("element", []):
+        if el["component"] in FIT_COMPONENTS:
+            continue  # it would change the fitted curves
+        el = dict(el)
+        el["t_b"] *= rescale
+        el["T"] *= rescale
+        kept.append(el)
+    for el_name, kind, t_b, T, H in layered:
+        t_b, T = _clean_window(t_b, T, T_m)
+        kept.append(
+            {
+                "name": el_name,
+                "component": el_name.split("_layer")[0],
+                "t_b": t_b,
+                "T": T,
+                "H": float(H),
+                "kind": kind,
+                "modules": "steady",
+                "mirror": True,
+            }
+        )
+        parameters[f"element.{el_name}.t_b"] = t_b
+        parameters[f"element.{el_name}.T"] = T
+        parameters[f"element.{el_name}.H"] = float(H)
+    data["element"] = kept
+
+    gp = data["gait"]
+    gp["name"] = name or f"fit-v{v:g}-L{L:g}"
+    gp["speed"] = v
+    gp["step_length"] = L
+    gp["com_height"] = z_c
+    gp["com_shift"] = com_shift
+    gp["lift_height"] = lift_height
+    parameters.update(
+        {"com_shift": com_shift, "lift_height": lift_height, "lower_fast_fraction": fast_fraction}
+    )
+    gait = Gait.from_dict(data, source=f"fit (v = {v:g} m/s, L = {L:g} m)")
+    return gait, parameters
+
+
+def _clean_window(t_b: float, T: float, T_m: float) -> tuple[float, float]:
+    """A window inside ``[0, T_m]`` with ``T > 0`` (rounding of the chain ends removed)."""
+    t_b = min(max(0.0, float(t_b)), T_m * (1.0 - 1e-9))
+    T = min(max(float(T), 1e-9), T_m - t_b)
+    return t_b, T
+
+
+def module_curves(gait: Gait, tau: FloatArray) -> FloatArray:
+    """``com_x, com_y, swing_x, swing_z`` of a steady left-swing module of ``gait``.
+
+    The walk is planned straight (heading and turns set to zero) with two steady modules;
+    the left-swing one is evaluated at module times ``tau`` [s], positions relative to
+    its support sole centre (the convention of :class:`FitTarget`).
+
+    Returns:
+        Shape (n, 4), [m].
+    """
+    straight = gait.with_overrides({"heading": 0.0, "turn_per_step": 0.0, "steps": 2})
+    if straight.gait.turns is not None:
+        straight = straight.model_copy(
+            update={"gait": straight.gait.model_copy(update={"turns": None})}
+        )
+    walk = plan_walk(straight)
+    module = next(m for m in walk.steady if m.swing_side == LEFT)
+    pose = module.evaluate(np.asarray(tau, dtype=float))[0]
+    sup = module.support
+    return np.column_stack(
+        [
+            pose[:, INDEX["com_x"]] - sup.x,
+            pose[:, INDEX["com_y"]] - sup.y,
+            pose[:, INDEX["swing_x"]] - sup.x,
+            pose[:, INDEX["swing_z"]] - sup.z,
+        ]
+    )
+
+
+# -- figure --------------------------------------------------------------------------
+
+
+def plot_fit(fit: HarmonicFit, path: str | Path) -> Path:
+    """The model's curves and the fitted gait's, one panel per component (SPEC section 9).
+
+    Args:
+        fit: from :func:`fit_gait`.
+        path: ``.png`` or ``.svg`` file, written whole or not at all.
+    """
+    from .plotting import plt, save_figure
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    tau = fit.target.tau
+    for ax, (i, comp) in zip(axes.ravel(), enumerate(FIT_COMPONENTS), strict=True):
+        ax.plot(tau, fit.target.curves[:, i], color="black", label="pendulum (model)")
+        ax.plot(tau, fit.fitted[:, i], "--", color="tab:orange", label="harmonic fit")
+        r = fit.residuals[comp]
+        ax.set_title(f"{comp}: RMS {1e3 * r.rms:.1f} mm, max {1e3 * r.max:.1f} mm")
+        ax.set_ylabel(f"{comp} [m] (support-foot frame)")
+        ax.grid(True, alpha=0.3)
+        ds = fit.lipm["double_support"] * fit.target.module_duration
+        ax.axvline(ds, color="0.6", lw=0.8, ls=":")
+    for ax in axes[1]:
+        ax.set_xlabel("module time [s]")
+    axes[0, 0].legend(fontsize="small")
+    p = fit.gait.gait
+    fig.suptitle(
+        f"Harmonic fit of the pendulum module: v = {p.speed:g} m/s, L = {p.step_length:g} m, "
+        f"z_c = {p.com_height:g} m (SPEC section 9)"
+    )
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+__all__ = [
+    "FIT_COMPONENTS",
+    "ComponentResidual",
+    "FitTarget",
+    "HarmonicFit",
+    "fit_gait",
+    "module_curves",
+    "periodic_target",
+    "plot_fit",
+]

@@ -1,0 +1,233 @@
+"""Tests of the harmonic fit and the gait comparison (SPEC sections 7-9)."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from harmonic_gait.commands import fit as fit_command
+from harmonic_gait.compare import compare_gaits, lipm_frames, lipm_schedule, lipm_walk_for
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.fit import (
+    FIT_COMPONENTS,
+    _chain,
+    _unchain,
+    fit_gait,
+    module_curves,
+    plot_fit,
+)
+from harmonic_gait.gaitfile import load_gait, load_preset
+from harmonic_gait.pose import INDEX
+from harmonic_gait.robot import load_robot
+from harmonic_gait.walk import plan_walk
+
+
+@pytest.fixture(scope="module")
+def paper_fit():
+    """The fit at the paper's speed and step on the laboratory biped's CoM height."""
+    return fit_gait(load_preset("paper"), robot=load_robot())
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+def _cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="hgait")
+    sub = parser.add_subparsers(dest="command", required=True)
+    fit_command.add_parser(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+# -- the fit -------------------------------------------------------------------------
+
+
+def test_chain_parametrisation_keeps_windows_ordered_inside_the_module():
+    rng = np.random.default_rng(1)
+    T_m = 5.0
+    for _ in range(100):
+        f = rng.uniform(0.0, 1.0, 6)
+        b = _chain(f, T_m)
+        assert np.all(np.diff(b) >= 0.0)
+        assert b[0] >= 0.0 and b[-1] <= T_m
+        np.testing.assert_allclose(_chain(_unchain(b, T_m), T_m), b, atol=1e-12)
+
+
+def test_paper_fit_reproduces_the_model_com_within_1_cm_rms(paper_fit):
+    r = paper_fit.residuals
+    assert set(r) == set(FIT_COMPONENTS)
+    assert r["com_x"].rms < 0.01
+    assert r["com_y"].rms < 0.01
+    assert r["swing_x"].rms < 0.005
+    assert r["swing_z"].rms < 0.001
+    # the com_x floor: the walk starts every module with the CoM over the rear foot,
+    # the pendulum 3.1 cm ahead of it
+    assert r["com_x"].max == pytest.approx(0.031, abs=0.004)
+    p = paper_fit.gait.gait
+    assert p.speed == pytest.approx(0.08)
+    assert p.step_length == pytest.approx(0.4)
+    assert p.com_height == pytest.approx(1.20)
+    assert 0.25 < p.com_shift < 0.35
+    assert p.lift_height == pytest.approx(0.04, abs=0.002)
+
+
+def test_reported_residual_is_measured_on_the_planned_walk(paper_fit):
+    tau = paper_fit.target.tau
+    again = module_curves(paper_fit.gait, tau)
+    np.testing.assert_allclose(again, paper_fit.fitted, atol=1e-12)
+    err = paper_fit.fitted - paper_fit.target.curves
+    for i, comp in enumerate(FIT_COMPONENTS):
+        assert paper_fit.residuals[comp].rms == pytest.approx(np.sqrt(np.mean(err[:, i] ** 2)))
+        assert paper_fit.residuals[comp].max == pytest.approx(np.max(np.abs(err[:, i])))
+
+
+def test_fitted_gait_file_loads_plans_and_is_continuous(paper_fit, tmp_path):
+    path = paper_fit.save(tmp_path / "fitted.toml")
+    gait = load_gait(path)
+    assert gait.gait.name == paper_fit.gait.gait.name
+    assert {e.name for e in gait.element} >= {"com_x_layer1_on", "com_y_layer1_off"}
+    walk = plan_walk(gait, 4)
+    assert [m.kind for m in walk.modules] == ["start", *["steady"] * 4, "stop"]
+    frames = walk.frames()
+    # zero-net layers: the CoM does not jump at module boundaries
+    for name in ("com_x", "com_y", "swing_z"):
+        step = np.abs(np.diff(frames[name]))
+        assert step.max() < 0.01, name
+    # the swing foot never goes underground and every module lands it
+    assert frames["swing_z"].min() >= -1e-9
+    steady = walk.steady[1]
+    sup = steady.support
+    end = steady.evaluate(np.array([steady.duration]))[0][0]
+    assert end[INDEX["swing_x"]] == pytest.approx(sup.x + gait.gait.step_length)
+    assert end[INDEX["com_x"]] == pytest.approx(sup.x)
+
+
+def test_fit_takes_com_height_from_robot_file_else_base():
+    from harmonic_gait.robot import LAB_BIPED
+
+    base = load_preset("paper", {"com_height": 1.15})
+    assert fit_gait(base, robot=LAB_BIPED, restarts=0).gait.gait.com_height == 1.20
+    assert fit_gait(base, restarts=0).gait.gait.com_height == 1.15
+
+
+def test_fit_rejects_bad_options():
+    with pytest.raises(ConfigError, match=r"fit\.layers"):
+        fit_gait(layers=7)
+    with pytest.raises(ConfigError, match=r"fit\.min_layer_duration"):
+        fit_gait(min_layer_duration=100.0)
+    with pytest.raises(ConfigError, match="speed"):
+        fit_gait(speed=-1.0)
+
+
+def test_fit_figure_and_summary(paper_fit, tmp_path):
+    path = plot_fit(paper_fit, tmp_path / "fit.png")
+    assert path.stat().st_size > 10_000
+    s = paper_fit.summary()
+    assert s["residuals"]["com_y"]["rms_m"] == paper_fit.residuals["com_y"].rms
+    assert "com_x" in paper_fit.format_residuals()
+
+
+def test_cli_fit_writes_a_gait_every_command_accepts(tmp_path, capsys):
+    out = tmp_path / "g.toml"
+    code = _cli(
+        [
+            "fit",
+            "--set",
+            "speed=0.1",
+            "--set",
+            "step_length=0.3",
+            "--layers",
+            "1",
+            "-o",
+            str(out),
+            "--json",
+            str(tmp_path / "fit.json"),
+        ]
+    )
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "swing_z" in text and "wrote" in text
+    gait = load_gait(out)
+    assert gait.gait.speed == pytest.approx(0.1)
+    assert gait.gait.step_length == pytest.approx(0.3)
+    plan_walk(gait, 2)
+
+
+def test_fitted_gait_walks_10_steps_on_the_lab_biped(paper_fit, robot):
+    from harmonic_gait.simulation import SimOptions, simulate_walk
+
+    result = simulate_walk(paper_fit.gait, robot, steps=10, options=SimOptions(log_decimation=5))
+    assert not result.fell, result.fall
+    assert result.criteria.steps_completed == 12
+    assert result.criteria.mean_speed == pytest.approx(0.08, rel=0.05)
+
+
+# -- the comparison gait: the pendulum's trajectories as frames ------------------------
+
+
+def test_lipm_frames_have_the_module_structure_and_feet():
+    gait = load_preset("paper")
+    lip = lipm_walk_for(gait, steps=3)
+    frames = lipm_frames(lip, 50.0)
+    fh = lip.footholds
+    T_m = lip.module_duration
+    assert fh.kind == ("start", "steady", "steady", "steady", "stop")
+    assert sorted(set(frames.module.tolist())) == [0, 1, 2, 3, 4]
+    assert frames.t[-1] == pytest.approx(5 * T_m + lip.double_support * T_m + 1.0, abs=0.02)
+    for m in range(fh.n_modules):
+        sel = frames.module == m
+        assert np.all(frames.swing_side[sel] == fh.swing_side[m])
+        np.testing.assert_allclose(frames.support[sel, :2], np.tile(fh.support[m], (sel.sum(), 1)))
+        first = np.flatnonzero(sel)[0]
+        np.testing.assert_allclose(frames.swing_foot[first, :2], fh.swing_from[m], atol=1e-12)
+    # both feet against the pendulum walk's own
+    left, right = lip.feet(frames.t)
+    np.testing.assert_allclose(frames.left_foot[:, :3], left, atol=1e-12)
+    np.testing.assert_allclose(frames.right_foot[:, :3], right, atol=1e-12)
+    np.testing.assert_allclose(frames.com[:, :2], lip.evaluate(frames.t).com)
+    assert frames.com_z == pytest.approx(gait.gait.com_height)
+    assert np.all(frames.body_angles == 0.0)
+    assert np.all(frames.swing_foot[:, 3:] == 0.0)
+    # the swing foot lands where the next module's support foot stands
+    for m in range(fh.n_modules - 1):
+        np.testing.assert_allclose(fh.swing_to[m], fh.support[m + 1])
+    # velocities are the analytic derivatives
+    dx = np.gradient(frames["com_x"], frames.t)
+    np.testing.assert_allclose(frames.velocity[1:-1, INDEX["com_x"]], dx[1:-1], atol=2e-3)
+    schedule = lipm_schedule(lip, gait, frames)
+    assert [m.kind for m in schedule.steady] == ["steady"] * 3
+    assert schedule.duration == pytest.approx(frames.t[-1])
+
+
+def test_compare_prints_a_table_for_two_gaits(robot, tmp_path, capsys):
+    table = compare_gaits(["paper", "zmp"], robot, steps=1)
+    text = table.format()
+    assert "paper" in text and "zmp" in text
+    assert "peak foot moment" in text and "mean speed" in text
+    rows = table.rows()
+    assert [r["gait"] for r in rows] == ["paper", "zmp"]
+    for r in rows:
+        assert r["status"] in ("completed", "fell")
+        assert np.isfinite(r["peak_foot_moment_Nm"])
+    written = table.save(tmp_path)
+    assert {p.name for p in written} == {"compare.json", "compare.csv", "compare.png"}
+
+
+def test_cli_compare_and_unknown_gait(tmp_path, capsys):
+    gait_file = tmp_path / "p.toml"
+    load_preset("paper").save(gait_file)
+    assert _cli(["compare", "paper", str(gait_file), "--steps", "0"]) == 0
+    out = capsys.readouterr().out
+    assert str(gait_file) in out and "RMS foot moment" in out
+    with pytest.raises(ConfigError, match="expected a gait file, a preset"):
+        compare_gaits(["no-such-gait"], steps=0)
+
+
+def test_zero_layers_fit_is_worse_than_layered(paper_fit):
+    plain = fit_gait(load_preset("paper"), robot=load_robot(), layers=0)
+    assert plain.residuals["com_y"].rms > 2 * paper_fit.residuals["com_y"].rms
+    assert not [e for e in plain.gait.element if "_layer" in e.name]
