@@ -231,3 +231,13 @@ def test_zero_layers_fit_is_worse_than_layered(paper_fit):
     plain = fit_gait(load_preset("paper"), robot=load_robot(), layers=0)
     assert plain.residuals["com_y"].rms > 2 * paper_fit.residuals["com_y"].rms
     assert not [e for e in plain.gait.element if "_layer" in e.name]
+
+
+def test_lipm_command_draws_the_simplified_model(tmp_path, capsys):
+    from harmonic_gait.cli import main
+
+    out = tmp_path / "lipm.svg"
+    assert main(["lipm", "--steps", "2", "--preview", "-o", str(out)]) == 0
+    assert out.read_text().lstrip().startswith("<?xml")
+    error_mm = float(capsys.readouterr().out.split("error ")[1].split(" mm")[0])
+    assert 0 < error_mm < 5.0

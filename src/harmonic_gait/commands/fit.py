@@ -6,10 +6,11 @@ import argparse
 import json
 from pathlib import Path
 
-from ..compare import SPECIAL_NAMES, compare_gaits
+from ..compare import SPECIAL_NAMES, compare_gaits, lipm_walk_for
 from ..fit import fit_gait, plot_fit
 from ..gaitfile import parse_override, preset_names
 from ..io import write_text_atomic
+from ..lipm import plot_lipm
 from .common import add_gait_arguments, add_robot_argument, gait_from_args
 
 
@@ -55,6 +56,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=10, metavar="N", help="steady steps (10)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write compare.png/.json/.csv here")
     p.set_defaults(func=run_compare)
+    add_lipm_parser(sub)
+
+
+def add_lipm_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "lipm",
+        help="the simplified model's walk (LIP, SPEC 9) drawn like the paper's Figs. 3 and 4",
+    )
+    add_gait_arguments(p)
+    p.add_argument("-o", "--output", type=Path, required=True, help="figure (.png or .svg)")
+    p.add_argument(
+        "--preview", action="store_true", help="draw Kajita's preview control over it too"
+    )
+    p.set_defaults(func=run_lipm)
+
+
+def run_lipm(args: argparse.Namespace) -> int:
+    gait = gait_from_args(args)
+    walk = lipm_walk_for(gait)
+    preview = walk.preview(0.005) if args.preview else None
+    path = plot_lipm(walk, args.output, preview=preview)
+    if preview is not None:
+        print(f"preview control: max ZMP tracking error {1e3 * preview.max_zmp_error():.2f} mm")
+    print(f"wrote {path}")
+    return 0
 
 
 def run_fit(args: argparse.Namespace) -> int:
