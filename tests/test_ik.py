@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
-
 import mujoco
 import numpy as np
 import pytest
@@ -118,12 +116,10 @@ def test_analytic_fast_path_matches_newton(lab, frames):
 
 
 def test_paper_walk_round_trip(lab):
-    walk = pytest.importorskip("harmonic_gait.walk")
-    gaitfile = pytest.importorskip("harmonic_gait.gaitfile")
-    try:
-        frames = walk.plan_walk(gaitfile.load_preset("paper"), steps=10).frames(rate=20)
-    except Exception as exc:  # the gait generator is developed in parallel
-        pytest.skip(f"paper walk unavailable: {exc}")
+    from harmonic_gait.gaitfile import load_preset
+    from harmonic_gait.walk import plan_walk
+
+    frames = plan_walk(load_preset("paper"), steps=10).frames()  # every frame at 100 Hz
     traj = WholeBodyIK(lab).solve_frames(frames, K_H)
     check_round_trip(lab, frames, traj, K_H)
     knees = traj.joints[:, [3, 9]]
@@ -227,10 +223,7 @@ def test_save_and_load(lab, frames, tmp_path, suffix):
 
 @pytest.fixture(scope="module")
 def talos():
-    try:
-        importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data not installed")
+    # example-robot-data is a test dependency (pyproject [test]): missing, this fails
     return load_robot(ROBOTS_DIR / "talos.toml")
 
 

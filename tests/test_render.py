@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import imageio.v2 as iio
 import matplotlib.image
 import mujoco
 import numpy as np
@@ -25,9 +26,6 @@ from harmonic_gait.render import (
 )
 from harmonic_gait.robot import ROBOTS_DIR, Robot, load_robot
 from harmonic_gait.walk import plan_walk
-
-iio = pytest.importorskip("imageio.v2")
-pytest.importorskip("imageio_ffmpeg")
 
 W, H = 160, 120
 

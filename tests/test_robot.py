@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
 
 import mujoco
@@ -255,10 +254,7 @@ def test_errors_share_the_package_base_class(tmp_path):
 
 @pytest.fixture(scope="module")
 def talos():
-    try:
-        importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data not installed")
+    # example-robot-data is a test dependency (pyproject [test]): missing, this fails
     return load_robot(TALOS)
 
 
