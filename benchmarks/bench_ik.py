@@ -15,45 +15,15 @@ import time
 import numpy as np
 
 from harmonic_gait.frames import Frames
+from harmonic_gait.gaitfile import load_preset
 from harmonic_gait.ik import WholeBodyIK
-from harmonic_gait.pose import INDEX
 from harmonic_gait.robot import load_robot
+from harmonic_gait.walk import plan_walk
 
 
 def paper_frames(rate: float, steps: int) -> tuple[Frames, str]:
-    """The paper's walk, or a synthetic left-swing module if the generator is missing."""
-    try:
-        from harmonic_gait.gaitfile import load_preset
-        from harmonic_gait.walk import plan_walk
-
-        return plan_walk(load_preset("paper"), steps=steps).frames(rate=rate), "paper walk"
-    except Exception:  # the gait generator is optional here
-        t = np.arange(0.0, 5.0, 1.0 / rate)
-        n = t.size
-
-        def ramp(t_b: float, T: float, H: float) -> np.ndarray:
-            tau = np.clip((t - t_b) / T, 0.0, 1.0)
-            return 0.5 * H * (1.0 - np.cos(np.pi * tau))
-
-        pose = np.zeros((n, 11))
-        pose[:, INDEX["swing_x"]] = -0.4 + ramp(2.5, 1.5, 0.8)
-        pose[:, INDEX["swing_y"]] = 0.175
-        pose[:, INDEX["swing_z"]] = ramp(2.25, 0.5, 0.04) - ramp(3.25, 1.25, 0.04)
-        pose[:, INDEX["com_x"]] = -0.2 + ramp(0.0, 2.48, 0.4)
-        pose[:, INDEX["com_y"]] = 0.175 - ramp(0.5, 2.0, 0.29)
-        support = np.zeros((n, 6))
-        support[:, 1] = -0.175
-        frames = Frames(
-            t=t,
-            module=np.zeros(n, dtype=np.int64),
-            swing_side=np.ones(n, dtype=np.int64),
-            pose=pose,
-            velocity=np.zeros((n, 11)),
-            acceleration=np.zeros((n, 11)),
-            support=support,
-            com_z=1.2,
-        )
-        return frames, "synthetic module"
+    """The paper's walk (SPEC section 4)."""
+    return plan_walk(load_preset("paper"), steps=steps).frames(rate=rate), "paper walk"
 
 
 def bench(ik: WholeBodyIK, frames: Frames, k_h: float) -> dict[str, float]:
@@ -85,7 +55,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rate", type=float, default=500.0, help="frame rate in [Hz]")
     parser.add_argument("--steps", type=int, default=10, help="steps of the paper walk")
-    parser.add_argument("--k-h", type=float, default=0.5, help="under-rotation coefficient")
+    parser.add_argument(
+        "--k-h", type=float, default=load_preset("paper").gait.k_h, help="K_H (paper preset's)"
+    )
     args = parser.parse_args()
     robot = load_robot()
     frames, what = paper_frames(args.rate, args.steps)
