@@ -283,7 +283,8 @@ def load_gait(path: str | Path, overrides: dict[str, Any] | None = None) -> Gait
 def preset_names() -> list[str]:
     """Names of the shipped presets (``paper``, ...)."""
     root = resources.files("harmonic_gait") / "presets"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    names = (p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
+    return sorted(n for n in names if not n.endswith("-study"))
 
 
 def preset_text(name: str) -> str:

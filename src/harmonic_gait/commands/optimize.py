@@ -102,24 +102,3 @@ def run_optimize(args: argparse.Namespace) -> int:
     for path in result.files:
         print(f"wrote {path}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m harmonic_gait.commands.optimize ...``: the same as ``hgait optimize ...``."""
-    from ..exceptions import HarmonicGaitError
-
-    parser = argparse.ArgumentParser(prog="hgait")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["optimize", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except HarmonicGaitError as exc:
-        print(f"hgait: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("hgait: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

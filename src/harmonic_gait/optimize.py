@@ -1,0 +1,1249 @@
+"""Gait optimisation against the foot moments (SPEC section 8).
+
+A study (:mod:`harmonic_gait.study`) names a starting gait, the parameters that vary and
+the criterion. :func:`optimise` minimises the criterion with Optuna:
+
+- **Sampler.** CMA-ES (``optuna.samplers.CmaEsSampler``) started at the starting gait
+  (``x0``), or TPE, random, quasi-Monte-Carlo or GP.
+- **Objective.** A pluggable function ``(gait, study) -> Evaluation``. The default,
+  :func:`simulation_objective`, simulates the walk on the detailed model
+  (:mod:`harmonic_gait.simulation`) and measures the horizontal foot moment
+  :math:`|M_h| = \\sqrt{M_x^2 + M_y^2}` of each foot in contact; :func:`zmp_objective`
+  is a cheap cart-table estimate of the same quantity on the planned walk.
+- **Infeasible trials.** A fall, a frame IK cannot reach, or a gait the generator refuses
+  is not a number: the trial is *pruned*, with the cause in its ``cause`` user attribute.
+  CMA-ES ignores pruned trials (it resamples, the classic resampling constraint
+  handling); TPE ranks them below every feasible trial.
+- **Before and after in one study.** The starting gait is enqueued as the first trial
+  (user attribute ``role = "start"``).
+- **Nothing lost.** Every trial is stored as it finishes in an Optuna RDB storage
+  (SQLite by default, PostgreSQL for several machines). Workers are separate processes
+  (``multiprocessing`` spawn context) each running ``study.optimize`` on the same
+  storage. Running trials carry a heartbeat; a trial whose process died (``kill -9``,
+  power loss) is marked failed at once when the process is known dead on this host, or
+  by Optuna's heartbeat after the grace period elsewhere. The budget counts *finished*
+  trials (complete or pruned), so a restarted run neither redoes nor overshoots it.
+
+The budget is kept exactly across workers: a worker starts a trial only while
+``finished + running < budget``, and a trial that finds, once numbered, that the trials
+numbered before it already fill the budget ends at once as ``FAIL`` with cause
+``surplus`` (not evaluated, not counted).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import ctypes
+import dataclasses
+import functools
+import hashlib
+import importlib
+import io
+import json
+import math
+import multiprocessing
+import os
+import signal
+import socket
+import sys
+import textwrap
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from .exceptions import ConfigError, GaitError, HarmonicGaitError, UnreachablePoseError
+from .gaitfile import Gait
+from .io import write_text_atomic
+from .pose import INDEX
+from .study import Criterion, StudySpec
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+GRAVITY = 9.81
+"""Gravitational acceleration in [m/s^2] (used by the cart-table estimate)."""
+
+FINISHED_STATES: tuple[TrialState, ...] = (TrialState.COMPLETE, TrialState.PRUNED)
+"""Trial states the budget counts: evaluated, feasible or not."""
+
+METRIC_KEYS: tuple[str, ...] = (
+    "peak_single_support",
+    "rms_single_support",
+    "peak_steady",
+    "rms_steady",
+    "drive_torque_peak",
+    "drive_torque_rms",
+    "mean_speed",
+    "zmp_margin_min",
+    "steps_completed",
+    "fall_time",
+)
+"""Metrics an objective may report: moments and torques [N·m], speed [m/s], ZMP margin [m],
+steps, fall time [s]."""
+
+
+# ---------------------------------------------------------------------------------------
+# objectives
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The outcome of evaluating one gait.
+
+    Attributes:
+        feasible: the walk was evaluated to the end (no fall, every frame reachable).
+        value: the criterion in [N·m] (``nan`` when infeasible).
+        cause: why the gait is infeasible (``""`` when feasible), one line.
+        kind: class of the cause: ``"fall"``, ``"ik"`` (unreachable frame), ``"gait"``
+            (refused by the generator) or ``"other"`` (``""`` when feasible).
+        metrics: numbers of :data:`METRIC_KEYS` the objective measured (see there for
+            units); stored with the trial.
+        series: optional time series for the report, not stored: ``t`` [s] and
+            ``moment_left``, ``moment_right`` (horizontal foot moments [N·m], ``nan``
+            when the foot is not in contact).
+    """
+
+    feasible: bool
+    value: float
+    cause: str = ""
+    kind: str = ""
+    metrics: dict[str, float] = field(default_factory=dict)
+    series: dict[str, NDArray[np.float64]] | None = field(default=None, repr=False)
+
+    @classmethod
+    def infeasible(cls, cause: str, kind: str = "other", **metrics: float) -> Evaluation:
+        """An infeasible evaluation with its ``cause`` (first line kept) and ``kind``."""
+        line = cause.splitlines()[0] if cause else kind
+        return cls(feasible=False, value=math.nan, cause=line, kind=kind, metrics=metrics)
+
+
+class Objective(Protocol):
+    """What :func:`optimise` minimises: ``(gait, study) -> Evaluation``.
+
+    It must be a module-level function (workers are spawned processes that import it) and
+    deterministic (the best gait file reproduces the best trial). It may raise
+    :class:`~harmonic_gait.exceptions.UnreachablePoseError`,
+    :class:`~harmonic_gait.exceptions.GaitError` or
+    :class:`~harmonic_gait.exceptions.ConfigError` for an infeasible gait; any other
+    exception is a bug and stops the run.
+    """
+
+    def __call__(self, gait: Gait, study: StudySpec, /) -> Evaluation: ...
+
+
+def criterion_value(metrics: dict[str, float], criterion: Criterion) -> float:
+    """The criterion of SPEC section 8 from an objective's metrics, in [N·m].
+
+    .. math::
+
+        J = \\operatorname{measure}_{window} |M_h| + \\sum_k w_k\\, term_k
+
+    Raises:
+        ConfigError: the objective did not measure a term the criterion needs.
+    """
+    other_window = "steady" if criterion.window == "single_support" else "single_support"
+    other_measure = "rms" if criterion.measure == "peak" else "peak"
+    names = {
+        "main": f"{criterion.measure}_{criterion.window}",
+        "other_window": f"{criterion.measure}_{other_window}",
+        "other_measure": f"{other_measure}_{criterion.window}",
+        "drive_torque_peak": "drive_torque_peak",
+        "drive_torque_rms": "drive_torque_rms",
+    }
+
+    def get(term: str) -> float:
+        key = names[term]
+        v = metrics.get(key)
+        if v is None or not math.isfinite(v):
+            raise ConfigError(
+                "<study>",
+                f"criterion.weights.{term}" if term != "main" else "criterion",
+                key,
+                f"the objective does not measure it; it measures: {', '.join(sorted(metrics))}",
+            )
+        return float(v)
+
+    value = get("main")
+    for term, w in criterion.weights.items():
+        if w:
+            value += w * get(term)
+    return value
+
+
+def _window_stats(
+    moment: NDArray[np.float64], mask: NDArray[np.bool_], name: str
+) -> dict[str, float]:
+    """Peak and RMS of ``moment`` [N·m] over ``mask`` (``nan`` if the window is empty)."""
+    m = moment[mask]
+    m = m[np.isfinite(m)]
+    if m.size == 0:
+        return {f"peak_{name}": math.nan, f"rms_{name}": math.nan}
+    return {f"peak_{name}": float(np.max(m)), f"rms_{name}": float(np.sqrt(np.mean(m * m)))}
+
+
+@functools.lru_cache(maxsize=4)
+def _robot(path: str | None) -> Any:
+    from .robot import load_robot
+
+    return load_robot(path)
+
+
+def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
+    """Cheap estimate of the foot moments from the planned walk (cart-table model).
+
+    The zero-moment point of the cart-table model (SPEC section 9),
+
+    .. math::
+
+        p = c_{xy} - \\frac{z_c}{g}\\, \\ddot c_{xy},
+
+    with the whole robot's weight :math:`m g` on the feet gives the horizontal moment
+    about a support sole centre :math:`s`: :math:`|M_h| = m g\\, |p - s|` in single
+    support. In double support the load is shared so as to make the moments smallest:
+    :math:`m g` times the distance from :math:`p` to the segment joining the two sole
+    centres. No dynamics of the legs, no drives, no falls: a lower bound useful for a
+    quick pre-tuning of the CoM timing and for testing the optimisation machinery.
+    """
+    from .walk import plan_walk
+
+    walk = plan_walk(gait, study.steps)
+    frames = walk.frames()
+    mass = float(_robot(str(study.robot) if study.robot else None).total_mass)
+    com = frames.com[:, :2]
+    acc = frames.acceleration[:, [INDEX["com_x"], INDEX["com_y"]]]
+    zmp = com - (frames.com_z / GRAVITY) * acc
+    support = frames.support[:, :2]
+    swing = frames.swing_foot[:, :2]
+    airborne = frames["swing_z"] - frames.support[:, 2] > 1e-6
+    # distance from the ZMP to the support centre, or to the segment between the feet
+    d = swing - support
+    s = np.clip(
+        np.einsum("ij,ij->i", zmp - support, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12),
+        0.0,
+        1.0,
+    )
+    closest = np.where(airborne[:, None], support, support + s[:, None] * d)
+    moment = mass * GRAVITY * np.linalg.norm(zmp - closest, axis=1)
+    steady_modules = {m.index for m in walk.steady}
+    steady = np.isin(frames.module, list(steady_modules))
+    metrics = {
+        **_window_stats(moment, steady & airborne, "single_support"),
+        **_window_stats(moment, steady, "steady"),
+        "mean_speed": float(
+            (walk.modules[-1].com_end[0] - walk.modules[0].start[INDEX["com_x"]]) / walk.duration
+        ),
+    }
+    left = np.where(airborne & (frames.swing_side > 0), np.nan, moment)
+    right = np.where(airborne & (frames.swing_side < 0), np.nan, moment)
+    value = criterion_value(metrics, study.criterion)
+    return Evaluation(
+        feasible=True,
+        value=value,
+        metrics=metrics,
+        series={"t": frames.t, "moment_left": left, "moment_right": right},
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _simulator(path: str | None) -> Any:
+    from .simulation import Simulator
+
+    return Simulator(_robot(path))
+
+
+def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
+    """Simulate the walk on the detailed model and measure the foot moments (SPEC 7, 8).
+
+    Runs :func:`harmonic_gait.simulation.simulate_walk` for ``study.steps`` steady steps
+    on the study's robot (physics from its ``[simulation]`` table), with a simulator
+    built once per process. A fall makes the gait infeasible (cause: time and kind).
+    """
+    from .simulation import simulate_walk
+
+    sim = _simulator(str(study.robot) if study.robot else None)
+    result = simulate_walk(gait, steps=study.steps, simulator=sim)
+    metrics = simulation_metrics(result)
+    if result.fell:
+        f = result.fall
+        return Evaluation.infeasible(
+            f"fell at t = {f.time:.2f} s ({f.cause}: {f.detail})", "fall", **metrics
+        )
+    value = criterion_value(metrics, study.criterion)
+    return Evaluation(
+        feasible=True, value=value, metrics=metrics, series=simulation_series(result)
+    )
+
+
+def simulation_metrics(result: Any) -> dict[str, float]:
+    """Metrics of :data:`METRIC_KEYS` from a :class:`~harmonic_gait.simulation.SimulationResult`."""
+    c = result.criteria
+    tau = np.asarray(result.series.torque)
+    out = {
+        "peak_single_support": c.single_support.peak,
+        "rms_single_support": c.single_support.rms,
+        "peak_steady": c.steady.peak,
+        "rms_steady": c.steady.rms,
+        "drive_torque_peak": c.torque_peak_max,
+        "drive_torque_rms": float(np.sqrt(np.mean(tau**2))) if tau.size else math.nan,
+        "mean_speed": c.mean_speed,
+        "zmp_margin_min": c.zmp_margin_min,
+        "steps_completed": float(c.steps_completed),
+    }
+    if result.fall is not None:
+        out["fall_time"] = float(result.fall.time)
+    return {k: float(v) for k, v in out.items()}
+
+
+def simulation_series(result: Any, decimation: int = 10) -> dict[str, NDArray[np.float64]]:
+    """Horizontal foot moments over time (``nan`` out of contact), every n-th step."""
+    s = result.series
+    m = np.where(s.contact, s.horizontal_moment, np.nan)[::decimation]
+    return {"t": np.asarray(s.t)[::decimation], "moment_left": m[:, 0], "moment_right": m[:, 1]}
+
+
+BUILTIN: dict[str, Objective] = {"simulation": simulation_objective, "zmp": zmp_objective}
+
+
+def resolve_objective(name: str, source: str = "<study>") -> Objective:
+    """The objective a study names: ``simulation``, ``zmp`` or ``package.module:function``.
+
+    Raises:
+        ConfigError: the module or function cannot be imported.
+    """
+    if name in BUILTIN:
+        return BUILTIN[name]
+    module_name, _, attr = name.partition(":")
+    try:
+        fn = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(source, "study.objective", name, f"cannot import it: {exc}") from None
+    if not callable(fn):
+        raise ConfigError(
+            source, "study.objective", name, "not a callable (gait, study) -> Evaluation"
+        )
+    return fn  # type: ignore[no-any-return]
+
+
+INFEASIBLE_ERRORS: tuple[type[Exception], ...] = (UnreachablePoseError, GaitError, ConfigError)
+"""Errors that make a gait infeasible rather than stop the run."""
+
+
+def evaluate(
+    gait_or_params: Gait | dict[str, float], study: StudySpec, objective: Objective | None = None
+) -> Evaluation:
+    """Evaluate one gait (or a parameter set of the study) with the study's objective.
+
+    A gait the generator refuses, an unreachable frame or a fall gives an infeasible
+    :class:`Evaluation` naming the cause; other exceptions propagate.
+    """
+    fn = objective or resolve_objective(study.objective, study.source)
+    try:
+        gait = (
+            study.gait_of(gait_or_params) if isinstance(gait_or_params, dict) else gait_or_params
+        )
+        return fn(gait, study)
+    except UnreachablePoseError as exc:
+        return Evaluation.infeasible(f"IK: {exc}", "ik")
+    except (GaitError, ConfigError) as exc:
+        return Evaluation.infeasible(f"gait refused: {exc}", "gait")
+
+
+# ---------------------------------------------------------------------------------------
+# storage, sampler, study
+# ---------------------------------------------------------------------------------------
+
+
+def default_storage(out: str | Path) -> str:
+    """``sqlite:///OUT/study.db`` (absolute path)."""
+    return f"sqlite:///{(Path(out) / 'study.db').resolve()}"
+
+
+def make_storage(url: str, *, heartbeat: int = 10) -> optuna.storages.RDBStorage:
+    """An Optuna RDB storage with trial heartbeats.
+
+    Args:
+        url: SQLAlchemy URL: ``sqlite:///path.db`` or
+            ``postgresql+psycopg2://user:password@host:port/db``.
+        heartbeat: heartbeat interval in [s]; a running trial without a heartbeat for
+            ``3 * heartbeat`` seconds is failed by the next worker that looks.
+
+    Raises:
+        ConfigError: the URL is not an RDB URL or the database cannot be reached.
+    """
+    if not url.startswith(("sqlite:", "postgresql", "mysql")):
+        raise ConfigError(
+            "--storage",
+            "storage",
+            url,
+            "an RDB URL: sqlite:///study.db or postgresql+psycopg2://...",
+        )
+    if url.startswith("sqlite:"):
+        db = url.split(":///", 1)[-1]
+        if db and db != ":memory:":
+            Path(db).parent.mkdir(parents=True, exist_ok=True)
+        engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": 120}}
+    else:
+        engine_kwargs = {"pool_pre_ping": True}
+    try:
+        for attempt in range(5):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    return optuna.storages.RDBStorage(
+                        url,
+                        engine_kwargs=engine_kwargs,
+                        heartbeat_interval=heartbeat,
+                        grace_period=3 * heartbeat,
+                    )
+            except Exception as exc:
+                # two processes creating the tables of a new database at once: the loser
+                # gets an IntegrityError (version row) or a lock; the tables exist now
+                if attempt == 4 or (
+                    "Integrity" not in type(exc).__name__ and "locked" not in str(exc)
+                ):
+                    raise
+                time.sleep(0.2 * (attempt + 1))
+        raise AssertionError("unreachable")  # pragma: no cover
+    except ImportError as exc:
+        raise ConfigError(
+            "--storage",
+            "storage",
+            _redact(url),
+            f"database driver missing: {exc} (pip install 'harmonic-gait[postgres]')",
+        ) from None
+    except Exception as exc:  # sqlalchemy.exc.OperationalError and friends
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            "--storage", "storage", _redact(url), f"cannot open the storage: {msg}"
+        ) from None
+
+
+def _redact(url: str) -> str:
+    """The URL with its password hidden."""
+    if "@" in url and "://" in url:
+        scheme, rest = url.split("://", 1)
+        cred, host = rest.rsplit("@", 1)
+        user = cred.split(":", 1)[0]
+        return f"{scheme}://{user}:***@{host}"
+    return url
+
+
+def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.samplers.BaseSampler:
+    """The study's sampler; CMA-ES starts at the starting gait.
+
+    Args:
+        study: the study.
+        seed: sampler seed (default ``study.seed``); workers pass distinct seeds so that
+            they do not draw the same points (QMC keeps the study seed: its sequence is
+            shared by all workers through the storage).
+
+    Raises:
+        ConfigError: ``gp`` without PyTorch installed.
+    """
+    seed = study.seed if seed is None else seed
+    name = study.sampler
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        if name == "cmaes":
+            try:
+                import cmaes  # noqa: F401
+            except ImportError:
+                raise ConfigError(
+                    study.source,
+                    "study.sampler",
+                    name,
+                    "needs the cmaes package (pip install cmaes)",
+                ) from None
+            return optuna.samplers.CmaEsSampler(
+                x0=study.x0, sigma0=study.sigma0, seed=seed, warn_independent_sampling=False
+            )
+        if name == "tpe":
+            return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
+        if name == "random":
+            return optuna.samplers.RandomSampler(seed=seed)
+        if name == "qmc":
+            return optuna.samplers.QMCSampler(
+                seed=study.seed, scramble=True, warn_asynchronous_seeding=False
+            )
+        if name == "gp":
+            try:
+                import torch  # noqa: F401
+            except ImportError:
+                raise ConfigError(
+                    study.source,
+                    "study.sampler",
+                    name,
+                    "needs PyTorch (pip install torch); or use cmaes, tpe, random, qmc",
+                ) from None
+            return optuna.samplers.GPSampler(seed=seed)
+    raise ConfigError(study.source, "study.sampler", name, "one of cmaes, tpe, random, qmc, gp")
+
+
+def study_fingerprint(study: StudySpec) -> dict[str, Any]:
+    """What must not change between the runs of one stored study (not the budget)."""
+    robot = None
+    if study.robot is not None:
+        robot = hashlib.sha256(Path(study.robot).read_bytes()).hexdigest()[:16]
+    return {
+        "start": study.start.to_dict(),
+        "robot": robot,
+        "steps": study.steps,
+        "objective": study.objective,
+        "criterion": dataclasses.asdict(study.criterion),
+        "parameters": [
+            {"path": p.path, "low": p.low, "high": p.high, "log": p.log, "step": p.step}
+            for p in study.parameters
+        ],
+    }
+
+
+def open_study(study: StudySpec, storage: str | optuna.storages.BaseStorage) -> optuna.Study:
+    """Create the study in ``storage``, or load it if it exists (same study file).
+
+    Enqueues the starting gait as a trial (``role = "start"``) unless one is already
+    finished, running or waiting.
+
+    Raises:
+        ConfigError: a study of that name exists in the storage with another search
+            space, starting gait, criterion or objective.
+    """
+    if isinstance(storage, str):
+        storage = make_storage(storage, heartbeat=study.heartbeat)
+    opt = optuna.create_study(
+        storage=storage,
+        study_name=study.name,
+        direction="minimize",
+        load_if_exists=True,
+        sampler=make_sampler(study),
+    )
+    fp = json.loads(json.dumps(study_fingerprint(study)))
+    stored = opt.user_attrs.get("fingerprint")
+    if stored is None:
+        opt.set_user_attr("fingerprint", fp)
+        opt.set_user_attr("source", study.source)
+    elif stored != fp:
+        diff = [k for k in fp if fp[k] != stored.get(k)]
+        raise ConfigError(
+            study.source,
+            "study.name",
+            study.name,
+            f"a study of this name in the storage was made from a different study "
+            f"(differs in: {', '.join(diff)}); rename the study or use another storage",
+        )
+    active = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
+    if not any(
+        t.user_attrs.get("role") == "start" for t in opt.get_trials(deepcopy=False, states=active)
+    ):
+        opt.enqueue_trial(study.x0, user_attrs={"role": "start"})
+    return opt
+
+
+# ---------------------------------------------------------------------------------------
+# bookkeeping of trials
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrialCounts:
+    """Trials of a study by state (``finished`` = complete + pruned, what the budget counts)."""
+
+    complete: int
+    pruned: int
+    running: int
+    waiting: int
+    failed: int
+
+    @property
+    def finished(self) -> int:
+        """Complete and pruned (infeasible) trials."""
+        return self.complete + self.pruned
+
+
+def count_trials(trials: Sequence[FrozenTrial]) -> TrialCounts:
+    """Count ``trials`` by state."""
+    by = {s: 0 for s in TrialState}
+    for t in trials:
+        by[t.state] += 1
+    return TrialCounts(
+        complete=by[TrialState.COMPLETE],
+        pruned=by[TrialState.PRUNED],
+        running=by[TrialState.RUNNING],
+        waiting=by[TrialState.WAITING],
+        failed=by[TrialState.FAIL],
+    )
+
+
+def _host_id() -> str:
+    """This machine: host name and boot id (a pid means something only within one boot)."""
+    boot = ""
+    with contextlib.suppress(OSError):
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()[:8]
+    return f"{socket.gethostname()}/{boot}"
+
+
+def _pid_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (a killed worker may wait unreaped)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    with contextlib.suppress(OSError, IndexError):
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        if stat[stat.rindex(")") + 2] in "ZX":
+            return False
+    return True
+
+
+def fail_dead_trials(opt: optuna.Study) -> list[int]:
+    """Mark ``FAIL`` the running trials of processes that died (``kill -9``, crash).
+
+    Trials started on this host whose process no longer exists fail at once; trials of
+    other hosts fail through Optuna's heartbeat once stale (``3 * heartbeat`` seconds).
+    Returns the numbers of the trials failed here.
+    """
+    me = _host_id()
+    storage = opt._storage
+    failed: list[int] = []
+    for t in opt.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        w = t.user_attrs.get("worker") or {}
+        if w.get("host") == me and isinstance(w.get("pid"), int) and not _pid_alive(w["pid"]):
+            with contextlib.suppress(Exception):
+                storage.set_trial_user_attr(t._trial_id, "cause", "worker process died")
+                if storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL):
+                    failed.append(t.number)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(opt)
+    return failed
+
+
+class _SurplusError(Exception):
+    """The trials numbered before this one already fill the budget."""
+
+
+def _same_params(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    return a.keys() == b.keys() and all(a[k] == b[k] for k in a)
+
+
+def make_trial_function(
+    study: StudySpec, objective: Objective, budget: int
+) -> Callable[[optuna.Trial], float]:
+    """The Optuna objective: suggest the parameters, evaluate, store metrics and cause."""
+    worker = {"host": _host_id(), "pid": os.getpid()}
+
+    def run(trial: optuna.Trial) -> float:
+        trial.set_user_attr("worker", worker)
+        trials = trial.study.get_trials(deepcopy=False)
+        ahead = sum(1 for t in trials if t.number < trial.number and t.state != TrialState.FAIL)
+        if ahead >= budget:
+            trial.set_user_attr("cause", f"surplus: the budget of {budget} was already filled")
+            raise _SurplusError
+        if trial.user_attrs.get("role") == "start" and any(
+            t.number < trial.number
+            and t.user_attrs.get("role") == "start"
+            and t.state != TrialState.FAIL
+            for t in trials
+        ):  # two runs enqueued the starting gait at the same moment: keep the first
+            trial.set_user_attr("cause", "surplus: the starting gait is already a trial")
+            raise _SurplusError
+        params = {
+            p.path: trial.suggest_float(p.path, p.low, p.high, log=p.log, step=p.step)
+            for p in study.parameters
+        }
+        # an identical parameter set already evaluated: reuse its result (deterministic)
+        for t in trials:
+            if (
+                t.number != trial.number
+                and t.state in FINISHED_STATES
+                and _same_params(t.params, params)
+            ):
+                trial.set_user_attr("duplicate_of", t.number)
+                for k in ("metrics", "cause", "infeasible"):
+                    if k in t.user_attrs:
+                        trial.set_user_attr(k, t.user_attrs[k])
+                if t.state == TrialState.PRUNED:
+                    raise optuna.TrialPruned(t.user_attrs.get("cause", "infeasible"))
+                return float(t.value)  # type: ignore[arg-type]
+        t0 = time.perf_counter()
+        ev = evaluate(params, study, objective)
+        trial.set_user_attr("eval_s", round(time.perf_counter() - t0, 4))
+        trial.set_user_attr("metrics", {k: v for k, v in ev.metrics.items() if math.isfinite(v)})
+        if not ev.feasible:
+            trial.set_user_attr("cause", ev.cause)
+            trial.set_user_attr("infeasible", ev.kind)
+            raise optuna.TrialPruned(ev.cause)
+        return ev.value
+
+    return run
+
+
+# ---------------------------------------------------------------------------------------
+# workers
+# ---------------------------------------------------------------------------------------
+
+
+def _die_with_parent() -> None:
+    """Linux: ask the kernel to SIGKILL this process when its parent dies."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_worker(
+    study: StudySpec,
+    storage_url: str,
+    budget: int,
+    *,
+    seed: int,
+    objective: Objective | None = None,
+    parent_pid: int | None = None,
+    poll: float = 0.5,
+) -> int:
+    """Run trials on the stored study until ``budget`` trials are finished.
+
+    This is what each ``--jobs`` process runs; it can also be called directly (one
+    machine of several, in tests). Returns the number of trials this worker finished.
+
+    Args:
+        study: the study (its storage entry must exist: :func:`open_study`).
+        storage_url: RDB URL of the storage.
+        budget: finished trials to reach, counted over all workers.
+        seed: this worker's sampler seed.
+        objective: the objective (default: the study's).
+        parent_pid: stop when the process that started this one is gone.
+        poll: seconds between checks while the last trials run elsewhere.
+    """
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+    fn = objective or resolve_objective(study.objective, study.source)
+    storage = make_storage(storage_url, heartbeat=study.heartbeat)
+    opt = optuna.load_study(
+        study_name=study.name, storage=storage, sampler=make_sampler(study, seed=seed)
+    )
+    trial_fn = make_trial_function(study, fn, budget)
+    done = [0]
+
+    def count(_: optuna.Study, trial: FrozenTrial) -> None:
+        done[0] += trial.state in FINISHED_STATES
+
+    while True:
+        if parent_pid is not None and os.getppid() != parent_pid:
+            return done[0]
+        fail_dead_trials(opt)
+        c = stored_counts(opt)
+        if c.finished >= budget:
+            return done[0]
+        if c.finished + c.running >= budget:
+            time.sleep(poll)  # the last trials run elsewhere; wait in case one dies
+            continue
+        opt.optimize(trial_fn, n_trials=1, catch=(_SurplusError,), callbacks=[count])
+
+
+def _worker_entry(
+    study: StudySpec,
+    storage_url: str,
+    budget: int,
+    seed: int,
+    objective: Objective | None,
+    parent_pid: int,
+) -> None:
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it terminates us
+    try:
+        run_worker(
+            study, storage_url, budget, seed=seed, objective=objective, parent_pid=parent_pid
+        )
+    except HarmonicGaitError as exc:
+        print(f"hgait optimize worker: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def worker_seed(study: StudySpec, index: int, nonce: int) -> int:
+    """A distinct, reproducible sampler seed per worker and launch."""
+    host = int(hashlib.sha256(_host_id().encode()).hexdigest()[:8], 16)
+    return int(np.random.SeedSequence([study.seed, index, nonce, host]).generate_state(1)[0])
+
+
+# ---------------------------------------------------------------------------------------
+# the run
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class OptimisationResult:
+    """What a run measured and wrote.
+
+    Attributes:
+        study_name: name of the study in the storage.
+        storage: storage URL (password hidden).
+        out: output folder.
+        budget: finished trials asked for.
+        counts: trials by state at the end.
+        start_value: criterion of the starting gait in [N·m] (``nan`` if infeasible).
+        best_value: best criterion in [N·m].
+        best_number: number of the best trial.
+        best_params: its parameters (path -> value).
+        wall_time: wall time of this run in [s].
+        files: files written.
+    """
+
+    study_name: str
+    storage: str
+    out: Path
+    budget: int
+    counts: TrialCounts
+    start_value: float
+    best_value: float
+    best_number: int
+    best_params: dict[str, float]
+    wall_time: float
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def ratio(self) -> float:
+        """``best_value / start_value``."""
+        return self.best_value / self.start_value if self.start_value else math.nan
+
+
+def optimise(
+    study: StudySpec,
+    *,
+    out: str | Path,
+    storage: str | None = None,
+    trials: int | None = None,
+    jobs: int = 1,
+    objective: Objective | None = None,
+    progress: bool = True,
+    report: bool = True,
+    command: str | None = None,
+) -> OptimisationResult:
+    """Run (or resume) a study with ``jobs`` worker processes and write the results.
+
+    Args:
+        study: the validated study.
+        out: output folder (best gait, report, trial table, default SQLite storage).
+        storage: RDB URL (default ``sqlite:///OUT/study.db``).
+        trials: budget of finished trials (default ``study.trials``).
+        jobs: worker processes on this machine (spawned).
+        objective: the objective (default: the study's); must be importable by name.
+        progress: show a tqdm bar with the best value so far.
+        report: write ``report.md`` and its figures (needs two extra evaluations).
+        command: the command line, recorded in ``best_gait.toml``.
+
+    Raises:
+        ConfigError: bad storage, sampler, objective, or a stored study that differs.
+        HarmonicGaitError: a worker stopped on an error.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    url = storage or default_storage(out)
+    budget = study.trials if trials is None else int(trials)
+    if budget < 1:
+        raise ConfigError("--trials", "trials", budget, ">= 1")
+    if jobs < 1:
+        raise ConfigError("--jobs", "jobs", jobs, ">= 1")
+    fn = objective or resolve_objective(study.objective, study.source)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    t0 = time.perf_counter()
+    store = make_storage(url, heartbeat=study.heartbeat)
+    opt = open_study(study, store)
+    fail_dead_trials(opt)
+    nonce = len(opt.get_trials(deepcopy=False))
+    ctx = multiprocessing.get_context("spawn")
+    procs = [
+        ctx.Process(
+            target=_worker_entry,
+            args=(study, url, budget, worker_seed(study, i, nonce), objective, os.getpid()),
+            name=f"hgait-optimize-{i}",
+        )
+        for i in range(jobs)
+    ]
+    for p in procs:
+        p.start()
+    try:
+        _monitor(opt, procs, budget, progress)
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join(timeout=10)
+    failed = [p for p in procs if p.exitcode not in (0, None)]
+    if failed:
+        raise HarmonicGaitError(
+            f"worker {failed[0].name} stopped with exit code {failed[0].exitcode}; "
+            "its error is printed above"
+        )
+    wall = time.perf_counter() - t0
+    return write_results(
+        study,
+        opt,
+        out,
+        fn,
+        budget=budget,
+        storage_url=url,
+        wall_time=wall,
+        report=report,
+        command=command,
+    )
+
+
+def stored_counts(opt: optuna.Study) -> TrialCounts:
+    """Trials of the stored study by state (one read; Optuna caches finished trials)."""
+    return count_trials(opt.get_trials(deepcopy=False))
+
+
+def _monitor(opt: optuna.Study, procs: list[Any], budget: int, progress: bool) -> None:
+    """Show progress (finished trials, best value) until every worker has exited."""
+    from tqdm import tqdm
+
+    c = stored_counts(opt)
+    bar = tqdm(
+        total=budget,
+        initial=min(c.finished, budget),
+        unit="trial",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    try:
+        while any(p.is_alive() for p in procs):
+            time.sleep(1.0)
+            c = stored_counts(opt)
+            try:
+                best = f"{opt.best_value:.4g}"
+            except ValueError:
+                best = "-"
+            bar.n = min(c.finished, budget)
+            bar.set_postfix(best=best, infeasible=c.pruned, running=c.running, refresh=False)
+            bar.refresh()
+            if any(p.exitcode not in (0, None) for p in procs):
+                return
+    finally:
+        bar.close()
+
+
+# ---------------------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------------------
+
+
+def start_trial(opt: optuna.Study) -> FrozenTrial | None:
+    """The finished trial of the starting gait (``role = "start"``), if any."""
+    for t in opt.get_trials(deepcopy=False, states=FINISHED_STATES):
+        if t.user_attrs.get("role") == "start":
+            return t
+    return None
+
+
+def best_gait(study: StudySpec, trial: FrozenTrial) -> Gait:
+    """The gait of ``trial``, named ``<start name>-optimised``, with the start's steps."""
+    gait = study.gait_of(trial.params, name=f"{study.start.gait.name}-optimised")
+    if study.gait_steps is not None:
+        gait = gait.with_overrides({"gait.steps": study.gait_steps})
+    return gait
+
+
+def best_gait_text(study: StudySpec, trial: FrozenTrial, *, command: str | None = None) -> str:
+    """The best gait as a gait file, with comments naming the study and the trial."""
+    gait = best_gait(study, trial)
+    lines = [
+        f"# Optimised gait: trial {trial.number} of study '{study.name}' ({study.source}).",
+        f"# Criterion ({study.criterion.label}) over {study.steps} steady steps: {trial.value:.6g}",
+        f"# (the study simulates {study.steps} steady steps; this file keeps the starting "
+        "gait's `steps`).",
+    ]
+    if command:
+        lines.append(f"# Produced by: {command}")
+    varied = textwrap.wrap(
+        f"Started from '{study.gait_ref}'; varied: {', '.join(p.path for p in study.parameters)}.",
+        width=88,
+    )
+    lines += [f"# {line}" for line in varied]
+    return "\n".join(lines) + "\n\n" + gait.to_toml()
+
+
+def write_trials_csv(study: StudySpec, opt: optuna.Study, path: str | Path) -> Path:
+    """The trial table: number, state, value, cause, timing, parameters, metrics."""
+    params = [p.path for p in study.parameters]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["number", "state", "value", "role", "cause", "duration_s", *params, *METRIC_KEYS])
+    for t in opt.get_trials(deepcopy=False):
+        m = t.user_attrs.get("metrics", {})
+        dur = t.duration.total_seconds() if t.duration is not None else ""
+        w.writerow(
+            [
+                t.number,
+                t.state.name,
+                "" if t.value is None else repr(float(t.value)),
+                t.user_attrs.get("role", ""),
+                t.user_attrs.get("cause", ""),
+                dur,
+                *(repr(t.params[p]) if p in t.params else "" for p in params),
+                *(repr(m[k]) if k in m else "" for k in METRIC_KEYS),
+            ]
+        )
+    return write_text_atomic(path, buf.getvalue())
+
+
+def write_results(
+    study: StudySpec,
+    opt: optuna.Study,
+    out: str | Path,
+    objective: Objective,
+    *,
+    budget: int,
+    storage_url: str,
+    wall_time: float,
+    report: bool = True,
+    command: str | None = None,
+) -> OptimisationResult:
+    """Write ``best_gait.toml``, ``trials.csv`` and (optionally) ``report.md`` into ``out``."""
+    out = Path(out)
+    counts = count_trials(opt.get_trials(deepcopy=False))
+    files = [write_trials_csv(study, opt, out / "trials.csv")]
+    start = start_trial(opt)
+    start_value = float(start.value) if start is not None and start.value is not None else math.nan
+    try:
+        best = opt.best_trial
+    except ValueError:
+        raise HarmonicGaitError(
+            f"study '{study.name}': no feasible trial among {counts.finished} "
+            "(every gait fell, was unreachable or was refused); see trials.csv for the causes"
+        ) from None
+    text = best_gait_text(study, best, command=command)
+    files.append(write_text_atomic(out / "best_gait.toml", text))
+    result = OptimisationResult(
+        study_name=study.name,
+        storage=_redact(storage_url),
+        out=out,
+        budget=budget,
+        counts=counts,
+        start_value=start_value,
+        best_value=float(best.value),  # type: ignore[arg-type]
+        best_number=best.number,
+        best_params=dict(best.params),
+        wall_time=wall_time,
+        files=files,
+    )
+    if report:
+        files.extend(write_report(study, opt, out, objective, result))
+    return result
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
+def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
+    """Criterion of every trial and the best so far, against the trial number."""
+    import matplotlib.pyplot as plt
+
+    from .plotting import save_figure
+
+    trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ok = [t for t in trials if t.state == TrialState.COMPLETE]
+    x = np.array([t.number for t in ok])
+    y = np.array([t.value for t in ok], dtype=float)
+    ax.plot(x, y, ".", color="tab:gray", label="trial")
+    if len(ok):
+        order = np.argsort(x)
+        ax.step(
+            x[order],
+            np.minimum.accumulate(y[order]),
+            where="post",
+            color="tab:blue",
+            label="best so far",
+        )
+        start = [t for t in ok if t.user_attrs.get("role") == "start"]
+        if start:
+            ax.axhline(start[0].value, color="tab:red", ls="--", lw=1, label="starting gait")
+    bad = [t.number for t in trials if t.state == TrialState.PRUNED]
+    if bad:
+        ymin = float(np.min(y)) if len(y) else 0.0
+        ax.plot(bad, np.full(len(bad), ymin), "x", color="tab:orange", ms=4, label="infeasible")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_foot_moments(
+    before: Evaluation, after: Evaluation, path: str | Path, title: str = ""
+) -> Path | None:
+    """Horizontal moments of both feet, starting gait against the best, on one figure."""
+    import matplotlib.pyplot as plt
+
+    from .plotting import LEFT_COLOR, RIGHT_COLOR, save_figure
+
+    if before.series is None or after.series is None:
+        return None
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for ev, style, name in ((before, ":", "before"), (after, "-", "after")):
+        s = ev.series
+        assert s is not None
+        ax.plot(
+            s["t"], s["moment_left"], style, color=LEFT_COLOR, lw=1, label=f"left foot, {name}"
+        )
+        ax.plot(
+            s["t"], s["moment_right"], style, color=RIGHT_COLOR, lw=1, label=f"right foot, {name}"
+        )
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("horizontal foot moment |M_h| [N·m]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=2, fontsize=8, loc="upper right")
+    return save_figure(fig, path)
+
+
+def param_importances(opt: optuna.Study, min_trials: int = 10) -> dict[str, float]:
+    """fANOVA importances of the parameters over the complete trials ({} if too few)."""
+    ok = opt.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if len(ok) < min_trials or len(ok[0].params) < 2:
+        return {}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return dict(optuna.importance.get_param_importances(opt))
+    except (ValueError, RuntimeError, ImportError):
+        return {}
+
+
+def write_report(
+    study: StudySpec,
+    opt: optuna.Study,
+    out: str | Path,
+    objective: Objective,
+    result: OptimisationResult,
+) -> list[Path]:
+    """``report.md``: before/after table, convergence, foot moments, importances."""
+    out = Path(out)
+    files: list[Path] = []
+    label = study.criterion.label
+    files.append(plot_convergence(opt, out / "convergence.png", label))
+    best = opt.best_trial
+    start = start_trial(opt)
+    ev_before = evaluate(study.start, study, objective)
+    ev_after = evaluate(best.params, study, objective)
+    fm = plot_foot_moments(
+        ev_before,
+        ev_after,
+        out / "foot_moments.png",
+        f"study {study.name}: {study.steps} steady steps",
+    )
+    if fm is not None:
+        files.append(fm)
+    imp = param_importances(opt)
+    c = result.counts
+    causes: dict[str, int] = {}
+    for t in opt.get_trials(deepcopy=False, states=(TrialState.PRUNED,)):
+        key = str(t.user_attrs.get("infeasible", "other"))
+        causes[key] = causes.get(key, 0) + 1
+    lines = [
+        f"# Optimisation report: {study.name}",
+        "",
+        f"- study file: `{study.source}`; starting gait `{study.gait_ref}`; robot "
+        f"`{study.robot or 'lab_biped (shipped)'}`",
+        f"- objective `{study.objective}`, criterion: {label}, {study.steps} steady steps per trial",
+        f"- sampler `{study.sampler}` (seed {study.seed}); storage `{result.storage}`",
+        f"- trials: {c.finished} finished of a budget of {result.budget} ({c.complete} feasible, "
+        f"{c.pruned} infeasible, {c.failed} failed/lost, {c.running} running)",
+        f"- wall time of this run: {result.wall_time:.1f} s",
+    ]
+    if causes:
+        lines.append(
+            "- infeasible trials by cause: "
+            + ", ".join(f"{k}: {v}" for k, v in sorted(causes.items()))
+        )
+    lines += [
+        "",
+        "## Before and after",
+        "",
+        f"| metric | starting gait (trial {start.number if start else '-'}) | best (trial {best.number}) | after / before |",
+        "|---|---|---|---|",
+    ]
+    mb = dict(start.user_attrs.get("metrics", {})) if start else dict(ev_before.metrics)
+    ma = dict(best.user_attrs.get("metrics", {}))
+    vb = start.value if start is not None and start.value is not None else math.nan
+    rows = [("criterion", vb, best.value)] + [
+        (k, mb.get(k), ma.get(k)) for k in METRIC_KEYS if k in mb or k in ma
+    ]
+    for name, b, a in rows:
+        ratio = (
+            a / b
+            if isinstance(a, float)
+            and isinstance(b, float)
+            and b not in (0.0,)
+            and math.isfinite(b)
+            else None
+        )
+        lines.append(f"| {name} | {_fmt(b)} | {_fmt(a)} | {_fmt(ratio, 3)} |")
+    if start is not None and start.state == TrialState.PRUNED:
+        lines.append(f"\nThe starting gait is infeasible: {start.user_attrs.get('cause', '')}")
+    lines += [
+        "",
+        "## Parameters",
+        "",
+        "| parameter | low | high | start | best | importance |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in study.parameters:
+        lines.append(
+            f"| `{p.path}` | {_fmt(p.low)} | {_fmt(p.high)} | {_fmt(p.start, 5)} | "
+            f"{_fmt(best.params.get(p.path), 5)} | {_fmt(imp.get(p.path), 2) if imp else '-'} |"
+        )
+    lines += ["", "## Figures", "", "![convergence](convergence.png)", ""]
+    if fm is not None:
+        lines += ["![foot moments before and after](foot_moments.png)", ""]
+    lines += [
+        "Files: `best_gait.toml` (a gait file for every command), `trials.csv` (every trial), "
+        "this report.",
+        "",
+    ]
+    files.append(write_text_atomic(out / "report.md", "\n".join(lines)))
+    return files
+
+
+__all__ = [
+    "BUILTIN",
+    "FINISHED_STATES",
+    "METRIC_KEYS",
+    "Evaluation",
+    "Objective",
+    "OptimisationResult",
+    "TrialCounts",
+    "best_gait",
+    "count_trials",
+    "criterion_value",
+    "default_storage",
+    "evaluate",
+    "fail_dead_trials",
+    "make_sampler",
+    "make_storage",
+    "open_study",
+    "optimise",
+    "resolve_objective",
+    "run_worker",
+    "simulation_objective",
+    "start_trial",
+    "stored_counts",
+    "write_results",
+    "write_trials_csv",
+    "zmp_objective",
+]

@@ -1,0 +1,650 @@
+"""Gait optimisation (SPEC section 8): study files, objectives, and a storage that loses nothing.
+
+The machinery (budget, resume after ``kill -9``, parallel workers, PostgreSQL) is tested
+with the cheap cart-table objective (``zmp``), slowed down where a trial must be caught
+running; the best-gait round trip uses the real simulation.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gaitfile import load_gait, load_preset
+from harmonic_gait.optimize import (
+    Evaluation,
+    count_trials,
+    criterion_value,
+    evaluate,
+    make_storage,
+    open_study,
+    optimise,
+    run_worker,
+    simulation_objective,
+    zmp_objective,
+)
+from harmonic_gait.study import Criterion, StudySpec, load_study, load_study_preset
+
+TESTS = Path(__file__).resolve().parent
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+# -- objectives used by spawned workers (imported by name: ``test_optimize:...``) ---------
+
+
+def slow_zmp_objective(gait, study: StudySpec) -> Evaluation:
+    """The cart-table objective, slowed so that a kill catches trials running."""
+    time.sleep(0.3)
+    return zmp_objective(gait, study)
+
+
+def half_infeasible_objective(gait, study: StudySpec) -> Evaluation:
+    """Infeasible (a pretend fall) when K_H < 0.6, else the cart-table objective."""
+    if gait.gait.k_h < 0.6:
+        return Evaluation.infeasible(f"fell at t = 1.00 s (k_h = {gait.gait.k_h:.3f})", "fall")
+    return zmp_objective(gait, study)
+
+
+# -- helpers -----------------------------------------------------------------------------
+
+
+def write_study(folder: Path, body: str, *, name: str = "s", extra_study: str = "") -> Path:
+    """A study file in ``folder`` (the paper preset, three timing parameters)."""
+    entries = {
+        "name": f'"{name}"',
+        "gait": '"paper"',
+        "steps": "1",
+        "trials": "12",
+        "seed": "3",
+        "fixed": '["gait.speed", "gait.step_length"]',
+    }
+    for line in filter(None, extra_study.splitlines()):
+        key, value = (x.strip() for x in line.split("=", 1))
+        entries[key] = value
+    head = "[study]\n" + "".join(f"{k} = {v}\n" for k, v in entries.items())
+    text = head + textwrap.dedent(body)
+    path = folder / f"{name}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+VARY = """
+[vary]
+"timing.com_sideways.t_b" = [0.2, 0.8]
+"timing.com_sideways.T" = [1.5, 2.4]
+"gait.k_h" = [0.4, 1.0]
+"""
+
+
+def stored(url: str, name: str) -> list[optuna.trial.FrozenTrial]:
+    return optuna.load_study(study_name=name, storage=url).get_trials(deepcopy=False)
+
+
+def assert_no_duplicates(trials: list[optuna.trial.FrozenTrial], budget: int) -> None:
+    finished = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    assert len(finished) == budget
+    numbers = [t.number for t in trials]
+    assert len(numbers) == len(set(numbers))
+    keys = [tuple(sorted(t.params.items())) for t in finished]
+    assert len(keys) == len(set(keys)), "two trials evaluated the same parameter set"
+    # a failed trial never finished an evaluation: surplus, or lost with its process
+    for t in trials:
+        if t.state == TrialState.FAIL:
+            assert t.value is None and "metrics" not in t.user_attrs, t.user_attrs
+
+
+# -- study files -------------------------------------------------------------------------
+
+
+def test_shipped_study_loads_with_the_paper_gait_as_x0() -> None:
+    s = load_study_preset("paper")
+    paper = load_preset("paper")
+    assert s.criterion == Criterion("peak", "single_support", {})
+    assert s.sampler == "cmaes"
+    assert {"gait.speed", "gait.step_length"} <= set(s.fixed)
+    assert s.x0["timing.lift.t_b"] == paper.timing.lift.t_b
+    assert s.x0["gait.k_h"] == paper.gait.k_h
+    assert all(p.low < p.start < p.high or p.start in (p.low, p.high) for p in s.parameters)
+    assert len(s.parameters) >= 10
+
+
+def test_gait_file_relative_to_the_study_file(tmp_path: Path) -> None:
+    load_preset("paper").with_overrides({"gait.k_h": 0.8}).save(tmp_path / "g" / "mine.toml")
+    path = write_study(
+        tmp_path, VARY.replace("gait.k_h", "gait.body_tilt").replace("[0.4, 1.0]", "[0.0, 0.1]")
+    )
+    text = path.read_text().replace('gait = "paper"', 'gait = "g/mine.toml"')
+    path.write_text(text)
+    s = load_study(path)
+    assert s.start.gait.k_h == 0.8
+    assert s.start.gait.steps == 1  # the study's steps
+
+
+@pytest.mark.parametrize(
+    ("body", "field", "needle"),
+    [
+        (VARY + '"timing.lift.tb" = [2.0, 2.5]\n', "vary.timing.lift.tb", "timing.lift.t_b"),
+        (VARY + '"timing.lift.t_b" = [2.5, 2.5]\n', "vary.timing.lift.t_b", "low < high"),
+        (VARY + '"timing.lift.t_b" = [2.3, 2.6]\n', "vary.timing.lift.t_b", "outside the bounds"),
+        (VARY + '"gait.speed" = [0.05, 0.1]\n', "vary.gait.speed", "declared fixed"),
+        (
+            VARY + '"gait.body_tilt" = { low = 0.0, hi = 0.1 }\n',
+            "vary.gait.body_tilt",
+            "bounds as",
+        ),
+        (VARY + '"gait.body_tilt" = [-0.1, 0.1, 3]\n', "vary.gait.body_tilt", "bounds"),
+        ('[vary]\n"gait.k_h" = [0.5, 1.2]\n', "vary.gait.k_h", "refused by the gait model"),
+        ("[vary]\n", "vary", "at least one"),
+        (VARY + '[criterion]\nmeasure = "max"\n', "criterion.measure", "peak"),
+        (
+            VARY + "[criterion]\nweights = { torque = 1.0 }\n",
+            "criterion.weights",
+            "drive_torque_peak",
+        ),
+        (VARY + "[extra]\n", "extra", "valid keys here: study, criterion, vary"),
+    ],
+)
+def test_study_errors_are_one_line(tmp_path: Path, body: str, field: str, needle: str) -> None:
+    path = write_study(tmp_path, body)
+    with pytest.raises(ConfigError) as info:
+        load_study(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(str(path))
+    assert info.value.field.startswith(field), msg
+    assert needle in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "needle"),
+    [
+        ('sampler = "annealing"', "study.sampler", "cmaes"),
+        ("trials = 0", "study.trials", "greater than or equal to 1"),
+        ('colour = "red"', "study.colour", "valid keys here: name, gait"),
+        ('fixed = ["gait.sped"]', "study.fixed.0", "gait.speed"),
+        ('objective = "nowhere"', "study.objective", "module:function"),
+    ],
+)
+def test_study_table_errors(tmp_path: Path, extra: str, field: str, needle: str) -> None:
+    path = write_study(tmp_path, VARY, extra_study=extra)
+    with pytest.raises(ConfigError) as info:
+        load_study(path)
+    assert "\n" not in str(info.value)
+    assert info.value.field == field, str(info.value)
+    assert needle in str(info.value)
+
+
+ELEMENT = """
+[[element]]
+name = "com_x_fix"
+component = "com_x"
+t_b = 2.5
+T = 1.0
+H = 0.0
+"""
+
+
+def test_study_elements_start_at_zero_and_can_vary(tmp_path: Path) -> None:
+    import numpy as np
+
+    from harmonic_gait.walk import plan_walk
+
+    s = load_study(write_study(tmp_path, VARY + '"element.0.H" = [-0.05, 0.05]\n' + ELEMENT))
+    assert s.start.element[0].name == "com_x_fix" and s.x0["element.0.H"] == 0.0
+    paper = load_preset("paper").with_overrides({"gait.steps": 1})
+    a, b = plan_walk(s.start).frames(), plan_walk(paper).frames()
+    np.testing.assert_array_equal(a.pose, b.pose)  # H = 0: the starting walk is the paper's
+    moved = s.gait_of({"element.0.H": 0.02})
+    assert not np.array_equal(plan_walk(moved).frames().pose, b.pose)
+
+
+def test_study_element_errors_name_the_study_element(tmp_path: Path) -> None:
+    path = write_study(tmp_path, VARY + ELEMENT.replace('"com_x"', '"com_z"'))
+    with pytest.raises(ConfigError) as info:
+        load_study(path)
+    assert info.value.field == "element.0.component" and "com_x" in str(info.value)
+
+
+def test_unknown_starting_gait(tmp_path: Path) -> None:
+    path = write_study(tmp_path, VARY)
+    path.write_text(path.read_text().replace('gait = "paper"', 'gait = "missing.toml"'))
+    with pytest.raises(ConfigError, match=r"study\.gait = 'missing.toml': neither a preset"):
+        load_study(path)
+
+
+def test_cli_prints_one_error_line(tmp_path: Path) -> None:
+    path = write_study(tmp_path, VARY + '"timing.lift.t_b" = [2.6, 2.4]\n')
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "harmonic_gait.cli",
+            "optimize",
+            str(path),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hgait: error: "), proc.stderr
+    assert "empty bounds" in lines[0]
+
+
+# -- objectives and the criterion --------------------------------------------------------
+
+
+def test_criterion_value_adds_weighted_terms() -> None:
+    m = {
+        "peak_single_support": 100.0,
+        "rms_single_support": 60.0,
+        "peak_steady": 120.0,
+        "drive_torque_peak": 500.0,
+    }
+    assert criterion_value(m, Criterion()) == 100.0
+    assert criterion_value(m, Criterion("rms", "single_support")) == 60.0
+    c = Criterion("peak", "single_support", {"drive_torque_peak": 0.1, "other_window": 0.5})
+    assert criterion_value(m, c) == pytest.approx(100.0 + 50.0 + 60.0)
+    with pytest.raises(ConfigError, match="drive_torque_rms"):
+        criterion_value(m, Criterion("peak", "single_support", {"drive_torque_rms": 1.0}))
+
+
+def test_zmp_estimate_is_the_static_offset_when_the_com_stands_still(tmp_path: Path) -> None:
+    """CoM still over the support foot: |M_h| = m g (w - com_shift) / 2 (SPEC section 11: ~65 N·m)."""
+    from harmonic_gait.robot import load_robot
+
+    path = write_study(tmp_path, VARY)
+    s = load_study(path)
+    still = {"timing.com_sideways.T": 1.5, "timing.com_forward.T": 2.0}
+    ev = evaluate(s.start.with_overrides(still), s, zmp_objective)
+    g = load_preset("paper").gait
+    static = load_robot().total_mass * 9.81 * 0.5 * (g.foot_spacing - g.com_shift)
+    # com_sideways and com_forward end before the lift (2.25 s): the single support is static
+    assert ev.feasible
+    assert ev.metrics["peak_single_support"] == pytest.approx(static, rel=1e-6)
+    assert ev.metrics["rms_single_support"] == pytest.approx(static, rel=1e-6)
+    assert 55.0 < static < 75.0
+
+
+def test_refused_gait_is_infeasible_not_an_error(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY))
+    # an element that ends after its module: the generator refuses the gait
+    ev = evaluate(
+        {"timing.com_sideways.t_b": 0.8, "timing.com_sideways.T": 4.9, "gait.k_h": 1.0},
+        s,
+        zmp_objective,
+    )
+    assert not ev.feasible and ev.kind == "gait"
+    assert "gait refused" in ev.cause and "\n" not in ev.cause
+    assert math.isnan(ev.value)
+
+
+# -- the machinery -----------------------------------------------------------------------
+
+
+def test_two_workers_fill_the_budget_without_duplicates(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY))
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    result = optimise(
+        s,
+        out=tmp_path / "out",
+        storage=url,
+        trials=24,
+        jobs=2,
+        objective=zmp_objective,
+        progress=False,
+        report=False,
+    )
+    trials = stored(url, s.name)
+    assert_no_duplicates(trials, 24)
+    assert result.counts.finished == 24
+    workers = {t.user_attrs["worker"]["pid"] for t in trials if t.state == TrialState.COMPLETE}
+    assert len(workers) == 2, "both worker processes ran trials"
+    first = min(trials, key=lambda t: t.number)
+    assert first.user_attrs.get("role") == "start" and first.params == s.x0
+    assert result.start_value == pytest.approx(first.value)
+    assert result.best_value <= result.start_value
+
+
+def test_resume_continues_the_same_study_without_redoing(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY))
+    out = tmp_path / "out"
+    optimise(s, out=out, trials=8, objective=zmp_objective, progress=False, report=False)
+    url = f"sqlite:///{(out / 'study.db').resolve()}"  # the default storage
+    before = {t.number: (t.params, t.value) for t in stored(url, s.name)}
+    assert len(before) == 8
+    # the same budget again: nothing to do
+    optimise(s, out=out, trials=8, objective=zmp_objective, progress=False, report=False)
+    assert len(stored(url, s.name)) == 8
+    # a larger budget: only the missing trials run, the old ones are untouched
+    r = optimise(s, out=out, trials=14, objective=zmp_objective, progress=False, report=False)
+    after = stored(url, s.name)
+    assert r.counts.finished == 14 and len(after) == 14
+    assert {t.number: (t.params, t.value) for t in after if t.number in before} == before
+    assert sum(t.user_attrs.get("role") == "start" for t in after) == 1
+
+
+def test_infeasible_trials_are_pruned_with_their_cause(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "random"'))
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    optimise(
+        s,
+        out=tmp_path,
+        storage=url,
+        trials=30,
+        objective=half_infeasible_objective,
+        progress=False,
+        report=False,
+    )
+    trials = stored(url, s.name)
+    pruned = [t for t in trials if t.state == TrialState.PRUNED]
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    assert pruned and complete and len(pruned) + len(complete) == 30
+    for t in pruned:
+        assert t.params["gait.k_h"] < 0.6 and t.value is None
+        assert t.user_attrs["infeasible"] == "fall" and t.user_attrs["cause"].startswith("fell at")
+    assert all(t.params["gait.k_h"] >= 0.6 for t in complete)
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "random", "qmc", "cmaes"])
+def test_every_sampler_runs(tmp_path: Path, sampler: str) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study=f'sampler = "{sampler}"'))
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    open_study(s, make_storage(url))
+    assert run_worker(s, url, 6, seed=1, objective=zmp_objective) == 6
+    assert_no_duplicates(stored(url, s.name), 6)
+
+
+def test_gp_sampler_needs_torch_or_runs(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "gp"'))
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        with pytest.raises(ConfigError, match="PyTorch"):
+            open_study(s, f"sqlite:///{tmp_path / 'db.sqlite'}")
+    else:  # pragma: no cover - torch is optional
+        open_study(s, f"sqlite:///{tmp_path / 'db.sqlite'}")
+
+
+def test_a_changed_study_file_is_refused_on_the_same_storage(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    open_study(load_study(write_study(tmp_path, VARY)), url)
+    changed = load_study(write_study(tmp_path, VARY.replace("[0.4, 1.0]", "[0.5, 1.0]")))
+    with pytest.raises(ConfigError, match=r"differs in: parameters"):
+        open_study(changed, url)
+
+
+def _wait_for(predicate, timeout: float, what: str) -> None:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def _cli(study: Path, out: Path, *args: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "harmonic_gait.cli",
+        "optimize",
+        str(study),
+        "--out",
+        str(out),
+        "--no-progress",
+        *args,
+    ]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), env.get("PYTHONPATH", "")])
+    return env
+
+
+def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
+    study = write_study(
+        tmp_path,
+        VARY,
+        name="killed",
+        extra_study='objective = "test_optimize:slow_zmp_objective"\nheartbeat = 2',
+    )
+    out = tmp_path / "out"
+    url = f"sqlite:///{(out / 'study.db').resolve()}"
+    cmd = _cli(study, out, "--trials", "24", "--jobs", "2", "--no-report")
+    proc = subprocess.Popen(
+        cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+
+    def progress() -> bool:
+        if not (out / "study.db").exists():
+            return False
+        try:
+            trials = stored(url, "killed")
+        except Exception:  # the run is still creating the database and the study
+            return False
+        c = count_trials(trials)
+        return c.finished >= 6 and c.running >= 1
+
+    try:
+        _wait_for(progress, 120, "6 finished trials and one running")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    before = {
+        t.number: (t.params, t.value)
+        for t in stored(url, "killed")
+        if t.state == TrialState.COMPLETE
+    }
+    running = [t for t in stored(url, "killed") if t.state == TrialState.RUNNING]
+    assert running, "the kill should catch trials running"
+    # the workers die with their parent (no orphan keeps writing)
+    pids = {
+        t.user_attrs["worker"]["pid"] for t in stored(url, "killed") if "worker" in t.user_attrs
+    }
+
+    def workers_gone() -> bool:
+        from harmonic_gait.optimize import _pid_alive
+
+        return not any(_pid_alive(p) for p in pids)
+
+    _wait_for(workers_gone, 30, "the worker processes to die with the killed parent")
+    # the same command again continues the study
+    done = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    after = stored(url, "killed")
+    assert {t.number: (t.params, t.value) for t in after if t.number in before} == before
+    assert count_trials(after).finished == 24
+    # the trials that were running are lost, marked FAIL: at once when they name their dead
+    # process (almost always), else by the heartbeat (killed between creation and naming)
+    lost = [t for t in after if t.number in {r.number for r in running}]
+    assert lost and all(t.state == TrialState.FAIL for t in lost)
+    assert all("metrics" not in t.user_attrs for t in lost)
+    assert_no_duplicates(after, 24)
+    assert (out / "best_gait.toml").is_file() and (out / "trials.csv").is_file()
+
+
+# -- the real objective: the best gait file reproduces the best trial --------------------
+
+
+def test_best_gait_file_reproduces_the_best_trial(tmp_path: Path) -> None:
+    path = write_study(
+        tmp_path, VARY.replace("[0.4, 1.0]", "[0.8, 1.0]"), extra_study='sampler = "random"'
+    )
+    s = load_study(path)
+    out = tmp_path / "out"
+    r = optimise(s, out=out, trials=3, jobs=1, progress=False, report=True)
+    assert r.counts.finished == 3
+    gait = load_gait(out / "best_gait.toml")
+    assert gait.gait.name == "paper-optimised"
+    assert gait.gait.steps == load_preset("paper").gait.steps  # not the study's 1 step
+    again = evaluate(gait, s, simulation_objective)
+    assert again.feasible
+    assert again.value == pytest.approx(r.best_value, rel=1e-9, abs=1e-9)
+    text = (out / "best_gait.toml").read_text()
+    assert text.startswith("# Optimised gait: trial") and "study 's'" in text
+    report = (out / "report.md").read_text()
+    assert "## Before and after" in report and "peak_single_support" in report
+    for name in ("convergence.png", "foot_moments.png", "trials.csv"):
+        assert (out / name).stat().st_size > 0
+    header = (out / "trials.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["number", "state", "value"] and "timing.com_sideways.t_b" in header
+
+
+# -- several machines: a real PostgreSQL server on loopback ------------------------------
+
+PG_BINARIES = ("initdb", "pg_ctl", "postgres")
+
+
+def _pg_bin_dir() -> Path | None:
+    """Folder of the PostgreSQL server binaries: on PATH, else Debian's newest
+    ``/usr/lib/postgresql/<version>/bin``."""
+    found = shutil.which("initdb")
+    if found:
+        return Path(found).resolve().parent
+    versions = sorted(
+        Path("/usr/lib/postgresql").glob("*/bin/initdb"),
+        key=lambda p: int(p.parent.parent.name) if p.parent.parent.name.isdigit() else 0,
+    )
+    return versions[-1].parent if versions else None
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.fixture
+def postgres() -> Iterator[str]:
+    """A throwaway PostgreSQL server on 127.0.0.1 (as an unprivileged user when root)."""
+    bin_dir = _pg_bin_dir()
+    missing = [b for b in PG_BINARIES if bin_dir is None or not (bin_dir / b).exists()]
+    if missing:
+        pytest.fail(
+            f"PostgreSQL server binaries not found: {', '.join(missing)}. The multi-machine "
+            "test needs a PostgreSQL server (>= 12): install it (e.g. apt-get install "
+            "postgresql; its bin folder /usr/lib/postgresql/<v>/bin is found by itself) and "
+            "psycopg2-binary (pip install 'harmonic-gait[postgres]')."
+        )
+    try:
+        import psycopg2
+    except ImportError:
+        pytest.fail("psycopg2 is missing: pip install 'harmonic-gait[postgres]' (psycopg2-binary)")
+    # not under pytest's tmp folder: that is private to root, and the server runs as nobody
+    root = Path(tempfile.mkdtemp(prefix="hgait-pg-"))
+    as_user: list[str] = []
+    if os.geteuid() == 0:  # postgres refuses to run as root
+        shutil.chown(root, "nobody", "nogroup" if _group_exists("nogroup") else "nobody")
+        os.chmod(root, 0o700)
+        as_user = ["runuser", "-u", "nobody", "--"]
+    data = root / "data"
+    port = _free_port()
+
+    def run(*cmd: str) -> None:
+        exe = str(bin_dir / cmd[0])
+        proc = subprocess.run(
+            [*as_user, exe, *cmd[1:]], capture_output=True, text=True, timeout=120
+        )
+        if proc.returncode != 0:
+            shutil.rmtree(root, ignore_errors=True)
+            pytest.fail(f"{cmd[0]} failed ({proc.returncode}): {proc.stderr.strip()}")
+
+    run("initdb", "-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8")
+    opts = f"-p {port} -k {root} -c listen_addresses=127.0.0.1 -c max_connections=50"
+    run("pg_ctl", "-D", str(data), "-l", str(root / "server.log"), "-o", opts, "-w", "start")
+    try:
+        conn = psycopg2.connect(host="127.0.0.1", port=port, user="postgres", dbname="postgres")
+        conn.autocommit = True
+        conn.cursor().execute("CREATE DATABASE optuna")
+        conn.close()
+        yield f"postgresql+psycopg2://postgres@127.0.0.1:{port}/optuna"
+    finally:
+        subprocess.run(
+            [*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop"],
+            capture_output=True,
+            timeout=120,
+        )
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def _group_exists(name: str) -> bool:
+    import grp
+
+    try:
+        grp.getgrnam(name)
+    except KeyError:
+        return False
+    return True
+
+
+def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgres: str) -> None:
+    """Two ``hgait optimize`` processes (two "machines") on one PostgreSQL study."""
+    study = write_study(
+        tmp_path, VARY, name="shared", extra_study='objective = "test_optimize:slow_zmp_objective"'
+    )
+    budget = 16
+    procs = [
+        subprocess.Popen(
+            _cli(
+                study,
+                tmp_path / f"machine{i}",
+                "--storage",
+                postgres,
+                "--trials",
+                str(budget),
+                "--no-report",
+            ),
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    logs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], "\n".join(logs)
+    trials = stored(postgres, "shared")
+    assert_no_duplicates(trials, budget)
+    pids = {t.user_attrs["worker"]["pid"] for t in trials if t.state == TrialState.COMPLETE}
+    assert len(pids) == 2, "both machines ran trials"
+    assert (
+        sum(t.user_attrs.get("role") == "start" for t in trials if t.state == TrialState.COMPLETE)
+        >= 1
+    )
+    for i in range(2):
+        assert (tmp_path / f"machine{i}" / "best_gait.toml").is_file()
+
+
+def test_shipped_optimised_gait_halves_the_papers_single_support_peak() -> None:
+    """The ``paper-optimised`` preset (issue 5's result): same speed and step, no fall,
+    peak single-support foot moment at most half the paper preset's (4 steady steps
+    here; the 20-step figures are in the preset's header)."""
+    from harmonic_gait.simulation import simulate_walk
+
+    paper = load_preset("paper")
+    tuned = load_preset("paper-optimised")
+    assert (tuned.gait.speed, tuned.gait.step_length) == (paper.gait.speed, paper.gait.step_length)
+    before = simulate_walk(paper, steps=4)
+    after = simulate_walk(tuned, steps=4)
+    assert not before.fell and not after.fell
+    assert after.criteria.single_support.peak <= 0.5 * before.criteria.single_support.peak
+    assert after.criteria.mean_speed == pytest.approx(0.08, rel=0.05)
