@@ -1,7 +1,8 @@
 """Benchmark of the real-time stream on loopback (issue 7): pacing, loss, send-path cost.
 
-Streams sinusoidal frames with joints at ``--rate`` Hz for ``--duration`` s to a
-listener in another process, on 127.0.0.1, then prints the pacing statistics of
+Streams the paper's gait walked by the online generator, with joint angles from the
+warm-started whole-body IK (``--source sine``: synthetic sinusoids instead), at
+``--rate`` Hz for ``--duration`` s to a listener in another process, on 127.0.0.1, then prints the pacing statistics of
 the streamer, what the listener saw, and the cost of the per-tick send path
 (in the stream, and in a tight loop).
 
@@ -96,6 +97,12 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=500.0, help="frame rate [Hz]")
     parser.add_argument("--no-joints", action="store_true", help="frames without joints")
     parser.add_argument(
+        "--source",
+        choices=("gait", "sine"),
+        default="gait",
+        help="gait: the online generator + IK (default); sine: synthetic frames",
+    )
+    parser.add_argument(
         "--realtime", action="store_true", help="ask for SCHED_FIFO (needs privilege)"
     )
     args = parser.parse_args()
@@ -109,10 +116,22 @@ def main() -> None:
         port = parent.recv()
         print(
             f"streaming {args.rate:g} Hz for {args.duration:g} s to {LOOPBACK}:{port}, "
-            f"joints={'yes' if joints else 'no'}, realtime={'asked' if args.realtime else 'no'}"
+            f"source={args.source}, joints={'yes' if joints else 'no'}, "
+            f"realtime={'asked' if args.realtime else 'no'}"
         )
+        if args.source == "gait":
+            from harmonic_gait.gaitfile import load_preset
+            from harmonic_gait.online import JointSolver, OnlineGenerator
+            from harmonic_gait.robot import load_robot
+
+            gait = load_preset("paper")
+            solver = JointSolver(load_robot(), gait.gait.k_h) if joints else None
+            source = OnlineGenerator(gait, rate=args.rate, solver=solver)
+            source.request("start")
+        else:
+            source = SineSource(args.rate, joints)
         stats = stream(
-            SineSource(args.rate, joints),
+            source,
             LOOPBACK,
             port,
             args.rate,
