@@ -32,7 +32,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .exceptions import ConfigError
-from .io import write_text_atomic
+from .io import read_toml, write_text_atomic
 from .pose import COMPONENTS
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
@@ -268,15 +268,7 @@ def load_gait(path: str | Path, overrides: dict[str, Any] | None = None) -> Gait
         ConfigError: the file is missing, is not TOML, or a field is invalid.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", str(path), f"cannot read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), "<file>", path.name, f"not valid TOML: {exc}") from None
-    gait = Gait.from_dict(data, source=str(path))
+    gait = Gait.from_dict(read_toml(path, what="gait file"), source=str(path))
     return gait.with_overrides(overrides) if overrides else gait
 
 

@@ -7,6 +7,7 @@ import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 
 @contextlib.contextmanager
@@ -84,3 +85,27 @@ def write_csv(
         fh.write(",".join(header) + "\n")
         fh.writelines(",".join(row) + "\n" for row in body)
     return Path(path)
+
+
+def read_toml(path: str | Path, *, what: str = "file") -> dict[str, Any]:
+    """Parse a TOML file (a gait, robot or study file).
+
+    Raises:
+        ConfigError: the file cannot be read or is not TOML; one line naming the file.
+    """
+    import tomllib
+
+    from .exceptions import ConfigError
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError(
+            str(path), "<file>", str(path), f"cannot read {what}: {reason}"
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), "<file>", path.name, f"not valid TOML: {exc}") from None

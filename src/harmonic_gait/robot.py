@@ -47,7 +47,6 @@ from __future__ import annotations
 import importlib.metadata
 import os
 import re
-import tomllib
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -59,6 +58,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .exceptions import ConfigError, RobotModelError
+from .io import read_toml
 from .pose import SIDES, rotation_rpy
 
 ROBOTS_DIR: Final[Path] = Path(__file__).resolve().parent / "robots"
@@ -637,10 +637,7 @@ def load_robot_config(path: str | Path) -> RobotConfig:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(str(path), "<file>", str(path), "an existing robot file (.toml)")
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), "<file>", None, f"valid TOML: {exc}") from None
+    raw = read_toml(path, what="robot file")
     try:
         return RobotConfig.model_validate(raw)
     except ValidationError as exc:

@@ -46,7 +46,6 @@ and what is allowed (unknown parameter paths list the valid ones).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -55,6 +54,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .exceptions import ConfigError, GaitError
 from .gaitfile import Gait, load_gait, load_preset, preset_names
+from .io import read_toml
 from .robot import load_robot_config
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -309,14 +309,7 @@ def load_study(path: str | Path, *, overrides: dict[str, Any] | None = None) -> 
         ConfigError: the file is missing, not TOML, or an entry is invalid (one line).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", str(path), f"cannot read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), "<file>", path.name, f"not valid TOML: {exc}") from None
+    data = read_toml(path, what="study file")
     return study_from_dict(data, source=str(path), base_dir=path.parent, overrides=overrides)
 
 
