@@ -254,3 +254,28 @@ def test_talos_unreachable(talos):
     f.pose[60:, INDEX["swing_z"]] += 1.0
     with pytest.raises(UnreachablePoseError, match=r"t = 2\.4000 s"):
         WholeBodyIK(talos).solve_frames(f, K_H)
+
+
+def test_talos_round_trip_on_a_generated_walk_scaled_to_it(talos):
+    """The gait generator's walk with the paper's shape, scaled to Talos (0.85 m CoM,
+    0.15 m steps, its own hip spacing), through IK and back by forward kinematics."""
+    from harmonic_gait.gaitfile import load_preset
+    from harmonic_gait.walk import plan_walk
+
+    nominal = talos.forward(talos.nominal_qpos)
+    spacing = float(nominal.left_sole_position[1] - nominal.right_sole_position[1])
+    gait = load_preset(
+        "paper",
+        {
+            "com_height": talos.com_height,
+            "step_length": 0.15,
+            "foot_spacing": spacing,
+            "com_shift": spacing - 0.06,
+            "lift_height": 0.03,
+            "speed": 0.05,
+            "foot_width": 0.1,
+        },
+    )
+    frames = plan_walk(gait, steps=3).frames(rate=25)
+    traj = WholeBodyIK(talos).solve_frames(frames, gait.gait.k_h)
+    check_round_trip(talos, frames, traj, gait.gait.k_h)
