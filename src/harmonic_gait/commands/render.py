@@ -96,6 +96,11 @@ def run_render(args: argparse.Namespace) -> int:
         check_video_output(output, width, height, args.fps)
     gait = gait_from_args(args)
     walk = plan_walk(gait)
+    for t in args.still or ():
+        if not 0.0 <= t <= walk.duration:
+            raise ConfigError(
+                "--still", "T", t, f"a time within the walk [0, {walk.duration:g}] s"
+            )
     robot = load_robot(args.robot)
     # IK at the video rate unless --rate asks for another one (the video resamples)
     replay = kinematic_replay(walk, robot, rate=args.fps if args.rate is None else None)
