@@ -6,5 +6,14 @@ A command module defines ``add_parser(subparsers)`` which registers its parser a
 
 from __future__ import annotations
 
-COMMAND_MODULES: tuple[str, ...] = ("run", "gait", "ik", "render", "simulate", "fit", "optimize", "stream")
+COMMAND_MODULES: tuple[str, ...] = (
+    "run",
+    "gait",
+    "ik",
+    "render",
+    "simulate",
+    "fit",
+    "optimize",
+    "stream",
+)
 """Modules of :mod:`harmonic_gait.commands`, in the order of ``hgait --help``."""
