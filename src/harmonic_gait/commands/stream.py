@@ -49,14 +49,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_stream(args: argparse.Namespace) -> int:
     host, port = _host_port(args.to)
     gait = gait_from_args(args)
-    solver = None
-    if args.joints:
-        solver = JointSolver(load_robot(args.robot), gait.gait.k_h)
+    # the IK checks every commanded step before it takes effect, joints sent or not
+    ik = JointSolver(load_robot(args.robot), gait.gait.k_h)
     gen = OnlineGenerator(
         gait,
         rate=args.rate,
-        solver=solver,
-        checker=solver.check if solver is not None else None,
+        solver=ik if args.joints else None,
+        checker=ik.check,
         steps=args.steps,
     )
     if not args.wait:
