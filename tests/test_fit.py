@@ -64,9 +64,10 @@ def test_paper_fit_reproduces_the_model_com_within_1_cm_rms(paper_fit):
     assert r["com_y"].rms < 0.01
     assert r["swing_x"].rms < 0.005
     assert r["swing_z"].rms < 0.001
-    # the com_x floor: the walk starts every module with the CoM over the rear foot,
-    # the pendulum 3.1 cm ahead of it
-    assert r["com_x"].max == pytest.approx(0.031, abs=0.004)
+    # the pendulum's CoM leads the rear foot by 3.1 cm at a module boundary: com_lead
+    # takes that up, so the largest error is well under it
+    assert paper_fit.gait.gait.com_lead == pytest.approx(0.031, abs=0.01)
+    assert r["com_x"].max < 0.015
     p = paper_fit.gait.gait
     assert p.speed == pytest.approx(0.08)
     assert p.step_length == pytest.approx(0.4)
@@ -103,7 +104,7 @@ def test_fitted_gait_file_loads_plans_and_is_continuous(paper_fit, tmp_path):
     sup = steady.support
     end = steady.evaluate(np.array([steady.duration]))[0][0]
     assert end[INDEX["swing_x"]] == pytest.approx(sup.x + gait.gait.step_length)
-    assert end[INDEX["com_x"]] == pytest.approx(sup.x)
+    assert end[INDEX["com_x"]] == pytest.approx(sup.x + gait.gait.com_lead)
 
 
 def test_fit_takes_com_height_from_robot_file_else_base():

@@ -226,3 +226,47 @@ def test_extra_elements_layer_and_mirror() -> None:
     # not in the start module
     t0 = walk.modules[0].t_start + 2.0
     np.testing.assert_allclose(walk.evaluate([t0]).pose, plain.evaluate([t0]).pose)
+
+
+def test_com_lead_puts_the_com_ahead_of_the_support_foot_and_still_ends_standing() -> None:
+    lead = 0.03
+    walk = plan_walk(load_preset("paper", {"com_lead": lead}), steps=3)
+    for m in walk.modules[:-1]:
+        assert m.com_end[0] == pytest.approx(m.support.x + lead, abs=1e-12)
+    # steady modules keep their period and their forward change L
+    a, b = walk.modules[1], walk.modules[3]
+    tau = np.linspace(0, a.duration, 200, endpoint=False)
+    shift = np.zeros(11)
+    shift[INDEX["swing_x"]] = shift[INDEX["com_x"]] = 0.8
+    np.testing.assert_allclose(
+        walk.evaluate(b.t_start + tau).pose,
+        walk.evaluate(a.t_start + tau).pose + shift,
+        atol=1e-12,
+    )
+    end = walk.evaluate([walk.duration])
+    assert end["com_x"][0] == pytest.approx(end.left_foot[0, 0], abs=1e-12)
+    np.testing.assert_allclose(end.velocity, 0.0, atol=1e-12)
+
+
+def test_extra_elements_on_a_list_of_module_kinds() -> None:
+    base = load_preset("paper")
+    data = base.to_dict()
+    data["element"] = [
+        {
+            "component": "body_pitch",
+            "t_b": 1.0,
+            "T": 0.5,
+            "H": 0.01,
+            "modules": ["steady", "stop"],
+        },
+        {
+            "component": "body_pitch",
+            "t_b": 2.0,
+            "T": 0.5,
+            "H": -0.01,
+            "modules": ["steady", "stop"],
+        },
+    ]
+    walk = plan_walk(type(base).from_dict(data, source="test"), steps=2)
+    counts = [sum(e.component == "body_pitch" for e in m.elements) for m in walk.modules]
+    assert counts == [0, 2, 2, 2]

@@ -68,7 +68,8 @@ class Criteria:
         zmp_margin_min, zmp_margin_mean: support-foot CoP to the sole edge in single
             support (steady), [m], positive inside the sole.
         distance: horizontal CoM displacement from start to the end of the run, [m].
-        steady_distance: horizontal CoM displacement over the steady modules run, [m].
+        steady_distance: horizontal CoM displacement over the steady modules completed
+            (NaN if none was), [m].
         mean_speed: ``steady_distance`` over its duration, [m/s] (SPEC section 4, Table 1).
         steps_completed: modules (steps) finished before the run ended.
         torque_peak: peak absolute drive torque per leg joint, [N m].
@@ -150,9 +151,10 @@ def compute_criteria(
     com = series.com
     distance = float(np.hypot(*(com[-1, :2] - com[0, :2]))) if n else math.nan
     steady_distance = mean_speed = math.nan
-    if st_mods and n:
-        t_a = st_mods[0].t_start
-        t_b = min(st_mods[-1].t_end, end_time)
+    done = [mod for mod in st_mods if mod.t_end <= end_time + 1e-9]  # whole steady steps
+    if done and n:
+        t_a = done[0].t_start
+        t_b = done[-1].t_end
         if t_b > t_a:
             ia = int(np.searchsorted(series.t, t_a - 1e-9))
             ib = int(np.searchsorted(series.t, t_b + 1e-9)) - 1

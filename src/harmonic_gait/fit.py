@@ -24,8 +24,9 @@ from two starts (the base gait's timing and the pendulum's phases), keeping the 
 
 Parameters, per component (SPEC section 9; gait-file names in brackets):
 
-- ``com_x``: the ``com_forward`` window; its change is fixed to ``L`` by the walk's
-  geometry.
+- ``com_x``: the ``com_forward`` window (its change is fixed to ``L`` by the walk's
+  geometry) and ``com_lead``, how far ahead of the support sole centre the CoM stands
+  in single support (the pendulum's CoM leads the rear foot at a module boundary).
 - ``com_y``: the ``com_sideways`` window and ``com_shift`` (the module's lateral CoM
   change).
 - ``swing_x``: the ``transfer`` window (change fixed to ``2L``).
@@ -42,10 +43,10 @@ Parameters, per component (SPEC section 9; gait-file names in brackets):
 A pair has a zero net change because :func:`~harmonic_gait.walk.plan_module` starts every
 module from the *planned* CoM target of the previous one (extra elements are not carried
 over): an element with a net change would make the CoM jump at the next module boundary.
-For the same reason ``com_x`` at a module boundary is the rear foot's ``x`` exactly,
-while the pendulum is ahead of it (3.1 cm at the paper's 0.08 m/s, 7.9 cm at 0.25 m/s)
-and moving: that difference is the floor of the ``com_x`` residual (its ``max``), and
-it grows with speed.
+For the same reason ``com_x`` at a module boundary is the rear foot's ``x`` plus
+``com_lead``: the pendulum is ahead of the rear foot (3.1 cm at the paper's 0.08 m/s,
+7.9 cm at 0.25 m/s), which ``com_lead`` takes up; it is still moving there, which the
+harmonic elements (at rest at their ends) cannot follow.
 
 Windows stay inside the module through the parametrisation: an ordered chain of times
 :math:`0 \\le b_0 \\le b_1 \\le \\dots \\le T_m` is written as
@@ -303,34 +304,43 @@ def _groups(
     groups: list[_Group] = []
     l_lo, l_hi, l_names = _layer_bounds(layers, 0.5 * L)
 
-    # -- com_x: forward window (change L) + layers
+    # -- com_x: forward window (change L), com_lead + layers
     def build_x(th: FloatArray) -> tuple[float, _Elements]:
         b = _chain(th[0:2], T_m)
+        lead = float(th[2])  # the CoM stands lead ahead of the support sole centre
         els: _Elements = [("com_forward", "harmonic", b[0], b[1] - b[0], L)]
-        return -L, els + _add_layers("com_x", th[2:], T_m, layers, T_min)
+        return -L + lead, els + _add_layers("com_x", th[3:], T_m, layers, T_min)
 
     lo, hi = _window_bounds(2, [1])
-    lo, hi = np.concatenate([lo, l_lo]), np.concatenate([hi, l_hi])
+    lead_max = 0.3 * L
+    lo = np.concatenate([lo, [-lead_max], l_lo])
+    hi = np.concatenate([hi, [lead_max], l_hi])
+    lead0 = min(max(float(target.curves[0, 0]) + L, -lead_max), lead_max)
     fb, fT = base_window("com_forward")
     # layer starts: a push ahead late in single support and back (the pendulum's lead)
     layer_seed = np.tile(
         _layer_seed(T_ds, T_m - 0.2 * T_ss, T_m - 0.2 * T_ss, T_m, T_m, T_min, 0.0), layers
     )
     seeds = [
-        np.concatenate([_unchain([fb, fb + fT], T_m), layer_seed]),
-        np.concatenate([_unchain([0.0, min(T_ds * 1.15, T_m)], T_m), layer_seed]),
+        np.concatenate([_unchain([fb, fb + fT], T_m), [base.gait.com_lead], layer_seed]),
+        np.concatenate([_unchain([0.0, min(T_ds * 1.15, T_m)], T_m), [lead0], layer_seed]),
     ]
-    h_idx = [2 + 5 * k + 4 for k in range(layers)]
+    h_idx = [3 + 5 * k + 4 for k in range(layers)]
     seeds += _random_seeds(rng, lo, hi, restarts, h_idx)
     groups.append(
         _Group(
             "com_x",
-            ("com_forward.t_b", "com_forward.end", *(f"com_x.{n}" for n in l_names)),
+            (
+                "com_forward.t_b",
+                "com_forward.end",
+                "com_lead",
+                *(f"com_x.{n}" for n in l_names),
+            ),
             lo,
             hi,
             tuple(_clip_seed(s, lo, hi) for s in seeds),
             build_x,
-            slice(2, None),
+            slice(3, None),
         )
     )
 
@@ -773,6 +783,7 @@ def _build_gait(
             else:
                 windows[el_name] = (t_b, T)
     th_y, th_z = thetas["com_y"], thetas["swing_z"]
+    com_lead = float(thetas["com_x"][2])
     com_shift = float(th_y[2])
     lift_height = float(th_z[6])
     fast_fraction = float(th_z[7])
@@ -809,7 +820,7 @@ def _build_gait(
                 "T": T,
                 "H": float(H),
                 "kind": kind,
-                "modules": "steady",
+                "modules": ["steady", "stop"],  # the stop module starts as a steady one
                 "mirror": True,
             }
         )
@@ -824,9 +835,15 @@ def _build_gait(
     gp["step_length"] = L
     gp["com_height"] = z_c
     gp["com_shift"] = com_shift
+    gp["com_lead"] = com_lead
     gp["lift_height"] = lift_height
     parameters.update(
-        {"com_shift": com_shift, "lift_height": lift_height, "lower_fast_fraction": fast_fraction}
+        {
+            "com_shift": com_shift,
+            "com_lead": com_lead,
+            "lift_height": lift_height,
+            "lower_fast_fraction": fast_fraction,
+        }
     )
     gait = Gait.from_dict(data, source=f"fit (v = {v:g} m/s, L = {L:g} m)")
     return gait, parameters

@@ -53,6 +53,9 @@ class GaitParams(BaseModel):
         com_shift: CoM lateral shift per steady step in [m] (from over one foot to over
             the other); the start and stop modules shift by half of it.
         com_height: whole-robot CoM height ``com_z`` in [m] (a gait constant).
+        com_lead: how far ahead of the support sole centre, along the walk, the CoM
+            stands in single support, in [m] (0: over it, the paper's gait; the linear
+            inverted pendulum leads by a few cm, SPEC section 9).
         body_tilt: extra frontal-plane body tilt in [rad]; positive leans the top of the
             body toward the support foot (the paper's sign, SPEC section 11).
         k_h: under-rotation coefficient K_H of SPEC section 5, in [0, 1].
@@ -76,6 +79,7 @@ class GaitParams(BaseModel):
     lift_height: float = Field(ge=0.0, le=1.0)
     com_shift: float = Field(ge=0.0, le=2.0)
     com_height: float = Field(gt=0.0, le=5.0)
+    com_lead: float = Field(default=0.0, ge=-0.5, le=0.5)
     body_tilt: float = Field(default=0.0, ge=-1.0, le=1.0)
     k_h: float = Field(default=1.0, ge=0.0, le=1.0)
     turn_per_step: float = Field(default=0.0, ge=-1.0, le=1.0)
@@ -151,7 +155,8 @@ class ExtraElement(BaseModel):
         H: change of the component in [m] or [rad] for a left-swing module.
         kind: ``"harmonic"`` or ``"linear"``.
         modules: the modules it is added to: ``"all"``, ``"start"``, ``"steady"``,
-            ``"stop"`` or a list of module indices (0 = start module).
+            ``"stop"``, a list of those kinds (``["steady", "stop"]``) or a list of
+            module indices (0 = start module).
         mirror: flip the sign of ``H`` in right-swing modules for lateral components.
     """
 
@@ -163,7 +168,11 @@ class ExtraElement(BaseModel):
     T: float = Field(gt=0.0, le=1000.0)
     H: float = Field(ge=-10.0, le=10.0)
     kind: Literal["harmonic", "linear"] = "harmonic"
-    modules: Literal["all", "start", "steady", "stop"] | list[int] = "steady"
+    modules: (
+        Literal["all", "start", "steady", "stop"]
+        | list[Literal["start", "steady", "stop"]]
+        | list[int]
+    ) = "steady"
     mirror: bool = True
 
 

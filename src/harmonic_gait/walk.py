@@ -15,7 +15,7 @@ foot spacing and ``L`` the step length, the swing foot lands at
 
 (a heading change rotates the next foothold about the support foot). The CoM moves in
 double support to the point inside the support foot by ``(w - com_shift)/2`` toward the
-middle, where it stays in single support; in the stop module it returns to the middle of
+middle (and ``com_lead`` ahead of its centre), where it stays in single support; in the stop module it returns to the middle of
 the feet. Element changes of ``swing_x, swing_y`` and ``com_x, com_y`` act in the module
 frame and are rotated to the world frame:
 
@@ -286,9 +286,9 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
     # body tilt countering the lift, and its return
     add("tilt", "body_roll", sigma * p.body_tilt)
     add("tilt_return", "body_roll", -sigma * p.body_tilt)
-    # CoM onto the support foot during double support
+    # CoM onto the support foot during double support (com_lead ahead of its centre)
     inset = 0.5 * (w - p.com_shift)
-    ix, iy = _rot2(support.yaw, 0.0, sigma * inset)
+    ix, iy = _rot2(support.yaw, p.com_lead, sigma * inset)
     com_target = (support.x + ix, support.y + iy)
     cx, cy = _rot2(-psi, com_target[0] - state.com_x, com_target[1] - state.com_y)
     add("com_forward", "com_x", cx)
@@ -347,9 +347,10 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
     return module
 
 
-def _applies(modules: str | list[int], kind: str, index: int) -> bool:
+def _applies(modules: str | list[str] | list[int], kind: str, index: int) -> bool:
+    """Whether an ``[[element]]`` with ``modules`` goes into module ``index`` of ``kind``."""
     if isinstance(modules, list):
-        return index in modules
+        return kind in modules if modules and isinstance(modules[0], str) else index in modules
     return modules == "all" or modules == kind
 
 

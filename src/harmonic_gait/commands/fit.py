@@ -102,7 +102,10 @@ def run_fit(args: argparse.Namespace) -> int:
         f"{fit.layers} layer pair(s) on com_x and com_y"
     )
     print(fit.format_residuals())
-    print(f"com_shift = {p.com_shift:.4f} m, lift_height = {p.lift_height:.4f} m")
+    print(
+        f"com_shift = {p.com_shift:.4f} m, com_lead = {p.com_lead:.4f} m, "
+        f"lift_height = {p.lift_height:.4f} m"
+    )
     print(f"wrote {args.output}")
     if args.plot is not None:
         print(f"wrote {plot_fit(fit, args.plot)}")
