@@ -1,4 +1,7 @@
-"""The code base passes its own linter and formatter (ruff, configured in pyproject.toml)."""
+"""The code base passes its own linter, formatter and type checker.
+
+ruff and mypy are both configured in pyproject.toml.
+"""
 
 from __future__ import annotations
 
@@ -21,4 +24,16 @@ def _ruff(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize("args", [("check", "."), ("format", "--check", ".")])
 def test_ruff(args: tuple[str, ...]) -> None:
     proc = _ruff(*args)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_mypy() -> None:
+    """``mypy src/harmonic_gait`` (settings from ``[tool.mypy]``) reports no errors."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "mypy", "src/harmonic_gait"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr

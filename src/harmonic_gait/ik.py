@@ -45,7 +45,7 @@ import math
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -57,6 +57,12 @@ from .io import write_csv, write_npz
 from .orientation import body_rotation
 from .pose import rotation_rpy_batch
 from .robot import Robot
+
+#: Per-frame constants of one analytic leg, as returned by :meth:`AnalyticLegs.prepare`:
+#: ``(R7^T row-major, c0, M row-major, thigh A, shank B, joint signs)``.
+LegPrep = tuple[
+    tuple[float, ...], tuple[float, ...], tuple[float, ...], float, float, tuple[float, ...]
+]
 
 Method = Literal["auto", "newton", "analytic"]
 
@@ -374,7 +380,7 @@ class AnalyticLegs:
         base_rotation: NDArray[np.float64],
         sole_position: NDArray[np.float64],
         sole_rotation: NDArray[np.float64],
-    ) -> tuple[object, ...]:
+    ) -> LegPrep:
         """Per-frame constants of leg ``i`` (everything but the base position)."""
         g = self.legs[i]
         R7 = sole_rotation @ g.R_s0.T
@@ -393,22 +399,20 @@ class AnalyticLegs:
         )
 
     @staticmethod
-    def leg_prepared(
-        pre: tuple[object, ...], px: float, py: float, pz: float
-    ) -> list[float] | None:
+    def leg_prepared(pre: LegPrep, px: float, py: float, pz: float) -> list[float] | None:
         """Closed-form leg IK given :meth:`prepare` output and the base position in [m]."""
-        T, c0, M, A, B, s = pre  # type: ignore[misc]
-        T0, T1, T2, T3, T4, T5, T6, T7, T8 = T  # type: ignore[misc]
-        rx = T0 * px + T1 * py + T2 * pz + c0[0]  # type: ignore[index]
-        ry = T3 * px + T4 * py + T5 * pz + c0[1]  # type: ignore[index]
-        rz = T6 * px + T7 * py + T8 * pz + c0[2]  # type: ignore[index]
+        T, c0, M, A, B, s = pre
+        T0, T1, T2, T3, T4, T5, T6, T7, T8 = T
+        rx = T0 * px + T1 * py + T2 * pz + c0[0]
+        ry = T3 * px + T4 * py + T5 * pz + c0[1]
+        rz = T6 * px + T7 * py + T8 * pz + c0[2]
         C2 = rx * rx + ry * ry + rz * rz
         C = math.sqrt(C2)
-        c4 = (C2 - A * A - B * B) / (2.0 * A * B)  # type: ignore[operator]
+        c4 = (C2 - A * A - B * B) / (2.0 * A * B)
         if not -1.0 < c4 < 1.0:
             return None
         q4 = math.acos(c4)
-        q5a = math.asin((A / C) * math.sin(q4))  # type: ignore[operator]
+        q5a = math.asin((A / C) * math.sin(q4))
         q6 = math.atan2(ry, rz)
         if q6 > math.pi / 2:
             q6 -= math.pi
@@ -418,7 +422,7 @@ class AnalyticLegs:
         a, b = -q6, -q5 - q4
         ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
         # N = Rx(a) Ry(b); R = M N; needed: R01, R11, R21, R20, R22
-        _m0, m1, m2, _m3, m4, m5, m6, m7, m8 = M  # type: ignore[misc]
+        _m0, m1, m2, _m3, m4, m5, m6, m7, m8 = M
         n00, n02 = cb, sb
         n10, n12 = sa * sb, -sa * cb
         n20, n22 = -ca * sb, ca * cb
@@ -430,7 +434,7 @@ class AnalyticLegs:
         q1 = math.atan2(-R01, R11)
         q2 = math.atan2(R21, -R01 * math.sin(q1) + R11 * math.cos(q1))
         q3 = math.atan2(-R20, R22)
-        s0, s1, s2, s3, s4, s5 = s  # type: ignore[misc]
+        s0, s1, s2, s3, s4, s5 = s
         return [s0 * q1, s1 * q2, s2 * q3, s3 * q4, s4 * q5, s5 * q6]
 
 
@@ -514,7 +518,7 @@ class WholeBodyIK:
         self._last_com: NDArray[np.float64] | None = None
         self._offsets: list[NDArray[np.float64]] = []  # base position - CoM target history
         self._joints: list[NDArray[np.float64]] = []  # leg joint history (Newton warm start)
-        self._Jinv = None  # Broyden inverse Jacobian of the fast path
+        self._Jinv: NDArray[np.float64] | None = None  # Broyden inverse Jacobian of the fast path
 
     # -- residual and Jacobian (public for tests) ----------------------------------------
 
@@ -717,8 +721,8 @@ class WholeBodyIK:
 
     def _fast_jacobian_inverse(
         self,
-        pre_l: tuple[object, ...],
-        pre_r: tuple[object, ...],
+        pre_l: LegPrep,
+        pre_r: LegPrep,
         p: NDArray[np.float64],
     ) -> NDArray[np.float64] | None:
         """Inverse of dc/dp by central differences (start of a walk only)."""
@@ -744,7 +748,7 @@ class WholeBodyIK:
                 cs.append(self._mass @ d.xipos / self._total_mass)
             J[:, k] = (cs[0] - cs[1]) / (2 * h)
         try:
-            return np.linalg.inv(J)
+            return np.asarray(np.linalg.inv(J), dtype=np.float64)
         except np.linalg.LinAlgError:
             return None
 
@@ -805,7 +809,7 @@ class WholeBodyIK:
         a = self._qa
         base_p = np.empty((n, 3))
         base_q = np.empty((n, 4))
-        joints = np.empty((n, 12))
+        joints: NDArray[np.float64] = np.empty((n, 12))
         iters = np.empty(n, dtype=np.int64)
         resid = np.empty(n)
         methods = []
@@ -820,6 +824,7 @@ class WholeBodyIK:
             resid[i] = sol.residual
             methods.append(sol.method)
         elapsed = _time.perf_counter() - t0
+        vel: NDArray[np.float64]
         if n >= 2:
             vel = np.gradient(joints, frames.t, axis=0, edge_order=2 if n >= 3 else 1)
         else:
@@ -839,9 +844,9 @@ class WholeBodyIK:
         )
 
 
-def solve_ik(robot: Robot, frames: Frames, k_h: float, **options: object) -> JointTrajectory:
+def solve_ik(robot: Robot, frames: Frames, k_h: float, **options: Any) -> JointTrajectory:
     """One-call IK of a batch of frames: ``WholeBodyIK(robot, **options).solve_frames(...)``."""
-    return WholeBodyIK(robot, **options).solve_frames(frames, k_h)  # type: ignore[arg-type]
+    return WholeBodyIK(robot, **options).solve_frames(frames, k_h)
 
 
 __all__ = [

@@ -7,7 +7,10 @@ import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
 
 
 @contextlib.contextmanager
@@ -57,7 +60,7 @@ def write_npz(path: str | Path, **arrays: object) -> Path:
 def write_csv(
     path: str | Path,
     header: Sequence[str],
-    columns: Sequence[object],
+    columns: Sequence[object] | NDArray[Any],
     *,
     float_format: str = "%.10g",
 ) -> Path:
@@ -66,7 +69,7 @@ def write_csv(
     Args:
         path: the file to write.
         header: one name per column.
-        columns: one array (n,) per column; float arrays are formatted with
+        columns: one array (n,) per column (or a 2-D array, one row per column); float arrays are formatted with
             ``float_format``, integer and string columns as they are.
     """
     import numpy as np

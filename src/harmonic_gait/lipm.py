@@ -993,7 +993,7 @@ class LipmWalk:
     @property
     def module_start(self) -> FloatArray:
         """Start time of each module in [s], shape (M,)."""
-        return np.arange(self.footholds.n_modules) * self.module_duration
+        return np.arange(self.footholds.n_modules, dtype=np.float64) * self.module_duration
 
     @property
     def t_start(self) -> float:
@@ -1009,7 +1009,7 @@ class LipmWalk:
         """Sample times ``t_start, t_start + dt, ...`` up to ``t_end`` in [s]."""
         dt = _positive("lipm.dt", dt, "s")
         n = math.floor((self.t_end - self.t_start) / dt + 1e-9) + 1
-        return self.t_start + dt * np.arange(n)
+        return self.t_start + dt * np.arange(n, dtype=np.float64)
 
     def module_at(self, t: ArrayLike) -> NDArray[np.int64]:
         """Module index at each time, clamped to ``[0, M - 1]`` (start / stop outside)."""
@@ -1376,7 +1376,7 @@ def preview_control(
         u = -gains.G_i * esum - gains.G_x @ (x - x0) - (preview[k] - preview0)
         x = A @ x + np.outer(B, u)
     return LipmSolution(
-        t=dt * np.arange(n),
+        t=dt * np.arange(n, dtype=np.float64),
         com=states[:, 0, :],
         com_velocity=states[:, 1, :],
         com_acceleration=states[:, 2, :],

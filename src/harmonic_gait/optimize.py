@@ -272,8 +272,8 @@ def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
     sim = _simulator(str(study.robot) if study.robot else None)
     result = simulate_walk(gait, steps=study.steps, simulator=sim)
     metrics = simulation_metrics(result)
-    if result.fell:
-        f = result.fall
+    f = result.fall  # result.fell is exactly `result.fall is not None`
+    if f is not None:
         return Evaluation.infeasible(
             f"fell at t = {f.time:.2f} s ({f.cause}: {f.detail})", "fall", **metrics
         )
@@ -330,7 +330,7 @@ def resolve_objective(name: str, source: str = "<study>") -> Objective:
         raise ConfigError(
             source, "study.objective", name, "not a callable (gait, study) -> Evaluation"
         )
-    return fn  # type: ignore[no-any-return]
+    return fn
 
 
 INFEASIBLE_ERRORS: tuple[type[Exception], ...] = (UnreachablePoseError, GaitError, ConfigError)
@@ -1071,8 +1071,9 @@ def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
             label="best so far",
         )
         start = [t for t in ok if t.user_attrs.get("role") == "start"]
-        if start:
-            ax.axhline(start[0].value, color="tab:red", ls="--", lw=1, label="starting gait")
+        start_value = start[0].value if start else None  # complete trials have a value
+        if start_value is not None:
+            ax.axhline(start_value, color="tab:red", ls="--", lw=1, label="starting gait")
     bad = [t.number for t in trials if t.state == TrialState.PRUNED]
     if bad:
         ymin = float(np.min(y)) if len(y) else 0.0

@@ -114,11 +114,11 @@ def run_paper_job(
         plot_fig9_comparison(sim_result, out / "fig9_comparison.png"),
     ]
     result.summary["simulation"] = sim_result.summary()
-    c = sim_result.criteria
+    crit = sim_result.criteria
     status = f"FELL at {sim_result.fall.time:.2f} s" if sim_result.fall else "no fall"
     log(
-        f"simulation: {status}, mean speed {c.mean_speed:.4f} m/s, single-support foot "
-        f"moment peak {c.single_support.peak:.0f} N m / RMS {c.single_support.rms:.0f} N m, "
+        f"simulation: {status}, mean speed {crit.mean_speed:.4f} m/s, single-support foot "
+        f"moment peak {crit.single_support.peak:.0f} N m / RMS {crit.single_support.rms:.0f} N m, "
         f"{sim_result.realtime_factor:.0f}x real time"
     )
     result.summary["elapsed_s"] = time.perf_counter() - t0

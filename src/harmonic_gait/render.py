@@ -743,10 +743,10 @@ class SceneRenderer:
                 scn, mujoco.mjtGeom.mjGEOM_CYLINDER, (0.07, 0.003, 0), ground, eye, _COM_RGBA
             )
             # plumb line from the CoM to the floor: visible below a body that hides the CoM
-            half = 0.5 * float(com[2])
-            line = (com[0], com[1], half)
+            half_height = 0.5 * float(com[2])
+            line = (com[0], com[1], half_height)
             self._add_geom(
-                scn, mujoco.mjtGeom.mjGEOM_CYLINDER, (0.008, half, 0), line, eye, _COM_RGBA
+                scn, mujoco.mjtGeom.mjGEOM_CYLINDER, (0.008, half_height, 0), line, eye, _COM_RGBA
             )
 
 

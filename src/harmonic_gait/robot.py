@@ -246,7 +246,7 @@ def _urdf_text(urdf: Path, package_dirs: list[str], robot_file: Path) -> str:
     return text
 
 
-def _one_line(msg: str) -> str:
+def _one_line(msg: object) -> str:
     return " ".join(part.strip() for part in str(msg).splitlines() if part.strip())
 
 
@@ -472,13 +472,13 @@ class Robot:
                 sole_rotation=rotation_rpy(*leg_cfg.sole_rotation),
             )
         self.legs = legs
-        ids = np.concatenate([legs["left"].joint_ids, legs["right"].joint_ids])
-        self.joint_ids = ids
+        all_ids = np.concatenate([legs["left"].joint_ids, legs["right"].joint_ids])
+        self.joint_ids = all_ids
         self.joint_names: tuple[str, ...] = legs["left"].joints + legs["right"].joints
-        self.qpos_adr = m.jnt_qposadr[ids].astype(np.int64)
-        self.dof_adr = m.jnt_dofadr[ids].astype(np.int64)
-        rng = m.jnt_range[ids].astype(float).copy()
-        rng[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
+        self.qpos_adr = m.jnt_qposadr[all_ids].astype(np.int64)
+        self.dof_adr = m.jnt_dofadr[all_ids].astype(np.int64)
+        rng = m.jnt_range[all_ids].astype(float).copy()
+        rng[~m.jnt_limited[all_ids].astype(bool)] = (-np.inf, np.inf)
         self.joint_range = rng
         self.sole_site_ids = (legs["left"].sole_site_id, legs["right"].sole_site_id)
         self.total_mass = float(m.body_subtreemass[0])

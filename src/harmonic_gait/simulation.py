@@ -655,7 +655,7 @@ class Simulator:
         duration = float(trajectory.t[-1] - trajectory.t[0])
         t0 = float(trajectory.t[0])
         n_walk = math.floor(duration / dt + 1e-9) + 1
-        t_sim = t0 + dt * np.arange(n_walk)
+        t_sim = t0 + dt * np.arange(n_walk, dtype=np.float64)
         ctrl, hits = self.controls(trajectory, t_sim)
         plan = _Plan.build(trajectory, frames, t_sim)
         state = self.initial_state(trajectory, ctrl[0])

@@ -146,9 +146,12 @@ class Module:
     elements: tuple[Element, ...]
     landing: FootPose
     com_end: tuple[float, float]
+    # per-frame caches, filled in by __post_init__
     _fast: tuple[tuple[int, bool, float, float, float], ...] = field(
-        default=(), repr=False, compare=False
+        init=False, repr=False, compare=False
     )
+    _start_list: list[float] = field(init=False, repr=False, compare=False)
+    _cs: tuple[float, float] = field(init=False, repr=False, compare=False)
 
     @property
     def t_end(self) -> float:
@@ -347,7 +350,7 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
     return module
 
 
-def _applies(modules: str | list[str] | list[int], kind: str, index: int) -> bool:
+def _applies(modules: str | Sequence[str] | Sequence[int], kind: str, index: int) -> bool:
     """Whether an ``[[element]]`` with ``modules`` goes into module ``index`` of ``kind``."""
     if isinstance(modules, list):
         return kind in modules if modules and isinstance(modules[0], str) else index in modules

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import cast
 
 from ..exceptions import ConfigError
 from ..render import (
@@ -109,9 +110,11 @@ def run_render(args: argparse.Namespace) -> int:
         footprint_size=(gait.gait.foot_length, gait.gait.foot_width),
         com=args.com,
     )
+    # JointTrajectory.meta is a free-form dict; IK stores "solve_seconds" as a float
+    solve_seconds = cast(float, replay.trajectory.meta.get("solve_seconds", 0.0))
     print(
         f"walk: {len(walk.modules)} modules, {walk.duration:.2f} s; IK: {len(replay.times)} "
-        f"frames in {float(replay.trajectory.meta.get('solve_seconds', 0.0)):.2f} s"
+        f"frames in {float(solve_seconds):.2f} s"
     )
     if args.still:  # first: cheap, and it checks the times before a long video render
         folder = args.still_out or (output.parent if output is not None else Path("."))
