@@ -242,3 +242,14 @@ def test_lipm_command_draws_the_simplified_model(tmp_path, capsys):
     assert out.read_text().lstrip().startswith("<?xml")
     error_mm = float(capsys.readouterr().out.split("error ")[1].split(" mm")[0])
     assert 0 < error_mm < 5.0
+
+
+def test_zmp_gait_result_draws_every_simulation_figure(tmp_path):
+    """The pendulum walk has a module schedule, not a Walk: the figures still draw."""
+    from harmonic_gait.compare import compare_gaits
+    from harmonic_gait.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
+
+    result = compare_gaits(["zmp"], steps=0).gaits[0].result
+    assert result is not None and not result.fell
+    for plot in (plot_zmp_paths, plot_foot_loads, plot_fig9_comparison):
+        assert plot(result, tmp_path / f"{plot.__name__}.png").stat().st_size > 5000

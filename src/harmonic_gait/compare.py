@@ -474,7 +474,7 @@ def compare_gaits(
                     traj,
                     rob,
                     frames=frames,
-                    walk=schedule,  # type: ignore[arg-type]
+                    walk=schedule,
                     options=opts,
                 )
                 entry.result.gait = "zmp (pendulum)"

@@ -20,8 +20,9 @@ single support) to the nearest edge of its sole, positive inside:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,8 +30,35 @@ from numpy.typing import NDArray
 from .pose import SIDES
 
 if TYPE_CHECKING:
+    from .gaitfile import Gait
     from .simulation import SimSeries
-    from .walk import Walk
+
+
+class ModuleSpan(Protocol):
+    """What the criteria read of a module: its kind and time span in [s]."""
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def t_start(self) -> float: ...
+
+    @property
+    def t_end(self) -> float: ...
+
+
+class ModulePlan(Protocol):
+    """What the criteria read of a planned walk: a :class:`~harmonic_gait.walk.Walk`, or
+    the module schedule of trajectories planned otherwise (the simplified model's)."""
+
+    @property
+    def modules(self) -> Sequence[ModuleSpan]: ...
+
+    @property
+    def steady(self) -> Sequence[ModuleSpan]: ...
+
+    @property
+    def gait(self) -> Gait: ...
 
 
 @dataclass(frozen=True)
@@ -105,7 +133,7 @@ class Criteria:
 def compute_criteria(
     series: SimSeries,
     *,
-    walk: Walk | None,
+    walk: ModulePlan | None,
     end_time: float,
     torque_limit: float,
     velocity_limit: float,

@@ -23,6 +23,7 @@ import numpy as np
 from .exceptions import HarmonicGaitError
 from .plotting import COM_COLOR, LEFT_COLOR, RIGHT_COLOR, mark_modules, plt, save_figure
 from .pose import SIDES
+from .walk import Walk
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -94,7 +95,7 @@ def plot_zmp_paths(result: SimulationResult, path: str | Path) -> Path:
 
     s = result.series
     fig, ax = plt.subplots(figsize=(12, 4.5))
-    if result.walk is not None:
+    if isinstance(result.walk, Walk):  # a plan of another kind has no footholds
         p = result.walk.gait.gait
         L, W = p.foot_length, p.foot_width
         for side, x, y, yaw in result.walk.footholds():

@@ -55,7 +55,7 @@ import mujoco.rollout
 import numpy as np
 from numpy.typing import NDArray
 
-from .criteria import Criteria, compute_criteria
+from .criteria import Criteria, ModulePlan, compute_criteria
 from .drives import SimulationConfig, add_drive, hermite, slew_limit
 from .exceptions import ConfigError, HarmonicGaitError
 from .io import write_csv, write_npz, write_text_atomic
@@ -289,7 +289,8 @@ class SimulationResult:
             measurements), and ``ik``: of IK (0 when the trajectory was given).
         robot: robot name; ``gait``: gait name (empty when unknown).
         trajectory: the joint trajectory that was replayed.
-        walk, frames: the walk and its frames when known (for figures).
+        walk, frames: the planned walk (a :class:`~harmonic_gait.walk.Walk`, or another
+            :class:`~harmonic_gait.criteria.ModulePlan`) and its frames when known.
         velocity_limit_hits: simulation steps where the command rate was limited.
     """
 
@@ -303,7 +304,7 @@ class SimulationResult:
     robot: str
     gait: str = ""
     trajectory: JointTrajectory | None = None
-    walk: Walk | None = None
+    walk: ModulePlan | None = None
     frames: Frames | None = None
     velocity_limit_hits: int = 0
 
@@ -630,7 +631,7 @@ class Simulator:
         trajectory: JointTrajectory,
         *,
         frames: Frames | None = None,
-        walk: Walk | None = None,
+        walk: ModulePlan | None = None,
         options: SimOptions | None = None,
         gait_name: str = "",
         ik_seconds: float = 0.0,
@@ -914,7 +915,7 @@ class _Plan:
         )
 
 
-def _foot_size(walk: Walk | None) -> tuple[float, float]:
+def _foot_size(walk: ModulePlan | None) -> tuple[float, float]:
     if walk is None:
         return (0.32, 0.18)
     p = walk.gait.gait
@@ -981,7 +982,7 @@ def simulate_trajectory(
     robot: Robot | str | Path | None = None,
     *,
     frames: Frames | None = None,
-    walk: Walk | None = None,
+    walk: ModulePlan | None = None,
     options: SimOptions | None = None,
 ) -> SimulationResult:
     """Replay a joint trajectory on the detailed model (see :class:`Simulator`)."""
