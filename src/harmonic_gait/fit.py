@@ -277,6 +277,43 @@ def _random_seeds(
     return seeds
 
 
+def _layered_group(
+    component: str,
+    window: str,
+    offset: str,
+    lo: FloatArray,
+    hi: FloatArray,
+    seeds: list[FloatArray],
+    build: Callable[[FloatArray], tuple[float, _Elements]],
+    rng: np.random.Generator,
+    restarts: int,
+    layer_names: tuple[str, ...],
+) -> _Group:
+    """A CoM group: one window (``t_b``, end), an offset, then the zero-net layers.
+
+    ``theta = (window.t_b, window.end, offset, layer 1 (5 entries), ...)``; adds
+    ``restarts`` random starts (:func:`_random_seeds`) to ``seeds`` and clips all of them
+    into the bounds.
+    """
+    layers = len(layer_names) // 5
+    h_idx = [3 + 5 * k + 4 for k in range(layers)]
+    seeds = seeds + _random_seeds(rng, lo, hi, restarts, h_idx)
+    return _Group(
+        component,
+        (
+            f"{window}.t_b",
+            f"{window}.end",
+            offset,
+            *(f"{component}.{n}" for n in layer_names),
+        ),
+        lo,
+        hi,
+        tuple(_clip_seed(s, lo, hi) for s in seeds),
+        build,
+        slice(3, None),
+    )
+
+
 def _groups(
     base: Gait,
     T_m: float,
@@ -325,22 +362,9 @@ def _groups(
         np.concatenate([_unchain([fb, fb + fT], T_m), [base.gait.com_lead], layer_seed]),
         np.concatenate([_unchain([0.0, min(T_ds * 1.15, T_m)], T_m), [lead0], layer_seed]),
     ]
-    h_idx = [3 + 5 * k + 4 for k in range(layers)]
-    seeds += _random_seeds(rng, lo, hi, restarts, h_idx)
     groups.append(
-        _Group(
-            "com_x",
-            (
-                "com_forward.t_b",
-                "com_forward.end",
-                "com_lead",
-                *(f"com_x.{n}" for n in l_names),
-            ),
-            lo,
-            hi,
-            tuple(_clip_seed(s, lo, hi) for s in seeds),
-            build_x,
-            slice(3, None),
+        _layered_group(
+            "com_x", "com_forward", "com_lead", lo, hi, seeds, build_x, rng, restarts, l_names
         )
     )
 
@@ -367,22 +391,9 @@ def _groups(
         np.concatenate([_unchain([sb, sb + sT], T_m), [base.gait.com_shift], sway]),
         np.concatenate([_unchain([0.0, min(T_ds * 1.1, T_m)], T_m), [shift0], sway]),
     ]
-    h_idx = [3 + 5 * k + 4 for k in range(layers)]
-    seeds += _random_seeds(rng, lo, hi, restarts, h_idx)
     groups.append(
-        _Group(
-            "com_y",
-            (
-                "com_sideways.t_b",
-                "com_sideways.end",
-                "com_shift",
-                *(f"com_y.{n}" for n in l_names),
-            ),
-            lo,
-            hi,
-            tuple(_clip_seed(s, lo, hi) for s in seeds),
-            build_y,
-            slice(3, None),
+        _layered_group(
+            "com_y", "com_sideways", "com_shift", lo, hi, seeds, build_y, rng, restarts, l_names
         )
     )
 

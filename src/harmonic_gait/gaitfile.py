@@ -24,9 +24,10 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -34,6 +35,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from .exceptions import ConfigError
 from .io import read_toml, write_text_atomic
 from .pose import COMPONENTS
+
+if TYPE_CHECKING:
+    from pydantic_core import ErrorDetails
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
 
@@ -307,19 +311,45 @@ def _config_error(exc: ValidationError, source: str, model: type[BaseModel]) -> 
     """First pydantic error -> one-line ConfigError naming file, field, value, allowed."""
     err = exc.errors(include_url=False)[0]
     loc = [str(p) for p in err["loc"]]
+    allowed = None
+    if err["type"] == "literal_error" and loc and loc[-1] == "component":
+        allowed = f"unknown component; valid: {', '.join(COMPONENTS)}"
+    return pydantic_config_error(err, source, lambda at: _valid_keys(model, at), allowed)
+
+
+def pydantic_config_error(
+    err: ErrorDetails,
+    source: str,
+    valid_keys: Callable[[list[str]], list[str]],
+    allowed: str | None = None,
+) -> ConfigError:
+    """One pydantic error -> one-line ConfigError naming file, field, value, allowed.
+
+    Shared by the gait and the study files.
+
+    Args:
+        err: one entry of ``ValidationError.errors(include_url=False)``.
+        source: file name the document came from.
+        valid_keys: field names allowed at a location (the parent of an unknown key).
+        allowed: what is allowed, when the caller already knows (overrides the message
+            derived from the error type).
+
+    Returns:
+        The error; tables and lists are shown as ``{...}`` / ``[...]``.
+    """
+    loc = [str(p) for p in err["loc"]]
     field = ".".join(loc) or "<root>"
     value = err.get("input")
-    if err["type"] == "extra_forbidden":
-        allowed = f"unknown key; valid keys here: {', '.join(_valid_keys(model, loc[:-1]))}"
-    elif err["type"] == "missing":
-        value = None
-        allowed = "required key is missing"
-    elif err["type"] == "literal_error" and loc and loc[-1] == "component":
-        allowed = f"unknown component; valid: {', '.join(COMPONENTS)}"
-    else:
-        allowed = err["msg"]
-        if allowed.startswith("Value error, "):
-            allowed = allowed[len("Value error, ") :]
+    if allowed is None:
+        if err["type"] == "extra_forbidden":
+            allowed = f"unknown key; valid keys here: {', '.join(valid_keys(loc[:-1]))}"
+        elif err["type"] == "missing":
+            value = None
+            allowed = "required key is missing"
+        else:
+            allowed = err["msg"]
+            if allowed.startswith("Value error, "):
+                allowed = allowed[len("Value error, ") :]
     if isinstance(value, dict | list):
         value = "{...}" if isinstance(value, dict) else "[...]"
     return ConfigError(source, field, value, allowed)

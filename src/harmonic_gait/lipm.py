@@ -703,8 +703,57 @@ def swing_trajectory(
 # -- steady walking: periodic boundary-value problem -----------------------------------
 
 
+class _PendulumModules:
+    """Timing and closed-form output shared by :class:`PeriodicGait` and :class:`LipmWalk`.
+
+    SPEC §9: ``omega = sqrt(g / z_c)``, ``T_m = L / v`` and the ZMP of the closed form,
+    ``p = x - a / omega^2``.
+    """
+
+    speed: float
+    step_length: float
+    com_height: float
+    gravity: float
+
+    @property
+    def omega(self) -> float:
+        """``sqrt(g / z_c)`` in [1/s]."""
+        return math.sqrt(self.gravity / self.com_height)
+
+    @property
+    def module_duration(self) -> float:
+        """``T_m = L / v`` in [s]."""
+        return self.step_length / self.speed
+
+    def _solution(
+        self, t: FloatArray, x: FloatArray, v: FloatArray, a: FloatArray, zmp_ref: FloatArray
+    ) -> LipmSolution:
+        """The closed form's CoM as a :class:`LipmSolution` (SPEC §9).
+
+        Args:
+            t: times in [s], shape (n,).
+            x: CoM ``(x, y)`` in [m], shape (n, 2).
+            v: CoM velocity in [m/s], shape (n, 2).
+            a: CoM acceleration in [m/s^2], shape (n, 2).
+            zmp_ref: planned ZMP in [m], shape (n, 2).
+
+        Returns:
+            The solution, ``zmp = x - a / omega^2`` recomputed from the acceleration.
+        """
+        return LipmSolution(
+            t=t,
+            com=x,
+            com_velocity=v,
+            com_acceleration=a,
+            zmp=x - a / self.omega**2,
+            zmp_ref=zmp_ref,
+            com_height=self.com_height,
+            gravity=self.gravity,
+        )
+
+
 @dataclass
-class PeriodicGait:
+class PeriodicGait(_PendulumModules):
     """One steady module of the pendulum gait, periodic (SPEC §9, timing of SPEC §4).
 
     Module frame: time 0 is the start of the module (double support begins), the
@@ -751,16 +800,6 @@ class PeriodicGait:
     periodicity_error: float = float("nan")
 
     @property
-    def omega(self) -> float:
-        """``sqrt(g / z_c)`` in [1/s]."""
-        return math.sqrt(self.gravity / self.com_height)
-
-    @property
-    def module_duration(self) -> float:
-        """``T_m = L / v`` in [s]."""
-        return self.step_length / self.speed
-
-    @property
     def footholds(self) -> dict[str, FloatArray]:
         """``rear``, ``support`` and ``front`` sole centres ``(x, y)`` in [m] (module frame)."""
         L, hs, side = self.step_length, 0.5 * self.foot_spacing, self.swing_side
@@ -799,16 +838,7 @@ class PeriodicGait:
             arr[:, 1] *= mirror
         x[:, 0] += k * self.step_length
         p[:, 0] += k * self.step_length
-        return LipmSolution(
-            t=t,
-            com=x,
-            com_velocity=v,
-            com_acceleration=a,
-            zmp=x - a / self.omega**2,
-            zmp_ref=p,
-            com_height=self.com_height,
-            gravity=self.gravity,
-        )
+        return self._solution(t, x, v, a, p)
 
     def swing(self, t: ArrayLike, *, wrap: bool = True) -> SwingSample:
         """Swing-foot sole centre over single support, from ``rear`` to ``front``.
@@ -944,7 +974,7 @@ def solve_periodic(
 
 
 @dataclass
-class LipmWalk:
+class LipmWalk(_PendulumModules):
     """A whole pendulum walk: footholds, ZMP plan, CoM and swing foot (SPEC §3, §9).
 
     The CoM is the closed form of the module docstring with the ``"bounded"`` boundary
@@ -979,16 +1009,6 @@ class LipmWalk:
     plan: ZmpPlan
     coefficients: FloatArray
     meta: dict[str, object] = field(default_factory=dict)
-
-    @property
-    def omega(self) -> float:
-        """``sqrt(g / z_c)`` in [1/s]."""
-        return math.sqrt(self.gravity / self.com_height)
-
-    @property
-    def module_duration(self) -> float:
-        """``T_m = L / v`` in [s]."""
-        return self.step_length / self.speed
 
     @property
     def module_start(self) -> FloatArray:
@@ -1030,16 +1050,7 @@ class LipmWalk:
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         x, v, a = _evaluate_closed_form(self.plan, self.coefficients, self.omega, t)
-        return LipmSolution(
-            t=t,
-            com=x,
-            com_velocity=v,
-            com_acceleration=a,
-            zmp=x - a / self.omega**2,
-            zmp_ref=self.plan(t),
-            com_height=self.com_height,
-            gravity=self.gravity,
-        )
+        return self._solution(t, x, v, a, self.plan(t))
 
     def swing(self, t: ArrayLike) -> SwingSample:
         """Swing-foot sole centre ``(swing_x, swing_y, swing_z)`` of the current module.

@@ -437,6 +437,18 @@ def _redact(url: str) -> str:
     return url
 
 
+def _require_sampler_package(study: StudySpec, package: str, allowed: str) -> None:
+    """Import ``package`` (an optional dependency of the study's sampler).
+
+    Raises:
+        ConfigError: on ``study.sampler``, with ``allowed``, when it cannot be imported.
+    """
+    try:
+        importlib.import_module(package)
+    except ImportError:
+        raise ConfigError(study.source, "study.sampler", study.sampler, allowed) from None
+
+
 def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.samplers.BaseSampler:
     """The study's sampler; CMA-ES starts at the starting gait.
 
@@ -455,15 +467,7 @@ def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.sampler
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         warnings.simplefilter("ignore", FutureWarning)
         if name == "cmaes":
-            try:
-                import cmaes  # noqa: F401
-            except ImportError:
-                raise ConfigError(
-                    study.source,
-                    "study.sampler",
-                    name,
-                    "needs the cmaes package (pip install cmaes)",
-                ) from None
+            _require_sampler_package(study, "cmaes", "needs the cmaes package (pip install cmaes)")
             return optuna.samplers.CmaEsSampler(
                 x0=study.x0, sigma0=study.sigma0, seed=seed, warn_independent_sampling=False
             )
@@ -476,15 +480,9 @@ def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.sampler
                 seed=study.seed, scramble=True, warn_asynchronous_seeding=False
             )
         if name == "gp":
-            try:
-                import torch  # noqa: F401
-            except ImportError:
-                raise ConfigError(
-                    study.source,
-                    "study.sampler",
-                    name,
-                    "needs PyTorch (pip install torch); or use cmaes, tpe, random, qmc",
-                ) from None
+            _require_sampler_package(
+                study, "torch", "needs PyTorch (pip install torch); or use cmaes, tpe, random, qmc"
+            )
             return optuna.samplers.GPSampler(seed=seed)
     raise ConfigError(study.source, "study.sampler", name, "one of cmaes, tpe, random, qmc, gp")
 

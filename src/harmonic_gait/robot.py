@@ -337,23 +337,11 @@ class Robot:
         self.path = path
         self.model_path = _resolve_path(config.model, config.package_dirs, path, "model")
         spec = self._load_spec()
-        base = spec.body(config.base_body)
-        if base is None:
-            names = [b.name for b in spec.bodies if b.name and b.name != "world"]
-            raise RobotModelError(
-                f"{path}: base_body = {config.base_body!r}: no such body in "
-                f"{self.model_path.name}; valid bodies: {names}"
-            )
+        base = self._body(spec, "base_body", config.base_body)
         self._ensure_free_base(spec, base)
         for side in SIDES:
             leg_cfg: LegConfig = getattr(config.legs, side)
-            foot = spec.body(leg_cfg.foot_body)
-            if foot is None:
-                names = [b.name for b in spec.bodies if b.name and b.name != "world"]
-                raise RobotModelError(
-                    f"{path}: legs.{side}.foot_body = {leg_cfg.foot_body!r}: no such body "
-                    f"in {self.model_path.name}; valid bodies: {names}"
-                )
+            foot = self._body(spec, f"legs.{side}.foot_body", leg_cfg.foot_body)
             R = rotation_rpy(*leg_cfg.sole_rotation)
             quat = np.empty(4)
             mujoco.mju_mat2Quat(quat, R.reshape(-1))
@@ -394,6 +382,21 @@ class Robot:
                 f"{path}: model = {cfg.model!r}: MuJoCo cannot parse it: {_one_line(exc)}"
             ) from None
         return spec
+
+    def _body(self, spec: mujoco.MjSpec, field: str, name: str) -> Any:
+        """The body ``name`` of the model, named by the robot-file ``field``.
+
+        Raises:
+            RobotModelError: no such body (the message lists the valid ones).
+        """
+        body = spec.body(name)
+        if body is None:
+            names = [b.name for b in spec.bodies if b.name and b.name != "world"]
+            raise RobotModelError(
+                f"{self.path}: {field} = {name!r}: no such body in "
+                f"{self.model_path.name}; valid bodies: {names}"
+            )
+        return body
 
     def _ensure_free_base(self, spec: mujoco.MjSpec, base: Any) -> None:
         joints = list(base.joints)

@@ -38,7 +38,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Final, Protocol, runtime_checkable
+from typing import Final, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -286,7 +286,34 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-class Streamer:
+class _Stoppable:
+    """Context manager closing its sockets on exit, with a thread-safe stop request.
+
+    Shared by :class:`Streamer` and :class:`Listener`; subclasses set ``_stop_event``
+    and define :meth:`close`.
+    """
+
+    _stop_event: threading.Event
+
+    def close(self) -> None:
+        """Close the sockets (idempotent)."""
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to end; safe from any thread.
+
+        The streamer ends after the current tick, the listener within about 0.1 s.
+        """
+        self._stop_event.set()
+
+
+class Streamer(_Stoppable):
     """Paced UDP sender of frames with a command socket; a context manager owning both.
 
     Sockets are opened on construction and closed by :meth:`close` (or leaving
@@ -400,17 +427,7 @@ class Streamer:
                 sock.close()
         self._sock = self._cmd = None
 
-    def __enter__(self) -> Streamer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     # -- control --
-
-    def request_stop(self) -> None:
-        """Ask :meth:`run` to end after the current tick; safe from any thread."""
-        self._stop_event.set()
 
     def _reset(self) -> None:
         self._realtime_active = False
@@ -777,7 +794,7 @@ class _SequenceTracker:
             self.duplicates += 1
 
 
-class Listener:
+class Listener(_Stoppable):
     """Receives frame datagrams on a UDP port; a context manager owning the socket.
 
     Args:
@@ -814,16 +831,6 @@ class Listener:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> Listener:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def request_stop(self) -> None:
-        """Ask :meth:`run` to return within about 0.1 s; safe from any thread."""
-        self._stop_event.set()
 
     def run(
         self,

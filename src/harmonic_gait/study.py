@@ -53,7 +53,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .exceptions import ConfigError, GaitError
-from .gaitfile import Gait, load_gait, load_preset, preset_names
+from .gaitfile import Gait, load_gait, load_preset, preset_names, pydantic_config_error
 from .io import read_toml
 from .robot import load_robot_config
 
@@ -516,20 +516,7 @@ def _config_error(exc: ValidationError, source: str) -> ConfigError:
             "{...}" if isinstance(value, dict) else value,
             "bounds as [low, high] or { low = ..., high = ..., log = false, step = ... }",
         )
-    field_name = ".".join(loc) or "<root>"
-    value = err.get("input")
-    if err["type"] == "extra_forbidden":
-        allowed = "unknown key; valid keys here: " + ", ".join(_keys_at(loc[:-1]))
-    elif err["type"] == "missing":
-        value = None
-        allowed = "required key is missing"
-    else:
-        allowed = err["msg"]
-        if allowed.startswith("Value error, "):
-            allowed = allowed[len("Value error, ") :]
-    if isinstance(value, dict | list):
-        value = "{...}" if isinstance(value, dict) else "[...]"
-    return ConfigError(source, field_name, value, allowed)
+    return pydantic_config_error(err, source, _keys_at)
 
 
 def _keys_at(loc: list[str]) -> list[str]:
