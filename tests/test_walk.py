@@ -270,3 +270,25 @@ def test_extra_elements_on_a_list_of_module_kinds() -> None:
     walk = plan_walk(type(base).from_dict(data, source="test"), steps=2)
     counts = [sum(e.component == "body_pitch" for e in m.elements) for m in walk.modules]
     assert counts == [0, 2, 2, 2]
+
+
+def test_an_extra_element_that_holds_carries_into_the_next_module() -> None:
+    """A CoM element with a net change: S stays continuous, the next module's generated
+    CoM elements take the CoM on to their own target; a swing_x one moves the foothold."""
+    base = load_preset("paper")
+    data = base.to_dict()
+    data["element"] = [
+        {"component": "com_x", "t_b": 2.5, "T": 1.0, "H": 0.02},
+        {"component": "com_y", "t_b": 2.5, "T": 1.0, "H": 0.01},
+        {"component": "swing_x", "t_b": 2.6, "T": 1.0, "H": 0.03},
+    ]
+    walk = plan_walk(type(base).from_dict(data, source="test"), steps=3)
+    h = 1e-7
+    for m in walk.modules[1:]:
+        f = walk.evaluate(np.array([m.t_start - h, m.t_start + h]))
+        for arr in (f.left_foot, f.right_foot, f.com):
+            np.testing.assert_allclose(arr[0], arr[1], atol=1e-6)
+    plain = plan_walk(base, steps=3)
+    for a, b in zip(walk.modules[1:-1], plain.modules[1:-1], strict=True):
+        assert a.landing.x == pytest.approx(b.landing.x + 0.03 * a.index)  # cumulative
+        assert a.com_end[0] == pytest.approx(a.support.x + 0.02)

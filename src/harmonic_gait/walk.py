@@ -26,7 +26,10 @@ frame and are rotated to the world frame:
     \\sum_j \\begin{bmatrix} \\Delta s_{x,j}(t) \\\\ \\Delta s_{y,j}(t) \\end{bmatrix}
 
 Lateral template quantities (``com_shift`` direction, ``body_tilt``, mirrored extra
-elements) change sign with the swing side. The walk is data until evaluated; evaluation
+elements) change sign with the swing side. Extra ``[[element]]`` entries hold their
+change like every element: what they leave changed at the end of a module (a CoM
+offset, a moved foothold) is where the next module starts, so S stays continuous and
+the next module's generated CoM elements take the CoM on to their own target. The walk is data until evaluated; evaluation
 is pure (time array in, :class:`~harmonic_gait.frames.Frames` out).
 """
 
@@ -303,7 +306,8 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
         add("com_return", "com_x", rx)
         add("com_return", "com_y", ry)
         com_end = mid
-    # layered extra elements
+    # layered extra elements; what they change for good carries into the next module
+    net = np.zeros(N_COMPONENTS)
     for k, extra in enumerate(gait.element):
         if not _applies(extra.modules, kind, state.next_index):
             continue
@@ -314,6 +318,19 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
         elements.append(
             Element(extra.component, extra.t_b * scale, extra.T * scale, H, extra.kind, label)
         )
+        net[INDEX[extra.component]] += H
+    if np.any(net != 0.0):
+        dx, dy = _rot2(psi, net[_SX], net[_SY])
+        angles = (landing.roll, landing.pitch, landing.yaw)
+        landing = FootPose(
+            landing.x + dx,
+            landing.y + dy,
+            landing.z + net[_SZ],
+            *(a + net[i] for a, i in zip(angles, range(_SZ + 1, _SYAW + 1), strict=True)),
+        )
+        _check_footholds(gait, support, landing, sigma, state.next_index, psi - state.heading)
+        ex, ey = _rot2(psi, net[_CX], net[_CY])
+        com_end = (com_end[0] + ex, com_end[1] + ey)
 
     duration = p.module_duration
     if kind == "stop":
