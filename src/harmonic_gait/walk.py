@@ -262,8 +262,32 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
     w = p.foot_spacing
     forward = 0.0 if kind == "stop" else p.step_length
 
-    lx, ly = _rot2(psi, forward, sigma * w)
-    landing = FootPose(support.x + lx, support.y + ly, support.z, 0.0, 0.0, psi)
+    # layered extra elements; what they change for good carries into the next module
+    extras: list[Element] = []
+    net = np.zeros(N_COMPONENTS)
+    for k, extra in enumerate(gait.element):
+        if not _applies(extra.modules, kind, state.next_index):
+            continue
+        H = extra.H
+        if extra.mirror and extra.component in LATERAL:
+            H *= sigma
+        label = extra.name or f"element.{k}"
+        extras.append(
+            Element(extra.component, extra.t_b * scale, extra.T * scale, H, extra.kind, label)
+        )
+        net[INDEX[extra.component]] += H
+
+    # the foothold (module frame: forward, lateral), moved by what the extras leave
+    land_fwd, land_lat = forward + net[_SX], sigma * w + net[_SY]
+    lx, ly = _rot2(psi, land_fwd, land_lat)
+    landing = FootPose(
+        support.x + lx,
+        support.y + ly,
+        support.z + net[_SZ],
+        net[_SZ + 1],
+        net[_SZ + 2],
+        psi + net[_SYAW],
+    )
     _check_footholds(gait, support, landing, sigma, state.next_index, psi - state.heading)
 
     def window(name: str) -> tuple[float, float]:
@@ -283,7 +307,7 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
     add("transfer", "swing_x", forward - sx)
     add("transfer", "swing_y", sigma * w - sy)
     add("turn", "swing_yaw", _wrap(psi - swing0.yaw))
-    _check_swing_path(gait, sx, sy, forward, sigma * w, state.next_index, sigma)
+    _check_swing_path(gait, sx, sy, land_fwd, land_lat, state.next_index, sigma)
     # lift and two-phase lowering (SPEC section 4, Table 2)
     fast = tm.lower_fast_fraction * p.lift_height
     add("lift", "swing_z", p.lift_height)
@@ -306,31 +330,9 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
         add("com_return", "com_x", rx)
         add("com_return", "com_y", ry)
         com_end = mid
-    # layered extra elements; what they change for good carries into the next module
-    net = np.zeros(N_COMPONENTS)
-    for k, extra in enumerate(gait.element):
-        if not _applies(extra.modules, kind, state.next_index):
-            continue
-        H = extra.H
-        if extra.mirror and extra.component in LATERAL:
-            H *= sigma
-        label = extra.name or f"element.{k}"
-        elements.append(
-            Element(extra.component, extra.t_b * scale, extra.T * scale, H, extra.kind, label)
-        )
-        net[INDEX[extra.component]] += H
-    if np.any(net != 0.0):
-        dx, dy = _rot2(psi, net[_SX], net[_SY])
-        angles = (landing.roll, landing.pitch, landing.yaw)
-        landing = FootPose(
-            landing.x + dx,
-            landing.y + dy,
-            landing.z + net[_SZ],
-            *(a + net[i] for a, i in zip(angles, range(_SZ + 1, _SYAW + 1), strict=True)),
-        )
-        _check_footholds(gait, support, landing, sigma, state.next_index, psi - state.heading)
-        ex, ey = _rot2(psi, net[_CX], net[_CY])
-        com_end = (com_end[0] + ex, com_end[1] + ey)
+    ex, ey = _rot2(psi, net[_CX], net[_CY])
+    com_end = (com_end[0] + ex, com_end[1] + ey)
+    elements += extras
 
     duration = p.module_duration
     if kind == "stop":
