@@ -209,8 +209,6 @@ class _Group:
     upper: FloatArray
     seeds: tuple[FloatArray, ...]
     build: Callable[[FloatArray], tuple[float, _Elements]]
-    layer_slice: slice
-    """Where the layer pairs sit in ``theta`` (5 entries per pair)."""
 
 
 def _layer_names(component: str, k: int) -> tuple[str, str]:
@@ -310,7 +308,6 @@ def _layered_group(
         hi,
         tuple(_clip_seed(s, lo, hi) for s in seeds),
         build,
-        slice(3, None),
     )
 
 
@@ -413,7 +410,6 @@ def _groups(
             hi,
             tuple(_clip_seed(s, lo, hi) for s in seeds),
             build_sx,
-            slice(2, 2),
         )
     )
 
@@ -458,7 +454,6 @@ def _groups(
             hi,
             tuple(_clip_seed(s, lo, hi) for s in seeds),
             build_sz,
-            slice(8, 8),
         )
     )
     return groups

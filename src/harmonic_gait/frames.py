@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .io import write_csv, write_npz
-from .pose import COMPONENTS, INDEX, side_name
+from .pose import COMPONENTS, INDEX
 
 CSV_COLUMNS: tuple[str, ...] = (
     "t",
@@ -209,7 +209,3 @@ class Frames:
             else np.zeros((n, 6)),
             com_z=float(num[0, col["com_z"]]) if "com_z" in col else float("nan"),
         )
-
-    def describe_side(self, i: int) -> str:
-        """``"left"`` or ``"right"``: the swing side of frame ``i``."""
-        return side_name(int(self.swing_side[i]))

@@ -21,7 +21,6 @@ and what is allowed.
 
 from __future__ import annotations
 
-import copy
 import math
 import tomllib
 from collections.abc import Callable
@@ -371,14 +370,3 @@ def _valid_keys(model: type[BaseModel], loc: list[str]) -> list[str]:
             return []
     names = list(getattr(current, "model_fields", {}).keys())
     return [n for n in names if n != "source"]
-
-
-def merge_dicts(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    """Recursive merge of two TOML documents (``extra`` wins)."""
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = merge_dicts(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out

@@ -112,7 +112,6 @@ class OnlineGenerator:
         self._tick = 0
         self._stopping = False
         self._finished = False
-        self._walked = False
         self._pose_list = [0.0] * N_COMPONENTS
         self._frame = OnlineFrame(
             t=0.0,
@@ -135,7 +134,7 @@ class OnlineGenerator:
                 step impossible; nothing is queued then.
         """
         if name == "start":
-            if self._walked and self._finished:
+            if self._finished:
                 raise ConfigError("command", "start", None, "the walk has ended")
             self._pending.start = True
             return "start queued"
@@ -220,7 +219,7 @@ class OnlineGenerator:
             self.gait = self.gait.with_overrides(self._pending.overrides, source="command")
             self._pending.overrides = {}
 
-    def _begin(self, t: float) -> Module:
+    def _begin(self, t: float) -> Module | None:
         self._pending.start = False
         self._apply_pending()
         self.state = WalkState(
@@ -234,12 +233,11 @@ class OnlineGenerator:
             next_swing=self.state.next_swing,
             next_index=len(self.modules),
         )
-        self._walked = True
         kind: ModuleKind = "stop" if self._pending.stop else "start"
         if kind == "stop":
             # asked to stop before walking: nothing to do
             self._pending.stop = False
-            return None  # type: ignore[return-value]
+            return None
         return self._plan(kind, self.state)
 
     def _next_module(self, current: Module) -> Module | None:

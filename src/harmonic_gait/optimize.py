@@ -333,10 +333,6 @@ def resolve_objective(name: str, source: str = "<study>") -> Objective:
     return fn
 
 
-INFEASIBLE_ERRORS: tuple[type[Exception], ...] = (UnreachablePoseError, GaitError, ConfigError)
-"""Errors that make a gait infeasible rather than stop the run."""
-
-
 def evaluate(
     gait_or_params: Gait | dict[str, float], study: StudySpec, objective: Objective | None = None
 ) -> Evaluation:
