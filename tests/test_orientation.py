@@ -118,3 +118,13 @@ def test_body_rotation_of_frames_matches_arrays():
             k_h=0.4,
         )
         np.testing.assert_allclose(R[i], expected, atol=1e-15)
+
+
+def test_rpy_from_rotation_inverts_rotation_rpy_batch():
+    from harmonic_gait.pose import rotation_rpy_batch, rpy_from_rotation
+
+    rng = np.random.default_rng(7)
+    rpy = rng.uniform([-3.0, -1.5, -3.0], [3.0, 1.5, 3.0], size=(200, 3))
+    R = rotation_rpy_batch(rpy[:, 0], rpy[:, 1], rpy[:, 2])
+    np.testing.assert_allclose(rpy_from_rotation(R), rpy, atol=1e-12)
+    np.testing.assert_allclose(rpy_from_rotation(R[0]), rpy[0], atol=1e-12)

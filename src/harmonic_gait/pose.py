@@ -91,12 +91,13 @@ def rotation_rpy_batch(
     return out
 
 
-def rpy_from_rotation(R: NDArray[np.float64]) -> tuple[float, float, float]:
-    """Inverse of :func:`rotation_rpy` (pitch in (-pi/2, pi/2))."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    roll = math.atan2(R[2, 1], R[2, 2])
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    return roll, pitch, yaw
+def rpy_from_rotation(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of :func:`rotation_rpy_batch`: rotations (..., 3, 3) -> ``[roll, pitch, yaw]``
+    (..., 3), pitch in [-pi/2, pi/2]."""
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 @dataclass(frozen=True, slots=True)

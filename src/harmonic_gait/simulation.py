@@ -59,7 +59,7 @@ from .criteria import Criteria, ModulePlan, compute_criteria
 from .drives import SimulationConfig, add_drive, hermite, slew_limit
 from .exceptions import ConfigError, HarmonicGaitError
 from .io import write_csv, write_npz, write_text_atomic
-from .pose import SIDES
+from .pose import SIDES, rpy_from_rotation
 from .robot import Robot, load_robot
 
 if TYPE_CHECKING:
@@ -940,11 +940,7 @@ def _quat_to_mat(q: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _quat_to_rpy(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Roll, pitch, yaw (``R = Rz Ry Rx``, SPEC Conventions) of quaternions, (n, 4) -> (n, 3)."""
-    R = _quat_to_mat(q)
-    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    return np.stack([roll, pitch, yaw], axis=1)
+    return rpy_from_rotation(_quat_to_mat(q))
 
 
 # ---------------------------------------------------------------------------------------
