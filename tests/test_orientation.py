@@ -128,3 +128,14 @@ def test_rpy_from_rotation_inverts_rotation_rpy_batch():
     R = rotation_rpy_batch(rpy[:, 0], rpy[:, 1], rpy[:, 2])
     np.testing.assert_allclose(rpy_from_rotation(R), rpy, atol=1e-12)
     np.testing.assert_allclose(rpy_from_rotation(R[0]), rpy[0], atol=1e-12)
+
+
+def test_mean_yaw_is_circular_for_scalars_and_arrays():
+    from harmonic_gait.pose import mean_yaw
+
+    assert mean_yaw(0.2, 0.4) == pytest.approx(0.3)
+    across = float(mean_yaw(3.1, -3.1))  # the two yaws are 0.083 rad apart across +-pi
+    assert abs(abs(across) - np.pi) < 1e-12
+    np.testing.assert_allclose(
+        mean_yaw(np.array([0.2, 3.1]), np.array([0.4, -3.1])), [0.3, -np.pi]
+    )

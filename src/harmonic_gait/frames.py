@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .io import write_csv, write_npz
-from .pose import COMPONENTS, INDEX
+from .pose import COMPONENTS, INDEX, mean_yaw
 
 CSV_COLUMNS: tuple[str, ...] = (
     "t",
@@ -109,9 +109,7 @@ class Frames:
         The mean of the two foot yaws (a circular mean), so that it turns smoothly with
         the swing-foot yaw element; equal to the gait heading when walking straight.
         """
-        yl = self.left_foot[:, 5]
-        yr = self.right_foot[:, 5]
-        return yr + 0.5 * np.angle(np.exp(1j * (yl - yr)))
+        return np.asarray(mean_yaw(self.left_foot[:, 5], self.right_foot[:, 5]))
 
     @property
     def nd_origin(self) -> NDArray[np.float64]:

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from .exceptions import ConfigError, HarmonicGaitError
 from .gaitfile import Gait
-from .pose import N_COMPONENTS, rotation_rpy
+from .pose import N_COMPONENTS, mean_yaw, rotation_rpy
 from .walk import Module, ModuleKind, WalkState, plan_module
 
 if TYPE_CHECKING:
@@ -322,8 +322,7 @@ class JointSolver:
         tg.right_position[:] = right[0:3]
         tg.right_rotation[:] = rotation_rpy(right[3], right[4], right[5])
         tg.com[0], tg.com[1], tg.com[2] = pose[6], pose[7], com_z
-        yl, yr = left[5], right[5]
-        self._heading[0] = yr + 0.5 * math.atan2(math.sin(yl - yr), math.cos(yl - yr))
+        self._heading[0] = mean_yaw(left[5], right[5])
         self._origin[0, 0] = 0.5 * (left[0] + right[0])
         self._origin[0, 1] = 0.5 * (left[1] + right[1])
         self._com[0] = tg.com

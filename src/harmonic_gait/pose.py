@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 COMPONENTS: Final[tuple[str, ...]] = (
     "swing_x",
@@ -55,6 +55,17 @@ RIGHT: Final[int] = -1
 def side_name(side: int) -> str:
     """``+1 -> "left"``, ``-1 -> "right"``."""
     return "left" if side > 0 else "right"
+
+
+def mean_yaw(yaw_a: ArrayLike, yaw_b: ArrayLike) -> Any:
+    """Circular mean of two yaws [rad] (scalars or arrays): the walking direction of the
+    direction-of-motion frame from the two foot yaws (SPEC section 5).
+
+    .. math:: \bar\\gamma = \\gamma_b + \tfrac12\\,\\operatorname{atan2}(\\sin(\\gamma_a -
+        \\gamma_b), \\cos(\\gamma_a - \\gamma_b))
+    """
+    d = np.subtract(yaw_a, yaw_b)
+    return np.add(yaw_b, 0.5 * np.arctan2(np.sin(d), np.cos(d)))
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
