@@ -194,7 +194,8 @@ class OnlineGenerator:
         else:
             module.value_into(min(t - module.t_start, module.duration), self._pose_list)
             frame.pose[:] = self._pose_list
-            frame.support[:] = module.support.as_array()
+            if frame.module != module.index:  # the support foot changes with the module
+                frame.support[:] = module.support.as_array()
             frame.module = module.index
             frame.swing_side = module.swing_side
         if self.solver is not None:
