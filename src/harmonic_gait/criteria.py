@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from .simulation import SimSeries
 
 
-class ModuleSpan(Protocol):
+class ModuleTimes(Protocol):
     """What the criteria read of a module: its kind and time span in [s]."""
 
     @property
@@ -52,10 +52,10 @@ class ModulePlan(Protocol):
     the module schedule of trajectories planned otherwise (the simplified model's)."""
 
     @property
-    def modules(self) -> Sequence[ModuleSpan]: ...
+    def modules(self) -> Sequence[ModuleTimes]: ...
 
     @property
-    def steady(self) -> Sequence[ModuleSpan]: ...
+    def steady(self) -> Sequence[ModuleTimes]: ...
 
     @property
     def gait(self) -> Gait: ...
