@@ -105,6 +105,11 @@ def test_bad_override_on_command_line(capsys: pytest.CaptureFixture[str]) -> Non
     assert "expected KEY=VALUE" in capsys.readouterr().err
     assert main(["info", "--preset", "nope"]) == 2
     assert "available: paper" in capsys.readouterr().err
+    assert main(["info", "--set", "gait.speed.x=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "gait.speed is a value, not a table" in err
+    assert main(["info", "--set", "element.0.H=1"]) == 2
+    assert "no element '0'; there are 0" in capsys.readouterr().err
 
 
 def test_missing_and_malformed_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -245,7 +245,12 @@ def set_path(data: dict[str, Any], key: str, value: Any, *, source: str = "--set
     if parts[0] not in ("gait", "timing", "element"):
         raise ConfigError(source, key, value, "key must be in [gait], [timing] or [element]")
     node: Any = data
-    for i, part in enumerate(parts[:-1]):
+    for depth, part in enumerate(parts):
+        if not isinstance(node, dict | list):
+            inside = ".".join(parts[:depth])
+            raise ConfigError(source, key, value, f"{inside} is a value, not a table")
+        if depth == len(parts) - 1:
+            break
         if isinstance(node, list):
             try:
                 node = node[int(part)]
@@ -254,11 +259,10 @@ def set_path(data: dict[str, Any], key: str, value: Any, *, source: str = "--set
                     source, key, value, f"no element {part!r}; there are {len(node)}"
                 ) from None
         else:
-            node = node.setdefault(part, {} if parts[i + 1] != "0" else [])
-    last = parts[-1]
+            node = node.setdefault(part, {})
     if isinstance(node, list):
         raise ConfigError(source, key, value, "address an element's field, e.g. element.0.H")
-    node[last] = value
+    node[parts[-1]] = value
 
 
 def parse_override(text: str) -> tuple[str, Any]:
