@@ -107,3 +107,13 @@ def test_ik_command_header(tmp_path: Path) -> None:
     legs = [f"{s}_{j}" for s in ("left", "right") for j in (
         "hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")]  # fmt: skip
     assert header[8:20] == legs
+
+
+def test_output_piped_into_a_closed_reader_is_no_traceback() -> None:
+    import subprocess
+    import sys
+
+    script = f"'{sys.executable}' -m harmonic_gait.cli info --steps 2 | head -1"
+    proc = subprocess.run(script, shell=True, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.startswith("gait 'paper'")
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
