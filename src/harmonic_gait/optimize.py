@@ -272,11 +272,8 @@ def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
     sim = _simulator(str(study.robot) if study.robot else None)
     result = simulate_walk(gait, steps=study.steps, simulator=sim)
     metrics = simulation_metrics(result)
-    f = result.fall  # result.fell is exactly `result.fall is not None`
-    if f is not None:
-        return Evaluation.infeasible(
-            f"fell at t = {f.time:.2f} s ({f.cause}: {f.detail})", "fall", **metrics
-        )
+    if result.fall is not None:
+        return Evaluation.infeasible(str(result.fall), "fall", **metrics)
     value = criterion_value(metrics, study.criterion)
     return Evaluation(
         feasible=True, value=value, metrics=metrics, series=simulation_series(result)

@@ -115,7 +115,7 @@ def run_paper_job(
     ]
     result.summary["simulation"] = sim_result.summary()
     crit = sim_result.criteria
-    status = f"FELL at {sim_result.fall.time:.2f} s" if sim_result.fall else "no fall"
+    status = str(sim_result.fall) if sim_result.fall else "no fall"
     log(
         f"simulation: {status}, mean speed {crit.mean_speed:.4f} m/s, single-support foot "
         f"moment peak {crit.single_support.peak:.0f} N m / RMS {crit.single_support.rms:.0f} N m, "

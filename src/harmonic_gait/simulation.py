@@ -119,6 +119,10 @@ class FallEvent:
     cause: str
     detail: str
 
+    def __str__(self) -> str:
+        """``fell at t = 3.72 s (tilt: ...)``: the one line CLI, logs and trials show."""
+        return f"fell at t = {self.time:.2f} s ({self.cause}: {self.detail})"
+
 
 @dataclass
 class SimSeries:

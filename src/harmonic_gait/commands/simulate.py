@@ -87,11 +87,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             vbar.close()
     c = result.criteria
-    status = (
-        f"FELL at {result.fall.time:.2f} s ({result.fall.cause}: {result.fall.detail})"
-        if result.fall
-        else "no fall"
-    )
+    status = str(result.fall) if result.fall else "no fall"
     print(
         f"{robot.name}, gait '{gait.gait.name}': {status}; {c.steps_completed} steps, "
         f"{c.distance:.2f} m, mean speed {c.mean_speed:.4f} m/s"
