@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.walk import plan_walk
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
 
 
 def main() -> None:

@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
-from harmonic_gait.frames import Frames
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.ik import WholeBodyIK
-from harmonic_gait.robot import load_robot
-from harmonic_gait.walk import plan_walk
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.ik import WholeBodyIK
+from harmonic_gait.robot.robotfile import load_robot
 
 
 def paper_frames(rate: float, steps: int) -> tuple[Frames, str]:

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.online import JointSolver, OnlineGenerator
-from harmonic_gait.robot import load_robot
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+from harmonic_gait.robot.robotfile import load_robot
 
 
 def measure(rate: float, steps: int, joints: bool) -> np.ndarray:

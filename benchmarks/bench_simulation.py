@@ -21,11 +21,11 @@ import time
 import mujoco
 import numpy as np
 
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.ik import JointTrajectory, WholeBodyIK
-from harmonic_gait.robot import load_robot
-from harmonic_gait.simulation import Simulator
-from harmonic_gait.walk import plan_walk
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.ik import JointTrajectory, WholeBodyIK
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.simulation import Simulator
 
 
 def bare_stepping(sim: Simulator, trajectory: JointTrajectory) -> float:

@@ -23,8 +23,8 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from harmonic_gait.protocol import Command, FrameEncoder
-from harmonic_gait.streaming import Listener, ListenStats, stream
+from harmonic_gait.realtime.protocol import Command, FrameEncoder
+from harmonic_gait.realtime.streaming import Listener, ListenStats, stream
 
 LOOPBACK = "127.0.0.1"
 
@@ -120,9 +120,9 @@ def main() -> None:
             f"realtime={'asked' if args.realtime else 'no'}"
         )
         if args.source == "gait":
-            from harmonic_gait.gaitfile import load_preset
-            from harmonic_gait.online import JointSolver, OnlineGenerator
-            from harmonic_gait.robot import load_robot
+            from harmonic_gait.gait.gaitfile import load_preset
+            from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+            from harmonic_gait.robot.robotfile import load_robot
 
             gait = load_preset("paper")
             solver = JointSolver(load_robot(), gait.gait.k_h) if joints else None

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from harmonic_gait.cli import main
-from harmonic_gait.frames import Frames
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.walk import plan_walk
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
 
 HEADER = (
     "t,module,swing_side,swing_x,swing_y,swing_z,swing_roll,swing_pitch,swing_yaw,"

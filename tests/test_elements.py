@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from harmonic_gait.elements import Element, element_value
+from harmonic_gait.gait.elements import Element, element_value
 
 
 @pytest.fixture(params=["harmonic", "linear"])

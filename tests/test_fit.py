@@ -8,9 +8,18 @@ import numpy as np
 import pytest
 
 from harmonic_gait.commands import fit as fit_command
-from harmonic_gait.compare import compare_gaits, lipm_frames, lipm_schedule, lipm_walk_for
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.fit import (
+from harmonic_gait.gait.gaitfile import load_gait, load_preset
+from harmonic_gait.gait.pose import INDEX
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.simplified.compare import (
+    compare_gaits,
+    lipm_frames,
+    lipm_schedule,
+    lipm_walk_for,
+)
+from harmonic_gait.simplified.fit import (
     FIT_COMPONENTS,
     _chain,
     _unchain,
@@ -18,10 +27,6 @@ from harmonic_gait.fit import (
     module_curves,
     plot_fit,
 )
-from harmonic_gait.gaitfile import load_gait, load_preset
-from harmonic_gait.pose import INDEX
-from harmonic_gait.robot import load_robot
-from harmonic_gait.walk import plan_walk
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +113,7 @@ def test_fitted_gait_file_loads_plans_and_is_continuous(paper_fit, tmp_path):
 
 
 def test_fit_takes_com_height_from_robot_file_else_base():
-    from harmonic_gait.robot import LAB_BIPED
+    from harmonic_gait.robot.robotfile import LAB_BIPED
 
     base = load_preset("paper", {"com_height": 1.15})
     assert fit_gait(base, robot=LAB_BIPED, restarts=0).gait.gait.com_height == 1.20
@@ -159,7 +164,7 @@ def test_cli_fit_writes_a_gait_every_command_accepts(tmp_path, capsys):
 
 
 def test_fitted_gait_walks_10_steps_on_the_lab_biped(paper_fit, robot):
-    from harmonic_gait.simulation import SimOptions, simulate_walk
+    from harmonic_gait.sim.simulation import SimOptions, simulate_walk
 
     result = simulate_walk(paper_fit.gait, robot, steps=10, options=SimOptions(log_decimation=5))
     assert not result.fell, result.fall
@@ -246,8 +251,8 @@ def test_lipm_command_draws_the_simplified_model(tmp_path, capsys):
 
 def test_zmp_gait_result_draws_every_simulation_figure(tmp_path):
     """The pendulum walk has a module schedule, not a Walk: the figures still draw."""
-    from harmonic_gait.compare import compare_gaits
-    from harmonic_gait.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
+    from harmonic_gait.simplified.compare import compare_gaits
+    from harmonic_gait.viz.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
 
     result = compare_gaits(["zmp"], steps=0).gaits[0].result
     assert result is not None and not result.fell

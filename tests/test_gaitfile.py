@@ -10,8 +10,8 @@ import pytest
 
 from harmonic_gait.cli import main
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gaitfile import load_gait, load_preset, parse_override, preset_text
-from harmonic_gait.walk import plan_walk
+from harmonic_gait.gait.gaitfile import load_gait, load_preset, parse_override, preset_text
+from harmonic_gait.gait.walk import plan_walk
 
 
 def _paper_with(tmp_path: Path, edit: str, name: str = "bad.toml") -> Path:

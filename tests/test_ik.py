@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import UnreachablePoseError
-from harmonic_gait.frames import Frames
-from harmonic_gait.ik import FrameTargets, JointTrajectory, WholeBodyIK, rotation_angle
-from harmonic_gait.orientation import body_rotation
-from harmonic_gait.pose import INDEX, rotation_rpy_batch
-from harmonic_gait.robot import ROBOTS_DIR, load_robot
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.pose import INDEX, rotation_rpy_batch
+from harmonic_gait.robot.ik import FrameTargets, JointTrajectory, WholeBodyIK, rotation_angle
+from harmonic_gait.robot.orientation import body_rotation
+from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
 
 K_H = 0.5
 
@@ -116,8 +116,8 @@ def test_analytic_fast_path_matches_newton(lab, frames):
 
 
 def test_paper_walk_round_trip(lab):
-    from harmonic_gait.gaitfile import load_preset
-    from harmonic_gait.walk import plan_walk
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.gait.walk import plan_walk
 
     frames = plan_walk(load_preset("paper"), steps=10).frames()  # every frame at 100 Hz
     traj = WholeBodyIK(lab).solve_frames(frames, K_H)
@@ -259,8 +259,8 @@ def test_talos_unreachable(talos):
 def test_talos_round_trip_on_a_generated_walk_scaled_to_it(talos):
     """The gait generator's walk with the paper's shape, scaled to Talos (0.85 m CoM,
     0.15 m steps, its own hip spacing), through IK and back by forward kinematics."""
-    from harmonic_gait.gaitfile import load_preset
-    from harmonic_gait.walk import plan_walk
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.gait.walk import plan_walk
 
     nominal = talos.forward(talos.nominal_qpos)
     spacing = float(nominal.left_sole_position[1] - nominal.right_sole_position[1])

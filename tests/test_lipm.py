@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from harmonic_gait import lipm
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.pose import LEFT, RIGHT
+from harmonic_gait.gait.pose import LEFT, RIGHT
+from harmonic_gait.simplified import lipm
 
 # The paper's walk (SPEC §4): v = 0.08 m/s, L = 0.4 m, feet 0.35 m apart, z_c = 1.2 m.
 PAPER = {"speed": 0.08, "step_length": 0.4, "foot_spacing": 0.35, "com_height": 1.2}

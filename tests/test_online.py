@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.online import OnlineGenerator
-from harmonic_gait.walk import WalkState, plan_module, plan_walk
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import WalkState, plan_module, plan_walk
+from harmonic_gait.realtime.online import OnlineGenerator
 
 
 def _run(gen: OnlineGenerator, on_tick=None, limit: int = 200_000) -> np.ndarray:
@@ -136,9 +136,9 @@ def test_steps_option_stops_by_itself_like_the_batch_walk() -> None:
 
 
 def test_joint_solver_matches_batch_ik_and_refuses_unreachable_step() -> None:
-    from harmonic_gait.ik import WholeBodyIK
-    from harmonic_gait.online import JointSolver
-    from harmonic_gait.robot import load_robot
+    from harmonic_gait.realtime.online import JointSolver
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.robot.robotfile import load_robot
 
     gait = load_preset("paper")
     robot = load_robot()

@@ -25,8 +25,8 @@ import pytest
 from optuna.trial import TrialState
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gaitfile import load_gait, load_preset
-from harmonic_gait.optimize import (
+from harmonic_gait.gait.gaitfile import load_gait, load_preset
+from harmonic_gait.tune.optimize import (
     Evaluation,
     count_trials,
     criterion_value,
@@ -38,7 +38,7 @@ from harmonic_gait.optimize import (
     simulation_objective,
     zmp_objective,
 )
-from harmonic_gait.study import Criterion, StudySpec, load_study, load_study_preset
+from harmonic_gait.tune.study import Criterion, StudySpec, load_study, load_study_preset
 
 TESTS = Path(__file__).resolve().parent
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -201,7 +201,7 @@ H = 0.0
 def test_study_elements_start_at_zero_and_can_vary(tmp_path: Path) -> None:
     import numpy as np
 
-    from harmonic_gait.walk import plan_walk
+    from harmonic_gait.gait.walk import plan_walk
 
     s = load_study(write_study(tmp_path, VARY + '"element.0.H" = [-0.05, 0.05]\n' + ELEMENT))
     assert s.start.element[0].name == "com_x_fix" and s.x0["element.0.H"] == 0.0
@@ -268,7 +268,7 @@ def test_criterion_value_adds_weighted_terms() -> None:
 
 def test_zmp_estimate_is_the_static_offset_when_the_com_stands_still(tmp_path: Path) -> None:
     """CoM still over the support foot: |M_h| = m g (w - com_shift) / 2 (SPEC section 11: ~65 N·m)."""
-    from harmonic_gait.robot import load_robot
+    from harmonic_gait.robot.robotfile import load_robot
 
     path = write_study(tmp_path, VARY)
     s = load_study(path)
@@ -462,7 +462,7 @@ def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
     }
 
     def workers_gone() -> bool:
-        from harmonic_gait.optimize import _pid_alive
+        from harmonic_gait.tune.optimize import _pid_alive
 
         return not any(_pid_alive(p) for p in pids)
 
@@ -638,7 +638,7 @@ def test_shipped_optimised_gait_halves_the_papers_single_support_peak() -> None:
     """The ``paper-optimised`` preset (issue 5's result): same speed and step, no fall,
     peak single-support foot moment at most half the paper preset's (4 steady steps
     here; the 20-step figures are in the preset's header)."""
-    from harmonic_gait.simulation import simulate_walk
+    from harmonic_gait.sim.simulation import simulate_walk
 
     paper = load_preset("paper")
     tuned = load_preset("paper-optimised")

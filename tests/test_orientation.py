@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.frames import Frames
-from harmonic_gait.orientation import (
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.pose import INDEX, rotation_rpy
+from harmonic_gait.robot.orientation import (
     body_rotation,
     body_rotation_from,
     initial_body_rotation,
 )
-from harmonic_gait.pose import INDEX, rotation_rpy
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
 
@@ -121,7 +121,7 @@ def test_body_rotation_of_frames_matches_arrays():
 
 
 def test_rpy_from_rotation_inverts_rotation_rpy_batch():
-    from harmonic_gait.pose import rotation_rpy_batch, rpy_from_rotation
+    from harmonic_gait.gait.pose import rotation_rpy_batch, rpy_from_rotation
 
     rng = np.random.default_rng(7)
     rpy = rng.uniform([-3.0, -1.5, -3.0], [3.0, 1.5, 3.0], size=(200, 3))
@@ -131,7 +131,7 @@ def test_rpy_from_rotation_inverts_rotation_rpy_batch():
 
 
 def test_mean_yaw_is_circular_for_scalars_and_arrays():
-    from harmonic_gait.pose import mean_yaw
+    from harmonic_gait.gait.pose import mean_yaw
 
     assert mean_yaw(0.2, 0.4) == pytest.approx(0.3)
     across = float(mean_yaw(3.1, -3.1))  # the two yaws are 0.083 rad apart across +-pi

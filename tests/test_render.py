@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.render import (
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import ROBOTS_DIR, Robot, load_robot
+from harmonic_gait.viz.render import (
     CameraSpec,
     Markers,
     SceneRenderer,
@@ -24,8 +26,6 @@ from harmonic_gait.render import (
     resample_qpos,
     video_times,
 )
-from harmonic_gait.robot import ROBOTS_DIR, Robot, load_robot
-from harmonic_gait.walk import plan_walk
 
 W, H = 160, 120
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, RobotModelError
-from harmonic_gait.robot import LAB_BIPED, ROBOTS_DIR, load_robot, load_robot_config
+from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot, load_robot_config
 
 LEFT = [
     "left_hip_yaw",

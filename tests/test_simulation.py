@@ -14,11 +14,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from harmonic_gait.drives import SimulationConfig, hermite, slew_limit
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.robot import LAB_BIPED, ROBOTS_DIR, load_robot
-from harmonic_gait.simulation import (
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot
+from harmonic_gait.sim.drives import SimulationConfig, hermite, slew_limit
+from harmonic_gait.sim.simulation import (
     FLOOR,
     SimOptions,
     Simulator,
@@ -159,8 +159,8 @@ def test_contact_sensor_matches_plain_contact_force_loop(sim):
     """The compiled foot wrench equals a per-contact ``mj_contactForce`` sum (reference)."""
     robot = sim.robot
     gait = load_preset("paper")
-    from harmonic_gait.ik import WholeBodyIK
-    from harmonic_gait.walk import plan_walk
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.ik import WholeBodyIK
 
     walk = plan_walk(gait, 0)
     frames = walk.frames()
@@ -310,7 +310,7 @@ def test_video(sim, standing, tmp_path):
         mujoco.Renderer(sim.model, height=64, width=64).close()
     except Exception as exc:  # no GL backend in this process (MUJOCO_GL read at import)
         pytest.skip(f"no offscreen GL context: {exc}")
-    from harmonic_gait.sim_plots import render_video
+    from harmonic_gait.viz.sim_plots import render_video
 
     path = render_video(sim.model, standing, tmp_path / "stand.mp4", fps=5, width=320, height=240)
     assert path.stat().st_size > 1000

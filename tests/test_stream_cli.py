@@ -8,7 +8,7 @@ import threading
 import pytest
 
 from harmonic_gait.cli import main
-from harmonic_gait.streaming import listen
+from harmonic_gait.realtime.streaming import listen
 
 
 def _free_port() -> int:

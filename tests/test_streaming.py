@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
-from harmonic_gait.pose import N_COMPONENTS
-from harmonic_gait.protocol import (
+from harmonic_gait.gait.pose import N_COMPONENTS
+from harmonic_gait.realtime.protocol import (
     HEADER,
     MAGIC,
     SIZE_JOINTS,
@@ -30,7 +30,7 @@ from harmonic_gait.protocol import (
     encode_frame,
     parse_command,
 )
-from harmonic_gait.streaming import (
+from harmonic_gait.realtime.streaming import (
     FrameSource,
     Listener,
     ListenStats,
@@ -336,7 +336,7 @@ def test_listen_prints_periodic_and_final_summaries():
 
 _LISTENER_PROCESS = """
 import dataclasses, json, sys
-from harmonic_gait.streaming import Listener
+from harmonic_gait.realtime.streaming import Listener
 with Listener(0, host="127.0.0.1") as listener:
     print(listener.address[1], flush=True)
     stats = listener.run(duration=float(sys.argv[1]), idle_timeout=1.0, expect_joints=True,
@@ -498,8 +498,8 @@ def test_second_stop_or_non_graceful_stop_ends_the_stream_at_once(graceful):
 
 
 def test_online_generator_is_a_frame_source_and_acks_reach_the_client():
-    from harmonic_gait.gaitfile import load_preset
-    from harmonic_gait.online import OnlineGenerator
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.realtime.online import OnlineGenerator
 
     gen = OnlineGenerator(load_preset("paper"), rate=500.0)
     assert isinstance(gen, FrameSource)

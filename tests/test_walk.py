@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from harmonic_gait.characteristics import measure
-from harmonic_gait.gaitfile import load_preset
-from harmonic_gait.pose import INDEX
-from harmonic_gait.walk import Walk, plan_walk
+from harmonic_gait.gait.characteristics import measure
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.pose import INDEX
+from harmonic_gait.gait.walk import Walk, plan_walk
 
 
 @pytest.fixture(scope="module")

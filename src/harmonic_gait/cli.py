@@ -13,9 +13,9 @@ import os
 import sys
 from collections.abc import Sequence
 
-from . import __version__
-from .commands import COMMAND_MODULES
-from .exceptions import HarmonicGaitError
+from harmonic_gait import __version__
+from harmonic_gait.commands import COMMAND_MODULES
+from harmonic_gait.exceptions import HarmonicGaitError
 
 
 def build_parser() -> argparse.ArgumentParser:

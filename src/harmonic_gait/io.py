@@ -98,7 +98,7 @@ def read_toml(path: str | Path, *, what: str = "file") -> dict[str, Any]:
     """
     import tomllib
 
-    from .exceptions import ConfigError
+    from harmonic_gait.exceptions import ConfigError
 
     path = Path(path)
     try:

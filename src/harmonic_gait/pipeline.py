@@ -17,15 +17,15 @@ from typing import Any
 
 import numpy as np
 
-from .characteristics import measure, requested
-from .gaitfile import Gait, load_preset
-from .ik import WholeBodyIK
-from .io import write_text_atomic
-from .plotting import plot_footprints, plot_joints, plot_timing, plot_walk
-from .robot import load_robot
-from .sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
-from .simulation import Simulator
-from .walk import plan_walk
+from harmonic_gait.gait.characteristics import measure, requested
+from harmonic_gait.gait.gaitfile import Gait, load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.io import write_text_atomic
+from harmonic_gait.robot.ik import WholeBodyIK
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.simulation import Simulator
+from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
+from harmonic_gait.viz.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
 
 
 @dataclass

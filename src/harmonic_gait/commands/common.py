@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..gaitfile import Gait, load_gait, load_preset, parse_override, preset_names
+from harmonic_gait.gait.gaitfile import Gait, load_gait, load_preset, parse_override, preset_names
 
 
 def add_gait_arguments(parser: argparse.ArgumentParser, *, steps: bool = True) -> None:

@@ -6,12 +6,12 @@ import argparse
 import json
 from pathlib import Path
 
-from ..compare import SPECIAL_NAMES, compare_gaits, lipm_walk_for
-from ..fit import fit_gait, plot_fit
-from ..gaitfile import parse_override, preset_names
-from ..io import write_text_atomic
-from ..lipm import plot_lipm
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.gait.gaitfile import parse_override, preset_names
+from harmonic_gait.io import write_text_atomic
+from harmonic_gait.simplified.compare import SPECIAL_NAMES, compare_gaits, lipm_walk_for
+from harmonic_gait.simplified.fit import fit_gait, plot_fit
+from harmonic_gait.simplified.lipm import plot_lipm
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..characteristics import format_table, measure, requested
-from ..gaitfile import preset_names, preset_text
-from ..ik import WholeBodyIK
-from ..io import write_text_atomic
-from ..plotting import plot_footprints, plot_joints, plot_timing, plot_walk
-from ..robot import load_robot
-from ..walk import plan_walk
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.gait.characteristics import format_table, measure, requested
+from harmonic_gait.gait.gaitfile import preset_names, preset_text
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.io import write_text_atomic
+from harmonic_gait.robot.ik import WholeBodyIK
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

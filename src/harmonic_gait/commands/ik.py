@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..ik import WholeBodyIK
-from ..plotting import plot_joints
-from ..robot import load_robot
-from ..walk import plan_walk
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.ik import WholeBodyIK
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.viz.plotting import plot_joints
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -7,9 +7,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..exceptions import ConfigError
-from ..optimize import _redact, default_storage, optimise
-from ..study import StudySpec, load_study, load_study_preset
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.tune.optimize import _redact, default_storage, optimise
+from harmonic_gait.tune.study import StudySpec, load_study, load_study_preset
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

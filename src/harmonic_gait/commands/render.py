@@ -11,8 +11,11 @@ import time
 from pathlib import Path
 from typing import cast
 
-from ..exceptions import ConfigError
-from ..render import (
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.viz.render import (
     CAMERA_PRESETS,
     CameraSpec,
     Markers,
@@ -22,9 +25,6 @@ from ..render import (
     render_video,
     video_times,
 )
-from ..robot import load_robot
-from ..walk import plan_walk
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
 
 
 def parse_size(text: str) -> tuple[int, int]:

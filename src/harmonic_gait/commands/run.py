@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..pipeline import run_paper_job
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.pipeline import run_paper_job
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

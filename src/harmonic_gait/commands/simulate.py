@@ -12,16 +12,16 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..robot import load_robot
-from ..sim_plots import (
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
+from harmonic_gait.viz.sim_plots import (
     plot_fig9_comparison,
     plot_foot_loads,
     plot_zmp_paths,
     render_video,
 )
-from ..simulation import SimOptions, Simulator, simulate_walk
-from ..walk import plan_walk
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

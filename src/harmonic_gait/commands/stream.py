@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import argparse
 
-from ..exceptions import ConfigError
-from ..online import JointSolver, OnlineGenerator
-from ..robot import load_robot
-from ..streaming import listen, stream
-from .common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+from harmonic_gait.realtime.streaming import listen, stream
+from harmonic_gait.robot.robotfile import load_robot
 
 
 def _host_port(text: str) -> tuple[str, int]:

@@ -27,11 +27,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .pose import SIDES
+from harmonic_gait.gait.pose import SIDES
+from harmonic_gait.sim.series import SimSeries
 
 if TYPE_CHECKING:
-    from .gaitfile import Gait
-    from .simulation import SimSeries
+    from harmonic_gait.gait.gaitfile import Gait
 
 
 class ModuleTimes(Protocol):
@@ -48,7 +48,7 @@ class ModuleTimes(Protocol):
 
 
 class ModulePlan(Protocol):
-    """What the criteria read of a planned walk: a :class:`~harmonic_gait.walk.Walk`, or
+    """What the criteria read of a planned walk: a :class:`~harmonic_gait.gait.walk.Walk`, or
     the module schedule of trajectories planned otherwise (the simplified model's)."""
 
     @property

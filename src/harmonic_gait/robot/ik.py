@@ -51,12 +51,12 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ConfigError, UnreachablePoseError
-from .frames import Frames
-from .io import write_csv, write_npz
-from .orientation import body_rotation
-from .pose import rotation_rpy_batch
-from .robot import Robot
+from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.pose import rotation_rpy_batch
+from harmonic_gait.io import write_csv, write_npz
+from harmonic_gait.robot.orientation import body_rotation
+from harmonic_gait.robot.robotfile import Robot
 
 #: Per-frame constants of one analytic leg, as returned by :meth:`AnalyticLegs.prepare`:
 #: ``(R7^T row-major, c0, M row-major, thigh A, shank B, joint signs)``.

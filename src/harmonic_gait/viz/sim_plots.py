@@ -20,10 +20,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .exceptions import HarmonicGaitError
-from .plotting import COM_COLOR, LEFT_COLOR, RIGHT_COLOR, mark_modules, plt, save_figure
-from .pose import SIDES
-from .walk import Walk
+from harmonic_gait.exceptions import HarmonicGaitError
+from harmonic_gait.gait.pose import SIDES
+from harmonic_gait.gait.walk import Walk
+from harmonic_gait.viz.plotting import (
+    COM_COLOR,
+    LEFT_COLOR,
+    RIGHT_COLOR,
+    mark_modules,
+    plt,
+    save_figure,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -31,8 +38,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from numpy.typing import NDArray
 
-    from .robot import Robot
-    from .simulation import SimulationResult
+    from harmonic_gait.robot.robotfile import Robot
+    from harmonic_gait.sim.simulation import SimulationResult
 
 _FOOT_COLORS = (LEFT_COLOR, RIGHT_COLOR)
 
@@ -161,7 +168,7 @@ def plot_fig9_comparison(result: SimulationResult, path: str | Path) -> Path:
         for name, ls in (("body_roll", "-"), ("body_pitch", "--"), ("body_yaw", ":")):
             axes[3, 0].plot(fr.t, fr[name], color="tab:green", ls=ls, label=name)
     if result.trajectory is not None:
-        from .simulation import _quat_to_rpy
+        from harmonic_gait.sim.simulation import _quat_to_rpy
 
         tr = result.trajectory
         rpy = _quat_to_rpy(tr.base_quaternion)
@@ -203,13 +210,13 @@ def render_video(
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """MP4 of the simulated walk from ``result.series.qpos`` (offscreen rendering, see
-    :func:`harmonic_gait.render.render_video`), with the planned footprints if given.
+    :func:`harmonic_gait.viz.render.render_video`), with the planned footprints if given.
 
     Raises:
         HarmonicGaitError: nothing to render, imageio-ffmpeg missing, or no GL backend.
     """
-    from .render import Markers
-    from .render import render_video as render_qpos_video
+    from harmonic_gait.viz.render import Markers
+    from harmonic_gait.viz.render import render_video as render_qpos_video
 
     s = result.series
     if not len(s):

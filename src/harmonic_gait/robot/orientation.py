@@ -34,9 +34,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ConfigError
-from .frames import Frames
-from .pose import rotation_rpy_batch
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.pose import rotation_rpy_batch
 
 
 def _rz_batch(yaw: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .io import write_csv, write_npz
-from .pose import COMPONENTS, INDEX, mean_yaw
+from harmonic_gait.gait.pose import COMPONENTS, INDEX, mean_yaw
+from harmonic_gait.io import write_csv, write_npz
 
 CSV_COLUMNS: tuple[str, ...] = (
     "t",
@@ -42,7 +42,7 @@ class Frames:
         t: time of each frame in [s], shape (n,).
         module: index of the motion module of each frame (0 = start module), shape (n,).
         swing_side: +1 when the left foot swings, -1 when the right foot swings, shape (n,).
-        pose: the pose vector S, shape (n, 11), columns in :data:`~harmonic_gait.pose.COMPONENTS`
+        pose: the pose vector S, shape (n, 11), columns in :data:`~harmonic_gait.gait.pose.COMPONENTS`
             order, [m] and [rad].
         velocity: dS/dt, shape (n, 11), [m/s] and [rad/s].
         acceleration: d2S/dt2, shape (n, 11), [m/s^2] and [rad/s^2].

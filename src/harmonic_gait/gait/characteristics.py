@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .pose import INDEX
-from .walk import Module, Walk
+from harmonic_gait.gait.pose import INDEX
+from harmonic_gait.gait.walk import Module, Walk
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,9 @@
 The generator starts from a standing robot and yields frames at a fixed rate. Commands
 (start, stop, new speed / step length / lift height / turn) take effect at the next
 module boundary, never mid-step: the next module is planned with
-:func:`~harmonic_gait.walk.plan_module` from the state the current one leaves, exactly
+:func:`~harmonic_gait.gait.walk.plan_module` from the state the current one leaves, exactly
 as the batch planner does, so for the same command sequence the frames are identical to
-the batch generator's (:func:`~harmonic_gait.walk.plan_walk`).
+the batch generator's (:func:`~harmonic_gait.gait.walk.plan_walk`).
 
 A command that would make the next step impossible is refused when it arrives (before
 it takes effect): the new parameters are validated, the next module is planned on trial
@@ -23,13 +23,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ConfigError, HarmonicGaitError
-from .gaitfile import Gait
-from .pose import N_COMPONENTS, mean_yaw, rotation_rpy
-from .walk import Module, ModuleKind, WalkState, plan_module
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.gait.gaitfile import Gait
+from harmonic_gait.gait.pose import N_COMPONENTS, mean_yaw, rotation_rpy
+from harmonic_gait.gait.walk import Module, ModuleKind, WalkState, plan_module
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from harmonic_gait.robot.robotfile import Robot
 
 #: Parameters a running walk may change, with the ``[gait]`` key each one sets.
 TUNABLE: dict[str, str] = {
@@ -202,7 +202,7 @@ class OnlineGenerator:
             frame.joints = self.solver(frame, self.gait.gait.com_height)
         return frame
 
-    # -- the streaming FrameSource protocol (harmonic_gait.streaming) ---------------
+    # -- the streaming FrameSource protocol (harmonic_gait.realtime.streaming) ---------------
 
     def next_frame(
         self,
@@ -283,13 +283,13 @@ class JointSolver:
     Use as ``OnlineGenerator(gait, solver=js, checker=js.check)``.
 
     Args:
-        robot: the robot (:func:`~harmonic_gait.robot.load_robot`).
+        robot: the robot (:func:`~harmonic_gait.robot.robotfile.load_robot`).
         k_h: under-rotation coefficient of SPEC section 5.
         check_rate: frame rate in [Hz] at which :meth:`check` solves a planned module.
     """
 
     def __init__(self, robot: Robot, k_h: float, *, check_rate: float = 10.0) -> None:
-        from .ik import FrameTargets, WholeBodyIK
+        from harmonic_gait.robot.ik import FrameTargets, WholeBodyIK
 
         self.robot = robot
         self.k_h = float(k_h)
@@ -312,7 +312,7 @@ class JointSolver:
 
     def __call__(self, frame: OnlineFrame, com_z: float) -> NDArray[np.float64]:
         """Joint angles of ``frame`` in [rad], shape (12,) (reused between calls)."""
-        from .orientation import body_rotation_from
+        from harmonic_gait.robot.orientation import body_rotation_from
 
         pose, support, tg = frame.pose, frame.support, self._targets
         swing_left = frame.swing_side > 0
@@ -337,7 +337,7 @@ class JointSolver:
 
     def check(self, module: Module, gait: Gait) -> None:
         """Solve ``module`` at :attr:`check_rate`; raise if a frame is out of reach."""
-        from .walk import Walk
+        from harmonic_gait.gait.walk import Walk
 
         walk = Walk(modules=[module], com_z=gait.gait.com_height, gait=gait)
         n = max(2, int(module.duration * self.check_rate) + 1)

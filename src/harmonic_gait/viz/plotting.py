@@ -16,15 +16,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .io import atomic_path
+from harmonic_gait.io import atomic_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from .frames import Frames
-    from .ik import JointTrajectory
-    from .walk import Walk
+    from harmonic_gait.gait.frames import Frames
+    from harmonic_gait.gait.walk import Walk
+    from harmonic_gait.robot.ik import JointTrajectory
 
 LEFT_COLOR = "tab:blue"
 RIGHT_COLOR = "tab:red"

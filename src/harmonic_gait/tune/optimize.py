@@ -1,13 +1,13 @@
 """Gait optimisation against the foot moments (SPEC section 8).
 
-A study (:mod:`harmonic_gait.study`) names a starting gait, the parameters that vary and
+A study (:mod:`harmonic_gait.tune.study`) names a starting gait, the parameters that vary and
 the criterion. :func:`optimise` minimises the criterion with Optuna:
 
 - **Sampler.** CMA-ES (``optuna.samplers.CmaEsSampler``) started at the starting gait
   (``x0``), or TPE, random, quasi-Monte-Carlo or GP.
 - **Objective.** A pluggable function ``(gait, study) -> Evaluation``. The default,
   :func:`simulation_objective`, simulates the walk on the detailed model
-  (:mod:`harmonic_gait.simulation`) and measures the horizontal foot moment
+  (:mod:`harmonic_gait.sim.simulation`) and measures the horizontal foot moment
   :math:`|M_h| = \\sqrt{M_x^2 + M_y^2}` of each foot in contact; :func:`zmp_objective`
   is a cheap cart-table estimate of the same quantity on the planned walk.
 - **Infeasible trials.** A fall, a frame IK cannot reach, or a gait the generator refuses
@@ -59,11 +59,16 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from .exceptions import ConfigError, GaitError, HarmonicGaitError, UnreachablePoseError
-from .gaitfile import Gait
-from .io import write_text_atomic
-from .pose import INDEX
-from .study import Criterion, StudySpec
+from harmonic_gait.exceptions import (
+    ConfigError,
+    GaitError,
+    HarmonicGaitError,
+    UnreachablePoseError,
+)
+from harmonic_gait.gait.gaitfile import Gait
+from harmonic_gait.gait.pose import INDEX
+from harmonic_gait.io import write_text_atomic
+from harmonic_gait.tune.study import Criterion, StudySpec
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -192,7 +197,7 @@ def _window_stats(
 
 @functools.lru_cache(maxsize=4)
 def _robot(path: str | None) -> Any:
-    from .robot import load_robot
+    from harmonic_gait.robot.robotfile import load_robot
 
     return load_robot(path)
 
@@ -213,7 +218,7 @@ def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
     centres. No dynamics of the legs, no drives, no falls: a lower bound useful for a
     quick pre-tuning of the CoM timing and for testing the optimisation machinery.
     """
-    from .walk import plan_walk
+    from harmonic_gait.gait.walk import plan_walk
 
     walk = plan_walk(gait, study.steps)
     frames = walk.frames()
@@ -255,7 +260,7 @@ def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
 
 @functools.lru_cache(maxsize=4)
 def _simulator(path: str | None) -> Any:
-    from .simulation import Simulator
+    from harmonic_gait.sim.simulation import Simulator
 
     return Simulator(_robot(path))
 
@@ -263,11 +268,11 @@ def _simulator(path: str | None) -> Any:
 def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
     """Simulate the walk on the detailed model and measure the foot moments (SPEC 7, 8).
 
-    Runs :func:`harmonic_gait.simulation.simulate_walk` for ``study.steps`` steady steps
+    Runs :func:`harmonic_gait.sim.simulation.simulate_walk` for ``study.steps`` steady steps
     on the study's robot (physics from its ``[simulation]`` table), with a simulator
     built once per process. A fall makes the gait infeasible (cause: time and kind).
     """
-    from .simulation import simulate_walk
+    from harmonic_gait.sim.simulation import simulate_walk
 
     sim = _simulator(str(study.robot) if study.robot else None)
     result = simulate_walk(gait, steps=study.steps, simulator=sim)
@@ -281,7 +286,7 @@ def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
 
 
 def simulation_metrics(result: Any) -> dict[str, float]:
-    """Metrics of :data:`METRIC_KEYS` from a :class:`~harmonic_gait.simulation.SimulationResult`."""
+    """Metrics of :data:`METRIC_KEYS` from a :class:`~harmonic_gait.sim.simulation.SimulationResult`."""
     c = result.criteria
     tau = np.asarray(result.series.torque)
     out = {
@@ -1044,7 +1049,7 @@ def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
     """Criterion of every trial and the best so far, against the trial number."""
     import matplotlib.pyplot as plt
 
-    from .plotting import save_figure
+    from harmonic_gait.viz.plotting import save_figure
 
     trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
     fig, ax = plt.subplots(figsize=(7, 3.6))
@@ -1082,7 +1087,7 @@ def plot_foot_moments(
     """Horizontal moments of both feet, starting gait against the best, on one figure."""
     import matplotlib.pyplot as plt
 
-    from .plotting import LEFT_COLOR, RIGHT_COLOR, save_figure
+    from harmonic_gait.viz.plotting import LEFT_COLOR, RIGHT_COLOR, save_figure
 
     if before.series is None or after.series is None:
         return None

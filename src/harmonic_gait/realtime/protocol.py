@@ -14,7 +14,7 @@ Two formats live here, both documented byte for byte in ``docs/streaming.md``:
           32     4  int32     module, motion-module index (0 = start module)
           36     1  int8      swing_side, +1 left, -1 right
           37     3  uint8[3]  padding, 0
-          40    88  float64[11] pose S, :data:`~harmonic_gait.pose.COMPONENTS` order
+          40    88  float64[11] pose S, :data:`~harmonic_gait.gait.pose.COMPONENTS` order
          128    96  float64[12] joints [rad] (only when flags bit 0 is set)
 
   so a datagram is 128 bytes without joints and 224 bytes with them;
@@ -38,8 +38,8 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import HarmonicGaitError
-from .pose import N_COMPONENTS
+from harmonic_gait.exceptions import HarmonicGaitError
+from harmonic_gait.gait.pose import N_COMPONENTS
 
 MAGIC: Final[bytes] = b"HGF1"
 """First four bytes of every frame datagram."""

@@ -52,10 +52,16 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .exceptions import ConfigError, GaitError
-from .gaitfile import Gait, load_gait, load_preset, preset_names, pydantic_config_error
-from .io import read_toml
-from .robot import load_robot_config
+from harmonic_gait.exceptions import ConfigError, GaitError
+from harmonic_gait.gait.gaitfile import (
+    Gait,
+    load_gait,
+    load_preset,
+    preset_names,
+    pydantic_config_error,
+)
+from harmonic_gait.io import read_toml
+from harmonic_gait.robot.robotfile import load_robot_config
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -258,7 +264,7 @@ class StudySpec:
 
 
 def canonical_path(key: str) -> str:
-    """A bare key (``k_h``) means ``gait.k_h``, as in :func:`~harmonic_gait.gaitfile.set_path`."""
+    """A bare key (``k_h``) means ``gait.k_h``, as in :func:`~harmonic_gait.gait.gaitfile.set_path`."""
     return key if "." in key else f"gait.{key}"
 
 
@@ -392,7 +398,7 @@ def study_from_dict(
 
     # the starting gait must itself be a walk the generator accepts
     try:
-        from .walk import plan_walk
+        from harmonic_gait.gait.walk import plan_walk
 
         plan_walk(start, 0)
     except (ConfigError, GaitError) as exc:

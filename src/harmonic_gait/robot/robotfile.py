@@ -57,11 +57,11 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .exceptions import ConfigError, RobotModelError
-from .io import read_toml
-from .pose import SIDES, rotation_rpy
+from harmonic_gait.exceptions import ConfigError, RobotModelError
+from harmonic_gait.gait.pose import SIDES, rotation_rpy
+from harmonic_gait.io import read_toml
 
-ROBOTS_DIR: Final[Path] = Path(__file__).resolve().parent / "robots"
+ROBOTS_DIR: Final[Path] = Path(__file__).resolve().parent.parent / "robots"
 LAB_BIPED: Final[Path] = ROBOTS_DIR / "lab_biped.toml"
 """The robot file of the paper's laboratory biped (SPEC sections 7, 11)."""
 

@@ -55,8 +55,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from .exceptions import ConfigError
-from .pose import LEFT, RIGHT
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.pose import LEFT, RIGHT
 
 GRAVITY: Final[float] = 9.81
 """Default gravitational acceleration in [m/s^2]."""
@@ -1435,7 +1435,7 @@ def plot_lipm(
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
-    from .io import atomic_path
+    from harmonic_gait.io import atomic_path
 
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")

@@ -3,9 +3,9 @@
 The paper starts from the CoM and swing-foot curves of a simplified model walking at a
 constant mean speed (its Figs. 3 and 4) and approximates them piecewise by harmonic
 elements. Here the simplified model is the periodic linear inverted pendulum of
-:func:`harmonic_gait.lipm.solve_periodic`; the approximation is a least-squares
+:func:`harmonic_gait.simplified.lipm.solve_periodic`; the approximation is a least-squares
 identification of the element parameters of one steady module of
-:func:`harmonic_gait.walk.plan_module`.
+:func:`harmonic_gait.gait.walk.plan_module`.
 
 Target (module time :math:`\\tau \\in [0, T_m]`, positions relative to the support
 sole centre, left-swing module, ``n`` samples): the pendulum's ``com_x``, ``com_y`` and
@@ -40,7 +40,7 @@ Parameters, per component (SPEC section 9; gait-file names in brackets):
   moving in single support (forward over the support foot and on; sideways further onto
   the support foot and back) and leaves the module with a velocity.
 
-A pair has a zero net change because :func:`~harmonic_gait.walk.plan_module` starts every
+A pair has a zero net change because :func:`~harmonic_gait.gait.walk.plan_module` starts every
 module from the *planned* CoM target of the previous one (extra elements are not carried
 over): an element with a net change would make the CoM jump at the next module boundary.
 For the same reason ``com_x`` at a module boundary is the rear foot's ``x`` plus
@@ -73,13 +73,13 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
 
-from .elements import evaluate_element
-from .exceptions import ConfigError
-from .gaitfile import WINDOW_NAMES, Gait, load_preset
-from .lipm import PeriodicGait, solve_periodic
-from .pose import INDEX, LEFT
-from .robot import Robot, load_robot_config
-from .walk import plan_walk
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.elements import evaluate_element
+from harmonic_gait.gait.gaitfile import WINDOW_NAMES, Gait, load_preset
+from harmonic_gait.gait.pose import INDEX, LEFT
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import Robot, load_robot_config
+from harmonic_gait.simplified.lipm import PeriodicGait, solve_periodic
 
 FloatArray = NDArray[np.float64]
 
@@ -124,7 +124,7 @@ def periodic_target(model: PeriodicGait, samples: int = 401) -> FitTarget:
     """Sample one module of a periodic pendulum gait relative to its support foot.
 
     Args:
-        model: from :func:`~harmonic_gait.lipm.solve_periodic` (any swing side; a
+        model: from :func:`~harmonic_gait.simplified.lipm.solve_periodic` (any swing side; a
             right-swing module is mirrored to the left-swing convention of the fit).
         samples: number of samples over ``[0, T_m]``, >= 20.
 
@@ -501,7 +501,7 @@ class HarmonicFit:
         gait: the fitted gait (save it with ``fit.gait.save(path)``).
         target: the simplified model's curves.
         fitted: the fitted gait's curves at ``target.tau``, shape (n, 4), taken from a
-            steady module of :func:`~harmonic_gait.walk.plan_walk` of ``gait`` (not from
+            steady module of :func:`~harmonic_gait.gait.walk.plan_walk` of ``gait`` (not from
             the optimiser's own evaluation).
         residuals: per component, :class:`ComponentResidual`.
         parameters: fitted values by name (chain ends as ``<window>.end``), in [s] / [m].
@@ -592,7 +592,7 @@ def fit_gait(
 ) -> HarmonicFit:
     """Identify a gait's element parameters from the simplified model (SPEC section 9).
 
-    Solves the periodic pendulum module (:func:`~harmonic_gait.lipm.solve_periodic`) at
+    Solves the periodic pendulum module (:func:`~harmonic_gait.simplified.lipm.solve_periodic`) at
     ``speed`` and ``step_length`` with the base gait's foot spacing and lift, fits the
     element parameters of a steady module to its ``com_x``, ``com_y``, ``swing_x``,
     ``swing_z`` (module docstring), builds the gait and measures the residual on a
@@ -901,7 +901,7 @@ def plot_fit(fit: HarmonicFit, path: str | Path) -> Path:
         fit: from :func:`fit_gait`.
         path: ``.png`` or ``.svg`` file, written whole or not at all.
     """
-    from .plotting import plt, save_figure
+    from harmonic_gait.viz.plotting import plt, save_figure
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     tau = fit.target.tau

@@ -5,7 +5,7 @@ A gait file has three parts:
 ``[gait]``
     high-level parameters (step length, speed, foot spacing, lift height, CoM shift,
     CoM height, body tilt, K_H, turn per step, steps, ...), from which the motion
-    modules are built (:mod:`harmonic_gait.walk`).
+    modules are built (:mod:`harmonic_gait.gait.walk`).
 ``[timing]``
     the window ``{t_b, T}`` of every generated element, in seconds for a module of
     ``timing.module_duration``. Changing ``speed`` at a fixed ``step_length`` changes
@@ -31,9 +31,9 @@ from typing import TYPE_CHECKING, Any, Literal
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .exceptions import ConfigError
-from .io import read_toml, write_text_atomic
-from .pose import COMPONENTS
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.pose import COMPONENTS
+from harmonic_gait.io import read_toml, write_text_atomic
 
 if TYPE_CHECKING:
     from pydantic_core import ErrorDetails

@@ -6,7 +6,7 @@ module is the transport for that:
 
 * :class:`Streamer` (and the one-call :func:`stream`) pulls one frame per tick
   from a :class:`FrameSource`, sends it as one UDP datagram (format in
-  :mod:`harmonic_gait.protocol`), paced on the monotonic clock against absolute
+  :mod:`harmonic_gait.realtime.protocol`), paced on the monotonic clock against absolute
   deadlines ``t0 + k / rate``, and serves text commands on a second UDP socket;
 * :class:`Listener` (and :func:`listen`) receives and decodes the datagrams and
   measures loss, reordering, rate, latency and jitter: it is the reference
@@ -43,8 +43,8 @@ from typing import Final, Protocol, Self, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ConfigError, HarmonicGaitError
-from .protocol import (
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.realtime.protocol import (
     MAX_DATAGRAM,
     Command,
     CommandError,

@@ -30,7 +30,7 @@ elements) change sign with the swing side. Extra ``[[element]]`` entries hold th
 change like every element: what they leave changed at the end of a module (a CoM
 offset, a moved foothold) is where the next module starts, so S stays continuous and
 the next module's generated CoM elements take the CoM on to their own target. The walk is data until evaluated; evaluation
-is pure (time array in, :class:`~harmonic_gait.frames.Frames` out).
+is pure (time array in, :class:`~harmonic_gait.gait.frames.Frames` out).
 """
 
 from __future__ import annotations
@@ -45,11 +45,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .elements import Element, evaluate_element
-from .exceptions import ConfigError, GaitError
-from .frames import Frames
-from .gaitfile import Gait
-from .pose import INDEX, LATERAL, LEFT, N_COMPONENTS, RIGHT, FootPose, side_name
+from harmonic_gait.exceptions import ConfigError, GaitError
+from harmonic_gait.gait.elements import Element, evaluate_element
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.gaitfile import Gait
+from harmonic_gait.gait.pose import INDEX, LATERAL, LEFT, N_COMPONENTS, RIGHT, FootPose, side_name
 
 ModuleKind = Literal["start", "steady", "stop"]
 

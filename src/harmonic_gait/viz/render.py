@@ -52,13 +52,13 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .exceptions import ConfigError, HarmonicGaitError
-from .io import atomic_path
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.io import atomic_path
 
 if TYPE_CHECKING:
-    from .ik import JointTrajectory
-    from .robot import Robot
-    from .walk import Walk
+    from harmonic_gait.gait.walk import Walk
+    from harmonic_gait.robot.ik import JointTrajectory
+    from harmonic_gait.robot.robotfile import Robot
 
 _SOURCE: Final = "<library call>"
 _TIME_TOL: Final = 1e-9
@@ -381,7 +381,7 @@ def build_scene(
 ) -> Scene:
     """A model of ``source`` with a floor, a light and a sky added where missing.
 
-    A :class:`~harmonic_gait.robot.Robot` or a :class:`mujoco.MjSpec` is copied, edited
+    A :class:`~harmonic_gait.robot.robotfile.Robot` or a :class:`mujoco.MjSpec` is copied, edited
     and compiled; the additions are static world elements, so ``nq`` and the meaning of
     ``qpos`` do not change. A compiled :class:`mujoco.MjModel` cannot be edited: it is used
     as it is (a copy), and when it has no floor the renderer draws a plain one.
@@ -394,7 +394,7 @@ def build_scene(
     Raises:
         HarmonicGaitError: the edited spec does not compile or changed ``nq``.
     """
-    from .robot import Robot
+    from harmonic_gait.robot.robotfile import Robot
 
     base_body: int | None = None
     if isinstance(source, Robot):
@@ -409,7 +409,7 @@ def build_scene(
             _SOURCE,
             "model",
             type(source).__name__,
-            "a harmonic_gait.robot.Robot, a mujoco.MjSpec or a mujoco.MjModel",
+            "a harmonic_gait.robot.robotfile.Robot, a mujoco.MjSpec or a mujoco.MjModel",
         )
     added: list[str] = []
     floor_in_scene = light_in_scene = False
@@ -439,7 +439,7 @@ def build_scene(
         if model.nq != reference.nq:
             raise HarmonicGaitError(
                 f"adding the scene changed nq from {reference.nq} to {model.nq}; "
-                "this is a bug in harmonic_gait.render"
+                "this is a bug in harmonic_gait.viz.render"
             )
     vis = model.vis.global_
     vis.offwidth = max(int(vis.offwidth), int(width))
@@ -1157,10 +1157,10 @@ def kinematic_replay(
         UnreachablePoseError: a frame IK cannot reach.
     """
     try:
-        from .ik import WholeBodyIK
+        from harmonic_gait.robot.ik import WholeBodyIK
     except ImportError as exc:
         raise HarmonicGaitError(
-            f"the kinematic replay needs whole-body IK (harmonic_gait.ik), which cannot be "
+            f"the kinematic replay needs whole-body IK (harmonic_gait.robot.ik), which cannot be "
             f"imported: {exc}"
         ) from None
     frames = walk.frames(rate)

@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .pose import INDEX
+from harmonic_gait.gait.pose import INDEX
 
 ElementKind = Literal["harmonic", "linear"]
 ELEMENT_KINDS: tuple[str, ...] = ("harmonic", "linear")
@@ -40,7 +40,7 @@ class Element:
     """One element on one component (SPEC section 1).
 
     Attributes:
-        component: name of the pose component it changes (see :data:`~harmonic_gait.pose.COMPONENTS`).
+        component: name of the pose component it changes (see :data:`~harmonic_gait.gait.pose.COMPONENTS`).
         t_b: start time in [s] after the start of its module.
         T: duration in [s], > 0.
         H: total change of the component ([m] or [rad]).

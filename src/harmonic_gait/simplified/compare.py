@@ -3,19 +3,19 @@
 Three kinds of gait go through the same IK (SPEC section 6) and detailed model (SPEC
 section 7) and are judged by the same criteria (SPEC section 8):
 
-- a gait file or a shipped preset (``paper``): planned by :func:`~harmonic_gait.walk.plan_walk`;
+- a gait file or a shipped preset (``paper``): planned by :func:`~harmonic_gait.gait.walk.plan_walk`;
 - ``fitted``: the harmonic fit of the simplified model at the base gait's speed and step
-  on the robot (:func:`harmonic_gait.fit.fit_gait`, SPEC section 9);
+  on the robot (:func:`harmonic_gait.simplified.fit.fit_gait`, SPEC section 9);
 - ``zmp``: the simplified model's trajectories used directly, not fitted -- the whole
-  pendulum walk of :func:`harmonic_gait.lipm.solve_walk` (start, steady, stop modules;
+  pendulum walk of :func:`harmonic_gait.simplified.lipm.solve_walk` (start, steady, stop modules;
   CoM from the pendulum, swing foot from its swing curve, body angles zero) turned into
-  :class:`~harmonic_gait.frames.Frames` by :func:`lipm_frames`.
+  :class:`~harmonic_gait.gait.frames.Frames` by :func:`lipm_frames`.
 
 :func:`compare_gaits` returns a :class:`ComparisonTable` (peak and RMS foot moments, ZMP
 margin, mean speed, falls), which prints, saves ``compare.json`` / ``compare.csv`` and
 draws the foot moments of all gaits on one figure (``compare.png``).
 
-The pendulum walk has no :class:`~harmonic_gait.walk.Walk`; the criteria need only the
+The pendulum walk has no :class:`~harmonic_gait.gait.walk.Walk`; the criteria need only the
 module kinds and times (and the sole size), which :class:`ModuleSchedule` provides.
 """
 
@@ -33,13 +33,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import ConfigError, HarmonicGaitError
-from .frames import Frames
-from .gaitfile import Gait, load_gait, load_preset, preset_names
-from .io import write_text_atomic
-from .lipm import LipmWalk, solve_walk
-from .pose import INDEX, N_COMPONENTS
-from .robot import Robot, load_robot
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.gait.frames import Frames
+from harmonic_gait.gait.gaitfile import Gait, load_gait, load_preset, preset_names
+from harmonic_gait.gait.pose import INDEX, N_COMPONENTS
+from harmonic_gait.io import write_text_atomic
+from harmonic_gait.robot.robotfile import Robot, load_robot
+from harmonic_gait.simplified.lipm import LipmWalk, solve_walk
 
 FloatArray = NDArray[np.float64]
 
@@ -69,9 +69,9 @@ class ModuleSpan:
 
 @dataclass(frozen=True)
 class ModuleSchedule:
-    """Module spans of a walk that is not a :class:`~harmonic_gait.walk.Walk`.
+    """Module spans of a walk that is not a :class:`~harmonic_gait.gait.walk.Walk`.
 
-    Stands in for the walk in :func:`harmonic_gait.simulation.simulate_trajectory`
+    Stands in for the walk in :func:`harmonic_gait.sim.simulation.simulate_trajectory`
     (``modules``, ``steady`` for the criteria; ``gait.gait.foot_length``/``foot_width``
     for the ZMP margin).
 
@@ -139,7 +139,7 @@ def lipm_frames(lip: LipmWalk, rate: float = 100.0, *, settle: float = 1.0) -> F
     foot is the module's, flat on the ground; ``com_z`` is the pendulum height.
 
     Args:
-        lip: from :func:`~harmonic_gait.lipm.solve_walk` (straight walk).
+        lip: from :func:`~harmonic_gait.simplified.lipm.solve_walk` (straight walk).
         rate: frame rate in [Hz], > 0.
         settle: standing time after the final double support in [s], >= 0.
 
@@ -207,7 +207,7 @@ class ComparedGait:
         label: the name on the command line (``paper``, ``fitted``, a file name, ...).
         kind: ``"gait"`` (planned harmonic gait) or ``"zmp"`` (pendulum frames).
         gait: the gait (for ``zmp``: the base gait whose parameters the pendulum takes).
-        result: the :class:`~harmonic_gait.simulation.SimulationResult` (``None`` when
+        result: the :class:`~harmonic_gait.sim.simulation.SimulationResult` (``None`` when
             the gait could not be simulated, see ``error``).
         error: one line when IK or planning failed (the gait is infeasible).
         fit_residuals: for ``fitted``: per component ``(RMS, max)`` in [m].
@@ -355,7 +355,7 @@ def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
     The moment ``sqrt(M_x^2 + M_y^2)`` of a foot in contact (SPEC sections 7, 8), against
     walk time; gaps where the foot is in the air. A fall is marked with a cross.
     """
-    from .plotting import plt, save_figure
+    from harmonic_gait.viz.plotting import plt, save_figure
 
     fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
     for k, g in enumerate(table.gaits):
@@ -428,8 +428,8 @@ def compare_gaits(
         steps: steady steps of every walk.
         base: the gait ``fitted`` and ``zmp`` take their parameters from (default: the
             ``paper`` preset).
-        options: :class:`~harmonic_gait.simulation.SimOptions` for every run.
-        fit_options: keyword arguments of :func:`~harmonic_gait.fit.fit_gait`.
+        options: :class:`~harmonic_gait.sim.simulation.SimOptions` for every run.
+        fit_options: keyword arguments of :func:`~harmonic_gait.simplified.fit.fit_gait`.
         log: optional ``callable(str)`` told about each gait as it runs.
 
     Returns:
@@ -439,9 +439,9 @@ def compare_gaits(
     Raises:
         ConfigError: an unknown gait argument, fewer than one gait, negative steps.
     """
-    from .fit import fit_gait
-    from .ik import WholeBodyIK
-    from .simulation import SimOptions, simulate_trajectory, simulate_walk
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.sim.simulation import SimOptions, simulate_trajectory, simulate_walk
+    from harmonic_gait.simplified.fit import fit_gait
 
     if not specs:
         raise ConfigError("<library call>", "specs", list(specs), "expected at least one gait")
