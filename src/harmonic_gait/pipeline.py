@@ -9,6 +9,7 @@ trajectory on the detailed model (section 7) and reports the foot-moment criteri
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.characteristics import measure, requested
 from harmonic_gait.gait.gaitfile import Gait, load_preset
 from harmonic_gait.gait.walk import plan_walk
@@ -43,6 +45,26 @@ class JobResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+def check_output_folder(out: str | Path, *, source: str = "--out") -> Path:
+    """Create the output folder ``out`` if needed and check that files can be written in
+    it, before any long computation.
+
+    Raises:
+        ConfigError: the folder cannot be created or written (``source`` names the flag).
+    """
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError(
+            source, "folder", str(out), f"a folder that can be created and written ({reason})"
+        ) from None
+    return out
+
+
 def run_paper_job(
     out: str | Path,
     *,
@@ -51,8 +73,16 @@ def run_paper_job(
     steps: int | None = None,
     log: Callable[[str], None] = print,
 ) -> JobResult:
-    """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``."""
-    out = Path(out)
+    """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``.
+
+    The simulation's figures in ``summary.json`` (``simulation``) and on the console are
+    :meth:`~harmonic_gait.sim.simulation.SimulationResult.summary`'s: the whole walk and
+    its single support (docs/method.md §8).
+
+    Raises:
+        ConfigError: ``out`` cannot be created or written (checked first).
+    """
+    out = check_output_folder(out)
     gait = gait or load_preset("paper")
     result = JobResult(out=out)
     t0 = time.perf_counter()
@@ -114,13 +144,11 @@ def run_paper_job(
         plot_fig9_comparison(sim_result, out / "fig9_comparison.png"),
     ]
     result.summary["simulation"] = sim_result.summary()
-    crit = sim_result.criteria
-    status = str(sim_result.fall) if sim_result.fall else "no fall"
-    log(
-        f"simulation: {status}, mean speed {crit.mean_speed:.4f} m/s, single-support foot "
-        f"moment peak {crit.single_support.peak:.0f} N m / RMS {crit.single_support.rms:.0f} N m, "
-        f"{sim_result.realtime_factor:.0f}x real time"
-    )
+    first, *rest = sim_result.headline()
+    log(f"simulation: {first}")
+    for line in rest:
+        log(f"simulation: {line}")
+    log(f"simulation: {sim_result.realtime_factor:.0f}x real time")
     result.summary["elapsed_s"] = time.perf_counter() - t0
     summary_path = out / "summary.json"
     write_text_atomic(summary_path, json.dumps(result.summary, indent=2) + "\n")

@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.pipeline import check_output_folder
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
 from harmonic_gait.viz.sim_plots import (
@@ -46,6 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     gait = gait_from_args(args)
+    out = check_output_folder(args.out)
     robot = load_robot(args.robot)
     walk = plan_walk(gait)
     sim = Simulator(robot)
@@ -59,7 +61,6 @@ def run(args: argparse.Namespace) -> int:
         result = simulate_walk(walk, simulator=sim, options=SimOptions(progress=progress))
     finally:
         bar.close()
-    out: Path = args.out
     ext = args.format
     written = result.save(out, decimation=args.decimation)
     written += [
@@ -86,17 +87,10 @@ def run(args: argparse.Namespace) -> int:
             )
         finally:
             vbar.close()
-    c = result.criteria
-    status = str(result.fall) if result.fall else "no fall"
-    print(
-        f"{robot.name}, gait '{gait.gait.name}': {status}; {c.steps_completed} steps, "
-        f"{c.distance:.2f} m, mean speed {c.mean_speed:.4f} m/s"
-    )
-    print(
-        f"foot moment (steady, feet in contact): peak {c.peak_foot_moment:.1f} N m, "
-        f"RMS {c.rms_foot_moment:.1f} N m; single support: peak {c.single_support.peak:.1f} "
-        f"N m, RMS {c.single_support.rms:.1f} N m"
-    )
+    first, *rest = result.headline()
+    print(f"{robot.name}, gait '{gait.gait.name}': {first}")
+    for line in rest:
+        print(line)
     print(
         f"simulated {result.simulated_time:.1f} s at {result.realtime_factor:.1f}x real time "
         f"(IK {result.wall_time['ik']:.2f} s)"

@@ -7,6 +7,7 @@ that neither imports the other.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,13 +39,14 @@ class SimSeries:
         base_quaternion: base orientation (w, x, y, z), shape (n, 4).
         base_rpy: base roll, pitch, yaw [rad], ``R = Rz Ry Rx``, shape (n, 3).
         com: whole-robot centre of mass [m], shape (n, 3).
-        joints: leg joint angles [rad], shape (n, 12) (left hip yaw -> ankle roll, right).
-        joint_velocities: [rad/s], shape (n, 12).
-        command: joint-angle command sent to the drives [rad], shape (n, 12).
-        drive_command: lagged command inside the drives [rad], shape (n, 12).
-        torque: drive torques [N m], shape (n, 12).
+        joints: leg joint angles [rad], shape (n, j) for the robot's ``j`` leg joints
+            (left hip yaw -> ankle roll, right).
+        joint_velocities: [rad/s], shape (n, j).
+        command: joint-angle command sent to the drives [rad], shape (n, j).
+        drive_command: lagged command inside the drives [rad], shape (n, j).
+        torque: drive torques [N m], shape (n, j).
         qpos: full MuJoCo ``qpos`` (for replay and video), shape (n, nq).
-        joint_names: the 12 leg joints.
+        joint_names: the leg joints.
     """
 
     t: NDArray[np.float64]
@@ -114,11 +116,23 @@ class SimSeries:
             joint_names=joint_names,
         )
 
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        """The series by name (the fields of :attr:`_ARRAYS`)."""
+        return {k: getattr(self, k) for k in self._ARRAYS}
+
+    def rows(self, index: slice | NDArray[np.int64]) -> SimSeries:
+        """The rows ``index`` of every series."""
+        return SimSeries(
+            **{k: v[index] for k, v in self.arrays().items()}, joint_names=self.joint_names
+        )
+
     def head(self, n: int) -> SimSeries:
         """The first ``n`` rows."""
-        return SimSeries(
-            **{k: getattr(self, k)[:n] for k in self._ARRAYS}, joint_names=self.joint_names
-        )
+        return self.rows(slice(n))
+
+    def every(self, step: int) -> SimSeries:
+        """Every ``step``-th row from the first (``self`` for ``step`` 1)."""
+        return self if step == 1 else self.rows(slice(None, None, step))
 
     def columns(self) -> list[str]:
         """CSV header of :meth:`to_table`."""

@@ -54,6 +54,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.pose import SIDES, rpy_from_rotation
@@ -72,10 +73,36 @@ if TYPE_CHECKING:
 FLOOR = "hg_floor"
 """Name of the floor geom of the scene (the plane z = 0)."""
 
-_CONTACT_DATA = 1 | 2 | 4 | 16  # found, force, torque, pos
+_CONTACT_FIELDS = (
+    (mujoco.mjtConDataField.mjCONDATA_FOUND, 1),
+    (mujoco.mjtConDataField.mjCONDATA_FORCE, 3),
+    (mujoco.mjtConDataField.mjCONDATA_TORQUE, 3),
+    (mujoco.mjtConDataField.mjCONDATA_POS, 3),
+)
+"""Fields of a foot's ``contact`` sensor and their widths, in MuJoCo's output order."""
+_CONTACT_DATA = sum(1 << int(f) for f, _ in _CONTACT_FIELDS)
+_CONTACT_FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+
+
+def _contact_columns() -> dict[Any, slice]:
+    """Columns of each field in a foot's ``contact`` sensor row."""
+    columns, start = {}, 0
+    for data_field, width in _CONTACT_FIELDS:
+        columns[data_field] = slice(start, start + width)
+        start += width
+    return columns
+
+
+_CONTACT_COLUMNS = _contact_columns()
 _REDUCE_NETFORCE = 3
+"""Contact sensor ``reduce="netforce"`` (MuJoCo XML reference; the bindings have no enum)."""
+_CONTACT_NUM = 1
+"""Contacts a reduced contact sensor reports (the net one)."""
 _SOLE_PRIORITY = 5
 _FALL_CAUSES = ("base_drop", "tilt", "other_contact")
+LIFT_HEIGHT = 1e-4
+"""Planned swing-foot height above its support in [m] from which a step counts as
+planned single support."""
 SETTLE_DAMPING = (5.0e3, 1.0e3)
 """Viscous damping of the free base against the world while settling: linear [N s/m],
 angular [N m s/rad]; about critical for the laboratory biped on its pads."""
@@ -176,7 +203,18 @@ class SimulationResult:
         return self.simulated_time / wall if wall > 0 else math.inf
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary (``summary.json`` of ``hgait simulate``); NaN -> ``None``."""
+        """JSON-ready summary (``summary.json`` of ``hgait simulate``, ``simulation`` in the
+        main job's): the one summary of a run for the CLI, the main job and the optimiser.
+
+        The top-level figures (``distance_m``, ``mean_speed_mps``, ``peak_foot_moment_Nm``,
+        ``rms_foot_moment_Nm``, ``single_support_peak_foot_moment_Nm``,
+        ``single_support_rms_foot_moment_Nm``, ``min_zmp_margin_m``) cover **the whole
+        walk**, from the first planned lift-off to the last planned touch-down, double
+        support included (``whole_walk_s``; :mod:`harmonic_gait.sim.criteria`);
+        ``steady_mean_speed_mps`` is the steady part's speed (Table 1), ``criteria`` holds
+        every window. A figure that cannot be computed is ``null``, and ``null_reasons``
+        says why under the same key (one line each).
+        """
         c = self.criteria
         out: dict[str, Any] = {
             "robot": self.robot,
@@ -189,17 +227,60 @@ class SimulationResult:
             "duration_s": self.duration,
             "simulated_s": self.simulated_time,
             "steps_completed": c.steps_completed,
+            "whole_walk_s": [c.walk_start, c.walk_end],
             "distance_m": c.distance,
-            "mean_speed_mps": c.mean_speed,
+            "mean_speed_mps": c.walk_speed,
             "peak_foot_moment_Nm": c.peak_foot_moment,
             "rms_foot_moment_Nm": c.rms_foot_moment,
+            "single_support_peak_foot_moment_Nm": c.whole_walk_single_support.peak,
+            "single_support_rms_foot_moment_Nm": c.whole_walk_single_support.rms,
+            "min_zmp_margin_m": c.whole_walk_zmp_margin_min,
+            "steady_mean_speed_mps": c.mean_speed,
             "realtime_factor": self.realtime_factor,
             "wall_time_s": dict(self.wall_time),
             "velocity_limit_hits": self.velocity_limit_hits,
-            "criteria": c.as_dict(),
-            "simulation": self.config.model_dump(),
         }
-        return _json_clean(out)
+        out = _json_clean(out)
+        out["null_reasons"] = {
+            key: self._null_reason(key) for key, value in out.items() if value is None
+        }
+        out["criteria"] = _json_clean(c.as_dict())
+        out["simulation"] = self.config.model_dump()
+        return out
+
+    def _null_reason(self, key: str) -> str:
+        """Why the summary figure ``key`` is ``null``."""
+        if key.startswith("fall_"):
+            return "no fall"
+        if key == "realtime_factor":
+            return "no wall time was measured"
+        return self.criteria.null_reasons.get(_SUMMARY_SOURCES.get(key, key), "not computed")
+
+    def headline(self) -> list[str]:
+        """The console lines of ``hgait simulate`` and ``hgait run``: the fall, the travel
+        and the foot moments of both windows, ``n/a (reason)`` where not computable."""
+        s = self.summary()
+
+        def figure(key: str, spec: str, unit: str, scale: float = 1.0) -> str:
+            v = s[key]
+            return f"n/a ({s['null_reasons'][key]})" if v is None else f"{scale * v:{spec}}{unit}"
+
+        def moments(peak: str, rms: str) -> str:
+            missing = [k for k in (peak, rms) if s[k] is None]
+            if missing:
+                return f"n/a ({s['null_reasons'][missing[0]]})"
+            return f"{s[peak]:.0f}/{s[rms]:.0f} N·m"
+
+        status = str(self.fall) if self.fall else "no fall"
+        return [
+            f"{status}; {s['steps_completed']} steps; whole walk "
+            f"{figure('distance_m', '.2f', ' m')} at {figure('mean_speed_mps', '.4f', ' m/s')}"
+            f" (steady part {figure('steady_mean_speed_mps', '.4f', ' m/s')})",
+            "foot moment peak/RMS: whole walk "
+            f"{moments('peak_foot_moment_Nm', 'rms_foot_moment_Nm')}, single support "
+            f"{moments('single_support_peak_foot_moment_Nm', 'single_support_rms_foot_moment_Nm')}"
+            f"; min ZMP margin {figure('min_zmp_margin_m', '.1f', ' mm', 1e3)}",
+        ]
 
     def save(self, out: str | Path, *, decimation: int = 5) -> list[Path]:
         """Write ``summary.json`` and the time series (``series.npz``, ``series.csv``,
@@ -208,17 +289,29 @@ class SimulationResult:
         The criteria in the summary are computed from every logged step, not the files.
         """
         out = Path(out)
-        step = max(1, int(decimation))
-        s = self.series
-        idx = np.arange(0, len(s), step)
+        kept = self.series.every(max(1, int(decimation)))
         written = [write_text_atomic(out / "summary.json", json.dumps(self.summary(), indent=2))]
-        arrays = {k: getattr(s, k)[idx] for k in SimSeries._ARRAYS}
         written.append(
-            write_npz(out / "series.npz", **arrays, joint_names=np.array(s.joint_names))
+            write_npz(out / "series.npz", **kept.arrays(), joint_names=np.array(kept.joint_names))
         )
-        table = s.to_table()[idx]
-        written.append(write_csv(out / "series.csv", s.columns(), table.T, float_format="%.7g"))
+        written.append(
+            write_csv(out / "series.csv", kept.columns(), kept.to_table().T, float_format="%.7g")
+        )
         return written
+
+
+_SUMMARY_SOURCES = {
+    "distance_m": "distance",
+    "mean_speed_mps": "walk_speed",
+    "peak_foot_moment_Nm": "peak_foot_moment",
+    "rms_foot_moment_Nm": "rms_foot_moment",
+    "single_support_peak_foot_moment_Nm": "whole_walk_single_support",
+    "single_support_rms_foot_moment_Nm": "whole_walk_single_support",
+    "min_zmp_margin_m": "whole_walk_zmp_margin_min",
+    "steady_mean_speed_mps": "mean_speed",
+}
+"""The :class:`~harmonic_gait.sim.criteria.Criteria` attribute behind each summary figure
+(for its null reason)."""
 
 
 def _json_clean(obj: Any) -> Any:
@@ -251,6 +344,42 @@ def simulation_config(robot: Robot) -> SimulationConfig:
     return SimulationConfig.from_table(dict(table), str(robot.path))
 
 
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+"""The state the rollout carries (time, qpos, qvel, act, ...)."""
+
+
+def _state_slice(model: mujoco.MjModel, component: mujoco.mjtState) -> slice:
+    """Where ``component`` lies in a :data:`_STATE` vector of ``model`` (components are
+    stored in the order of their bits)."""
+    below = int(_STATE) & (int(component) - 1)
+    start = mujoco.mj_stateSize(model, below)
+    return slice(start, start + mujoco.mj_stateSize(model, component))
+
+
+def _add_floor_look(spec: mujoco.MjSpec, floor: Any) -> None:
+    """Looks only: a checker texture on ``floor`` and the scene's lights."""
+    tex = spec.add_texture()
+    tex.name, tex.type = "hg_grid", mujoco.mjtTexture.mjTEXTURE_2D
+    tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
+    tex.rgb1, tex.rgb2 = [0.82, 0.82, 0.80], [0.66, 0.66, 0.64]
+    tex.width = tex.height = 512
+    mat = spec.add_material()
+    mat.name, mat.texrepeat = "hg_floor", [0.5, 0.5]
+    mat.texuniform = True
+    textures = list(mat.textures)
+    textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "hg_grid"
+    mat.textures = textures
+    floor.material = "hg_floor"
+    spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
+    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+    light = spec.worldbody.add_light()
+    light.name = "hg_light"
+    light.pos = [0.0, -2.0, 5.0]
+    light.dir = [0.0, 0.3, -1.0]
+    light.castshadow = False
+    light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+
+
 def _in_subtree(body: Any, root: str) -> bool:
     b = body
     while b is not None and b.name != "world":
@@ -277,25 +406,45 @@ class Simulator:
     def __init__(self, robot: Robot, config: SimulationConfig | None = None) -> None:
         self.robot = robot
         self.config = simulation_config(robot) if config is None else config
-        self._build()
+        spec = self._physics_spec()
+        self._set_contacts(spec)
+        _add_floor_look(spec, self._add_floor(spec))
+        self.actuated_joints, self._hold = self._add_drives(spec)
+        self.ft_sensor_names = self._add_sensors(spec)
+        self.spec = spec
+        self.model = self._compile(spec)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._sens = {
+            m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
+            for i in range(m.nsensor)
+        }
+        self._nstate = mujoco.mj_stateSize(m, _STATE)
+        self._time_slice = _state_slice(m, mujoco.mjtState.mjSTATE_TIME)
+        self._qpos_slice = _state_slice(m, mujoco.mjtState.mjSTATE_QPOS)
+        self._act_slice = _state_slice(m, mujoco.mjtState.mjSTATE_ACT)
+        self.settle_model = self._settle_model()
 
     # -- building ----------------------------------------------------------------------
 
-    def _build(self) -> None:
-        robot, cfg = self.robot, self.config
-        spec = robot.spec.copy()
+    def _physics_spec(self) -> mujoco.MjSpec:
+        """A copy of the robot's spec without its actuators, at the configured time step
+        (gravity: the robot model's own)."""
+        spec = self.robot.spec.copy()
         for act in list(spec.actuators):
             spec.delete(act)
-        spec.option.timestep = cfg.timestep
+        spec.option.timestep = self.config.timestep
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        spec.option.gravity = [0.0, 0.0, -9.81]
-        foot_bodies = {robot.legs[s].foot_body for s in SIDES}
-        # contacts: soles collide with the floor (and each other); every other robot geom
-        # collides with the floor only, so that a fall is seen (FallConfig.other_contact)
-        c = cfg.contact
+        return spec
+
+    def _set_contacts(self, spec: mujoco.MjSpec) -> None:
+        """Soles collide with the floor (and each other) with the pads' compliance; every
+        other robot geom collides with the floor only, so that a fall is seen
+        (``FallConfig.other_contact``)."""
+        foot_bodies = {self.robot.legs[s].foot_body for s in SIDES}
+        c = self.config.contact
         for g in spec.geoms:
-            body = g.parent
-            if any(_in_subtree(body, f) for f in foot_bodies):
+            if any(_in_subtree(g.parent, f) for f in foot_bodies):
                 if g.contype or g.conaffinity:
                     g.contype, g.conaffinity = 1, 1
                     g.solref = list(c.solref)
@@ -305,73 +454,55 @@ class Simulator:
                     g.condim = 3
             else:
                 g.contype, g.conaffinity = 2, 0
-        world = spec.worldbody
-        floor = world.add_geom()
+
+    def _add_floor(self, spec: mujoco.MjSpec) -> Any:
+        """The floor plane z = 0 (:data:`FLOOR`), colliding with every robot geom."""
+        floor = spec.worldbody.add_geom()
         floor.name = FLOOR
         floor.type = mujoco.mjtGeom.mjGEOM_PLANE
         floor.size = [50.0, 50.0, 0.05]
         floor.contype, floor.conaffinity = 3, 3
-        floor.friction = list(c.friction)
-        tex = spec.add_texture()
-        tex.name, tex.type = "hg_grid", mujoco.mjtTexture.mjTEXTURE_2D
-        tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
-        tex.rgb1, tex.rgb2 = [0.82, 0.82, 0.80], [0.66, 0.66, 0.64]
-        tex.width = tex.height = 512
-        mat = spec.add_material()
-        mat.name, mat.texrepeat = "hg_floor", [0.5, 0.5]
-        mat.texuniform = True
-        textures = list(mat.textures)
-        textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "hg_grid"
-        mat.textures = textures
-        floor.material = "hg_floor"
-        spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
-        spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
-        light = world.add_light()
-        light.name = "hg_light"
-        light.pos = [0.0, -2.0, 5.0]
-        light.dir = [0.0, 0.3, -1.0]
-        light.castshadow = False
-        light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
-        # drives: leg joints first, then every other hinge joint held at its nominal angle
-        m0 = robot.model
-        legs = list(robot.joint_names)
+        floor.friction = list(self.config.contact.friction)
+        return floor
+
+    def _add_drives(self, spec: mujoco.MjSpec) -> tuple[tuple[str, ...], NDArray[np.float64]]:
+        """Add servo drives: leg joints first, then every other hinge joint, held at its
+        nominal angle. Returns the actuated joints and the held angles [rad]."""
+        m0 = self.robot.model
+        legs = list(self.robot.joint_names)
         others = [
             m0.joint(j).name
             for j in range(m0.njnt)
             if m0.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and m0.joint(j).name not in legs
         ]
-        self.actuated_joints: tuple[str, ...] = tuple(legs + others)
-        for name in self.actuated_joints:
-            add_drive(spec, name, cfg.drive)
-        self._add_sensors(spec)
+        actuated = tuple(legs + others)
+        for name in actuated:
+            add_drive(spec, name, self.config.drive)
+        nominal = self.robot.nominal_qpos
+        hold = np.array([nominal[m0.jnt_qposadr[m0.joint(j).id]] for j in others], dtype=float)
+        return actuated, hold
+
+    def _compile(self, spec: mujoco.MjSpec) -> mujoco.MjModel:
         try:
-            self.model = spec.compile()
+            return spec.compile()
         except Exception as exc:
             raise HarmonicGaitError(
-                f"{robot.path}: cannot build the simulation scene: {exc}"
+                f"{self.robot.path}: cannot build the simulation scene: {exc}"
             ) from None
-        self.spec = spec
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._hold = np.array(
-            [robot.nominal_qpos[m0.jnt_qposadr[m0.joint(j).id]] for j in others], dtype=float
-        )
-        self._sens = {
-            m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
-            for i in range(m.nsensor)
-        }
-        self._nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        # settling model: the same robot with viscous damping of its free base against the
-        # world, so that it comes to rest in its static equilibrium on the pads (damping
-        # does not move the equilibrium)
-        self.settle_model = copy.copy(m)
-        b = self.robot.base_dof_adr
-        self.settle_model.dof_damping[b : b + 3] += SETTLE_DAMPING[0]
-        self.settle_model.dof_damping[b + 3 : b + 6] += SETTLE_DAMPING[1]
-        self._qpos_off = 1
-        self._act_off = 1 + m.nq + m.nv
 
-    def _add_sensors(self, spec: mujoco.MjSpec) -> None:
+    def _settle_model(self) -> mujoco.MjModel:
+        """The scene with viscous damping of its free base against the world, so that it
+        comes to rest in its static equilibrium on the pads (damping does not move the
+        equilibrium)."""
+        settle = copy.copy(self.model)
+        b = self.robot.base_dof_adr
+        settle.dof_damping[b : b + 3] += SETTLE_DAMPING[0]
+        settle.dof_damping[b + 3 : b + 6] += SETTLE_DAMPING[1]
+        return settle
+
+    def _add_sensors(self, spec: mujoco.MjSpec) -> dict[str, tuple[str, str]]:
+        """Add the measurement sensors (module docstring); returns the names of each
+        foot's force and torque sensors (the robot's own where it has them)."""
         robot = self.robot
         OBJ = mujoco.mjtObj
         SENS = mujoco.mjtSensor
@@ -394,7 +525,7 @@ class Simulator:
                 s.intprm = prm
 
         # the robot's own foot force/torque sensors, if any (kept as they are)
-        self.ft_sensor_names: dict[str, tuple[str, str]] = {}
+        ft_sensor_names: dict[str, tuple[str, str]] = {}
         own: dict[str, dict[Any, str]] = {side: {} for side in SIDES}
         for s in spec.sensors:
             if s.type in (SENS.mjSENS_FORCE, SENS.mjSENS_TORQUE) and s.objtype == OBJ.mjOBJ_SITE:
@@ -413,7 +544,7 @@ class Simulator:
                 leg.foot_body,
                 OBJ.mjOBJ_GEOM,
                 FLOOR,
-                (_CONTACT_DATA, _REDUCE_NETFORCE, 1),
+                (_CONTACT_DATA, _REDUCE_NETFORCE, _CONTACT_NUM),
             )
             add(f"hg_{side}_sole_pos", SENS.mjSENS_FRAMEPOS, OBJ.mjOBJ_SITE, site)
             add(f"hg_{side}_sole_quat", SENS.mjSENS_FRAMEQUAT, OBJ.mjOBJ_SITE, site)
@@ -423,7 +554,7 @@ class Simulator:
                 names = (f"hg_{side}_ft_force", f"hg_{side}_ft_torque")
                 add(names[0], SENS.mjSENS_FORCE, OBJ.mjOBJ_SITE, site)
                 add(names[1], SENS.mjSENS_TORQUE, OBJ.mjOBJ_SITE, site)
-            self.ft_sensor_names[side] = names
+            ft_sensor_names[side] = names
         add(
             "hg_all_contact",
             SENS.mjSENS_CONTACT,
@@ -431,7 +562,7 @@ class Simulator:
             robot.base_body,
             OBJ.mjOBJ_GEOM,
             FLOOR,
-            (1, _REDUCE_NETFORCE, 1),
+            (_CONTACT_FOUND, _REDUCE_NETFORCE, _CONTACT_NUM),
         )
         add("hg_base_pos", SENS.mjSENS_FRAMEPOS, OBJ.mjOBJ_XBODY, robot.base_body)
         add("hg_base_quat", SENS.mjSENS_FRAMEQUAT, OBJ.mjOBJ_XBODY, robot.base_body)
@@ -442,6 +573,7 @@ class Simulator:
             add(f"hg_dq_{j}", SENS.mjSENS_JOINTVEL, OBJ.mjOBJ_JOINT, j)
         for j in robot.joint_names:
             add(f"hg_tau_{j}", SENS.mjSENS_ACTUATORFRC, OBJ.mjOBJ_ACTUATOR, j)
+        return ft_sensor_names
 
     def _block(self, sd: NDArray[np.float64], name: str, count: int = 1) -> NDArray[np.float64]:
         """Columns of sensor ``name`` (and the ``count - 1`` sensors after it)."""
@@ -470,11 +602,12 @@ class Simulator:
         mujoco.mj_resetData(m, d)
         d.qpos[:] = trajectory.qpos(self.robot, 0)
         d.qvel[:] = 0.0
-        d.act[:] = u0 if m.na else d.act
+        if m.na:
+            d.act[:] = u0
         d.ctrl[:] = u0
         mujoco.mj_forward(m, d)
         state = np.empty(self._nstate)
-        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_getState(m, d, state, _STATE)
         return state
 
     def run(
@@ -490,87 +623,44 @@ class Simulator:
         """Replay ``trajectory`` (settle, then walk) and measure it.
 
         Args:
-            trajectory: joint trajectory of IK (SPEC section 6).
+            trajectory: joint trajectory of IK (docs/method.md §6).
             frames: the frames it was solved from (module, swing side, single support of
                 each step); without them every step counts as steady double support.
-            walk: the walk (module kinds, for the criteria).
+            walk: the walk (module kinds and sole size, for the criteria).
             options: run options.
+            gait_name: the gait's name for the result.
+            ik_seconds: wall-clock seconds IK took, for the result.
+
+        Raises:
+            ConfigError: ``options.log_decimation`` < 1 or ``options.chunk_duration`` <= 0.
         """
         opts = options or SimOptions()
-        if opts.log_decimation < 1:
-            raise ConfigError("<library call>", "log_decimation", opts.log_decimation, ">= 1")
-        if not opts.chunk_duration > 0:
-            raise ConfigError("<library call>", "chunk_duration", opts.chunk_duration, "> 0 s")
+        _check_options(opts)
         t_wall = time.perf_counter()
-        m, d, cfg = self.model, self.data, self.config
-        dt = cfg.timestep
-        duration = float(trajectory.t[-1] - trajectory.t[0])
+        dt = self.config.timestep
         t0 = float(trajectory.t[0])
-        n_walk = math.floor(duration / dt + 1e-9) + 1
-        t_sim = t0 + dt * np.arange(n_walk, dtype=np.float64)
+        duration = float(trajectory.t[-1] - trajectory.t[0])
+        t_sim = t0 + dt * np.arange(math.floor(duration / dt + 1e-9) + 1, dtype=np.float64)
         ctrl, hits = self.controls(trajectory, t_sim)
         plan = _Plan.build(trajectory, frames, t_sim)
-        state = self.initial_state(trajectory, ctrl[0])
-        # settle: hold the first command
-        n_settle = round(cfg.settle_time / dt)
-        warm = None
-        if n_settle:
-            st, _ = mujoco.rollout.rollout(
-                self.settle_model,
-                d,
-                state,
-                np.broadcast_to(ctrl[0], (1, n_settle, m.nu)),
-                nstep=n_settle,
-            )
-            state = st[0, -1].copy()
-            warm = d.qacc_warmstart.copy()
-        state[0] = t0
-        chunk = max(1, round(opts.chunk_duration / dt))
-        parts: list[SimSeries] = []
-        fall: FallEvent | None = None
-        k = 0
-        while k < n_walk:
-            n = min(chunk, n_walk - k)
-            st, sd = mujoco.rollout.rollout(
-                m, d, state, ctrl[None, k : k + n], nstep=n, initial_warmstart=warm
-            )
-            st, sd = st[0], sd[0]
-            series, event = self._measure(st, sd, state, ctrl[k : k + n], plan, k, opts)
-            state = st[-1].copy()
-            warm = d.qacc_warmstart.copy()
-            if event is not None and fall is None:
-                fall = event
-            if fall is not None and opts.stop_on_fall:
-                keep = int(np.searchsorted(series.t, fall.time, side="right"))
-                parts.append(series.head(keep))
-                k += n
-                break
-            parts.append(series)
-            k += n
-            if opts.progress is not None:
-                opts.progress(float(t_sim[min(k, n_walk) - 1] - t0), duration)
-        series = SimSeries.concatenate(parts, self.robot.joint_names)
-        if opts.log_decimation > 1:
-            idx = np.arange(0, len(series), opts.log_decimation)
-            series = SimSeries(
-                **{a: getattr(series, a)[idx] for a in SimSeries._ARRAYS},
-                joint_names=series.joint_names,
-            )
+        state, warm = self._settle(self.initial_state(trajectory, ctrl[0]), ctrl[0])
+        state[self._time_slice] = t0
+        series, fall = self._walk(state, warm, ctrl, plan, opts, duration)
+        series = series.every(opts.log_decimation)
         wall = time.perf_counter() - t_wall
         crit = compute_criteria(
             series,
             walk=walk,
             end_time=fall.time if fall else duration,
-            torque_limit=cfg.drive.torque_limit,
-            velocity_limit=cfg.drive.velocity_limit,
-            foot_size=_foot_size(walk),
+            torque_limit=self.config.drive.torque_limit,
+            velocity_limit=self.config.drive.velocity_limit,
         )
         return SimulationResult(
             status="fell" if fall else "completed",
             fall=fall,
             series=series,
             criteria=crit,
-            config=cfg,
+            config=self.config,
             duration=duration,
             wall_time={"simulation": wall, "ik": ik_seconds},
             robot=self.robot.name,
@@ -581,6 +671,64 @@ class Simulator:
             velocity_limit_hits=hits,
         )
 
+    def _settle(
+        self, state: NDArray[np.float64], u0: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """Hold the command ``u0`` for the settle time on :attr:`settle_model`; returns the
+        settled state and the solver's warm start (``None`` without settling)."""
+        n_settle = round(self.config.settle_time / self.config.timestep)
+        if not n_settle:
+            return state, None
+        st, _ = mujoco.rollout.rollout(
+            self.settle_model,
+            self.data,
+            state,
+            np.broadcast_to(u0, (1, n_settle, self.model.nu)),
+            nstep=n_settle,
+        )
+        return st[0, -1].copy(), self.data.qacc_warmstart.copy()
+
+    def _walk(
+        self,
+        state: NDArray[np.float64],
+        warm: NDArray[np.float64] | None,
+        ctrl: NDArray[np.float64],
+        plan: _Plan,
+        opts: SimOptions,
+        duration: float,
+    ) -> tuple[SimSeries, FallEvent | None]:
+        """Roll the controls ``ctrl`` out from ``state`` in chunks of
+        ``opts.chunk_duration``, measuring each; the series (up to the first fall if
+        ``opts.stop_on_fall``) and the first fall. ``duration`` [s] is for the progress."""
+        n_walk = ctrl.shape[0]
+        chunk = max(1, round(opts.chunk_duration / self.config.timestep))
+        parts: list[SimSeries] = []
+        fall: FallEvent | None = None
+        k = 0
+        while k < n_walk:
+            n = min(chunk, n_walk - k)
+            st, sd = mujoco.rollout.rollout(
+                self.model,
+                self.data,
+                state,
+                ctrl[None, k : k + n],
+                nstep=n,
+                initial_warmstart=warm,
+            )
+            series, event = self._measure(st[0], sd[0], state, ctrl[k : k + n], plan, k, opts)
+            state = st[0, -1].copy()
+            warm = self.data.qacc_warmstart.copy()
+            if fall is None:
+                fall = event
+            if fall is not None and opts.stop_on_fall:
+                parts.append(series.head(int(np.searchsorted(series.t, fall.time, side="right"))))
+                break
+            parts.append(series)
+            k += n
+            if opts.progress is not None:
+                opts.progress(float(plan.t[min(k, n_walk) - 1] - plan.t[0]), duration)
+        return SimSeries.concatenate(parts, self.robot.joint_names), fall
+
     def foot_wrenches(self, sensordata: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
         """Ground reaction on each foot from rows of ``sensordata`` (module docstring).
 
@@ -590,6 +738,7 @@ class Simulator:
         ``sole_rotation`` (n, 2, 3, 3) of the sole frames; ``total_force`` and
         ``total_moment``: the ground wrench on the robot about the world origin, (n, 3).
         """
+        CON = mujoco.mjtConDataField
         sd = np.atleast_2d(sensordata)
         n = sd.shape[0]
         out = {
@@ -603,16 +752,19 @@ class Simulator:
         }
         for i, side in enumerate(SIDES):
             cs = self._block(sd, f"hg_{side}_contact")
-            has = (cs[:, 0] > 0)[:, None]
-            fw = np.where(has, -cs[:, 1:4], 0.0)  # ground on foot = -(reported)
-            tw = np.where(has, -cs[:, 4:7], 0.0)
-            p = np.where(has, cs[:, 7:10], 0.0)
+            found = cs[:, _CONTACT_COLUMNS[CON.mjCONDATA_FOUND]][:, 0]
+            has = (found > 0)[:, None]
+            fw = np.where(
+                has, -cs[:, _CONTACT_COLUMNS[CON.mjCONDATA_FORCE]], 0.0
+            )  # ground on foot
+            tw = np.where(has, -cs[:, _CONTACT_COLUMNS[CON.mjCONDATA_TORQUE]], 0.0)
+            p = np.where(has, cs[:, _CONTACT_COLUMNS[CON.mjCONDATA_POS]], 0.0)
             c = self._block(sd, f"hg_{side}_sole_pos")
             R = _quat_to_mat(self._block(sd, f"hg_{side}_sole_quat"))
             mc = tw + np.cross(p - c, fw)
             out["force"][:, i] = np.einsum("nji,nj->ni", R, fw)
             out["moment"][:, i] = np.einsum("nji,nj->ni", R, mc)
-            out["found"][:, i] = cs[:, 0]
+            out["found"][:, i] = found
             out["sole_position"][:, i] = c
             out["sole_rotation"][:, i] = R
             out["total_force"] += fw
@@ -634,100 +786,135 @@ class Simulator:
         Sensor row ``i`` is computed by ``mj_step`` before it integrates, i.e. at the state
         *before* step ``i`` (its clock reads that time); state row ``i`` is after it.
         """
-        m = self.model
-        n = sd.shape[0]
-        t = self._block(sd, "hg_clock")[:, 0]
-        w = self.foot_wrenches(sd)
-        force, moment, found = w["force"], w["moment"], w["found"]
-        contact = force[:, :, 2] > opts.contact_threshold
-        sole = w["sole_position"]
-        R = w["sole_rotation"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cop = np.stack([-moment[:, :, 1], moment[:, :, 0]], axis=-1) / force[:, :, 2:3]
-            cop[~contact] = np.nan
-            fz = w["total_force"][:, 2]
-            zmp = np.stack([-w["total_moment"][:, 1], w["total_moment"][:, 0]], axis=-1)
-            zmp /= fz[:, None]
-            zmp[fz <= opts.contact_threshold] = np.nan
-        cop3 = np.concatenate([np.nan_to_num(cop), np.zeros((n, 2, 1))], axis=-1)
-        cop_world = (sole + np.einsum("nfij,nfj->nfi", R, cop3))[:, :, :2]
-        cop_world[~contact] = np.nan
-        ftf = np.stack([self._block(sd, self.ft_sensor_names[s][0]) for s in SIDES], axis=1)
-        ftt = np.stack([self._block(sd, self.ft_sensor_names[s][1]) for s in SIDES], axis=1)
-        base_p = self._block(sd, "hg_base_pos")
-        base_q = self._block(sd, "hg_base_quat")
-        joints = self._block(sd, f"hg_q_{self.robot.joint_names[0]}", 12)
-        dq = self._block(sd, f"hg_dq_{self.robot.joint_names[0]}", 12)
-        tau = self._block(sd, f"hg_tau_{self.robot.joint_names[0]}", 12)
-        # the lagged command at the time of each sensor row (state before the step)
-        if m.na:
-            a = np.vstack(
-                [
-                    state0[None, self._act_off : self._act_off + 12],
-                    st[:-1, self._act_off : self._act_off + 12],
-                ]
-            )
-        else:
-            a = ctrl[:, :12].copy()
-        qpos = np.vstack([state0[None, 1 : 1 + m.nq], st[:-1, 1 : 1 + m.nq]])
-        idx = slice(k0, k0 + n)
+        wrenches = self.foot_wrenches(sd)
+        rows = slice(k0, k0 + sd.shape[0])
+        n_legs = len(self.robot.joint_names)
         series = SimSeries(
-            t=t.copy(),
-            module=plan.module[idx],
-            swing_side=plan.swing_side[idx],
-            single_support=plan.single_support[idx],
-            foot_force=force,
-            foot_moment=moment,
-            cop=cop,
-            cop_world=cop_world,
-            sole_position=sole.copy(),
-            contact=contact,
-            ft_force=ftf,
-            ft_torque=ftt,
-            zmp=zmp,
-            base_position=base_p.copy(),
-            base_quaternion=base_q.copy(),
-            base_rpy=_quat_to_rpy(base_q),
-            com=self._block(sd, "hg_com").copy(),
-            joints=joints.copy(),
-            joint_velocities=dq.copy(),
-            command=ctrl[:, :12].copy(),
-            drive_command=a,
-            torque=tau.copy(),
-            qpos=qpos,
+            t=self._block(sd, "hg_clock")[:, 0].copy(),
+            module=plan.module[rows],
+            swing_side=plan.swing_side[rows],
+            single_support=plan.single_support[rows],
+            **_foot_measurements(wrenches, opts.contact_threshold),
+            **self._body_measurements(sd),
+            command=ctrl[:, :n_legs].copy(),
+            drive_command=self._drive_commands(st, state0, ctrl),
+            qpos=self._before_each_step(st, state0, self._qpos_slice),
             joint_names=self.robot.joint_names,
         )
-        # falls
+        other = self._block(sd, "hg_all_contact")[:, 0] - wrenches["found"].sum(axis=1)
+        return series, self._first_fall(series, other, plan, rows)
+
+    def _body_measurements(self, sd: NDArray[np.float64]) -> dict[str, NDArray[Any]]:
+        """Force-torque sensors, base, CoM and leg-joint series from sensor rows ``sd``."""
+        first, n_legs = self.robot.joint_names[0], len(self.robot.joint_names)
+        base_q = self._block(sd, "hg_base_quat").copy()
+        ft = {
+            key: np.stack([self._block(sd, self.ft_sensor_names[s][i]) for s in SIDES], axis=1)
+            for i, key in enumerate(("ft_force", "ft_torque"))
+        }
+        return {
+            **ft,
+            "base_position": self._block(sd, "hg_base_pos").copy(),
+            "base_quaternion": base_q,
+            "base_rpy": _quat_to_rpy(base_q),
+            "com": self._block(sd, "hg_com").copy(),
+            "joints": self._block(sd, f"hg_q_{first}", n_legs).copy(),
+            "joint_velocities": self._block(sd, f"hg_dq_{first}", n_legs).copy(),
+            "torque": self._block(sd, f"hg_tau_{first}", n_legs).copy(),
+        }
+
+    def _before_each_step(
+        self, st: NDArray[np.float64], state0: NDArray[np.float64], part: slice
+    ) -> NDArray[np.float64]:
+        """``part`` of the state before each step of a chunk that started at ``state0``
+        (the time of each sensor row)."""
+        return np.vstack([state0[None, part], st[:-1, part]])
+
+    def _drive_commands(
+        self, st: NDArray[np.float64], state0: NDArray[np.float64], ctrl: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The lagged leg commands inside the drives at the time of each sensor row (the
+        command itself for drives without a lag)."""
+        n_legs = len(self.robot.joint_names)
+        if not self.model.na:
+            return ctrl[:, :n_legs].copy()
+        legs = slice(self._act_slice.start, self._act_slice.start + n_legs)
+        return self._before_each_step(st, state0, legs)
+
+    def _first_fall(
+        self, series: SimSeries, other_contacts: NDArray[np.float64], plan: _Plan, rows: slice
+    ) -> FallEvent | None:
+        """The first step of a chunk where the base dropped, tilted or touched the floor
+        with a body other than a foot (``other_contacts`` per step), by the fall limits."""
         fc = self.config.fall
-        drop = plan.base_z[idx] - base_p[:, 2]
-        up = _quat_to_mat(base_q)[:, :, 2]
-        cos_tilt = np.clip(np.einsum("ni,ni->n", up, plan.base_up[idx]), -1.0, 1.0)
-        tilt = np.arccos(cos_tilt)
-        other = self._block(sd, "hg_all_contact")[:, 0] - found.sum(axis=1)
+        drop = plan.base_z[rows] - series.base_position[:, 2]
+        up = _quat_to_mat(series.base_quaternion)[:, :, 2]
+        tilt = np.arccos(np.clip(np.einsum("ni,ni->n", up, plan.base_up[rows]), -1.0, 1.0))
         bad = np.stack(
-            [drop > fc.base_drop, tilt > fc.tilt, (other > 0) & fc.other_contact], axis=1
+            [drop > fc.base_drop, tilt > fc.tilt, (other_contacts > 0) & fc.other_contact], axis=1
         )
-        rows = np.flatnonzero(bad.any(axis=1))
-        event = None
-        if rows.size:
-            r = int(rows[0])
-            cause = _FALL_CAUSES[int(np.argmax(bad[r]))]
-            if cause == "base_drop":
-                detail = f"base {drop[r]:.3f} m below its planned height (limit {fc.base_drop} m)"
-            elif cause == "tilt":
-                detail = f"base tilted {tilt[r]:.3f} rad from its planned attitude (limit {fc.tilt} rad)"
-            else:
-                detail = (
-                    f"{int(other[r])} contact(s) between the floor and a body other than a foot"
-                )
-            event = FallEvent(time=float(t[r]), cause=cause, detail=detail)
-        return series, event
+        failing = np.flatnonzero(bad.any(axis=1))
+        if not failing.size:
+            return None
+        r = int(failing[0])
+        cause = _FALL_CAUSES[int(np.argmax(bad[r]))]
+        if cause == "base_drop":
+            detail = f"base {drop[r]:.3f} m below its planned height (limit {fc.base_drop} m)"
+        elif cause == "tilt":
+            detail = (
+                f"base tilted {tilt[r]:.3f} rad from its planned attitude (limit {fc.tilt} rad)"
+            )
+        else:
+            detail = f"{int(other_contacts[r])} contact(s) between the floor and a body other than a foot"
+        return FallEvent(time=float(series.t[r]), cause=cause, detail=detail)
+
+
+def _foot_measurements(
+    wrenches: dict[str, NDArray[np.float64]], contact_threshold: float
+) -> dict[str, NDArray[Any]]:
+    """Foot series of :class:`SimSeries` from :meth:`Simulator.foot_wrenches`: forces,
+    moments, contact (normal force above ``contact_threshold`` [N]), centres of pressure
+    (foot and world frame, NaN out of contact) and the whole-robot ZMP (NaN when the
+    normal force is below the threshold), module docstring."""
+    force, moment = wrenches["force"], wrenches["moment"]
+    sole, R = wrenches["sole_position"], wrenches["sole_rotation"]
+    n = force.shape[0]
+    contact = force[:, :, 2] > contact_threshold
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cop = np.stack([-moment[:, :, 1], moment[:, :, 0]], axis=-1) / force[:, :, 2:3]
+        cop[~contact] = np.nan
+        fz = wrenches["total_force"][:, 2]
+        total_moment = wrenches["total_moment"]
+        zmp = np.stack([-total_moment[:, 1], total_moment[:, 0]], axis=-1)
+        zmp /= fz[:, None]
+        zmp[fz <= contact_threshold] = np.nan
+    cop3 = np.concatenate([np.nan_to_num(cop), np.zeros((n, 2, 1))], axis=-1)
+    cop_world = (sole + np.einsum("nfij,nfj->nfi", R, cop3))[:, :, :2]
+    cop_world[~contact] = np.nan
+    return {
+        "foot_force": force,
+        "foot_moment": moment,
+        "cop": cop,
+        "cop_world": cop_world,
+        "sole_position": sole.copy(),
+        "contact": contact,
+        "zmp": zmp,
+    }
+
+
+def _check_options(opts: SimOptions) -> None:
+    """Raise :class:`ConfigError` for run options out of range."""
+    if opts.log_decimation < 1:
+        raise ConfigError("<library call>", "log_decimation", opts.log_decimation, ">= 1")
+    if not opts.chunk_duration > 0:
+        raise ConfigError("<library call>", "chunk_duration", opts.chunk_duration, "> 0 s")
 
 
 @dataclass
 class _Plan:
-    """Planned quantities at every simulation step."""
+    """Planned quantities at every simulation step (times ``t`` in [s])."""
 
+    t: NDArray[np.float64]
     module: NDArray[np.int64]
     swing_side: NDArray[np.int64]
     single_support: NDArray[np.bool_]
@@ -760,37 +947,19 @@ class _Plan:
             module = frames.module[i].astype(np.int64)
             side = frames.swing_side[i].astype(np.int64)
             lift = frames.swing_foot[:, 2] - frames.support[:, 2]
-            single = lift[i] > 1e-4
+            single = lift[i] > LIFT_HEIGHT
         return cls(
-            module=module, swing_side=side, single_support=single, base_z=base_z, base_up=up
+            t=t, module=module, swing_side=side, single_support=single, base_z=base_z, base_up=up
         )
 
 
-def _foot_size(walk: ModulePlan | None) -> tuple[float, float]:
-    if walk is None:
-        return (0.32, 0.18)
-    p = walk.gait.gait
-    return (float(p.foot_length), float(p.foot_width))
-
-
 def _quat_to_mat(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation matrices of unit quaternions (w, x, y, z), shape (n, 4) -> (n, 3, 3)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    """Rotation matrices of quaternions (w, x, y, z), shape (n, 4) -> (n, 3, 3)."""
+    return Rotation.from_quat(np.roll(q, -1, axis=-1)).as_matrix()  # scipy: (x, y, z, w)
 
 
 def _quat_to_rpy(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Roll, pitch, yaw (``R = Rz Ry Rx``, SPEC Conventions) of quaternions, (n, 4) -> (n, 3)."""
+    """Roll, pitch, yaw (``R = Rz Ry Rx``, method Conventions) of quaternions, (n, 4) -> (n, 3)."""
     return rpy_from_rotation(_quat_to_mat(q))
 
 
@@ -811,7 +980,7 @@ def standing_trajectory(robot: Robot, duration: float, rate: float = 100.0) -> J
         base_position=np.tile(q[a : a + 3], (n, 1)),
         base_quaternion=np.tile(q[a + 3 : a + 7], (n, 1)),
         joints=np.tile(robot.joints_of(q), (n, 1)),
-        joint_velocities=np.zeros((n, 12)),
+        joint_velocities=np.zeros((n, len(robot.joint_names))),
         joint_names=robot.joint_names,
         iterations=np.zeros(n, dtype=np.int64),
         residual=np.zeros(n),
