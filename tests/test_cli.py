@@ -74,6 +74,8 @@ def test_preset_prints_and_lists(capsys: pytest.CaptureFixture[str]) -> None:
 def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
     import json
 
+    from harmonic_gait.sim.simulation import SimOptions
+
     assert main(["run", "--steps", "1", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["gait"]["steps"] == 1
@@ -82,7 +84,34 @@ def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
     assert summary["ik"]["max_residual"] < 1e-8
     sim = summary["simulation"]
     assert sim["fell"] is False and sim["steps_completed"] == 3
-    assert 50 < sim["peak_foot_moment_Nm"] < 1000
+    # the summary's whole-walk figures, recomputed from the series the job wrote (every
+    # 5th step of 1 ms: a subset of the samples the summary read)
+    with np.load(tmp_path / "simulation" / "series.npz") as z:
+        t, single, swing_side = z["t"], z["single_support"], z["swing_side"]
+        force, moment, com = z["foot_force"], z["foot_moment"], z["com"]
+    step = float(np.median(np.diff(t)))
+    contact = force[:, :, 2] > SimOptions().contact_threshold
+    lifted = np.flatnonzero(single)
+    walking = (np.arange(t.size) >= lifted[0]) & (np.arange(t.size) <= lifted[-1])
+    start, end = sim["whole_walk_s"]
+    assert t[lifted[0]] - step < start <= t[lifted[0]] + 1e-9
+    assert t[lifted[-1]] - 1e-9 <= end < t[lifted[-1]] + step
+    m = np.hypot(moment[..., 0], moment[..., 1])[contact & walking[:, None]]
+    assert m.max() <= sim["peak_foot_moment_Nm"] + 1e-9  # a subset cannot exceed the peak
+    assert sim["peak_foot_moment_Nm"] == pytest.approx(m.max(), rel=0.01)
+    assert sim["rms_foot_moment_Nm"] == pytest.approx(np.sqrt(np.mean(m**2)), rel=0.005)
+    rows = np.arange(t.size)
+    support = np.where(swing_side > 0, 1, 0)  # left swings: the right foot supports
+    on_support = single & contact[rows, support]
+    m_single = np.hypot(moment[rows, support, 0], moment[rows, support, 1])[on_support]
+    assert m_single.max() <= sim["single_support_peak_foot_moment_Nm"] + 1e-9
+    assert sim["single_support_rms_foot_moment_Nm"] == pytest.approx(
+        np.sqrt(np.mean(m_single**2)), rel=0.005
+    )
+    i, j = lifted[0], lifted[-1]
+    distance = np.hypot(*(com[j, :2] - com[i, :2]))
+    assert sim["distance_m"] == pytest.approx(distance, abs=0.002)
+    assert sim["mean_speed_mps"] == pytest.approx(sim["distance_m"] / (end - start), rel=1e-12)
     for name in (
         "walk.png",
         "timing.png",

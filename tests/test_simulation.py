@@ -243,20 +243,73 @@ def test_paper_walk_stands_and_keeps_its_speed(paper_walk):
     c = res.criteria
     assert not res.fell, res.fall
     assert c.steps_completed == 12  # start, 10 steady, stop
-    assert c.mean_speed == pytest.approx(0.08, rel=0.05)
+    assert c.mean_speed == pytest.approx(0.08, rel=0.05)  # Table 1
     assert c.distance == pytest.approx(11 * 0.4, rel=0.05)
-    # the optimisation baseline (SPEC section 11: ~290 / 170 N m with drives)
-    assert 200.0 < c.single_support.peak < 400.0
-    assert 120.0 < c.single_support.rms < 220.0
-    assert c.peak_foot_moment >= c.single_support.peak - 1e-9
-    assert 0.0 < c.zmp_margin_min < 0.09
     assert c.torque_peak_max < 3000.0 and not c.velocity_limit_exceeded
+    # the optimisation baseline on the reference machine (docs/method.md §11: ~290 / 170
+    # N m with drives); a plain mean instead of the RMS gives 150, not 169
+    assert c.single_support.peak == pytest.approx(310.1, rel=0.005)
+    assert c.single_support.rms == pytest.approx(169.0, rel=0.005)
+    assert c.peak_foot_moment == pytest.approx(312.0, rel=0.005)  # whole walk
+    assert c.rms_foot_moment == pytest.approx(145.0, rel=0.005)
+    assert c.mean_speed == pytest.approx(0.0813, rel=0.005)
     print(
-        f"\npaper walk, 10 steps: single-support peak {c.single_support.peak:.1f} N m, "
-        f"RMS {c.single_support.rms:.1f} N m; steady peak {c.peak_foot_moment:.1f}, "
-        f"RMS {c.rms_foot_moment:.1f}; speed {c.mean_speed:.4f} m/s; "
+        f"\npaper walk, 10 steps: whole walk peak {c.peak_foot_moment:.1f} N m, RMS "
+        f"{c.rms_foot_moment:.1f} N m; steady single support peak {c.single_support.peak:.1f} "
+        f"N m, RMS {c.single_support.rms:.1f} N m; speed {c.mean_speed:.4f} m/s; "
         f"{res.realtime_factor:.1f}x real time"
     )
+
+
+def test_paper_walk_criteria_recomputed_from_the_raw_series(paper_walk):
+    """Peak, RMS and ZMP margin from the raw foot wrenches with numpy, the windows from
+    the planned modules' times and swing sides (not the criteria code)."""
+    res, s, walk = paper_walk, paper_walk.series, paper_walk.walk
+    c = res.criteria
+    rows = np.arange(len(s))
+    fz = s.foot_force[:, :, 2]
+    contact = fz > SimOptions().contact_threshold
+    m = np.sqrt(s.foot_moment[..., 0] ** 2 + s.foot_moment[..., 1] ** 2)
+    steady = np.zeros(len(s), dtype=bool)
+    support = np.zeros(len(s), dtype=int)
+    for mod in walk.modules:
+        inside = (s.t >= mod.t_start - 1e-9) & (s.t < mod.t_end - 1e-9)
+        support[inside] = 1 if mod.swing_side > 0 else 0  # left swings: right supports
+        steady |= inside & (mod.kind == "steady")
+    single = s.single_support & steady & contact[rows, support]
+    m_support = m[rows, support][single]
+    assert c.single_support.samples == m_support.size == 22000  # 10 steps x 2.2 s at 1 kHz
+    assert c.single_support.peak == pytest.approx(m_support.max(), rel=1e-12)
+    assert c.single_support.rms == pytest.approx(np.sqrt(np.mean(m_support**2)), rel=1e-12)
+    m_steady = m[contact & steady[:, None]]
+    assert c.steady.rms == pytest.approx(np.sqrt(np.mean(m_steady**2)), rel=1e-12)
+    lifted = np.flatnonzero(s.single_support)
+    walking = (rows >= lifted[0]) & (rows <= lifted[-1])
+    m_walk = m[contact & walking[:, None]]
+    assert c.peak_foot_moment == pytest.approx(m_walk.max(), rel=1e-12)
+    assert c.rms_foot_moment == pytest.approx(np.sqrt(np.mean(m_walk**2)), rel=1e-12)
+    # ZMP margin: CoP of the support foot (-M_y / F_z, M_x / F_z) against the gait's sole
+    f = s.foot_force[rows, support]
+    mom = s.foot_moment[rows, support]
+    cop_x, cop_y = -mom[:, 1] / f[:, 2], mom[:, 0] / f[:, 2]
+    length, width = walk.gait.gait.foot_length, walk.gait.gait.foot_width
+    margin = np.minimum(length / 2 - np.abs(cop_x), width / 2 - np.abs(cop_y))[single]
+    assert c.zmp_margin_min == pytest.approx(margin.min(), rel=1e-9)
+    assert 0.0 < c.zmp_margin_min < min(length, width) / 2  # inside the sole
+
+
+def test_paper_walk_foot_forces_carry_the_robot(paper_walk, robot, sim):
+    """Newton for the whole robot: the feet's normal forces are m (g + z''_com), in single
+    and double support (feet flat to within a few mrad, so foot z ~ world z)."""
+    s = paper_walk.series
+    g = -float(sim.model.opt.gravity[2])
+    weight = robot.total_mass * g
+    com_zdd = np.gradient(np.gradient(s.com[:, 2], s.t), s.t)
+    residual = s.foot_force[:, :, 2].sum(axis=1) - robot.total_mass * (g + com_zdd)
+    assert np.sqrt(np.mean(residual**2)) < 0.005 * weight
+    double = ~s.single_support
+    fz_double = s.foot_force[double, :, 2]
+    assert np.all(fz_double > SimOptions().contact_threshold)  # both feet carry
 
 
 def test_summary_and_files(paper_walk, tmp_path):
@@ -276,6 +329,20 @@ def test_summary_and_files(paper_walk, tmp_path):
     ):
         assert key in summary
     assert summary["fell"] is False and summary["fall_time_s"] is None
+    c = paper_walk.criteria
+    # one meaning: the whole walk, and its single support, beside it
+    assert summary["peak_foot_moment_Nm"] == c.whole_walk.peak
+    assert summary["rms_foot_moment_Nm"] == c.whole_walk.rms
+    assert summary["single_support_peak_foot_moment_Nm"] == c.whole_walk_single_support.peak
+    assert summary["single_support_rms_foot_moment_Nm"] == c.whole_walk_single_support.rms
+    assert summary["min_zmp_margin_m"] == c.whole_walk_zmp_margin_min
+    assert summary["distance_m"] == c.distance
+    assert summary["mean_speed_mps"] == pytest.approx(
+        c.distance / (summary["whole_walk_s"][1] - summary["whole_walk_s"][0]), rel=1e-12
+    )
+    assert summary["null_reasons"] == {
+        k: "no fall" for k in ("fall_time_s", "fall_cause", "fall_detail")
+    }
     header = (tmp_path / "series.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["t", "module", "swing_side", "single_support"]
     assert "left_Mx" in header and "tau_right_knee" in header
@@ -301,6 +368,29 @@ def test_cli_writes_figures_and_summary(tmp_path):
     ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert json.loads((tmp_path / "summary.json").read_text())["fell"] is False
+
+
+@pytest.mark.parametrize("command", ["simulate", "run"])
+@pytest.mark.parametrize("out", ["/proc/forbidden", "file/sub"])
+def test_unwritable_output_folder_is_a_one_line_error_before_any_work(
+    command, out, tmp_path, monkeypatch, capsys
+):
+    from harmonic_gait import pipeline
+    from harmonic_gait.cli import main
+    from harmonic_gait.commands import simulate
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("planned or simulated before checking --out")
+
+    monkeypatch.setattr(simulate, "plan_walk", no_work)
+    monkeypatch.setattr(pipeline, "plan_walk", no_work)
+    (tmp_path / "file").write_text("a file, not a folder")
+    target = out if out.startswith("/") else str(tmp_path / out)
+    assert main([command, "--steps", "1", "--out", target]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("hgait: error: --out: folder = ")
+    assert target in err[0] and "can be created and written" in err[0]
 
 
 def test_video(sim, standing, tmp_path):
