@@ -99,6 +99,13 @@ _REDUCE_NETFORCE = 3
 _CONTACT_NUM = 1
 """Contacts a reduced contact sensor reports (the net one)."""
 _SOLE_PRIORITY = 5
+"""Contact priority of the soles: their pad parameters win over the floor's."""
+_SOLE_BIT = 1
+"""Collision bit of the soles (``contype``/``conaffinity``): floor and each other."""
+_BODY_BIT = 2
+"""Collision bit of every other robot geom: the floor only (a fall is seen)."""
+_SOLE_CONDIM = 3
+"""Sole contact dimension: normal force and tangential friction, no torsional friction."""
 _FALL_CAUSES = ("base_drop", "tilt", "other_contact")
 LIFT_HEIGHT = 1e-4
 """Planned swing-foot height above its support in [m] from which a step counts as
@@ -273,7 +280,7 @@ class SimulationResult:
 
         status = str(self.fall) if self.fall else "no fall"
         return [
-            f"{status}; {s['steps_completed']} steps; whole walk "
+            f"{status}; {_count(s['steps_completed'], 'step')}; whole walk "
             f"{figure('distance_m', '.2f', ' m')} at {figure('mean_speed_mps', '.4f', ' m/s')}"
             f" (steady part {figure('steady_mean_speed_mps', '.4f', ' m/s')})",
             "foot moment peak/RMS: whole walk "
@@ -312,6 +319,11 @@ _SUMMARY_SOURCES = {
 }
 """The :class:`~harmonic_gait.sim.criteria.Criteria` attribute behind each summary figure
 (for its null reason)."""
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 step``, ``12 steps``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _json_clean(obj: Any) -> Any:
@@ -400,7 +412,7 @@ class Simulator:
         model: the compiled scene; ``data``: its working :class:`mujoco.MjData`.
         settle_model: the scene with its free base damped against the world (used for
             the settling phase only, :data:`SETTLE_DAMPING`).
-        actuated_joints: joints with a drive, the 12 leg joints first (actuator order).
+        actuated_joints: joints with a drive, the leg joints first (actuator order).
     """
 
     def __init__(self, robot: Robot, config: SimulationConfig | None = None) -> None:
@@ -446,14 +458,14 @@ class Simulator:
         for g in spec.geoms:
             if any(_in_subtree(g.parent, f) for f in foot_bodies):
                 if g.contype or g.conaffinity:
-                    g.contype, g.conaffinity = 1, 1
+                    g.contype, g.conaffinity = _SOLE_BIT, _SOLE_BIT
                     g.solref = list(c.solref)
                     g.solimp = list(c.solimp)
                     g.friction = list(c.friction)
                     g.priority = _SOLE_PRIORITY
-                    g.condim = 3
+                    g.condim = _SOLE_CONDIM
             else:
-                g.contype, g.conaffinity = 2, 0
+                g.contype, g.conaffinity = _BODY_BIT, 0
 
     def _add_floor(self, spec: mujoco.MjSpec) -> Any:
         """The floor plane z = 0 (:data:`FLOOR`), colliding with every robot geom."""
@@ -461,7 +473,7 @@ class Simulator:
         floor.name = FLOOR
         floor.type = mujoco.mjtGeom.mjGEOM_PLANE
         floor.size = [50.0, 50.0, 0.05]
-        floor.contype, floor.conaffinity = 3, 3
+        floor.contype = floor.conaffinity = _SOLE_BIT | _BODY_BIT
         floor.friction = list(self.config.contact.friction)
         return floor
 
