@@ -571,6 +571,106 @@ def _robot_com_height(robot: Robot | str | Path | None) -> float | None:
     return float(load_robot_config(robot).com_height)
 
 
+def _check_fit_options(layers: int, velocity_weight: float, restarts: int) -> None:
+    """Reject invalid fit options (one-line :class:`ConfigError` each)."""
+    if isinstance(layers, bool) or not isinstance(layers, int) or not 0 <= layers <= 4:
+        raise ConfigError(_SOURCE, "fit.layers", layers, "expected an integer 0 .. 4")
+    if not (math.isfinite(velocity_weight) and velocity_weight >= 0.0):
+        raise ConfigError(_SOURCE, "fit.velocity_weight", velocity_weight, "expected >= 0 [s]")
+    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+        raise ConfigError(_SOURCE, "fit.restarts", restarts, "expected an integer >= 0")
+
+
+def _layer_duration(model: PeriodicGait, min_layer_duration: float | None) -> float:
+    """Shortest layer window in [s]: the option, or the pendulum's ``1 / omega``."""
+    T_m = model.module_duration
+    T_min = (1.0 / model.omega) if min_layer_duration is None else float(min_layer_duration)
+    if not 0.0 < T_min < T_m:
+        raise ConfigError(
+            _SOURCE,
+            "fit.min_layer_duration",
+            min_layer_duration,
+            f"expected 0 < T < T_m = {T_m:g} s",
+        )
+    return T_min
+
+
+def _solve_group(
+    group: _Group,
+    tau: FloatArray,
+    curve: FloatArray,
+    rate: FloatArray,
+    *,
+    velocity_weight: float,
+    max_nfev: int,
+) -> tuple[FloatArray, dict[str, Any]]:
+    """Least-squares parameters of one component from every start; keep the best.
+
+    Args:
+        group: the component's parametrisation, bounds and starts.
+        tau: module times in [s], shape (n,).
+        curve: the model's curve of the component at ``tau`` in [m], shape (n,).
+        rate: its time derivative in [m/s], shape (n,).
+        velocity_weight: ``lambda`` of the cost in [s] (see :func:`fit_gait`).
+        max_nfev: residual evaluations allowed per start.
+
+    Returns:
+        The best parameters and their status (solver status, message, evaluations,
+        which start won, cost).
+    """
+    scale = 1.0 / math.sqrt(tau.size)
+    lam = float(velocity_weight)
+
+    def fun(th: FloatArray) -> FloatArray:
+        pos, vel = _evaluate_group(group, th, tau)
+        if lam == 0.0:
+            return (pos - curve) * scale
+        return np.concatenate([pos - curve, lam * (vel - rate)]) * scale
+
+    best: Any = None
+    best_seed = -1
+    for i, start in enumerate(group.seeds):
+        res = scipy.optimize.least_squares(
+            fun,
+            start,
+            bounds=(group.lower, group.upper),
+            method="trf",
+            x_scale="jac",
+            xtol=1e-8,
+            ftol=1e-9,
+            gtol=1e-9,
+            max_nfev=max_nfev,
+        )
+        if best is None or res.cost < best.cost:
+            best, best_seed = res, i
+    status = {
+        "status": int(best.status),
+        "message": str(best.message),
+        "nfev": int(best.nfev),
+        "starts": len(group.seeds),
+        "best_start": ("base gait", "pendulum phases")[best_seed]
+        if best_seed < 2
+        else f"random {best_seed - 1}",
+        "cost": float(best.cost),
+    }
+    return best.x, status
+
+
+def _residuals(target: FitTarget, fitted: FloatArray) -> dict[str, ComponentResidual]:
+    """Per component, RMS and largest ``|fitted - model|`` over the module."""
+    residuals = {}
+    for i, comp in enumerate(FIT_COMPONENTS):
+        err = fitted[:, i] - target.curves[:, i]
+        j = int(np.argmax(np.abs(err)))
+        residuals[comp] = ComponentResidual(
+            component=comp,
+            rms=float(np.sqrt(np.mean(err**2))),
+            max=float(abs(err[j])),
+            t_max=float(target.tau[j]),
+        )
+    return residuals
+
+
 def fit_gait(
     base: Gait | None = None,
     *,
@@ -643,12 +743,7 @@ def fit_gait(
     """
     base = base if base is not None else load_preset("paper")
     p = base.gait
-    if isinstance(layers, bool) or not isinstance(layers, int) or not 0 <= layers <= 4:
-        raise ConfigError(_SOURCE, "fit.layers", layers, "expected an integer 0 .. 4")
-    if not (math.isfinite(velocity_weight) and velocity_weight >= 0.0):
-        raise ConfigError(_SOURCE, "fit.velocity_weight", velocity_weight, "expected >= 0 [s]")
-    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
-        raise ConfigError(_SOURCE, "fit.restarts", restarts, "expected an integer >= 0")
+    _check_fit_options(layers, velocity_weight, restarts)
     v = float(p.speed if speed is None else speed)
     L = float(p.step_length if step_length is None else step_length)
     if com_height is None:
@@ -656,6 +751,7 @@ def fit_gait(
     z_c = float(p.com_height if com_height is None else com_height)
     if double_support is None:
         double_support = base.timing.lift.t_b / base.timing.module_duration
+    # 1. the simplified model: one periodic steady module of the pendulum
     model = solve_periodic(
         v,
         L,
@@ -669,79 +765,41 @@ def fit_gait(
     )
     target = periodic_target(model, samples)
     T_m = model.module_duration
-    T_ds = model.double_support * T_m
-    omega = model.omega
-    T_min = (1.0 / omega) if min_layer_duration is None else float(min_layer_duration)
-    if not 0.0 < T_min < T_m:
-        raise ConfigError(
-            _SOURCE,
-            "fit.min_layer_duration",
-            min_layer_duration,
-            f"expected 0 < T < T_m = {T_m:g} s",
-        )
-    groups = _groups(base, T_m, T_ds, L, p.foot_spacing, target, layers, restarts, seed, T_min)
-
+    T_min = _layer_duration(model, min_layer_duration)
+    # 2. the parametrisation of the element windows and changes, per component
+    groups = _groups(
+        base,
+        T_m,
+        model.double_support * T_m,
+        L,
+        p.foot_spacing,
+        target,
+        layers,
+        restarts,
+        seed,
+        T_min,
+    )
+    # 3. the least squares, per component
     thetas: dict[str, FloatArray] = {}
     status: dict[str, dict[str, Any]] = {}
-    scale = 1.0 / math.sqrt(target.tau.size)
-    lam = float(velocity_weight)
     for group in groups:
         col = FIT_COMPONENTS.index(group.component)
-        y, dy = target.curves[:, col], target.rates[:, col]
-
-        def fun(
-            th: FloatArray, g: _Group = group, y: FloatArray = y, dy: FloatArray = dy
-        ) -> FloatArray:
-            pos, vel = _evaluate_group(g, th, target.tau)
-            if lam == 0.0:
-                return (pos - y) * scale
-            return np.concatenate([pos - y, lam * (vel - dy)]) * scale
-
-        best: Any = None
-        best_seed = -1
-        for i, start in enumerate(group.seeds):
-            res = scipy.optimize.least_squares(
-                fun,
-                start,
-                bounds=(group.lower, group.upper),
-                method="trf",
-                x_scale="jac",
-                xtol=1e-8,
-                ftol=1e-9,
-                gtol=1e-9,
-                max_nfev=max_nfev,
-            )
-            if best is None or res.cost < best.cost:
-                best, best_seed = res, i
-        thetas[group.component] = best.x
-        status[group.component] = {
-            "status": int(best.status),
-            "message": str(best.message),
-            "nfev": int(best.nfev),
-            "starts": len(group.seeds),
-            "best_start": ("base gait", "pendulum phases")[best_seed]
-            if best_seed < 2
-            else f"random {best_seed - 1}",
-            "cost": float(best.cost),
-        }
-
+        thetas[group.component], status[group.component] = _solve_group(
+            group,
+            target.tau,
+            target.curves[:, col],
+            target.rates[:, col],
+            velocity_weight=velocity_weight,
+            max_nfev=max_nfev,
+        )
+    # 4. the gait file, and its residual measured on the planned walk
     gait, parameters = _build_gait(base, groups, thetas, v=v, L=L, z_c=z_c, T_m=T_m, name=name)
     fitted = module_curves(gait, target.tau)
-    residuals = {}
-    for i, comp in enumerate(FIT_COMPONENTS):
-        err = fitted[:, i] - target.curves[:, i]
-        j = int(np.argmax(np.abs(err)))
-        residuals[comp] = ComponentResidual(
-            component=comp,
-            rms=float(np.sqrt(np.mean(err**2))),
-            max=float(abs(err[j])),
-            t_max=float(target.tau[j]),
-        )
     return HarmonicFit(
         gait=gait,
         target=target,
         fitted=fitted,
-        residuals=residuals,
+        residuals=_residuals(target, fitted),
         parameters=parameters,
         layers=layers,
         status=status,
@@ -754,10 +812,60 @@ def fit_gait(
             "zmp_inset": float(zmp_inset),
             "zmp_shape": zmp_shape,
             "lift_height": p.lift_height,
-            "velocity_weight": lam,
+            "velocity_weight": float(velocity_weight),
             "min_layer_duration": T_min,
         },
     )
+
+
+def _fitted_elements(
+    groups: list[_Group], thetas: dict[str, FloatArray], T_m: float
+) -> tuple[dict[str, tuple[float, float]], _Elements]:
+    """The generated windows ``{name: (t_b, T)}`` and the layered elements of the fit.
+
+    The body tilt follows the swing foot (Table 2), the turn follows the transfer.
+    """
+    windows: dict[str, tuple[float, float]] = {}
+    layered: _Elements = []
+    built = {g.component: g.build(thetas[g.component]) for g in groups}
+    for comp in FIT_COMPONENTS:
+        for el_name, kind, t_b, T, H in built[comp][1]:
+            if "_layer" in el_name:
+                layered.append((el_name, kind, t_b, T, H))
+            else:
+                windows[el_name] = (t_b, T)
+    windows["tilt"] = windows["lift"]
+    lf_b = windows["lower_fast"][0]
+    ls_end = windows["lower_slow"][0] + windows["lower_slow"][1]
+    windows["tilt_return"] = (lf_b, max(ls_end - lf_b, _MIN_FRACTION * T_m))
+    windows["turn"] = windows["transfer"]
+    return windows, layered
+
+
+def _layer_element_entries(
+    layered: _Elements, T_m: float
+) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """The ``[[element]]`` entries of the layered CoM elements and their parameters."""
+    entries: list[dict[str, Any]] = []
+    parameters: dict[str, float] = {}
+    for el_name, kind, t_b, T, H in layered:
+        t_b, T = _clean_window(t_b, T, T_m)
+        entries.append(
+            {
+                "name": el_name,
+                "component": el_name.split("_layer")[0],
+                "t_b": t_b,
+                "T": T,
+                "H": float(H),
+                "kind": kind,
+                "modules": ["steady", "stop"],  # the stop module starts as a steady one
+                "mirror": True,
+            }
+        )
+        parameters[f"element.{el_name}.t_b"] = t_b
+        parameters[f"element.{el_name}.T"] = T
+        parameters[f"element.{el_name}.H"] = float(H)
+    return entries, parameters
 
 
 def _build_gait(
@@ -779,26 +887,12 @@ def _build_gait(
         timing[win] = {"t_b": timing[win]["t_b"] * rescale, "T": timing[win]["T"] * rescale}
     timing["module_duration"] = T_m
 
-    built = {g.component: g.build(thetas[g.component]) for g in groups}
-    windows: dict[str, tuple[float, float]] = {}
-    layered: _Elements = []
-    for comp in FIT_COMPONENTS:
-        for el_name, kind, t_b, T, H in built[comp][1]:
-            if "_layer" in el_name:
-                layered.append((el_name, kind, t_b, T, H))
-            else:
-                windows[el_name] = (t_b, T)
+    windows, layered = _fitted_elements(groups, thetas, T_m)
     th_y, th_z = thetas["com_y"], thetas["swing_z"]
     com_lead = float(thetas["com_x"][2])
     com_shift = float(th_y[2])
     lift_height = float(th_z[6])
     fast_fraction = float(th_z[7])
-    # the body tilt follows the swing foot (Table 2), the turn follows the transfer
-    windows["tilt"] = windows["lift"]
-    lf_b = windows["lower_fast"][0]
-    ls_end = windows["lower_slow"][0] + windows["lower_slow"][1]
-    windows["tilt_return"] = (lf_b, max(ls_end - lf_b, _MIN_FRACTION * T_m))
-    windows["turn"] = windows["transfer"]
 
     parameters: dict[str, float] = {}
     for win, (t_b, T) in windows.items():
@@ -816,24 +910,9 @@ def _build_gait(
         el["t_b"] *= rescale
         el["T"] *= rescale
         kept.append(el)
-    for el_name, kind, t_b, T, H in layered:
-        t_b, T = _clean_window(t_b, T, T_m)
-        kept.append(
-            {
-                "name": el_name,
-                "component": el_name.split("_layer")[0],
-                "t_b": t_b,
-                "T": T,
-                "H": float(H),
-                "kind": kind,
-                "modules": ["steady", "stop"],  # the stop module starts as a steady one
-                "mirror": True,
-            }
-        )
-        parameters[f"element.{el_name}.t_b"] = t_b
-        parameters[f"element.{el_name}.T"] = T
-        parameters[f"element.{el_name}.H"] = float(H)
-    data["element"] = kept
+    entries, layer_parameters = _layer_element_entries(layered, T_m)
+    data["element"] = kept + entries
+    parameters.update(layer_parameters)
 
     gp = data["gait"]
     gp["name"] = name or f"fit-v{v:g}-L{L:g}"
