@@ -352,6 +352,64 @@ def test_invalid_periodic_input_raises_config_error(kwargs: dict, field: str) ->
     assert "\n" not in msg and field in msg and "expected" in msg
 
 
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (
+            lambda: lipm.solve_periodic(**{**PAPER, "speed": -0.1}),
+            "<library call>: lipm.speed = -0.1: expected a finite number greater than 0 [m/s]",
+        ),
+        (
+            lambda: lipm.solve_periodic(**{**PAPER, "com_height": math.inf}),
+            "<library call>: lipm.com_height = inf: expected a finite number [m]",
+        ),
+        (
+            lambda: lipm.solve_periodic(**{**PAPER, "double_support": 1.2}),
+            "<library call>: lipm.double_support = 1.2: "
+            "expected a finite number less than 1 [share of the module duration]",
+        ),
+        (
+            lambda: lipm.solve_periodic(**{**PAPER, "shape": "spline"}),
+            "<library call>: lipm.shape = 'spline': expected 'linear' or 'cosine'",
+        ),
+        (
+            lambda: lipm.solve_periodic(**{**PAPER, "swing_side": 0}),
+            "<library call>: lipm.swing_side = 0: expected 1, -1, 'left' or 'right'",
+        ),
+        (
+            lambda: lipm.plan_footholds(0.4, 0.35, 2, first_side=True),
+            "<library call>: lipm.first_side = True: "
+            "expected 1 / 'left' or -1 / 'right', not a boolean",
+        ),
+        (
+            lambda: lipm.solve_walk(**PAPER, steps=2.5),
+            "<library call>: lipm.steps = 2.5: expected an integer",
+        ),
+        (
+            lambda: lipm.swing_trajectory([0.0], (0, 0), (1, 0), 0.0, 1.0, -0.04),
+            "<library call>: lipm.swing.height = -0.04: "
+            "expected a finite number greater than or equal to 0 [m]",
+        ),
+        (
+            lambda: lipm.preview_gains(0.01, 1.2, r="small"),
+            "<library call>: lipm.r = 'small': "
+            "expected a valid number, unable to parse string as a number [s^6/m^2]",
+        ),
+    ],
+)
+def test_invalid_input_messages_name_field_value_and_allowed_range(call, message) -> None:
+    with pytest.raises(ConfigError) as info:
+        call()
+    assert str(info.value) == message
+
+
+def test_valid_input_forms_are_accepted_and_converted() -> None:
+    # numpy integers count as step counts, side names as sides, integers as lengths
+    fh = lipm.plan_footholds(1, 0.35, np.int64(2), first_side="right")
+    assert fh.n_modules == 4 and fh.step_length == 1.0
+    np.testing.assert_array_equal(fh.swing_side, [RIGHT, LEFT, RIGHT, LEFT])
+
+
 def test_invalid_walk_and_preview_input_raises_config_error() -> None:
     with pytest.raises(ConfigError, match=r"lipm\.steps"):
         lipm.solve_walk(**PAPER, steps=-1)
@@ -370,10 +428,30 @@ def test_invalid_walk_and_preview_input_raises_config_error() -> None:
 def test_plot_lipm_writes_png_and_svg(
     tmp_path, paper_walk: lipm.LipmWalk, paper_preview: lipm.LipmSolution
 ) -> None:
-    png = lipm.plot_lipm(paper_walk, tmp_path / "walk.png", preview=paper_preview)
+    from harmonic_gait.gait.gaitfile import load_preset
+
+    paper = load_preset("paper").gait
+    sole = (paper.foot_length, paper.foot_width)
+    png = lipm.plot_lipm(paper_walk, tmp_path / "walk.png", preview=paper_preview, foot_size=sole)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    svg = lipm.plot_lipm(lipm.solve_periodic(**PAPER), tmp_path / "module.svg")
+    svg = lipm.plot_lipm(lipm.solve_periodic(**PAPER), tmp_path / "module.svg", foot_size=sole)
     assert b"<svg" in svg.read_bytes()[:2000]
     with pytest.raises(ConfigError, match=r"lipm\.plot\.path"):
-        lipm.plot_lipm(paper_walk, tmp_path / "walk.pdf")
+        lipm.plot_lipm(paper_walk, tmp_path / "walk.pdf", foot_size=sole)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["module.svg", "walk.png"]
+
+
+def test_module_duration_is_the_decimal_quotient_of_step_and_speed() -> None:
+    from decimal import Decimal
+
+    # binary division misses these by one unit in the last place
+    assert 0.35 / 0.1 != 3.5 and 0.3 / 0.1 != 3.0
+    for step, speed in (("0.35", "0.1"), ("0.3", "0.1"), ("0.4", "0.08"), ("0.7", "0.25")):
+        expected = float(Decimal(step) / Decimal(speed))
+        assert lipm.module_duration(float(step), float(speed)) == expected
+    rng = np.random.default_rng(3)
+    for L, v in rng.uniform(0.05, 1.0, (200, 2)):
+        assert abs(lipm.module_duration(L, v) - L / v) <= math.ulp(L / v)
+    gait = lipm.solve_periodic(0.1, 0.35, 0.35, 1.2)
+    assert gait.module_duration == 3.5
+    assert gait.plan.times[-1] == 3.5

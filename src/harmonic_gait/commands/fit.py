@@ -76,7 +76,8 @@ def run_lipm(args: argparse.Namespace) -> int:
     gait = gait_from_args(args)
     walk = lipm_walk_for(gait)
     preview = walk.preview(0.005) if args.preview else None
-    path = plot_lipm(walk, args.output, preview=preview)
+    sole = (gait.gait.foot_length, gait.gait.foot_width)
+    path = plot_lipm(walk, args.output, preview=preview, foot_size=sole)
     if preview is not None:
         print(f"preview control: max ZMP tracking error {1e3 * preview.max_zmp_error():.2f} mm")
     print(f"wrote {path}")

@@ -48,14 +48,25 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Annotated, Any, ClassVar, Final, Literal, TypeVar
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+)
 
 from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.gaitfile import pydantic_config_error
 from harmonic_gait.gait.pose import LEFT, RIGHT
 
 GRAVITY: Final[float] = 9.81
@@ -65,67 +76,193 @@ ZmpShape = Literal["linear", "cosine"]
 SwingShape = Literal["quintic", "cycloid"]
 
 _SOURCE: Final[str] = "<library call>"
-_ZMP_SHAPES: Final[tuple[str, ...]] = ("linear", "cosine")
-_SWING_SHAPES: Final[tuple[str, ...]] = ("quintic", "cycloid")
 
 FloatArray = NDArray[np.float64]
 
 
 # -- validation ------------------------------------------------------------------------
+#
+# The arguments of each public function are checked by a small pydantic model, as the
+# gait file's tables are; a failure becomes the gait file's one-line ConfigError
+# (``<library call>: lipm.speed = -0.1: expected greater than 0 [m/s]``). The unit of a
+# number is the ``description`` of its type.
 
 
-def _finite(field_name: str, value: Any, allowed: str) -> float:
+def _not_a_boolean(value: Any) -> Any:
+    """Reject ``True`` / ``False`` where a number or a side is expected."""
+    if isinstance(value, bool):
+        raise ValueError("expected a number, not a boolean")
+    return value
+
+
+def _whole_number(value: Any) -> Any:
+    """An integer (Python or numpy), not a float or a boolean."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ValueError("expected an integer")
+    return int(value)
+
+
+def _not_a_boolean_side(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("expected 1 / 'left' or -1 / 'right', not a boolean")
+    return value
+
+
+def _side_number(value: Any) -> int:
+    return LEFT if value in (LEFT, "left") else RIGHT
+
+
+_NUMBER = BeforeValidator(_not_a_boolean)
+_Time = Annotated[float, _NUMBER, Field(description="s", allow_inf_nan=False)]
+_Duration = Annotated[float, _NUMBER, Field(gt=0.0, description="s", allow_inf_nan=False)]
+_Length = Annotated[float, _NUMBER, Field(gt=0.0, description="m", allow_inf_nan=False)]
+_Height = Annotated[float, _NUMBER, Field(ge=0.0, description="m", allow_inf_nan=False)]
+_Speed = Annotated[float, _NUMBER, Field(gt=0.0, description="m/s", allow_inf_nan=False)]
+_Acceleration = Annotated[float, _NUMBER, Field(gt=0.0, description="m/s^2", allow_inf_nan=False)]
+_ModuleShare = Annotated[
+    float,
+    _NUMBER,
+    Field(gt=0.0, lt=1.0, description="share of the module duration", allow_inf_nan=False),
+]
+_Side = Annotated[
+    Literal[1, -1, "left", "right"],
+    BeforeValidator(_not_a_boolean_side),
+    AfterValidator(_side_number),
+]
+_StepCount = Annotated[int, BeforeValidator(_whole_number), Field(ge=0)]
+
+
+class _Arguments(BaseModel):
+    """Base of the argument models: no unknown names; ``prefix`` starts the field names."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    prefix: ClassVar[str] = "lipm"
+
+
+_A = TypeVar("_A", bound=_Arguments)
+
+
+def _allowed(message: str, unit: str | None) -> str:
+    """A pydantic message as the package's ``expected ... [unit]`` phrase."""
+    for lead in ("Value error, ", "Input should be "):
+        message = message.removeprefix(lead)
+    if message.startswith(("greater", "less")):
+        message = f"a finite number {message}"
+    message = message if message.startswith("expected") else f"expected {message}"
+    return f"{message} [{unit}]" if unit else message
+
+
+def _validated(model: type[_A], **arguments: Any) -> _A:
+    """``model(**arguments)``, or its first error as one :class:`ConfigError` line.
+
+    Raises:
+        ConfigError: ``<library call>: <prefix>.<name> = <value>: expected ... [unit]``.
+    """
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(_SOURCE, field_name, value, allowed) from None
-    if not math.isfinite(v):
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+        return model(**arguments)
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        unit = model.model_fields[str(err["loc"][0])].description
+        err["loc"] = (*model.prefix.split("."), *err["loc"])
+        allowed = _allowed(err["msg"], unit)
+        raise pydantic_config_error(
+            err, _SOURCE, lambda _loc: list(model.model_fields), allowed
+        ) from None
+
+
+class _PendulumArguments(_Arguments):
+    com_height: _Length
+    gravity: _Acceleration
+
+
+class _FootholdArguments(_Arguments):
+    step_length: _Length
+    foot_spacing: _Length
+    steps: _StepCount
+    first_side: _Side
+
+
+class _ZmpPlanArguments(_Arguments):
+    module_duration: _Duration
+    double_support: _ModuleShare
+    shape: ZmpShape
+    zmp_inset: _Height
+    t_pre: _Duration
+    t_post: _Duration
+
+
+class _SwingArguments(_Arguments):
+    prefix: ClassVar[str] = "lipm.swing"
+    t_start: _Time
+    t_end: _Time
+    height: _Height
+    shape: SwingShape
+
+
+class _PeriodicArguments(_Arguments):
+    speed: _Speed
+    step_length: _Length
+    foot_spacing: _Length
+    double_support: _ModuleShare
+    shape: ZmpShape
+    zmp_inset: _Height
+    swing_side: _Side
+    lift_height: _Height
+    swing_shape: SwingShape
+
+
+class _WalkArguments(_Arguments):
+    speed: _Speed
+    lift_height: _Height
+    swing_shape: SwingShape
+
+
+class _PreviewArguments(_Arguments):
+    dt: _Duration
+    preview_time: _Duration
+    q_e: Annotated[float, _NUMBER, Field(gt=0.0, description="1/m^2", allow_inf_nan=False)]
+    r: Annotated[float, _NUMBER, Field(gt=0.0, description="s^6/m^2", allow_inf_nan=False)]
+
+
+_POSITIVE: Final[TypeAdapter[float]] = TypeAdapter(
+    Annotated[float, _NUMBER, Field(gt=0.0, allow_inf_nan=False)]
+)
 
 
 def _positive(field_name: str, value: Any, unit: str) -> float:
-    allowed = f"expected a finite number > 0 [{unit}]"
-    v = _finite(field_name, value, allowed)
-    if v <= 0.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+    """One number > 0 checked on its own, e.g. a sampling step ``lipm.dt`` in [s]."""
+    try:
+        return float(_POSITIVE.validate_python(value))
+    except ValidationError as exc:
+        allowed = _allowed(exc.errors(include_url=False)[0]["msg"], unit)
+        raise ConfigError(_SOURCE, field_name, value, allowed) from None
 
 
-def _non_negative(field_name: str, value: Any, unit: str) -> float:
-    allowed = f"expected a finite number >= 0 [{unit}]"
-    v = _finite(field_name, value, allowed)
-    if v < 0.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+def _check_inset(zmp_inset: float, foot_spacing: float) -> None:
+    """The ZMP inset must leave the target on its side of the midline."""
+    if not zmp_inset < 0.5 * foot_spacing:
+        raise ConfigError(
+            _SOURCE,
+            "lipm.zmp_inset",
+            zmp_inset,
+            f"expected 0 <= zmp_inset < foot_spacing / 2 = {foot_spacing / 2:g} [m]",
+        )
 
 
-def _fraction(field_name: str, value: Any) -> float:
-    allowed = "expected a fraction of the module duration, 0 < value < 1"
-    v = _finite(field_name, value, allowed)
-    if not 0.0 < v < 1.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+def module_duration(step_length: float, speed: float) -> float:
+    """``T_m = L / v`` in [s] (docs/method.md §4): the quotient of the numbers as written.
 
+    Dividing the binary floats of two decimal inputs can miss their decimal quotient by a
+    unit in the last place (``0.35 / 0.1 == 3.4999999999999996``). The quotient here is
+    taken exactly, of the shortest decimal forms of the two floats (their ``repr``), and
+    rounded once: ``module_duration(0.35, 0.1) == 3.5``. It never differs from ``L / v``
+    by more than one unit in the last place.
 
-def _side(field_name: str, value: Any) -> int:
-    if value in (LEFT, RIGHT, "left", "right") and not isinstance(value, bool):
-        return LEFT if value in (LEFT, "left") else RIGHT
-    raise ConfigError(_SOURCE, field_name, value, "expected +1 / 'left' or -1 / 'right'")
-
-
-def _choice(field_name: str, value: Any, choices: Sequence[str]) -> str:
-    if value not in choices:
-        raise ConfigError(_SOURCE, field_name, value, f"expected one of {', '.join(choices)}")
-    return str(value)
-
-
-def _inset(value: Any, foot_spacing: float) -> float:
-    allowed = f"expected 0 <= zmp_inset < foot_spacing / 2 = {foot_spacing / 2:g} [m]"
-    v = _finite("lipm.zmp_inset", value, allowed)
-    if not 0.0 <= v < 0.5 * foot_spacing:
-        raise ConfigError(_SOURCE, "lipm.zmp_inset", value, allowed)
-    return v
+    Args:
+        step_length: ``L`` in [m], finite and > 0.
+        speed: ``v`` in [m/s], finite and > 0.
+    """
+    return float(Fraction(repr(float(step_length))) / Fraction(repr(float(speed))))
 
 
 def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
@@ -138,9 +275,8 @@ def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
     Raises:
         ConfigError: if ``com_height`` or ``gravity`` is not a finite number > 0.
     """
-    z_c = _positive("lipm.com_height", com_height, "m")
-    g = _positive("lipm.gravity", gravity, "m/s^2")
-    return math.sqrt(g / z_c)
+    args = _validated(_PendulumArguments, com_height=com_height, gravity=gravity)
+    return math.sqrt(args.gravity / args.com_height)
 
 
 # -- footholds -------------------------------------------------------------------------
@@ -222,14 +358,17 @@ def plan_footholds(
     Raises:
         ConfigError: on a non-positive length, a negative or non-integer ``steps``.
     """
-    L = _positive("lipm.step_length", step_length, "m")
-    s = _positive("lipm.foot_spacing", foot_spacing, "m")
-    if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 0:
-        raise ConfigError(_SOURCE, "lipm.steps", steps, "expected an integer >= 0")
-    first = _side("lipm.first_side", first_side)
+    args = _validated(
+        _FootholdArguments,
+        step_length=step_length,
+        foot_spacing=foot_spacing,
+        steps=steps,
+        first_side=first_side,
+    )
+    L, s, first = args.step_length, args.foot_spacing, int(args.first_side)
     pos = {LEFT: np.array([0.0, 0.5 * s]), RIGHT: np.array([0.0, -0.5 * s])}
     left0, right0 = pos[LEFT].copy(), pos[RIGHT].copy()
-    n = int(steps) + 2
+    n = args.steps + 2
     kinds: list[str] = []
     sides, support, swing_from, swing_to = [], [], [], []
     for m in range(n):
@@ -388,12 +527,18 @@ def zmp_plan(
     Raises:
         ConfigError: on an invalid duration, fraction, shape or inset.
     """
-    T_m = _positive("lipm.module_duration", module_duration, "s")
-    T_ds = _fraction("lipm.double_support", double_support) * T_m
-    shape = _choice("lipm.shape", shape, _ZMP_SHAPES)  # type: ignore[assignment]
-    inset = _inset(zmp_inset, footholds.foot_spacing)
-    t_pre = _positive("lipm.t_pre", t_pre, "s")
-    t_post = _positive("lipm.t_post", t_post, "s")
+    args = _validated(
+        _ZmpPlanArguments,
+        module_duration=module_duration,
+        double_support=double_support,
+        shape=shape,
+        zmp_inset=zmp_inset,
+        t_pre=t_pre,
+        t_post=t_post,
+    )
+    _check_inset(args.zmp_inset, footholds.foot_spacing)
+    T_m, inset, t_pre, t_post = args.module_duration, args.zmp_inset, args.t_pre, args.t_post
+    T_ds = args.double_support * T_m
 
     times = [-t_pre]
     start: list[FloatArray] = []
@@ -425,7 +570,7 @@ def zmp_plan(
         times=np.array(times),
         start=np.array(start),
         end=np.array(end),
-        shape=shape,
+        shape=args.shape,
         phase=tuple(phase),
         module=np.array(module, dtype=np.int64),
     )
@@ -659,12 +804,10 @@ def swing_trajectory(
         ConfigError: on ``t_end <= t_start``, a negative height, an unknown shape.
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    t0 = _finite("lipm.swing.t_start", t_start, "expected a finite time [s]")
-    t1 = _finite("lipm.swing.t_end", t_end, "expected a finite time [s]")
+    args = _validated(_SwingArguments, t_start=t_start, t_end=t_end, height=height, shape=shape)
+    t0, t1, h = args.t_start, args.t_end, args.height
     if t1 <= t0:
         raise ConfigError(_SOURCE, "lipm.swing.t_end", t_end, f"expected > t_start = {t0:g} s")
-    h = _non_negative("lipm.swing.height", height, "m")
-    shape = _choice("lipm.swing.shape", shape, _SWING_SHAPES)  # type: ignore[assignment]
     p0 = np.zeros(3)
     p1 = np.zeros(3)
     a0, a1 = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
@@ -675,7 +818,7 @@ def swing_trajectory(
     T = t1 - t0
     s = np.clip((t - t0) / T, 0.0, 1.0)
     inside = (t > t0) & (t < t1)
-    if shape == "quintic":
+    if args.shape == "quintic":
         f = _QUINTIC(s)
         df = _QUINTIC.deriv(1)(s)
         ddf = _QUINTIC.deriv(2)(s)
@@ -722,8 +865,8 @@ class _PendulumModules:
 
     @property
     def module_duration(self) -> float:
-        """``T_m = L / v`` in [s]."""
-        return self.step_length / self.speed
+        """``T_m = L / v`` in [s] (:func:`module_duration`)."""
+        return module_duration(self.step_length, self.speed)
 
     def _solution(
         self, t: FloatArray, x: FloatArray, v: FloatArray, a: FloatArray, zmp_ref: FloatArray
@@ -932,17 +1075,24 @@ def solve_periodic(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    v = _positive("lipm.speed", speed, "m/s")
-    L = _positive("lipm.step_length", step_length, "m")
-    s = _positive("lipm.foot_spacing", foot_spacing, "m")
+    args = _validated(
+        _PeriodicArguments,
+        speed=speed,
+        step_length=step_length,
+        foot_spacing=foot_spacing,
+        double_support=double_support,
+        shape=shape,
+        zmp_inset=zmp_inset,
+        swing_side=swing_side,
+        lift_height=lift_height,
+        swing_shape=swing_shape,
+    )
     omega = pendulum_frequency(com_height, gravity)
-    ds = _fraction("lipm.double_support", double_support)
-    shape = _choice("lipm.shape", shape, _ZMP_SHAPES)  # type: ignore[assignment]
-    inset = _inset(zmp_inset, s)
-    side = _side("lipm.swing_side", swing_side)
-    lift = _non_negative("lipm.lift_height", lift_height, "m")
-    swing_shape = _choice("lipm.swing_shape", swing_shape, _SWING_SHAPES)  # type: ignore[assignment]
-    plan = _module_plan(L, s, L / v, ds, side, shape, inset)
+    _check_inset(args.zmp_inset, args.foot_spacing)
+    v, L, s, ds = args.speed, args.step_length, args.foot_spacing, args.double_support
+    side = int(args.swing_side)
+    T_m = module_duration(L, v)
+    plan = _module_plan(L, s, T_m, ds, side, args.shape, args.zmp_inset)
     coef = _solve_coefficients(plan, omega, "periodic", sign=(1.0, -1.0), offset=(L, 0.0))
     gait = PeriodicGait(
         speed=v,
@@ -951,13 +1101,13 @@ def solve_periodic(
         com_height=float(com_height),
         double_support=ds,
         swing_side=side,
-        lift_height=lift,
-        swing_shape=swing_shape,
+        lift_height=args.lift_height,
+        swing_shape=args.swing_shape,
         gravity=float(gravity),
         plan=plan,
         coefficients=coef,
     )
-    ends = gait.evaluate(np.array([0.0, L / v]), wrap=False)
+    ends = gait.evaluate(np.array([0.0, T_m]), wrap=False)
     x, xd = ends.com, ends.com_velocity / omega
     gait.periodicity_error = float(
         max(
@@ -1157,20 +1307,21 @@ def solve_walk(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    v = _positive("lipm.speed", speed, "m/s")
+    args = _validated(
+        _WalkArguments, speed=speed, lift_height=lift_height, swing_shape=swing_shape
+    )
+    v = args.speed
     omega = pendulum_frequency(com_height, gravity)
     footholds = plan_footholds(step_length, foot_spacing, steps, first_side=first_side)
     plan = zmp_plan(
         footholds,
-        footholds.step_length / v,
+        module_duration(footholds.step_length, v),
         double_support,
         shape=shape,
         zmp_inset=zmp_inset,
         t_pre=t_pre,
         t_post=t_post,
     )
-    lift = _non_negative("lipm.lift_height", lift_height, "m")
-    swing_shape = _choice("lipm.swing_shape", swing_shape, _SWING_SHAPES)  # type: ignore[assignment]
     coef = _solve_coefficients(plan, omega, "bounded")
     return LipmWalk(
         speed=v,
@@ -1178,8 +1329,8 @@ def solve_walk(
         foot_spacing=footholds.foot_spacing,
         com_height=float(com_height),
         double_support=float(double_support),
-        lift_height=lift,
-        swing_shape=swing_shape,
+        lift_height=args.lift_height,
+        swing_shape=args.swing_shape,
         gravity=float(gravity),
         footholds=footholds,
         plan=plan,
@@ -1264,14 +1415,12 @@ def preview_gains(
     Raises:
         ConfigError: on a non-positive argument or a horizon shorter than ``dt``.
     """
-    dt = _positive("lipm.dt", dt, "s")
+    args = _validated(_PreviewArguments, dt=dt, preview_time=preview_time, q_e=q_e, r=r)
     pendulum_frequency(com_height, gravity)  # validates both
     z_c, g = float(com_height), float(gravity)
-    T_p = _positive("lipm.preview_time", preview_time, "s")
+    dt, T_p, q_e, r = args.dt, args.preview_time, args.q_e, args.r
     if T_p < dt:
         raise ConfigError(_SOURCE, "lipm.preview_time", preview_time, f"expected >= dt = {dt}")
-    q_e = _positive("lipm.q_e", q_e, "1/m^2")
-    r = _positive("lipm.r", r, "s^6/m^2")
     A = np.array([[1.0, dt, dt**2 / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     B = np.array([dt**3 / 6.0, dt**2 / 2.0, dt])
     C = np.array([1.0, 0.0, -z_c / g])
@@ -1408,7 +1557,7 @@ def plot_lipm(
     *,
     dt: float = 0.02,
     preview: LipmSolution | None = None,
-    foot_size: tuple[float, float] = (0.32, 0.18),
+    foot_size: tuple[float, float],
 ) -> Path:
     """Figures like the paper's Figs. 3 and 4: CoM, ZMP and swing foot (SPEC §9).
 
