@@ -9,6 +9,7 @@ import pytest
 
 from harmonic_gait.commands import fit as fit_command
 from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.elements import evaluate_element
 from harmonic_gait.gait.gaitfile import load_gait, load_preset
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.gait.walk import plan_walk
@@ -22,6 +23,8 @@ from harmonic_gait.simplified.compare import (
 from harmonic_gait.simplified.fit import (
     FIT_COMPONENTS,
     _chain,
+    _Group,
+    _solve_group,
     _unchain,
     fit_gait,
     module_curves,
@@ -60,6 +63,37 @@ def test_chain_parametrisation_keeps_windows_ordered_inside_the_module():
         assert np.all(np.diff(b) >= 0.0)
         assert b[0] >= 0.0 and b[-1] <= T_m
         np.testing.assert_allclose(_chain(_unchain(b, T_m), T_m), b, atol=1e-12)
+
+
+def test_a_parameter_on_its_bound_comes_back_exactly_on_it():
+    """The solver reports an active bound as the float next to it; the fit snaps it."""
+    T_m, L = 4.0, 0.35
+    tau = np.linspace(0.0, T_m, 201)
+    # hand-made target: a transfer already under way at the module start (it began at
+    # -0.5 s), so the best window inside the module starts on the bound t_b = 0
+    curve, rate, _ = evaluate_element("harmonic", -0.5, 2.5, 2.0 * L, tau)
+    curve = curve - L
+
+    def build(th):
+        b = _chain(th, T_m)
+        return -L, [("transfer", "harmonic", b[0], b[1] - b[0], 2.0 * L)]
+
+    lower, upper = np.array([0.0, 1e-3]), np.array([1.0, 1.0])
+    group = _Group("swing_x", ("t_b", "end"), lower, upper, (np.array([0.2, 0.6]),), build)
+    theta, status = _solve_group(group, tau, curve, rate, velocity_weight=0.0, max_nfev=300)
+    assert theta[0] == 0.0  # not 5e-324 (np.nextafter(0, 1)), which made t_b = 1.5e-323
+    assert 0.0 < theta[1] < 1.0
+    assert status["cost"] > 0.0  # the bound binds: the target cannot be met exactly
+
+    def sum_of_squares(th):
+        start, [(_, kind, t_b, T, H)] = build(th)
+        return float(np.sum((start + evaluate_element(kind, t_b, T, H, tau)[0] - curve) ** 2))
+
+    # with the start on its bound, the fitted end is the best one (a finite-difference check)
+    best = sum_of_squares(theta)
+    for step in (-1e-3, 1e-3):
+        assert best <= sum_of_squares(theta + np.array([0.0, step]))
+    assert best < sum_of_squares(np.array([1e-2, theta[1]]))
 
 
 def test_paper_fit_reproduces_the_model_com_within_1_cm_rms(paper_fit):
@@ -163,6 +197,43 @@ def test_cli_fit_writes_a_gait_every_command_accepts(tmp_path, capsys):
     plan_walk(gait, 2)
 
 
+def test_cli_fit_writes_clean_values_the_model_implies(tmp_path, capsys):
+    """Issue case v = 0.1 m/s, L = 0.35 m: no denormals, T_m = L / v, zero starts are 0."""
+    import tomllib
+
+    out = tmp_path / "gait.toml"
+    assert _cli(["fit", "--set", "speed=0.1", "--set", "step_length=0.35", "-o", str(out)]) == 0
+    capsys.readouterr()
+    text = out.read_text()
+    doc = tomllib.loads(text)
+
+    def numbers(node, path=""):
+        if isinstance(node, dict):
+            for key, value in node.items():
+                yield from numbers(value, f"{path}.{key}")
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                yield from numbers(value, f"{path}[{i}]")
+        elif isinstance(node, float):
+            yield path, node
+
+    values = dict(numbers(doc))
+    # no denormal and no sub-nanosecond remainder of a bound: zero or a real value
+    tiny = {k: v for k, v in values.items() if v != 0.0 and abs(v) < 1e-9}
+    assert not tiny
+    assert all(v == 0.0 or abs(v) >= np.finfo(float).smallest_normal for v in values.values())
+    assert doc["timing"]["module_duration"] == pytest.approx(0.35 / 0.1, abs=1e-12)
+    assert "module_duration = 3.5\n" in text
+    # the pendulum's CoM already moves forward and sideways when the module starts, so the
+    # CoM windows start at the module start: exactly 0.0
+    model = load_gait(out)
+    target = fit_gait(model, restarts=0, layers=0).target
+    assert target.rates[0, 0] > 0.0 and abs(target.rates[0, 1]) > 0.0
+    assert doc["timing"]["com_forward"]["t_b"] == 0.0
+    assert doc["timing"]["com_sideways"]["t_b"] == 0.0
+    assert "t_b = 0.0\n" in text
+
+
 def test_fitted_gait_walks_10_steps_on_the_lab_biped(paper_fit, robot):
     from harmonic_gait.sim.simulation import SimOptions, simulate_walk
 
@@ -211,16 +282,58 @@ def test_lipm_frames_have_the_module_structure_and_feet():
 
 def test_compare_prints_a_table_for_two_gaits(robot, tmp_path, capsys):
     table = compare_gaits(["paper", "zmp"], robot, steps=1)
-    text = table.format()
-    assert "paper" in text and "zmp" in text
-    assert "peak foot moment" in text and "mean speed" in text
     rows = table.rows()
     assert [r["gait"] for r in rows] == ["paper", "zmp"]
-    for r in rows:
-        assert r["status"] in ("completed", "fell")
-        assert np.isfinite(r["peak_foot_moment_Nm"])
+    # both walk the whole plan on the laboratory biped: start, one steady step, stop
+    for g, r in zip(table.gaits, rows, strict=True):
+        assert g.result is not None and not g.result.fell, g.result.fall
+        assert r["status"] == "completed" and r["fell"] is False
+        assert r["steps_completed"] == 3
+    # the steady-part figures, recomputed from the measured series: module 1 is the one
+    # steady module, every sample of a foot in contact counts
+    for g, r in zip(table.gaits, rows, strict=True):
+        series = g.result.series
+        in_steady = (series.module == 1)[:, None] & series.contact
+        moments = series.horizontal_moment[in_steady]
+        assert r["peak_foot_moment_Nm"] == pytest.approx(moments.max(), rel=1e-12)
+        assert r["rms_foot_moment_Nm"] == pytest.approx(np.sqrt(np.mean(moments**2)), rel=1e-12)
+    # the printed table shows the result objects' figures
+    lines = {line[:26].strip(): line[26:].split() for line in table.format().splitlines()[1:]}
+    assert lines[""] == ["paper", "zmp"]
+    for i, g in enumerate(table.gaits):
+        c = g.result.criteria
+        assert lines["status"][i] == "completed"
+        assert lines["steps completed"][i] == "3"
+        assert lines["peak foot moment [N m]"][i] == f"{c.peak_foot_moment:.1f}"
+        assert lines["RMS foot moment [N m]"][i] == f"{c.rms_foot_moment:.1f}"
+        assert lines["single support peak [N m]"][i] == f"{c.single_support.peak:.1f}"
+        assert lines["min ZMP margin [mm]"][i] == f"{1e3 * c.zmp_margin_min:.1f}"
+        assert lines["mean speed [m/s]"][i] == f"{c.mean_speed:.4f}"
     written = table.save(tmp_path)
     assert {p.name for p in written} == {"compare.json", "compare.csv", "compare.png"}
+
+
+def test_cli_compare_checks_every_gait_before_simulating(tmp_path, capsys):
+    from harmonic_gait.cli import main
+
+    out = tmp_path / "out"
+    assert main(["compare", "paper", "banana", "--steps", "0", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""  # not even "paper: ...": no simulation started
+    assert not out.exists()
+    assert captured.err.count("\n") == 1
+    assert captured.err.startswith("hgait: error: compare: gait = 'banana': ")
+    for allowed in ("a gait file", "paper", "paper-optimised", "fitted", "zmp"):
+        assert allowed in captured.err
+    # a gait file that does not validate is named, with its field, before any run
+    bad = tmp_path / "bad.toml"
+    text = load_preset("paper").save(tmp_path / "paper.toml").read_text()
+    assert "\nspeed = 0.08\n" in text
+    bad.write_text(text.replace("\nspeed = 0.08\n", "\nspeed = -0.1\n"))
+    assert main(["compare", "zmp", str(bad), "--steps", "0", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and not out.exists()
+    assert str(bad) in captured.err and "gait.speed" in captured.err
 
 
 def test_cli_compare_and_unknown_gait(tmp_path, capsys):

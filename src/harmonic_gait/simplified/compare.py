@@ -28,7 +28,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -387,8 +387,9 @@ def resolve_gait(spec: str | Path | Gait, base: Gait | None = None) -> tuple[str
     """A gait argument: a :class:`Gait`, a preset name, or a gait file.
 
     Raises:
-        ConfigError: neither a preset nor a readable gait file (the special names
-            ``fitted`` and ``zmp`` are handled by :func:`compare_gaits`).
+        ConfigError: neither a preset nor an existing gait file (the special names
+            ``fitted`` and ``zmp`` are handled by :func:`resolve_gaits`), or a gait file
+            that does not parse or validate (naming the file and the field).
     """
     if isinstance(spec, Gait):
         return spec.gait.name, spec
@@ -402,9 +403,52 @@ def resolve_gait(spec: str | Path | Gait, base: Gait | None = None) -> tuple[str
         "compare",
         "gait",
         text,
-        f"expected a gait file, a preset ({', '.join(preset_names())}) or one of "
-        f"{', '.join(SPECIAL_NAMES)}",
+        f"no such preset or gait file; expected a gait file, a preset "
+        f"({', '.join(preset_names())}) or one of {', '.join(SPECIAL_NAMES)}",
     )
+
+
+@dataclass(frozen=True)
+class GaitArgument:
+    """One gait of a comparison, checked before any simulation runs.
+
+    Attributes:
+        label: the name on the command line (``paper``, ``fitted``, a file name, ...).
+        kind: ``"gait"`` (a preset, a gait file or a :class:`Gait`), ``"fitted"`` or
+            ``"zmp"`` (the special names, built from the base gait when they run).
+        gait: the loaded gait for ``"gait"``, else ``None``.
+    """
+
+    label: str
+    kind: Literal["gait", "fitted", "zmp"]
+    gait: Gait | None = None
+
+
+def resolve_gaits(specs: Sequence[str | Path | Gait]) -> list[GaitArgument]:
+    """Check every gait argument of a comparison: presets exist, files exist and parse.
+
+    Args:
+        specs: as for :func:`compare_gaits`.
+
+    Returns:
+        One :class:`GaitArgument` per spec, in order.
+
+    Raises:
+        ConfigError: no gait, or the first argument that is neither a preset, a special
+            name nor a valid gait file (one line listing the allowed names).
+    """
+    if not specs:
+        raise ConfigError("<library call>", "specs", list(specs), "expected at least one gait")
+    resolved = []
+    for spec in specs:
+        if not isinstance(spec, Gait) and str(spec) == "fitted":
+            resolved.append(GaitArgument("fitted", "fitted"))
+        elif not isinstance(spec, Gait) and str(spec) == "zmp":
+            resolved.append(GaitArgument("zmp", "zmp"))
+        else:
+            label, gait = resolve_gait(spec)
+            resolved.append(GaitArgument(label, "gait", gait))
+    return resolved
 
 
 def compare_gaits(
@@ -437,27 +481,28 @@ def compare_gaits(
         (infeasible, SPEC section 8) instead of stopping the comparison.
 
     Raises:
-        ConfigError: an unknown gait argument, fewer than one gait, negative steps.
+        ConfigError: an unknown gait argument or a gait file that does not load (every
+            argument is checked, :func:`resolve_gaits`, before the first simulation),
+            fewer than one gait, negative steps.
     """
     from harmonic_gait.robot.ik import WholeBodyIK
     from harmonic_gait.sim.simulation import SimOptions, simulate_trajectory, simulate_walk
     from harmonic_gait.simplified.fit import fit_gait
 
-    if not specs:
-        raise ConfigError("<library call>", "specs", list(specs), "expected at least one gait")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
         raise ConfigError("<library call>", "steps", steps, "expected an integer >= 0")
+    arguments = resolve_gaits(specs)
     rob = robot if isinstance(robot, Robot) else load_robot(robot)
     opts = options or SimOptions()
     base = base if base is not None else load_preset("paper")
     say = log or (lambda _msg: None)
     entries: list[ComparedGait] = []
-    for spec in specs:
-        label = spec.gait.name if isinstance(spec, Gait) else str(spec)
+    for argument in arguments:
+        label = argument.label
         say(f"{label}: ...")
         entry: ComparedGait
         try:
-            if label == "zmp" and not isinstance(spec, Gait):
+            if argument.kind == "zmp":
                 gait = base.with_overrides(
                     {
                         "com_height": rob.com_height,
@@ -480,18 +525,16 @@ def compare_gaits(
                 entry.result.gait = "zmp (pendulum)"
             else:
                 fit_res: dict[str, tuple[float, float]] = {}
-                if label == "fitted" and not isinstance(spec, Gait):
+                if argument.gait is None:  # fitted
                     fit = fit_gait(base, robot=rob, **(fit_options or {}))
                     gait = fit.gait
                     fit_res = {k: (r.rms, r.max) for k, r in fit.residuals.items()}
                 else:
-                    label, gait = resolve_gait(spec)
+                    gait = argument.gait
                 entry = ComparedGait(label, "gait", gait, fit_residuals=fit_res)
                 entry.result = simulate_walk(gait, rob, steps=steps, options=opts)
         except HarmonicGaitError as exc:
-            if isinstance(exc, ConfigError) and exc.field == "gait" and exc.source == "compare":
-                raise
-            kind = "zmp" if label == "zmp" else "gait"
+            kind = "zmp" if argument.kind == "zmp" else "gait"
             entry = ComparedGait(label, kind, base, error=str(exc))
         entries.append(entry)
         r = entry.result
@@ -509,6 +552,7 @@ __all__ = [
     "SPECIAL_NAMES",
     "ComparedGait",
     "ComparisonTable",
+    "GaitArgument",
     "ModuleSchedule",
     "ModuleSpan",
     "compare_gaits",
@@ -517,4 +561,5 @@ __all__ = [
     "lipm_walk_for",
     "plot_comparison",
     "resolve_gait",
+    "resolve_gaits",
 ]

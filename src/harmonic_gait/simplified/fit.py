@@ -616,7 +616,11 @@ def _solve_group(
 
     Returns:
         The best parameters and their status (solver status, message, evaluations,
-        which start won, cost).
+        which start won, cost). A parameter on one of its bounds is returned exactly on
+        it: the trust-region reflective solver keeps its iterates strictly inside the
+        bounds and reports a parameter at a bound as the next float beside it
+        (``np.nextafter``: ``5e-324`` for a bound at 0, which made window starts of
+        ``1.5e-323`` s); its ``active_mask`` names those parameters.
     """
     scale = 1.0 / math.sqrt(tau.size)
     lam = float(velocity_weight)
@@ -653,7 +657,10 @@ def _solve_group(
         else f"random {best_seed - 1}",
         "cost": float(best.cost),
     }
-    return best.x, status
+    theta = np.where(
+        best.active_mask < 0, group.lower, np.where(best.active_mask > 0, group.upper, best.x)
+    )
+    return theta, status
 
 
 def _residuals(target: FitTarget, fitted: FloatArray) -> dict[str, ComponentResidual]:
