@@ -155,12 +155,21 @@ def test_fit_takes_com_height_from_robot_file_else_base():
 
 
 def test_fit_rejects_bad_options():
-    with pytest.raises(ConfigError, match=r"fit\.layers"):
-        fit_gait(layers=7)
-    with pytest.raises(ConfigError, match=r"fit\.min_layer_duration"):
-        fit_gait(min_layer_duration=100.0)
-    with pytest.raises(ConfigError, match="speed"):
-        fit_gait(speed=-1.0)
+    for options, message in (
+        ({"layers": 7}, "fit.layers = 7: expected an integer less than or equal to 4"),
+        ({"layers": True}, "fit.layers = True: expected an integer"),
+        (
+            {"velocity_weight": -0.5},
+            "fit.velocity_weight = -0.5: expected a finite number greater than or equal to 0 [s]",
+        ),
+        ({"restarts": 1.5}, "fit.restarts = 1.5: expected an integer"),
+        ({"samples": 5}, "fit.samples = 5: expected an integer greater than or equal to 20"),
+        ({"min_layer_duration": 100.0}, "fit.min_layer_duration = 100.0: expected 0 < T < T_m"),
+        ({"speed": -1.0}, "lipm.speed = -1.0: expected a finite number greater than 0 [m/s]"),
+    ):
+        with pytest.raises(ConfigError) as info:
+            fit_gait(**options)
+        assert str(info.value).startswith(f"<library call>: {message}")
 
 
 def test_fit_figure_and_summary(paper_fit, tmp_path):

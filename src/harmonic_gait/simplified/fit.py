@@ -67,11 +67,12 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Annotated, Any, ClassVar, Final
 
 import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
+from pydantic import Field
 
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.elements import evaluate_element
@@ -79,6 +80,14 @@ from harmonic_gait.gait.gaitfile import WINDOW_NAMES, Gait, load_preset
 from harmonic_gait.gait.pose import INDEX, LEFT
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.robot.robotfile import Robot, load_robot_config
+from harmonic_gait.simplified.arguments import (
+    NUMBER,
+    SOURCE,
+    WHOLE_NUMBER,
+    Arguments,
+    Count,
+    validated,
+)
 from harmonic_gait.simplified.lipm import PeriodicGait, solve_periodic
 
 FloatArray = NDArray[np.float64]
@@ -86,7 +95,6 @@ FloatArray = NDArray[np.float64]
 FIT_COMPONENTS: Final[tuple[str, ...]] = ("com_x", "com_y", "swing_x", "swing_z")
 """The components the fit reproduces (SPEC section 9)."""
 
-_SOURCE: Final[str] = "<library call>"
 _MIN_FRACTION: Final[float] = 1e-3
 """Smallest duration fraction of a chain (keeps every ``T > 0``)."""
 
@@ -120,6 +128,11 @@ class FitTarget:
         return self.model.module_duration
 
 
+class _TargetOptions(Arguments):
+    prefix: ClassVar[str] = "fit"
+    samples: Annotated[int, WHOLE_NUMBER, Field(ge=20)]
+
+
 def periodic_target(model: PeriodicGait, samples: int = 401) -> FitTarget:
     """Sample one module of a periodic pendulum gait relative to its support foot.
 
@@ -131,8 +144,7 @@ def periodic_target(model: PeriodicGait, samples: int = 401) -> FitTarget:
     Raises:
         ConfigError: on fewer than 20 samples.
     """
-    if not isinstance(samples, int) or samples < 20:
-        raise ConfigError(_SOURCE, "fit.samples", samples, "expected an integer >= 20")
+    validated(_TargetOptions, samples=samples)
     T_m = model.module_duration
     tau = np.linspace(0.0, T_m, samples)
     support = model.footholds["support"]
@@ -311,109 +323,135 @@ def _layered_group(
     )
 
 
-def _groups(
-    base: Gait,
-    T_m: float,
-    T_ds: float,
-    step_length: float,
-    foot_spacing: float,
-    target: FitTarget,
-    layers: int,
-    restarts: int,
-    seed: int,
-    T_min: float,
-) -> list[_Group]:
-    """The four fit problems (see the module docstring)."""
-    L, w = step_length, foot_spacing
-    tm = base.timing
-    scale = T_m / tm.module_duration
-    rng = np.random.default_rng(seed)
+@dataclass(frozen=True)
+class _ModuleGeometry:
+    """What the four fit problems of one module share (left-swing, support-foot frame).
 
-    def base_window(name: str) -> tuple[float, float]:
-        win = getattr(tm, name)
-        t_b = min(win.t_b * scale, T_m)
-        return t_b, min(win.T * scale, T_m - t_b)
+    Attributes:
+        base: the base gait (its windows and values are the first start).
+        target: the simplified model's curves of the module.
+        T_m: module duration in [s].
+        T_ds: the model's double support in [s].
+        step_length: ``L`` in [m].
+        foot_spacing: ``w`` in [m].
+        layers: zero-net element pairs on each CoM component.
+        T_min: shortest layer window in [s].
+    """
 
-    T_ss = T_m - T_ds
-    groups: list[_Group] = []
-    l_lo, l_hi, l_names = _layer_bounds(layers, 0.5 * L)
+    base: Gait
+    target: FitTarget
+    T_m: float
+    T_ds: float
+    step_length: float
+    foot_spacing: float
+    layers: int
+    T_min: float
 
-    # -- com_x: forward window (change L), com_lead + layers
+    @property
+    def T_ss(self) -> float:
+        """Single support in [s]."""
+        return self.T_m - self.T_ds
+
+    def base_window(self, name: str) -> tuple[float, float]:
+        """The base gait's window ``(t_b, T)`` scaled to ``T_m`` and kept inside it."""
+        win = getattr(self.base.timing, name)
+        scale = self.T_m / self.base.timing.module_duration
+        t_b = min(win.t_b * scale, self.T_m)
+        return t_b, min(win.T * scale, self.T_m - t_b)
+
+    def add_layers(self, component: str, th: FloatArray) -> _Elements:
+        """The zero-net layer pairs of ``component`` (:func:`_add_layers`)."""
+        return _add_layers(component, th, self.T_m, self.layers, self.T_min)
+
+    def layer_seed(self, a0: float, a1: float, b0: float, b1: float) -> FloatArray:
+        """Every layer pair starting as ``+0`` over ``[a0, a1]``, ``-0`` over ``[b0, b1]``."""
+        pair = _layer_seed(a0, a1, b0, b1, self.T_m, self.T_min, 0.0)
+        return np.tile(pair, self.layers)
+
+
+def _com_x_group(m: _ModuleGeometry, rng: np.random.Generator, restarts: int) -> _Group:
+    """``com_x``: the forward window (change ``L``), ``com_lead`` and the layers."""
+    L, T_m, T_ds = m.step_length, m.T_m, m.T_ds
+
     def build_x(th: FloatArray) -> tuple[float, _Elements]:
         b = _chain(th[0:2], T_m)
         lead = float(th[2])  # the CoM stands lead ahead of the support sole centre
         els: _Elements = [("com_forward", "harmonic", b[0], b[1] - b[0], L)]
-        return -L + lead, els + _add_layers("com_x", th[3:], T_m, layers, T_min)
+        return -L + lead, els + m.add_layers("com_x", th[3:])
 
+    l_lo, l_hi, l_names = _layer_bounds(m.layers, 0.5 * L)
     lo, hi = _window_bounds(2, [1])
     lead_max = 0.3 * L
     lo = np.concatenate([lo, [-lead_max], l_lo])
     hi = np.concatenate([hi, [lead_max], l_hi])
-    lead0 = min(max(float(target.curves[0, 0]) + L, -lead_max), lead_max)
-    fb, fT = base_window("com_forward")
+    lead0 = min(max(float(m.target.curves[0, 0]) + L, -lead_max), lead_max)
+    fb, fT = m.base_window("com_forward")
     # layer starts: a push ahead late in single support and back (the pendulum's lead)
-    layer_seed = np.tile(
-        _layer_seed(T_ds, T_m - 0.2 * T_ss, T_m - 0.2 * T_ss, T_m, T_m, T_min, 0.0), layers
-    )
+    layer_seed = m.layer_seed(T_ds, T_m - 0.2 * m.T_ss, T_m - 0.2 * m.T_ss, T_m)
     seeds = [
-        np.concatenate([_unchain([fb, fb + fT], T_m), [base.gait.com_lead], layer_seed]),
+        np.concatenate([_unchain([fb, fb + fT], T_m), [m.base.gait.com_lead], layer_seed]),
         np.concatenate([_unchain([0.0, min(T_ds * 1.15, T_m)], T_m), [lead0], layer_seed]),
     ]
-    groups.append(
-        _layered_group(
-            "com_x", "com_forward", "com_lead", lo, hi, seeds, build_x, rng, restarts, l_names
-        )
+    return _layered_group(
+        "com_x", "com_forward", "com_lead", lo, hi, seeds, build_x, rng, restarts, l_names
     )
 
-    # -- com_y: sideways window, com_shift + layers (mirrored with the swing side)
+
+def _com_y_group(m: _ModuleGeometry, rng: np.random.Generator, restarts: int) -> _Group:
+    """``com_y``: the sideways window, ``com_shift`` and the layers (mirrored)."""
+    w, T_m, T_ds = m.foot_spacing, m.T_m, m.T_ds
+
     def build_y(th: FloatArray) -> tuple[float, _Elements]:
         b = _chain(th[0:2], T_m)
         shift = float(th[2])
         start = w - 0.5 * (w - shift)  # (w - shift)/2 inside the rear (left) foot
         els: _Elements = [("com_sideways", "harmonic", b[0], b[1] - b[0], -shift)]
-        return start, els + _add_layers("com_y", th[3:], T_m, layers, T_min)
+        return start, els + m.add_layers("com_y", th[3:])
 
-    y0 = float(target.curves[0, 1])
+    l_lo, l_hi, l_names = _layer_bounds(m.layers, 0.5 * m.step_length)
+    y0 = float(m.target.curves[0, 1])
     shift0 = min(max(2.0 * y0 - w, 0.0), w)
     lo, hi = _window_bounds(2, [1])
     lo = np.concatenate([lo, [0.0], l_lo])
     hi = np.concatenate([hi, [w], l_hi])
-    sb, sT = base_window("com_sideways")
-    sway = np.tile(
-        _layer_seed(T_ds * 0.8, T_ds + 0.3 * T_ss, T_m - 0.4 * T_ss, T_m, T_m, T_min, 0.0), layers
-    )
-    if layers:
+    sb, sT = m.base_window("com_sideways")
+    sway = m.layer_seed(T_ds * 0.8, T_ds + 0.3 * m.T_ss, T_m - 0.4 * m.T_ss, T_m)
+    if m.layers:
         sway[4] = -0.5 * (w - shift0)
     seeds = [
-        np.concatenate([_unchain([sb, sb + sT], T_m), [base.gait.com_shift], sway]),
+        np.concatenate([_unchain([sb, sb + sT], T_m), [m.base.gait.com_shift], sway]),
         np.concatenate([_unchain([0.0, min(T_ds * 1.1, T_m)], T_m), [shift0], sway]),
     ]
-    groups.append(
-        _layered_group(
-            "com_y", "com_sideways", "com_shift", lo, hi, seeds, build_y, rng, restarts, l_names
-        )
+    return _layered_group(
+        "com_y", "com_sideways", "com_shift", lo, hi, seeds, build_y, rng, restarts, l_names
     )
 
-    # -- swing_x: transfer window (change 2L)
+
+def _swing_x_group(m: _ModuleGeometry) -> _Group:
+    """``swing_x``: the transfer window (change ``2L``)."""
+    L, T_m = m.step_length, m.T_m
+
     def build_sx(th: FloatArray) -> tuple[float, _Elements]:
         b = _chain(th[0:2], T_m)
         return -L, [("transfer", "harmonic", b[0], b[1] - b[0], 2.0 * L)]
 
     lo, hi = _window_bounds(2, [1])
-    xb, xT = base_window("transfer")
-    seeds = [_unchain([xb, xb + xT], T_m), _unchain([T_ds, T_m], T_m)]
-    groups.append(
-        _Group(
-            "swing_x",
-            ("transfer.t_b", "transfer.end"),
-            lo,
-            hi,
-            tuple(_clip_seed(s, lo, hi) for s in seeds),
-            build_sx,
-        )
+    xb, xT = m.base_window("transfer")
+    seeds = [_unchain([xb, xb + xT], T_m), _unchain([m.T_ds, T_m], T_m)]
+    return _Group(
+        "swing_x",
+        ("transfer.t_b", "transfer.end"),
+        lo,
+        hi,
+        tuple(_clip_seed(s, lo, hi) for s in seeds),
+        build_sx,
     )
 
-    # -- swing_z: lift, fast and slow lowering, lift height, fast fraction
+
+def _swing_z_group(m: _ModuleGeometry) -> _Group:
+    """``swing_z``: lift, fast and slow lowering, the lift height and the fast fraction."""
+    T_m, T_ds, T_ss = m.T_m, m.T_ds, m.T_ss
+
     def build_sz(th: FloatArray) -> tuple[float, _Elements]:
         b = _chain(th[0:6], T_m)
         h, f = float(th[6]), float(th[7])
@@ -428,35 +466,48 @@ def _groups(
     hi = np.concatenate([hi, [1.0, 1.0]])
     times = []
     for name in ("lift", "lower_fast", "lower_slow"):
-        t_b, T = base_window(name)
+        t_b, T = m.base_window(name)
         times += [t_b, t_b + T]
-    peak = float(np.max(target.curves[:, 3]))
+    peak = float(np.max(m.target.curves[:, 3]))
     phases = [T_ds, T_ds + 0.45 * T_ss, T_ds + 0.55 * T_ss, T_ds + 0.85 * T_ss]
     phases += [T_ds + 0.85 * T_ss, T_m]
+    lift_seed = [m.base.gait.lift_height, m.base.timing.lower_fast_fraction]
     seeds = [
-        np.concatenate([_unchain(times, T_m), [base.gait.lift_height, tm.lower_fast_fraction]]),
+        np.concatenate([_unchain(times, T_m), lift_seed]),
         np.concatenate([_unchain(phases, T_m), [peak, 0.8]]),
     ]
-    groups.append(
-        _Group(
-            "swing_z",
-            (
-                "lift.t_b",
-                "lift.end",
-                "lower_fast.t_b",
-                "lower_fast.end",
-                "lower_slow.t_b",
-                "lower_slow.end",
-                "lift_height",
-                "lower_fast_fraction",
-            ),
-            lo,
-            hi,
-            tuple(_clip_seed(s, lo, hi) for s in seeds),
-            build_sz,
-        )
+    return _Group(
+        "swing_z",
+        (
+            "lift.t_b",
+            "lift.end",
+            "lower_fast.t_b",
+            "lower_fast.end",
+            "lower_slow.t_b",
+            "lower_slow.end",
+            "lift_height",
+            "lower_fast_fraction",
+        ),
+        lo,
+        hi,
+        tuple(_clip_seed(s, lo, hi) for s in seeds),
+        build_sz,
     )
-    return groups
+
+
+def _groups(module: _ModuleGeometry, restarts: int, seed: int) -> list[_Group]:
+    """The four fit problems of a steady module (see the module docstring).
+
+    The random starts of ``com_x`` and then ``com_y`` come from one generator seeded
+    with ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    return [
+        _com_x_group(module, rng, restarts),
+        _com_y_group(module, rng, restarts),
+        _swing_x_group(module),
+        _swing_z_group(module),
+    ]
 
 
 def _evaluate_group(
@@ -571,14 +622,14 @@ def _robot_com_height(robot: Robot | str | Path | None) -> float | None:
     return float(load_robot_config(robot).com_height)
 
 
-def _check_fit_options(layers: int, velocity_weight: float, restarts: int) -> None:
-    """Reject invalid fit options (one-line :class:`ConfigError` each)."""
-    if isinstance(layers, bool) or not isinstance(layers, int) or not 0 <= layers <= 4:
-        raise ConfigError(_SOURCE, "fit.layers", layers, "expected an integer 0 .. 4")
-    if not (math.isfinite(velocity_weight) and velocity_weight >= 0.0):
-        raise ConfigError(_SOURCE, "fit.velocity_weight", velocity_weight, "expected >= 0 [s]")
-    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
-        raise ConfigError(_SOURCE, "fit.restarts", restarts, "expected an integer >= 0")
+class _FitOptions(Arguments):
+    """The options of :func:`fit_gait` (its docstring gives their meaning)."""
+
+    prefix: ClassVar[str] = "fit"
+    layers: Annotated[int, WHOLE_NUMBER, Field(ge=0, le=4)]
+    velocity_weight: Annotated[float, NUMBER, Field(ge=0.0, description="s", allow_inf_nan=False)]
+    restarts: Count
+    max_nfev: Annotated[int, WHOLE_NUMBER, Field(ge=1)]
 
 
 def _layer_duration(model: PeriodicGait, min_layer_duration: float | None) -> float:
@@ -587,7 +638,7 @@ def _layer_duration(model: PeriodicGait, min_layer_duration: float | None) -> fl
     T_min = (1.0 / model.omega) if min_layer_duration is None else float(min_layer_duration)
     if not 0.0 < T_min < T_m:
         raise ConfigError(
-            _SOURCE,
+            SOURCE,
             "fit.min_layer_duration",
             min_layer_duration,
             f"expected 0 < T < T_m = {T_m:g} s",
@@ -750,7 +801,13 @@ def fit_gait(
     """
     base = base if base is not None else load_preset("paper")
     p = base.gait
-    _check_fit_options(layers, velocity_weight, restarts)
+    validated(
+        _FitOptions,
+        layers=layers,
+        velocity_weight=velocity_weight,
+        restarts=restarts,
+        max_nfev=max_nfev,
+    )
     v = float(p.speed if speed is None else speed)
     L = float(p.step_length if step_length is None else step_length)
     if com_height is None:
@@ -774,18 +831,17 @@ def fit_gait(
     T_m = model.module_duration
     T_min = _layer_duration(model, min_layer_duration)
     # 2. the parametrisation of the element windows and changes, per component
-    groups = _groups(
-        base,
-        T_m,
-        model.double_support * T_m,
-        L,
-        p.foot_spacing,
-        target,
-        layers,
-        restarts,
-        seed,
-        T_min,
+    module = _ModuleGeometry(
+        base=base,
+        target=target,
+        T_m=T_m,
+        T_ds=model.double_support * T_m,
+        step_length=L,
+        foot_spacing=p.foot_spacing,
+        layers=layers,
+        T_min=T_min,
     )
+    groups = _groups(module, restarts, seed)
     # 3. the least squares, per component
     thetas: dict[str, FloatArray] = {}
     status: dict[str, dict[str, Any]] = {}

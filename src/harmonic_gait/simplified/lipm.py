@@ -50,24 +50,31 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Final, Literal, TypeVar
+from typing import Annotated, ClassVar, Final, Literal
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    BeforeValidator,
-    ConfigDict,
-    Field,
-    TypeAdapter,
-    ValidationError,
-)
+from pydantic import Field
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gait.gaitfile import pydantic_config_error
 from harmonic_gait.gait.pose import LEFT, RIGHT
+from harmonic_gait.simplified.arguments import (
+    NUMBER,
+    SOURCE,
+    Acceleration,
+    Arguments,
+    Count,
+    Duration,
+    Height,
+    Length,
+    ModuleShare,
+    Side,
+    Speed,
+    Time,
+    validated,
+)
+from harmonic_gait.simplified.arguments import positive as _positive
 
 GRAVITY: Final[float] = 9.81
 """Default gravitational acceleration in [m/s^2]."""
@@ -75,167 +82,66 @@ GRAVITY: Final[float] = 9.81
 ZmpShape = Literal["linear", "cosine"]
 SwingShape = Literal["quintic", "cycloid"]
 
-_SOURCE: Final[str] = "<library call>"
+_SOURCE: Final[str] = SOURCE
 
 FloatArray = NDArray[np.float64]
 
 
-# -- validation ------------------------------------------------------------------------
-#
-# The arguments of each public function are checked by a small pydantic model, as the
-# gait file's tables are; a failure becomes the gait file's one-line ConfigError
-# (``<library call>: lipm.speed = -0.1: expected greater than 0 [m/s]``). The unit of a
-# number is the ``description`` of its type.
+# -- arguments (checked by pydantic models, :mod:`.arguments`) ------------------------
 
 
-def _not_a_boolean(value: Any) -> Any:
-    """Reject ``True`` / ``False`` where a number or a side is expected."""
-    if isinstance(value, bool):
-        raise ValueError("expected a number, not a boolean")
-    return value
+class _PendulumArguments(Arguments):
+    com_height: Length
+    gravity: Acceleration
 
 
-def _whole_number(value: Any) -> Any:
-    """An integer (Python or numpy), not a float or a boolean."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise ValueError("expected an integer")
-    return int(value)
+class _FootholdArguments(Arguments):
+    step_length: Length
+    foot_spacing: Length
+    steps: Count
+    first_side: Side
 
 
-def _not_a_boolean_side(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError("expected 1 / 'left' or -1 / 'right', not a boolean")
-    return value
-
-
-def _side_number(value: Any) -> int:
-    return LEFT if value in (LEFT, "left") else RIGHT
-
-
-_NUMBER = BeforeValidator(_not_a_boolean)
-_Time = Annotated[float, _NUMBER, Field(description="s", allow_inf_nan=False)]
-_Duration = Annotated[float, _NUMBER, Field(gt=0.0, description="s", allow_inf_nan=False)]
-_Length = Annotated[float, _NUMBER, Field(gt=0.0, description="m", allow_inf_nan=False)]
-_Height = Annotated[float, _NUMBER, Field(ge=0.0, description="m", allow_inf_nan=False)]
-_Speed = Annotated[float, _NUMBER, Field(gt=0.0, description="m/s", allow_inf_nan=False)]
-_Acceleration = Annotated[float, _NUMBER, Field(gt=0.0, description="m/s^2", allow_inf_nan=False)]
-_ModuleShare = Annotated[
-    float,
-    _NUMBER,
-    Field(gt=0.0, lt=1.0, description="share of the module duration", allow_inf_nan=False),
-]
-_Side = Annotated[
-    Literal[1, -1, "left", "right"],
-    BeforeValidator(_not_a_boolean_side),
-    AfterValidator(_side_number),
-]
-_StepCount = Annotated[int, BeforeValidator(_whole_number), Field(ge=0)]
-
-
-class _Arguments(BaseModel):
-    """Base of the argument models: no unknown names; ``prefix`` starts the field names."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    prefix: ClassVar[str] = "lipm"
-
-
-_A = TypeVar("_A", bound=_Arguments)
-
-
-def _allowed(message: str, unit: str | None) -> str:
-    """A pydantic message as the package's ``expected ... [unit]`` phrase."""
-    for lead in ("Value error, ", "Input should be "):
-        message = message.removeprefix(lead)
-    if message.startswith(("greater", "less")):
-        message = f"a finite number {message}"
-    message = message if message.startswith("expected") else f"expected {message}"
-    return f"{message} [{unit}]" if unit else message
-
-
-def _validated(model: type[_A], **arguments: Any) -> _A:
-    """``model(**arguments)``, or its first error as one :class:`ConfigError` line.
-
-    Raises:
-        ConfigError: ``<library call>: <prefix>.<name> = <value>: expected ... [unit]``.
-    """
-    try:
-        return model(**arguments)
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        unit = model.model_fields[str(err["loc"][0])].description
-        err["loc"] = (*model.prefix.split("."), *err["loc"])
-        allowed = _allowed(err["msg"], unit)
-        raise pydantic_config_error(
-            err, _SOURCE, lambda _loc: list(model.model_fields), allowed
-        ) from None
-
-
-class _PendulumArguments(_Arguments):
-    com_height: _Length
-    gravity: _Acceleration
-
-
-class _FootholdArguments(_Arguments):
-    step_length: _Length
-    foot_spacing: _Length
-    steps: _StepCount
-    first_side: _Side
-
-
-class _ZmpPlanArguments(_Arguments):
-    module_duration: _Duration
-    double_support: _ModuleShare
+class _ZmpPlanArguments(Arguments):
+    module_duration: Duration
+    double_support: ModuleShare
     shape: ZmpShape
-    zmp_inset: _Height
-    t_pre: _Duration
-    t_post: _Duration
+    zmp_inset: Height
+    t_pre: Duration
+    t_post: Duration
 
 
-class _SwingArguments(_Arguments):
+class _SwingArguments(Arguments):
     prefix: ClassVar[str] = "lipm.swing"
-    t_start: _Time
-    t_end: _Time
-    height: _Height
+    t_start: Time
+    t_end: Time
+    height: Height
     shape: SwingShape
 
 
-class _PeriodicArguments(_Arguments):
-    speed: _Speed
-    step_length: _Length
-    foot_spacing: _Length
-    double_support: _ModuleShare
+class _PeriodicArguments(Arguments):
+    speed: Speed
+    step_length: Length
+    foot_spacing: Length
+    double_support: ModuleShare
     shape: ZmpShape
-    zmp_inset: _Height
-    swing_side: _Side
-    lift_height: _Height
+    zmp_inset: Height
+    swing_side: Side
+    lift_height: Height
     swing_shape: SwingShape
 
 
-class _WalkArguments(_Arguments):
-    speed: _Speed
-    lift_height: _Height
+class _WalkArguments(Arguments):
+    speed: Speed
+    lift_height: Height
     swing_shape: SwingShape
 
 
-class _PreviewArguments(_Arguments):
-    dt: _Duration
-    preview_time: _Duration
-    q_e: Annotated[float, _NUMBER, Field(gt=0.0, description="1/m^2", allow_inf_nan=False)]
-    r: Annotated[float, _NUMBER, Field(gt=0.0, description="s^6/m^2", allow_inf_nan=False)]
-
-
-_POSITIVE: Final[TypeAdapter[float]] = TypeAdapter(
-    Annotated[float, _NUMBER, Field(gt=0.0, allow_inf_nan=False)]
-)
-
-
-def _positive(field_name: str, value: Any, unit: str) -> float:
-    """One number > 0 checked on its own, e.g. a sampling step ``lipm.dt`` in [s]."""
-    try:
-        return float(_POSITIVE.validate_python(value))
-    except ValidationError as exc:
-        allowed = _allowed(exc.errors(include_url=False)[0]["msg"], unit)
-        raise ConfigError(_SOURCE, field_name, value, allowed) from None
+class _PreviewArguments(Arguments):
+    dt: Duration
+    preview_time: Duration
+    q_e: Annotated[float, NUMBER, Field(gt=0.0, description="1/m^2", allow_inf_nan=False)]
+    r: Annotated[float, NUMBER, Field(gt=0.0, description="s^6/m^2", allow_inf_nan=False)]
 
 
 def _check_inset(zmp_inset: float, foot_spacing: float) -> None:
@@ -275,7 +181,7 @@ def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
     Raises:
         ConfigError: if ``com_height`` or ``gravity`` is not a finite number > 0.
     """
-    args = _validated(_PendulumArguments, com_height=com_height, gravity=gravity)
+    args = validated(_PendulumArguments, com_height=com_height, gravity=gravity)
     return math.sqrt(args.gravity / args.com_height)
 
 
@@ -358,7 +264,7 @@ def plan_footholds(
     Raises:
         ConfigError: on a non-positive length, a negative or non-integer ``steps``.
     """
-    args = _validated(
+    args = validated(
         _FootholdArguments,
         step_length=step_length,
         foot_spacing=foot_spacing,
@@ -527,7 +433,7 @@ def zmp_plan(
     Raises:
         ConfigError: on an invalid duration, fraction, shape or inset.
     """
-    args = _validated(
+    args = validated(
         _ZmpPlanArguments,
         module_duration=module_duration,
         double_support=double_support,
@@ -804,7 +710,7 @@ def swing_trajectory(
         ConfigError: on ``t_end <= t_start``, a negative height, an unknown shape.
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    args = _validated(_SwingArguments, t_start=t_start, t_end=t_end, height=height, shape=shape)
+    args = validated(_SwingArguments, t_start=t_start, t_end=t_end, height=height, shape=shape)
     t0, t1, h = args.t_start, args.t_end, args.height
     if t1 <= t0:
         raise ConfigError(_SOURCE, "lipm.swing.t_end", t_end, f"expected > t_start = {t0:g} s")
@@ -1075,7 +981,7 @@ def solve_periodic(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    args = _validated(
+    args = validated(
         _PeriodicArguments,
         speed=speed,
         step_length=step_length,
@@ -1307,9 +1213,7 @@ def solve_walk(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    args = _validated(
-        _WalkArguments, speed=speed, lift_height=lift_height, swing_shape=swing_shape
-    )
+    args = validated(_WalkArguments, speed=speed, lift_height=lift_height, swing_shape=swing_shape)
     v = args.speed
     omega = pendulum_frequency(com_height, gravity)
     footholds = plan_footholds(step_length, foot_spacing, steps, first_side=first_side)
@@ -1415,7 +1319,7 @@ def preview_gains(
     Raises:
         ConfigError: on a non-positive argument or a horizon shorter than ``dt``.
     """
-    args = _validated(_PreviewArguments, dt=dt, preview_time=preview_time, q_e=q_e, r=r)
+    args = validated(_PreviewArguments, dt=dt, preview_time=preview_time, q_e=q_e, r=r)
     pendulum_frequency(com_height, gravity)  # validates both
     z_c, g = float(com_height), float(gravity)
     dt, T_p, q_e, r = args.dt, args.preview_time, args.q_e, args.r
