@@ -234,13 +234,17 @@ def test_cli_fit_writes_clean_values_the_model_implies(tmp_path, capsys):
     assert doc["timing"]["module_duration"] == pytest.approx(0.35 / 0.1, abs=1e-12)
     assert "module_duration = 3.5\n" in text
     # the pendulum's CoM already moves forward and sideways when the module starts, so the
-    # CoM windows start at the module start: exactly 0.0
-    model = load_gait(out)
-    target = fit_gait(model, restarts=0, layers=0).target
-    assert target.rates[0, 0] > 0.0 and abs(target.rates[0, 1]) > 0.0
+    # CoM windows start at the module start: exactly 0.0, in the file and in memory (before
+    # any rounding by a writer)
     assert doc["timing"]["com_forward"]["t_b"] == 0.0
     assert doc["timing"]["com_sideways"]["t_b"] == 0.0
     assert "t_b = 0.0\n" in text
+    quick = fit_gait(load_gait(out), restarts=0, layers=0)
+    assert quick.target.rates[0, 0] > 0.0 and abs(quick.target.rates[0, 1]) > 0.0
+    assert quick.parameters["timing.com_forward.t_b"] == 0.0
+    assert quick.parameters["timing.com_sideways.t_b"] == 0.0
+    assert quick.gait.timing.module_duration == 3.5
+    assert all(v == 0.0 or abs(v) >= 1e-9 for v in quick.parameters.values())
 
 
 def test_fitted_gait_walks_10_steps_on_the_lab_biped(paper_fit, robot):
