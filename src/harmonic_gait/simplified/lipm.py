@@ -48,15 +48,33 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Annotated, ClassVar, Final, Literal
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.pose import LEFT, RIGHT
+from harmonic_gait.simplified.arguments import (
+    NUMBER,
+    SOURCE,
+    Acceleration,
+    Arguments,
+    Count,
+    Duration,
+    Height,
+    Length,
+    ModuleShare,
+    Side,
+    Speed,
+    Time,
+    validated,
+)
+from harmonic_gait.simplified.arguments import positive as _positive
 
 GRAVITY: Final[float] = 9.81
 """Default gravitational acceleration in [m/s^2]."""
@@ -64,68 +82,93 @@ GRAVITY: Final[float] = 9.81
 ZmpShape = Literal["linear", "cosine"]
 SwingShape = Literal["quintic", "cycloid"]
 
-_SOURCE: Final[str] = "<library call>"
-_ZMP_SHAPES: Final[tuple[str, ...]] = ("linear", "cosine")
-_SWING_SHAPES: Final[tuple[str, ...]] = ("quintic", "cycloid")
+_SOURCE: Final[str] = SOURCE
 
 FloatArray = NDArray[np.float64]
 
 
-# -- validation ------------------------------------------------------------------------
+# -- arguments (checked by pydantic models, :mod:`.arguments`) ------------------------
 
 
-def _finite(field_name: str, value: Any, allowed: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(_SOURCE, field_name, value, allowed) from None
-    if not math.isfinite(v):
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+class _PendulumArguments(Arguments):
+    com_height: Length
+    gravity: Acceleration
 
 
-def _positive(field_name: str, value: Any, unit: str) -> float:
-    allowed = f"expected a finite number > 0 [{unit}]"
-    v = _finite(field_name, value, allowed)
-    if v <= 0.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+class _FootholdArguments(Arguments):
+    step_length: Length
+    foot_spacing: Length
+    steps: Count
+    first_side: Side
 
 
-def _non_negative(field_name: str, value: Any, unit: str) -> float:
-    allowed = f"expected a finite number >= 0 [{unit}]"
-    v = _finite(field_name, value, allowed)
-    if v < 0.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+class _ZmpPlanArguments(Arguments):
+    module_duration: Duration
+    double_support: ModuleShare
+    shape: ZmpShape
+    zmp_inset: Height
+    t_pre: Duration
+    t_post: Duration
 
 
-def _fraction(field_name: str, value: Any) -> float:
-    allowed = "expected a fraction of the module duration, 0 < value < 1"
-    v = _finite(field_name, value, allowed)
-    if not 0.0 < v < 1.0:
-        raise ConfigError(_SOURCE, field_name, value, allowed)
-    return v
+class _SwingArguments(Arguments):
+    prefix: ClassVar[str] = "lipm.swing"
+    t_start: Time
+    t_end: Time
+    height: Height
+    shape: SwingShape
 
 
-def _side(field_name: str, value: Any) -> int:
-    if value in (LEFT, RIGHT, "left", "right") and not isinstance(value, bool):
-        return LEFT if value in (LEFT, "left") else RIGHT
-    raise ConfigError(_SOURCE, field_name, value, "expected +1 / 'left' or -1 / 'right'")
+class _PeriodicArguments(Arguments):
+    speed: Speed
+    step_length: Length
+    foot_spacing: Length
+    double_support: ModuleShare
+    shape: ZmpShape
+    zmp_inset: Height
+    swing_side: Side
+    lift_height: Height
+    swing_shape: SwingShape
 
 
-def _choice(field_name: str, value: Any, choices: Sequence[str]) -> str:
-    if value not in choices:
-        raise ConfigError(_SOURCE, field_name, value, f"expected one of {', '.join(choices)}")
-    return str(value)
+class _WalkArguments(Arguments):
+    speed: Speed
+    lift_height: Height
+    swing_shape: SwingShape
 
 
-def _inset(value: Any, foot_spacing: float) -> float:
-    allowed = f"expected 0 <= zmp_inset < foot_spacing / 2 = {foot_spacing / 2:g} [m]"
-    v = _finite("lipm.zmp_inset", value, allowed)
-    if not 0.0 <= v < 0.5 * foot_spacing:
-        raise ConfigError(_SOURCE, "lipm.zmp_inset", value, allowed)
-    return v
+class _PreviewArguments(Arguments):
+    dt: Duration
+    preview_time: Duration
+    q_e: Annotated[float, NUMBER, Field(gt=0.0, description="1/m^2", allow_inf_nan=False)]
+    r: Annotated[float, NUMBER, Field(gt=0.0, description="s^6/m^2", allow_inf_nan=False)]
+
+
+def _check_inset(zmp_inset: float, foot_spacing: float) -> None:
+    """The ZMP inset must leave the target on its side of the midline."""
+    if not zmp_inset < 0.5 * foot_spacing:
+        raise ConfigError(
+            _SOURCE,
+            "lipm.zmp_inset",
+            zmp_inset,
+            f"expected 0 <= zmp_inset < foot_spacing / 2 = {foot_spacing / 2:g} [m]",
+        )
+
+
+def module_duration(step_length: float, speed: float) -> float:
+    """``T_m = L / v`` in [s] (docs/method.md §4): the quotient of the numbers as written.
+
+    Dividing the binary floats of two decimal inputs can miss their decimal quotient by a
+    unit in the last place (``0.35 / 0.1 == 3.4999999999999996``). The quotient here is
+    taken exactly, of the shortest decimal forms of the two floats (their ``repr``), and
+    rounded once: ``module_duration(0.35, 0.1) == 3.5``. It never differs from ``L / v``
+    by more than one unit in the last place.
+
+    Args:
+        step_length: ``L`` in [m], finite and > 0.
+        speed: ``v`` in [m/s], finite and > 0.
+    """
+    return float(Fraction(repr(float(step_length))) / Fraction(repr(float(speed))))
 
 
 def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
@@ -138,9 +181,8 @@ def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
     Raises:
         ConfigError: if ``com_height`` or ``gravity`` is not a finite number > 0.
     """
-    z_c = _positive("lipm.com_height", com_height, "m")
-    g = _positive("lipm.gravity", gravity, "m/s^2")
-    return math.sqrt(g / z_c)
+    args = validated(_PendulumArguments, com_height=com_height, gravity=gravity)
+    return math.sqrt(args.gravity / args.com_height)
 
 
 # -- footholds -------------------------------------------------------------------------
@@ -222,14 +264,17 @@ def plan_footholds(
     Raises:
         ConfigError: on a non-positive length, a negative or non-integer ``steps``.
     """
-    L = _positive("lipm.step_length", step_length, "m")
-    s = _positive("lipm.foot_spacing", foot_spacing, "m")
-    if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 0:
-        raise ConfigError(_SOURCE, "lipm.steps", steps, "expected an integer >= 0")
-    first = _side("lipm.first_side", first_side)
+    args = validated(
+        _FootholdArguments,
+        step_length=step_length,
+        foot_spacing=foot_spacing,
+        steps=steps,
+        first_side=first_side,
+    )
+    L, s, first = args.step_length, args.foot_spacing, int(args.first_side)
     pos = {LEFT: np.array([0.0, 0.5 * s]), RIGHT: np.array([0.0, -0.5 * s])}
     left0, right0 = pos[LEFT].copy(), pos[RIGHT].copy()
-    n = int(steps) + 2
+    n = args.steps + 2
     kinds: list[str] = []
     sides, support, swing_from, swing_to = [], [], [], []
     for m in range(n):
@@ -388,12 +433,18 @@ def zmp_plan(
     Raises:
         ConfigError: on an invalid duration, fraction, shape or inset.
     """
-    T_m = _positive("lipm.module_duration", module_duration, "s")
-    T_ds = _fraction("lipm.double_support", double_support) * T_m
-    shape = _choice("lipm.shape", shape, _ZMP_SHAPES)  # type: ignore[assignment]
-    inset = _inset(zmp_inset, footholds.foot_spacing)
-    t_pre = _positive("lipm.t_pre", t_pre, "s")
-    t_post = _positive("lipm.t_post", t_post, "s")
+    args = validated(
+        _ZmpPlanArguments,
+        module_duration=module_duration,
+        double_support=double_support,
+        shape=shape,
+        zmp_inset=zmp_inset,
+        t_pre=t_pre,
+        t_post=t_post,
+    )
+    _check_inset(args.zmp_inset, footholds.foot_spacing)
+    T_m, inset, t_pre, t_post = args.module_duration, args.zmp_inset, args.t_pre, args.t_post
+    T_ds = args.double_support * T_m
 
     times = [-t_pre]
     start: list[FloatArray] = []
@@ -425,7 +476,7 @@ def zmp_plan(
         times=np.array(times),
         start=np.array(start),
         end=np.array(end),
-        shape=shape,
+        shape=args.shape,
         phase=tuple(phase),
         module=np.array(module, dtype=np.int64),
     )
@@ -659,12 +710,10 @@ def swing_trajectory(
         ConfigError: on ``t_end <= t_start``, a negative height, an unknown shape.
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    t0 = _finite("lipm.swing.t_start", t_start, "expected a finite time [s]")
-    t1 = _finite("lipm.swing.t_end", t_end, "expected a finite time [s]")
+    args = validated(_SwingArguments, t_start=t_start, t_end=t_end, height=height, shape=shape)
+    t0, t1, h = args.t_start, args.t_end, args.height
     if t1 <= t0:
         raise ConfigError(_SOURCE, "lipm.swing.t_end", t_end, f"expected > t_start = {t0:g} s")
-    h = _non_negative("lipm.swing.height", height, "m")
-    shape = _choice("lipm.swing.shape", shape, _SWING_SHAPES)  # type: ignore[assignment]
     p0 = np.zeros(3)
     p1 = np.zeros(3)
     a0, a1 = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
@@ -675,7 +724,7 @@ def swing_trajectory(
     T = t1 - t0
     s = np.clip((t - t0) / T, 0.0, 1.0)
     inside = (t > t0) & (t < t1)
-    if shape == "quintic":
+    if args.shape == "quintic":
         f = _QUINTIC(s)
         df = _QUINTIC.deriv(1)(s)
         ddf = _QUINTIC.deriv(2)(s)
@@ -722,8 +771,8 @@ class _PendulumModules:
 
     @property
     def module_duration(self) -> float:
-        """``T_m = L / v`` in [s]."""
-        return self.step_length / self.speed
+        """``T_m = L / v`` in [s] (:func:`module_duration`)."""
+        return module_duration(self.step_length, self.speed)
 
     def _solution(
         self, t: FloatArray, x: FloatArray, v: FloatArray, a: FloatArray, zmp_ref: FloatArray
@@ -932,17 +981,24 @@ def solve_periodic(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    v = _positive("lipm.speed", speed, "m/s")
-    L = _positive("lipm.step_length", step_length, "m")
-    s = _positive("lipm.foot_spacing", foot_spacing, "m")
+    args = validated(
+        _PeriodicArguments,
+        speed=speed,
+        step_length=step_length,
+        foot_spacing=foot_spacing,
+        double_support=double_support,
+        shape=shape,
+        zmp_inset=zmp_inset,
+        swing_side=swing_side,
+        lift_height=lift_height,
+        swing_shape=swing_shape,
+    )
     omega = pendulum_frequency(com_height, gravity)
-    ds = _fraction("lipm.double_support", double_support)
-    shape = _choice("lipm.shape", shape, _ZMP_SHAPES)  # type: ignore[assignment]
-    inset = _inset(zmp_inset, s)
-    side = _side("lipm.swing_side", swing_side)
-    lift = _non_negative("lipm.lift_height", lift_height, "m")
-    swing_shape = _choice("lipm.swing_shape", swing_shape, _SWING_SHAPES)  # type: ignore[assignment]
-    plan = _module_plan(L, s, L / v, ds, side, shape, inset)
+    _check_inset(args.zmp_inset, args.foot_spacing)
+    v, L, s, ds = args.speed, args.step_length, args.foot_spacing, args.double_support
+    side = int(args.swing_side)
+    T_m = module_duration(L, v)
+    plan = _module_plan(L, s, T_m, ds, side, args.shape, args.zmp_inset)
     coef = _solve_coefficients(plan, omega, "periodic", sign=(1.0, -1.0), offset=(L, 0.0))
     gait = PeriodicGait(
         speed=v,
@@ -951,13 +1007,13 @@ def solve_periodic(
         com_height=float(com_height),
         double_support=ds,
         swing_side=side,
-        lift_height=lift,
-        swing_shape=swing_shape,
+        lift_height=args.lift_height,
+        swing_shape=args.swing_shape,
         gravity=float(gravity),
         plan=plan,
         coefficients=coef,
     )
-    ends = gait.evaluate(np.array([0.0, L / v]), wrap=False)
+    ends = gait.evaluate(np.array([0.0, T_m]), wrap=False)
     x, xd = ends.com, ends.com_velocity / omega
     gait.periodicity_error = float(
         max(
@@ -1157,20 +1213,19 @@ def solve_walk(
     Raises:
         ConfigError: on any invalid argument, naming it.
     """
-    v = _positive("lipm.speed", speed, "m/s")
+    args = validated(_WalkArguments, speed=speed, lift_height=lift_height, swing_shape=swing_shape)
+    v = args.speed
     omega = pendulum_frequency(com_height, gravity)
     footholds = plan_footholds(step_length, foot_spacing, steps, first_side=first_side)
     plan = zmp_plan(
         footholds,
-        footholds.step_length / v,
+        module_duration(footholds.step_length, v),
         double_support,
         shape=shape,
         zmp_inset=zmp_inset,
         t_pre=t_pre,
         t_post=t_post,
     )
-    lift = _non_negative("lipm.lift_height", lift_height, "m")
-    swing_shape = _choice("lipm.swing_shape", swing_shape, _SWING_SHAPES)  # type: ignore[assignment]
     coef = _solve_coefficients(plan, omega, "bounded")
     return LipmWalk(
         speed=v,
@@ -1178,8 +1233,8 @@ def solve_walk(
         foot_spacing=footholds.foot_spacing,
         com_height=float(com_height),
         double_support=float(double_support),
-        lift_height=lift,
-        swing_shape=swing_shape,
+        lift_height=args.lift_height,
+        swing_shape=args.swing_shape,
         gravity=float(gravity),
         footholds=footholds,
         plan=plan,
@@ -1264,14 +1319,12 @@ def preview_gains(
     Raises:
         ConfigError: on a non-positive argument or a horizon shorter than ``dt``.
     """
-    dt = _positive("lipm.dt", dt, "s")
+    args = validated(_PreviewArguments, dt=dt, preview_time=preview_time, q_e=q_e, r=r)
     pendulum_frequency(com_height, gravity)  # validates both
     z_c, g = float(com_height), float(gravity)
-    T_p = _positive("lipm.preview_time", preview_time, "s")
+    dt, T_p, q_e, r = args.dt, args.preview_time, args.q_e, args.r
     if T_p < dt:
         raise ConfigError(_SOURCE, "lipm.preview_time", preview_time, f"expected >= dt = {dt}")
-    q_e = _positive("lipm.q_e", q_e, "1/m^2")
-    r = _positive("lipm.r", r, "s^6/m^2")
     A = np.array([[1.0, dt, dt**2 / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     B = np.array([dt**3 / 6.0, dt**2 / 2.0, dt])
     C = np.array([1.0, 0.0, -z_c / g])
@@ -1408,7 +1461,7 @@ def plot_lipm(
     *,
     dt: float = 0.02,
     preview: LipmSolution | None = None,
-    foot_size: tuple[float, float] = (0.32, 0.18),
+    foot_size: tuple[float, float],
 ) -> Path:
     """Figures like the paper's Figs. 3 and 4: CoM, ZMP and swing foot (SPEC §9).
 
