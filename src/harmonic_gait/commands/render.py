@@ -134,10 +134,10 @@ def run_render(args: argparse.Namespace) -> int:
         for path in written:
             print(f"wrote {path}")
     if output is not None:
-        from tqdm import tqdm
+        from harmonic_gait.viz.progress import progress_bar
 
         total = len(video_times(replay.times, args.fps))
-        with tqdm(total=total, unit="frame", desc="render", disable=args.quiet) as bar:
+        with progress_bar(total=total, unit="frame", desc="render", enabled=not args.quiet) as bar:
             t0 = time.perf_counter()
             render_video(
                 robot,

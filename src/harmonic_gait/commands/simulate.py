@@ -10,12 +10,11 @@ if "DISPLAY" not in os.environ:  # headless offscreen rendering for --video
 import argparse
 from pathlib import Path
 
-from tqdm import tqdm
-
 from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
+from harmonic_gait.viz.progress import progress_bar
 from harmonic_gait.viz.sim_plots import (
     plot_fig9_comparison,
     plot_foot_loads,
@@ -49,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     walk = plan_walk(gait)
     sim = Simulator(robot)
-    bar = tqdm(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)
+    bar = progress_bar(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)
 
     def progress(done: float, total: float) -> None:
         bar.n = round(min(done, total), 3)
@@ -68,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         plot_fig9_comparison(result, out / f"fig9_comparison.{ext}"),
     ]
     if args.video:
-        vbar = tqdm(unit="frame", desc="video", leave=False)
+        vbar = progress_bar(unit="frame", desc="video", leave=False)
 
         def vprogress(k: int, n: int) -> None:
             vbar.total = n

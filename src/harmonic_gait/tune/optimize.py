@@ -903,14 +903,14 @@ def stored_counts(opt: optuna.Study) -> TrialCounts:
 
 def _monitor(opt: optuna.Study, procs: list[Any], budget: int, progress: bool) -> None:
     """Show progress (finished trials, best value) until every worker has exited."""
-    from tqdm import tqdm
+    from harmonic_gait.viz.progress import progress_bar
 
     c = stored_counts(opt)
-    bar = tqdm(
+    bar = progress_bar(
         total=budget,
         initial=min(c.finished, budget),
         unit="trial",
-        disable=not progress,
+        enabled=progress,
         dynamic_ncols=True,
     )
     try:
