@@ -14,11 +14,11 @@ Every file is written whole or not at all.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from matplotlib.patches import Patch
 
 from harmonic_gait.exceptions import HarmonicGaitError
 from harmonic_gait.gait.pose import SIDES
@@ -26,9 +26,14 @@ from harmonic_gait.gait.walk import Walk
 from harmonic_gait.viz.plotting import (
     COM_COLOR,
     LEFT_COLOR,
+    LEGEND_FONTSIZE,
     RIGHT_COLOR,
+    crop_top_view,
+    draw_footprints,
+    footprint_corners,
+    legend_beside,
     mark_modules,
-    plt,
+    new_figure,
     save_figure,
 )
 
@@ -36,12 +41,14 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
     from numpy.typing import NDArray
 
     from harmonic_gait.robot.robotfile import Robot
     from harmonic_gait.sim.simulation import SimulationResult
 
 _FOOT_COLORS = (LEFT_COLOR, RIGHT_COLOR)
+_SHADE_ALPHA = 0.1  # single-support shading
 
 
 def _module_bounds(result: SimulationResult) -> list[float]:
@@ -59,17 +66,22 @@ def shade_single_support(ax: Axes, result: SimulationResult) -> None:
     edges = np.flatnonzero(np.diff(np.concatenate([[0], ss, [0]])))
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         support = 1 if s.swing_side[a] > 0 else 0
-        ax.axvspan(s.t[a], s.t[b - 1], color=_FOOT_COLORS[support], alpha=0.08, lw=0)
+        ax.axvspan(s.t[a], s.t[b - 1], color=_FOOT_COLORS[support], alpha=_SHADE_ALPHA, lw=0)
 
 
-def plot_foot_loads(result: SimulationResult, path: str | Path) -> Path:
-    """Vertical force, M_x, M_y and horizontal moment of each foot against time."""
+def foot_loads_figure(result: SimulationResult) -> Figure:
+    """Vertical force, M_x, M_y and horizontal moment of each foot against time.
+
+    The planned single-support phases are shaded in the colour of the support foot; the
+    dashed line is the steady single-support peak of the horizontal moment
+    (docs/method.md §8).
+    """
     s = result.series
-    fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
+    fig, axes = new_figure(4, 1, figsize=(12, 9.5), sharex=True)
     title = f"{result.robot}: foot loads, gait '{result.gait}'"
     if result.fall:
         title += f" (fell at {result.fall.time:.2f} s: {result.fall.cause})"
-    fig.suptitle(title + "; shading = planned single support (colour of the support foot)")
+    fig.suptitle(title + " (method §§7, 8)")
     hm = s.horizontal_moment
     panels = (
         (s.foot_force[:, :, 2], "F_z [N]"),
@@ -77,42 +89,64 @@ def plot_foot_loads(result: SimulationResult, path: str | Path) -> Path:
         (s.foot_moment[:, :, 1], "M_y [N m]"),
         (np.where(s.contact, hm, np.nan), "sqrt(M_x²+M_y²) [N m]"),
     )
-    for ax, (y, label) in zip(axes, panels, strict=True):
+    for k, (ax, (y, label)) in enumerate(zip(axes, panels, strict=True)):
         for i, side in enumerate(SIDES):
             ax.plot(s.t, y[:, i], color=_FOOT_COLORS[i], lw=0.8, label=f"{side} foot")
         shade_single_support(ax, result)
-        mark_modules(ax, _module_bounds(result))
+        mark_modules(ax, _module_bounds(result), label=k == 0)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     c = result.criteria
-    axes[3].axhline(c.single_support.peak, color="0.3", ls="--", lw=0.8)
+    axes[3].axhline(
+        c.single_support.peak,
+        color="0.3",
+        ls="--",
+        lw=0.8,
+        label=f"peak in single support (steady), {c.single_support.peak:.0f} N m",
+    )
     axes[3].set_title(
         f"single support (steady): peak {c.single_support.peak:.0f} N m, "
         f"RMS {c.single_support.rms:.0f} N m",
         fontsize=9,
     )
-    axes[0].legend(loc="upper right", fontsize=8)
+    shading = [
+        Patch(
+            color=color,
+            alpha=_SHADE_ALPHA,
+            lw=0,
+            label=f"single support on the {side} foot (plan)",
+        )
+        for color, side in zip(_FOOT_COLORS, SIDES, strict=True)
+    ]
+    handles, _ = axes[0].get_legend_handles_labels()
+    legend_beside(axes[0], [*handles, *shading])
+    legend_beside(axes[3], fontsize=LEGEND_FONTSIZE - 1)
     axes[-1].set_xlabel("t [s]")
-    return save_figure(fig, path)
+    return fig
 
 
-def plot_zmp_paths(result: SimulationResult, path: str | Path) -> Path:
-    """ZMP and CoP paths over the footprints, top view."""
-    from matplotlib.patches import Polygon
+def plot_foot_loads(result: SimulationResult, path: str | Path) -> Path:
+    """Write :func:`foot_loads_figure` to ``path`` (``.png`` or ``.svg``)."""
+    return save_figure(foot_loads_figure(result), path)
 
+
+def _zoom_window(footholds: NDArray[np.float64], foot_length: float) -> tuple[float, float]:
+    """x range [m] of one stride in the middle of the walk: three footholds and a sole."""
+    x = np.sort(footholds[:, 1])
+    mid = len(x) // 2
+    near = x[max(mid - 1, 0) : mid + 2]
+    return float(near.min() - foot_length), float(near.max() + foot_length)
+
+
+def _draw_top_view(ax: Axes, result: SimulationResult) -> list[Any]:
+    """Footprints, CoM (plan and simulated), CoP of each foot in contact and the ZMP."""
     s = result.series
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    handles: list[Any] = []
     if isinstance(result.walk, Walk):  # a plan of another kind has no footholds
         p = result.walk.gait.gait
-        L, W = p.foot_length, p.foot_width
-        for side, x, y, yaw in result.walk.footholds():
-            c, sn = math.cos(yaw), math.sin(yaw)
-            corners = np.array([[L, W], [L, -W], [-L, -W], [-L, W]]) * 0.5
-            pts = corners @ np.array([[c, sn], [-sn, c]]) + (x, y)
-            color = LEFT_COLOR if side > 0 else RIGHT_COLOR
-            ax.add_patch(Polygon(pts, closed=True, fill=False, ec=color, lw=0.8))
+        handles += draw_footprints(ax, result.walk.footholds(), p.foot_length, p.foot_width)
     if result.frames is not None:
-        ax.plot(
+        handles += ax.plot(
             result.frames["com_x"],
             result.frames["com_y"],
             color="0.6",
@@ -120,34 +154,86 @@ def plot_zmp_paths(result: SimulationResult, path: str | Path) -> Path:
             lw=0.8,
             label="CoM (plan)",
         )
-    ax.plot(s.com[:, 0], s.com[:, 1], color=COM_COLOR, lw=0.8, label="CoM (simulated)")
+    handles += ax.plot(s.com[:, 0], s.com[:, 1], color=COM_COLOR, lw=0.8, label="CoM (simulated)")
     for i, side in enumerate(SIDES):
-        ax.plot(
-            s.cop_world[:, i, 0],
-            s.cop_world[:, i, 1],
-            ".",
-            ms=0.6,
+        # one line per stance: broken where the foot is off the ground
+        cop = np.where(s.contact[:, i, None], s.cop_world[:, i], np.nan)
+        handles += ax.plot(
+            cop[:, 0],
+            cop[:, 1],
             color=_FOOT_COLORS[i],
-            label=f"CoP {side}",
+            lw=0.6,
+            alpha=0.6,
+            label=f"CoP {side} foot (in contact)",
         )
-    ax.plot(s.zmp[:, 0], s.zmp[:, 1], color="tab:green", lw=0.7, label="ZMP")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    handles += ax.plot(s.zmp[:, 0], s.zmp[:, 1], color="tab:green", lw=0.7, label="ZMP")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8, ncols=5, markerscale=12)
-    ax.set_title(
-        f"ZMP and CoP over the footprints (top view); min ZMP margin in single support "
-        f"{result.criteria.zmp_margin_min * 1e3:.0f} mm"
+    return handles
+
+
+def zmp_paths_figure(result: SimulationResult) -> Figure:
+    """ZMP and CoP paths over the footprints, top view (docs/method.md §8).
+
+    Above, the whole walk; below, one stride in the middle of the walk enlarged (the grey
+    box above), where the CoP and ZMP paths can be read.
+    """
+    from matplotlib.patches import Rectangle
+
+    s = result.series
+    points = [s.com[:, :2], s.zmp[:, :2]]
+    walk = result.walk if isinstance(result.walk, Walk) else None
+    if walk is not None:
+        p = walk.gait.gait
+        fh = walk.footholds()
+        points.append(footprint_corners(fh, p.foot_length, p.foot_width).reshape(-1, 2))
+    xy = np.concatenate(points)
+    margin = 0.05
+    views = [(xy.min(axis=0) - margin, xy.max(axis=0) + margin)]  # (x, y) low, high [m]
+    if walk is not None:
+        x0, x1 = _zoom_window(fh, walk.gait.gait.foot_length)
+        inside = xy[(xy[:, 0] >= x0) & (xy[:, 0] <= x1)]
+        views.append(
+            (np.array([x0, inside[:, 1].min() - 0.02]), np.array([x1, inside[:, 1].max() + 0.02]))
+        )
+    # equal aspect: each panel as tall as its y extent at the scale of its x extent
+    width = 10.0  # of the axes [in]
+    heights = [width * (hi[1] - lo[1]) / (hi[0] - lo[0]) for lo, hi in views]
+    fig, axes = new_figure(
+        len(views),
+        1,
+        figsize=(width + 3.0, sum(heights) + 0.9 * len(views) + 0.6),
+        height_ratios=heights,
+        squeeze=False,
     )
-    return save_figure(fig, path)
+    axes = axes[:, 0]
+    fig.suptitle(
+        f"ZMP and CoP over the footprints (top view); min ZMP margin in single support "
+        f"{result.criteria.zmp_margin_min * 1e3:.0f} mm (method §8)"
+    )
+    handles = _draw_top_view(axes[0], result)
+    axes[0].set_title("whole walk", fontsize=9)
+    for ax, (lo, hi) in zip(axes, views, strict=True):
+        crop_top_view(ax, [lo, hi], margin=0.0)
+    if len(views) > 1:
+        _draw_top_view(axes[1], result)
+        (x0, y0), (x1, y1) = views[1]
+        axes[0].add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", lw=1.0))
+        axes[1].set_title("one stride in the middle, enlarged (grey box above)", fontsize=9)
+        handles.append(Patch(fill=False, ec="0.4", label="enlarged below"))
+    legend_beside(axes[0], handles)
+    return fig
 
 
-def plot_fig9_comparison(result: SimulationResult, path: str | Path) -> Path:
+def plot_zmp_paths(result: SimulationResult, path: str | Path) -> Path:
+    """Write :func:`zmp_paths_figure` to ``path`` (``.png`` or ``.svg``)."""
+    return save_figure(zmp_paths_figure(result), path)
+
+
+def fig9_comparison_figure(result: SimulationResult) -> Figure:
     """The planned walk as the paper's Fig. 9 (left) beside the simulated walk (right)."""
     s = result.series
     fr = result.frames
-    fig, axes = plt.subplots(4, 2, figsize=(15, 10), sharex=True, sharey="row")
+    fig, axes = new_figure(4, 2, figsize=(15, 10), sharex=True, sharey="row")
     fig.suptitle(
         f"Paper Fig. 9 (plan, left) beside the simulated walk (right), gait '{result.gait}'"
     )
@@ -190,12 +276,17 @@ def plot_fig9_comparison(result: SimulationResult, path: str | Path) -> Path:
         axes[row, 0].set_ylabel(labels[row])
         for col in range(2):
             ax = axes[row, col]
-            mark_modules(ax, _module_bounds(result))
+            mark_modules(ax, _module_bounds(result), label=row == 0)
             ax.grid(alpha=0.3)
-            ax.legend(loc="upper left", fontsize=7, ncols=3)
+            legend_beside(ax, fontsize=LEGEND_FONTSIZE - 1)
     for col in range(2):
         axes[3, col].set_xlabel("t [s]")
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_fig9_comparison(result: SimulationResult, path: str | Path) -> Path:
+    """Write :func:`fig9_comparison_figure` to ``path`` (``.png`` or ``.svg``)."""
+    return save_figure(fig9_comparison_figure(result), path)
 
 
 def render_video(
@@ -236,9 +327,12 @@ def render_video(
 
 
 __all__ = [
+    "fig9_comparison_figure",
+    "foot_loads_figure",
     "plot_fig9_comparison",
     "plot_foot_loads",
     "plot_zmp_paths",
     "render_video",
     "shade_single_support",
+    "zmp_paths_figure",
 ]
