@@ -28,7 +28,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -349,15 +349,23 @@ class ComparisonTable:
         return written
 
 
-def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
+if TYPE_CHECKING:  # the figure's type, beside the figure (matplotlib loads on use)
+    from matplotlib.figure import Figure
+
+
+def comparison_figure(table: ComparisonTable) -> Figure:
     """Horizontal foot moments of every gait on one figure: left foot, right foot panels.
 
-    The moment ``sqrt(M_x^2 + M_y^2)`` of a foot in contact (SPEC sections 7, 8), against
-    walk time; gaps where the foot is in the air. A fall is marked with a cross.
+    The moment ``sqrt(M_x^2 + M_y^2)`` of a foot in contact (docs/method.md §§7, 8),
+    against walk time; gaps where the foot is in the air. A fall is a dashed line in the
+    gait's colour.
     """
-    from harmonic_gait.viz.plotting import plt, save_figure
+    from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    from harmonic_gait.viz.plotting import LEGEND_FONTSIZE, new_figure
+
+    fig, axes = new_figure(2, 1, figsize=(12, 7.5), sharex=True)
+    handles: list[Any] = []
     for k, g in enumerate(table.gaits):
         r = g.result
         if r is None or not len(r.series):
@@ -365,19 +373,38 @@ def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
         s = r.series
         m = s.horizontal_moment
         color = f"C{k}"
+        name = f"{g.label} ({g.gait.gait.name})"
+        handles.append(Line2D([], [], color=color, lw=0.7, label=name))
         for i, ax in enumerate(axes):
             y = np.where(s.contact[:, i], m[:, i], np.nan)
-            ax.plot(s.t, y, color=color, lw=0.7, label=f"{g.label} ({g.gait.gait.name})")
+            ax.plot(s.t, y, color=color, lw=0.7)
             if r.fall is not None:
                 ax.axvline(r.fall.time, color=color, ls="--", lw=0.8)
+        if r.fall is not None:
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    color=color,
+                    ls="--",
+                    lw=0.8,
+                    label=f"{g.label} fell, {r.fall.time:.2f} s",
+                )
+            )
     for ax, side in zip(axes, ("left", "right"), strict=True):
         ax.set_ylabel(f"{side} foot |M_xy| [N m]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize="small")
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Foot moments on {table.robot}, {table.steps} steady steps (SPEC section 8)")
-    fig.tight_layout()
-    return save_figure(fig, path)
+    fig.suptitle(f"Foot moments on {table.robot}, {table.steps} steady steps (method §8)")
+    fig.legend(handles=handles, loc="outside right upper", fontsize=LEGEND_FONTSIZE, title="gait")
+    return fig
+
+
+def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
+    """Write :func:`comparison_figure` to ``path`` (``.png`` or ``.svg``)."""
+    from harmonic_gait.viz.plotting import save_figure
+
+    return save_figure(comparison_figure(table), path)
 
 
 # -- the comparison --------------------------------------------------------------------

@@ -67,7 +67,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import scipy.optimize
@@ -894,17 +894,21 @@ def module_curves(gait: Gait, tau: FloatArray) -> FloatArray:
 # -- figure --------------------------------------------------------------------------
 
 
-def plot_fit(fit: HarmonicFit, path: str | Path) -> Path:
-    """The model's curves and the fitted gait's, one panel per component (SPEC section 9).
+if TYPE_CHECKING:  # the figure's type, beside the figure (matplotlib loads on use)
+    from matplotlib.figure import Figure
+
+
+def fit_figure(fit: HarmonicFit) -> Figure:
+    """The model's curves and the fitted gait's, one panel per component (docs/method.md §9).
 
     Args:
         fit: from :func:`fit_gait`.
-        path: ``.png`` or ``.svg`` file, written whole or not at all.
     """
-    from harmonic_gait.viz.plotting import plt, save_figure
+    from harmonic_gait.viz.plotting import LEGEND_FONTSIZE, new_figure
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = new_figure(2, 2, figsize=(12, 7), sharex=True)
     tau = fit.target.tau
+    ds = fit.lipm["double_support"] * fit.target.module_duration
     for ax, (i, comp) in zip(axes.ravel(), enumerate(FIT_COMPONENTS), strict=True):
         ax.plot(tau, fit.target.curves[:, i], color="black", label="pendulum (model)")
         ax.plot(tau, fit.fitted[:, i], "--", color="tab:orange", label="harmonic fit")
@@ -912,18 +916,28 @@ def plot_fit(fit: HarmonicFit, path: str | Path) -> Path:
         ax.set_title(f"{comp}: RMS {1e3 * r.rms:.1f} mm, max {1e3 * r.max:.1f} mm")
         ax.set_ylabel(f"{comp} [m] (support-foot frame)")
         ax.grid(True, alpha=0.3)
-        ds = fit.lipm["double_support"] * fit.target.module_duration
-        ax.axvline(ds, color="0.6", lw=0.8, ls=":")
+        ax.axvline(ds, color="0.6", lw=0.8, ls=":", label=f"end of double support ({ds:.3g} s)")
     for ax in axes[1]:
         ax.set_xlabel("module time [s]")
-    axes[0, 0].legend(fontsize="small")
+    fig.legend(
+        handles=axes[0, 0].get_legend_handles_labels()[0],
+        loc="outside lower center",
+        ncols=3,
+        fontsize=LEGEND_FONTSIZE,
+    )
     p = fit.gait.gait
     fig.suptitle(
         f"Harmonic fit of the pendulum module: v = {p.speed:g} m/s, L = {p.step_length:g} m, "
-        f"z_c = {p.com_height:g} m (SPEC section 9)"
+        f"z_c = {p.com_height:g} m (method §9)"
     )
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_fit(fit: HarmonicFit, path: str | Path) -> Path:
+    """Write :func:`fit_figure` to ``path`` (``.png`` or ``.svg``), whole or not at all."""
+    from harmonic_gait.viz.plotting import save_figure
+
+    return save_figure(fit_figure(fit), path)
 
 
 __all__ = [

@@ -49,7 +49,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import numpy as np
 import scipy.linalg
@@ -1402,45 +1402,43 @@ def preview_control(
 # -- figures ---------------------------------------------------------------------------
 
 
-def plot_lipm(
+if TYPE_CHECKING:  # the figure's type, beside the figure (matplotlib loads on use)
+    from matplotlib.figure import Figure
+
+
+def lipm_figure(
     solution: LipmWalk | PeriodicGait,
-    path: str | Path,
     *,
     dt: float = 0.02,
     preview: LipmSolution | None = None,
     foot_size: tuple[float, float] = (0.32, 0.18),
-) -> Path:
-    """Figures like the paper's Figs. 3 and 4: CoM, ZMP and swing foot (SPEC §9).
+) -> Figure:
+    """Figures like the paper's Figs. 3 and 4: CoM, ZMP and swing foot (docs/method.md §9).
 
     Four panels: ``com_x`` and ZMP x against time; ``com_y`` and ZMP y against time;
     the swing foot ``swing_x``, ``swing_y``, ``swing_z`` against time; and the view from
-    above -- CoM path, ZMP path and footprints. For a :class:`PeriodicGait` two modules
-    are drawn. The file type follows the suffix (``.png`` or ``.svg``); it is written
-    whole or not at all (:func:`harmonic_gait.io.atomic_path`).
+    above, full width and cropped to the walk -- CoM path, ZMP path and footprints. For a
+    :class:`PeriodicGait` two modules are drawn.
 
     Args:
         solution: a :class:`LipmWalk` or a :class:`PeriodicGait`.
-        path: output file, ``.png`` or ``.svg``.
         dt: sampling step of the curves in [s].
         preview: optionally, a :func:`preview_control` result drawn over the closed form.
         foot_size: sole length and width in [m] for the footprints.
 
-    Returns:
-        ``path``.
-
     Raises:
-        ConfigError: on another suffix or a non-positive ``dt``.
+        ConfigError: on a non-positive ``dt``.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Rectangle
 
-    from harmonic_gait.io import atomic_path
+    from harmonic_gait.viz.plotting import (
+        crop_top_view,
+        draw_footprints,
+        footprint_corners,
+        legend_beside,
+    )
 
-    path = Path(path)
-    fmt = path.suffix.lower().lstrip(".")
-    if fmt not in ("png", "svg"):
-        raise ConfigError(_SOURCE, "lipm.plot.path", str(path), "expected a .png or .svg file")
     dt = _positive("lipm.plot.dt", dt, "s")
 
     if isinstance(solution, PeriodicGait):
@@ -1468,10 +1466,13 @@ def plot_lipm(
     sol = solution.evaluate(t)
     swing = solution.swing(t)
 
-    fig = Figure(figsize=(11.0, 8.0), layout="constrained")
+    fig = Figure(figsize=(12.0, 8.5), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2)
-    for i, (ax, name) in enumerate(zip(axes[0], ("x", "y"), strict=True)):
+    axes = fig.subplot_mosaic(
+        [["x", "y"], ["swing", "swing"], ["top", "top"]], height_ratios=[3.0, 2.6, 1.4]
+    )
+    for i, name in enumerate(("x", "y")):
+        ax = axes[name]
         ax.plot(t, sol.com[:, i], label=f"com_{name}")
         ax.plot(t, sol.zmp_ref[:, i], "--", label=f"ZMP {name} (plan)")
         if preview is not None:
@@ -1479,39 +1480,69 @@ def plot_lipm(
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"{name} [m]")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
-    ax = axes[1, 0]
-    for i, name in enumerate(("swing_x", "swing_y")):
-        ax.plot(t, swing.position[:, i], label=name)
+        legend_beside(ax)
+    ax = axes["swing"]
+    lines = [
+        ax.plot(t, swing.position[:, i], label=f"{name} [m]")[0]
+        for i, name in enumerate(("swing_x", "swing_y"))
+    ]
     ax.set_xlabel("t [s]")
     ax.set_ylabel("swing_x, swing_y [m]")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small", loc="upper left")
     ax_z = ax.twinx()  # the lift is centimetres against metres of travel: own scale
-    ax_z.plot(t, 1e3 * swing.position[:, 2], color="tab:green", label="swing_z")
+    lines += ax_z.plot(
+        t, 1e3 * swing.position[:, 2], color="tab:green", label="swing_z [mm], right axis"
+    )
     ax_z.set_ylabel("swing_z [mm]")
-    ax_z.legend(fontsize="small", loc="lower right")
-    ax = axes[1, 1]
+    legend_beside(ax, lines, bbox_to_anchor=(1.06, 1.0))  # clear of the right axis
+    ax = axes["top"]
     length, width = foot_size
-    for pos, s in prints:
-        colour = "tab:blue" if s == LEFT else "tab:red"
-        ax.add_patch(
-            Rectangle(
-                (pos[0] - length / 2, pos[1] - width / 2),
-                length,
-                width,
-                fill=False,
-                edgecolor=colour,
-            )
-        )
-    ax.plot(sol.com[:, 0], sol.com[:, 1], label="CoM")
-    ax.plot(sol.zmp_ref[:, 0], sol.zmp_ref[:, 1], "--", label="ZMP (plan)")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
+    footholds = np.array([[s, pos[0], pos[1], 0.0] for pos, s in prints])
+    handles: list[Any] = [*draw_footprints(ax, footholds, length, width)]
+    handles += ax.plot(sol.com[:, 0], sol.com[:, 1], label="CoM")
+    handles += ax.plot(sol.zmp_ref[:, 0], sol.zmp_ref[:, 1], "--", label="ZMP (plan)")
+    corners = footprint_corners(footholds, length, width).reshape(-1, 2)
+    crop_top_view(ax, np.concatenate([corners, sol.com[:, :2], sol.zmp_ref[:, :2]]))
+    ax.set_title("top view", fontsize=9)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
-    fig.suptitle(title)
+    legend_beside(ax, handles)
+    fig.suptitle(title + " (method §9)")
+    return fig
+
+
+def plot_lipm(
+    solution: LipmWalk | PeriodicGait,
+    path: str | Path,
+    *,
+    dt: float = 0.02,
+    preview: LipmSolution | None = None,
+    foot_size: tuple[float, float] = (0.32, 0.18),
+) -> Path:
+    """Write :func:`lipm_figure` to ``path``, whole or not at all.
+
+    The file type follows the suffix (``.png`` or ``.svg``)
+    (:func:`harmonic_gait.io.atomic_path`).
+
+    Args:
+        solution: a :class:`LipmWalk` or a :class:`PeriodicGait`.
+        path: output file, ``.png`` or ``.svg``.
+        dt: sampling step of the curves in [s].
+        preview: optionally, a :func:`preview_control` result drawn over the closed form.
+        foot_size: sole length and width in [m] for the footprints.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ConfigError: on another suffix or a non-positive ``dt``.
+    """
+    from harmonic_gait.io import atomic_path
+
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in ("png", "svg"):
+        raise ConfigError(_SOURCE, "lipm.plot.path", str(path), "expected a .png or .svg file")
+    fig = lipm_figure(solution, dt=dt, preview=preview, foot_size=foot_size)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt, dpi=120)
     return path

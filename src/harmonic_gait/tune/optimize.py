@@ -1045,18 +1045,27 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
-def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
-    """Criterion of every trial and the best so far, against the trial number."""
-    import matplotlib.pyplot as plt
+if TYPE_CHECKING:  # the figures' type, beside the figures (matplotlib loads on use)
+    from matplotlib.figure import Figure
 
-    from harmonic_gait.viz.plotting import save_figure
+
+def convergence_figure(opt: optuna.Study, label: str) -> Figure:
+    """Criterion of every feasible trial and the best so far, against the trial number.
+
+    Infeasible trials (pruned: the walk fell or broke a limit) have no value: they are
+    marked by crosses along the top edge, and the best-so-far line runs through the
+    feasible trials only (docs/method.md §8).
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    from harmonic_gait.viz.plotting import legend_beside, new_figure
 
     trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = new_figure(figsize=(8, 3.6))
     ok = [t for t in trials if t.state == TrialState.COMPLETE]
     x = np.array([t.number for t in ok])
     y = np.array([t.value for t in ok], dtype=float)
-    ax.plot(x, y, ".", color="tab:gray", label="trial")
+    ax.plot(x, y, ".", color="tab:gray", label="feasible trial")
     if len(ok):
         order = np.argsort(x)
         ax.step(
@@ -1064,35 +1073,51 @@ def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
             np.minimum.accumulate(y[order]),
             where="post",
             color="tab:blue",
-            label="best so far",
+            label="best so far (feasible)",
         )
         start = [t for t in ok if t.user_attrs.get("role") == "start"]
         start_value = start[0].value if start else None  # complete trials have a value
         if start_value is not None:
-            ax.axhline(start_value, color="tab:red", ls="--", lw=1, label="starting gait")
+            ax.axhline(start_value, color="tab:green", ls="--", lw=1, label="starting gait")
     bad = [t.number for t in trials if t.state == TrialState.PRUNED]
     if bad:
-        ymin = float(np.min(y)) if len(y) else 0.0
-        ax.plot(bad, np.full(len(bad), ymin), "x", color="tab:orange", ms=4, label="infeasible")
-    ax.set_xlabel("trial")
+        ax.plot(
+            bad,
+            np.full(len(bad), 1.0),
+            "x",
+            color="tab:red",
+            ms=5,
+            clip_on=False,
+            transform=ax.get_xaxis_transform(),  # x: trial, y: top edge of the axes
+            label=f"infeasible trial (no value), {len(bad)}",
+        )
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("trial number")
     ax.set_ylabel(label)
+    ax.set_title(f"{len(ok)} feasible, {len(bad)} infeasible trials", fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    return save_figure(fig, path)
+    legend_beside(ax)
+    return fig
 
 
-def plot_foot_moments(
-    before: Evaluation, after: Evaluation, path: str | Path, title: str = ""
-) -> Path | None:
-    """Horizontal moments of both feet, starting gait against the best, on one figure."""
-    import matplotlib.pyplot as plt
+def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
+    """Write :func:`convergence_figure` to ``path`` (``.png`` or ``.svg``)."""
+    from harmonic_gait.viz.plotting import save_figure
 
-    from harmonic_gait.viz.plotting import LEFT_COLOR, RIGHT_COLOR, save_figure
+    return save_figure(convergence_figure(opt, label), path)
+
+
+def foot_moments_figure(before: Evaluation, after: Evaluation, title: str = "") -> Figure | None:
+    """Horizontal moments of both feet, starting gait against the best, on one figure.
+
+    Returns ``None`` if either evaluation kept no series.
+    """
+    from harmonic_gait.viz.plotting import LEFT_COLOR, RIGHT_COLOR, legend_beside, new_figure
 
     if before.series is None or after.series is None:
         return None
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for ev, style, name in ((before, ":", "before"), (after, "-", "after")):
+    fig, ax = new_figure(figsize=(10, 4))
+    for ev, style, name in ((before, ":", "starting gait"), (after, "-", "best gait")):
         s = ev.series
         assert s is not None
         ax.plot(
@@ -1105,8 +1130,18 @@ def plot_foot_moments(
     ax.set_ylabel("horizontal foot moment |M_h| [N·m]")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(ncol=2, fontsize=8, loc="upper right")
-    return save_figure(fig, path)
+    legend_beside(ax)
+    return fig
+
+
+def plot_foot_moments(
+    before: Evaluation, after: Evaluation, path: str | Path, title: str = ""
+) -> Path | None:
+    """Write :func:`foot_moments_figure` to ``path``; ``None`` if there is nothing to draw."""
+    from harmonic_gait.viz.plotting import save_figure
+
+    fig = foot_moments_figure(before, after, title)
+    return None if fig is None else save_figure(fig, path)
 
 
 def param_importances(opt: optuna.Study, min_trials: int = 10) -> dict[str, float]:
