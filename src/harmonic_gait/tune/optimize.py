@@ -1053,15 +1053,17 @@ def convergence_figure(opt: optuna.Study, label: str) -> Figure:
     """Criterion of every feasible trial and the best so far, against the trial number.
 
     Infeasible trials (pruned: the walk fell or broke a limit) have no value: they are
-    marked by crosses along the top edge, and the best-so-far line runs through the
-    feasible trials only (docs/method.md §8).
+    marked by crosses in a strip of their own above the plot, and the best-so-far line
+    runs through the feasible trials only (docs/method.md §8).
     """
     from matplotlib.ticker import MaxNLocator
 
     from harmonic_gait.viz.plotting import legend_beside, new_figure
 
     trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
-    fig, ax = new_figure(figsize=(8, 3.6))
+    fig, (rug, ax) = new_figure(
+        2, 1, figsize=(8, 4.0), sharex=True, height_ratios=[0.5, 5.0], gridspec_kw={"hspace": 0}
+    )
     ok = [t for t in trials if t.state == TrialState.COMPLETE]
     x = np.array([t.number for t in ok])
     y = np.array([t.value for t in ok], dtype=float)
@@ -1080,21 +1082,14 @@ def convergence_figure(opt: optuna.Study, label: str) -> Figure:
         if start_value is not None:
             ax.axhline(start_value, color="tab:green", ls="--", lw=1, label="starting gait")
     bad = [t.number for t in trials if t.state == TrialState.PRUNED]
-    if bad:
-        ax.plot(
-            bad,
-            np.full(len(bad), 1.0),
-            "x",
-            color="tab:red",
-            ms=5,
-            clip_on=False,
-            transform=ax.get_xaxis_transform(),  # x: trial, y: top edge of the axes
-            label=f"infeasible trial (no value), {len(bad)}",
-        )
+    rug.plot(bad, np.zeros(len(bad)), "x", color="tab:red", ms=5, label="infeasible (no value)")
+    rug.set_yticks([0.0], ["infeasible"])
+    rug.tick_params(axis="x", bottom=False)
+    rug.set_title(f"{len(ok)} feasible, {len(bad)} infeasible trials", fontsize=9)
+    legend_beside(rug)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("trial number")
     ax.set_ylabel(label)
-    ax.set_title(f"{len(ok)} feasible, {len(bad)} infeasible trials", fontsize=9)
     ax.grid(alpha=0.3)
     legend_beside(ax)
     return fig
