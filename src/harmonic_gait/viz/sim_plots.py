@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 
 _FOOT_COLORS = (LEFT_COLOR, RIGHT_COLOR)
 _SHADE_ALPHA = 0.1  # single-support shading
+_ZOOM_MAX = 0.6  # the ZMP top view enlarges one stride if it spans less of the walk
 
 
 def _module_bounds(result: SimulationResult) -> list[float]:
@@ -131,11 +132,12 @@ def plot_foot_loads(result: SimulationResult, path: str | Path) -> Path:
 
 
 def _zoom_window(footholds: NDArray[np.float64], foot_length: float) -> tuple[float, float]:
-    """x range [m] of one stride in the middle of the walk: three footholds and a sole."""
+    """x range [m] of one stride in the middle of the walk: three footholds, their soles."""
     x = np.sort(footholds[:, 1])
     mid = len(x) // 2
     near = x[max(mid - 1, 0) : mid + 2]
-    return float(near.min() - foot_length), float(near.max() + foot_length)
+    margin = 0.5 * foot_length + 0.05
+    return float(near.min() - margin), float(near.max() + margin)
 
 
 def _draw_top_view(ax: Axes, result: SimulationResult) -> list[Any]:
@@ -174,8 +176,8 @@ def _draw_top_view(ax: Axes, result: SimulationResult) -> list[Any]:
 def zmp_paths_figure(result: SimulationResult) -> Figure:
     """ZMP and CoP paths over the footprints, top view (docs/method.md §8).
 
-    Above, the whole walk; below, one stride in the middle of the walk enlarged (the grey
-    box above), where the CoP and ZMP paths can be read.
+    Above, the whole walk; below, for a walk long enough, one stride in the middle of it
+    enlarged (the grey box above), where the CoP and ZMP paths can be read.
     """
     from matplotlib.patches import Rectangle
 
@@ -189,8 +191,8 @@ def zmp_paths_figure(result: SimulationResult) -> Figure:
     xy = np.concatenate(points)
     margin = 0.05
     views = [(xy.min(axis=0) - margin, xy.max(axis=0) + margin)]  # (x, y) low, high [m]
-    if walk is not None:
-        x0, x1 = _zoom_window(fh, walk.gait.gait.foot_length)
+    x0, x1 = _zoom_window(fh, walk.gait.gait.foot_length) if walk is not None else (0.0, 0.0)
+    if x1 - x0 < _ZOOM_MAX * (xy[:, 0].max() - xy[:, 0].min()):  # worth enlarging
         inside = xy[(xy[:, 0] >= x0) & (xy[:, 0] <= x1)]
         views.append(
             (np.array([x0, inside[:, 1].min() - 0.02]), np.array([x1, inside[:, 1].max() + 0.02]))
