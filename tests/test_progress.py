@@ -10,6 +10,7 @@ import subprocess
 import sys
 import termios
 import time
+from pathlib import Path
 
 # A stand-in for long work: 300 updates of a bar, as a long simulation makes.
 SCRIPT = """
@@ -67,3 +68,19 @@ def test_progress_bar_draws_on_a_terminal() -> None:
 def test_disabled_progress_bar_is_silent_on_a_terminal() -> None:
     script = SCRIPT.replace("mininterval=0", "mininterval=0, enabled=False")
     assert _stderr_on_a_terminal(script) == ""
+
+
+def test_render_command_in_a_pipe_writes_no_bar(tmp_path: Path) -> None:
+    """``hgait render`` (a bar per frame on a terminal) piped: stderr stays empty."""
+    video = tmp_path / "walk.mp4"
+    argv = ["render", "--steps", "0", "--fps", "4", "--size", "96x64", "-o", str(video)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "harmonic_gait.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("\r") == 0 and "frame" not in proc.stderr
+    assert f"wrote {video}" in proc.stdout

@@ -99,10 +99,16 @@ def test_video_frames_size_and_content(
     assert path == out and out.stat().st_size > 0
     assert [p.name for p in tmp_path.iterdir()] == ["walk.mp4"]  # no temporary left behind
     frames = _read_video(out)
-    assert len(frames) == len(video_times(t, 20)) == 21
+    duration = t[-1] - t[0]  # 1 s at 20 fps: a frame every 0.05 s, both ends included
+    assert len(frames) == len(video_times(t, 20)) == round(duration * 20) + 1
     assert calls[-1] == (21, 21) and len(calls) == 21
     assert all(f.shape == (H, W, 3) for f in frames)
-    # the robot moves: frames differ
+    # the robot moves all the time: each frame differs from the one 0.25 s later
+    changes = [
+        np.mean(np.abs(a.astype(float) - b.astype(float)))
+        for a, b in zip(frames[:-5], frames[5:], strict=True)
+    ]
+    assert min(changes) > 1.0, changes
     assert np.mean(np.abs(frames[0].astype(float) - frames[10].astype(float))) > 0.5
     # the robot is in view, in the middle of the picture
     background = _empty_background(robot, q[0], camera)

@@ -192,7 +192,7 @@ def zmp_paths_figure(result: SimulationResult) -> Figure:
     margin = 0.05
     views = [(xy.min(axis=0) - margin, xy.max(axis=0) + margin)]  # (x, y) low, high [m]
     x0, x1 = _zoom_window(fh, walk.gait.gait.foot_length) if walk is not None else (0.0, 0.0)
-    if x1 - x0 < _ZOOM_MAX * (xy[:, 0].max() - xy[:, 0].min()):  # worth enlarging
+    if walk is not None and x1 - x0 < _ZOOM_MAX * np.ptp(xy[:, 0]):  # worth enlarging
         inside = xy[(xy[:, 0] >= x0) & (xy[:, 0] <= x1)]
         views.append(
             (np.array([x0, inside[:, 1].min() - 0.02]), np.array([x1, inside[:, 1].max() + 0.02]))
