@@ -395,7 +395,10 @@ def comparison_figure(table: ComparisonTable) -> Figure:
         ax.set_ylabel(f"{side} foot |M_xy| [N m]")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Foot moments on {table.robot}, {table.steps} steady steps (method §8)")
+    fig.suptitle(
+        f"Foot moments on {table.robot}, {table.steps} steady steps; gaps: the foot is in the "
+        "air (method §8)"
+    )
     fig.legend(handles=handles, loc="outside right upper", fontsize=LEGEND_FONTSIZE, title="gait")
     return fig
 
