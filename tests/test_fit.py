@@ -302,14 +302,21 @@ def test_compare_prints_a_table_for_two_gaits(robot, tmp_path, capsys):
         assert g.result is not None and not g.result.fell, g.result.fall
         assert r["status"] == "completed" and r["fell"] is False
         assert r["steps_completed"] == 3
-    # the steady-part figures, recomputed from the measured series: module 1 is the one
-    # steady module, every sample of a foot in contact counts
+    # the figures recomputed from the measured series: the headline pair over the whole
+    # walk (first lift-off to last touch-down of the plan), the single-support pair over
+    # module 1, the one steady module; every sample of a foot in contact counts
     for g, r in zip(table.gaits, rows, strict=True):
         series = g.result.series
-        in_steady = (series.module == 1)[:, None] & series.contact
-        moments = series.horizontal_moment[in_steady]
+        single = np.flatnonzero(series.single_support)
+        in_walk = (series.t >= series.t[single[0]]) & (series.t <= series.t[single[-1]])
+        moments = series.horizontal_moment[in_walk[:, None] & series.contact]
         assert r["peak_foot_moment_Nm"] == pytest.approx(moments.max(), rel=1e-12)
         assert r["rms_foot_moment_Nm"] == pytest.approx(np.sqrt(np.mean(moments**2)), rel=1e-12)
+        in_steady = (series.module == 1)[:, None] & series.contact
+        steady_single = in_steady & series.single_support[:, None]
+        support = steady_single & (np.array([1, -1])[None, :] != series.swing_side[:, None])
+        m_single = series.horizontal_moment[support]
+        assert r["single_support_peak_Nm"] == pytest.approx(m_single.max(), rel=1e-12)
     # the printed table shows the result objects' figures
     lines = {line[:26].strip(): line[26:].split() for line in table.format().splitlines()[1:]}
     assert lines[""] == ["paper", "zmp"]
@@ -317,8 +324,8 @@ def test_compare_prints_a_table_for_two_gaits(robot, tmp_path, capsys):
         c = g.result.criteria
         assert lines["status"][i] == "completed"
         assert lines["steps completed"][i] == "3"
-        assert lines["peak foot moment [N m]"][i] == f"{c.peak_foot_moment:.1f}"
-        assert lines["RMS foot moment [N m]"][i] == f"{c.rms_foot_moment:.1f}"
+        assert lines["whole-walk peak [N m]"][i] == f"{c.peak_foot_moment:.1f}"
+        assert lines["whole-walk RMS [N m]"][i] == f"{c.rms_foot_moment:.1f}"
         assert lines["single support peak [N m]"][i] == f"{c.single_support.peak:.1f}"
         assert lines["min ZMP margin [mm]"][i] == f"{1e3 * c.zmp_margin_min:.1f}"
         assert lines["mean speed [m/s]"][i] == f"{c.mean_speed:.4f}"
@@ -354,7 +361,7 @@ def test_cli_compare_and_unknown_gait(tmp_path, capsys):
     load_preset("paper").save(gait_file)
     assert _cli(["compare", "paper", str(gait_file), "--steps", "0"]) == 0
     out = capsys.readouterr().out
-    assert str(gait_file) in out and "RMS foot moment" in out
+    assert str(gait_file) in out and "whole-walk RMS [N m]" in out
     with pytest.raises(ConfigError, match="expected a gait file, a preset"):
         compare_gaits(["no-such-gait"], steps=0)
 
