@@ -107,11 +107,35 @@ def test_position_and_velocity_continuous_across_module_boundaries(paper_walk: W
         assert m.support == prev.landing
 
 
-def test_walk_velocity_against_finite_differences(paper_walk: Walk) -> None:
-    t = np.linspace(0.3, paper_walk.duration - 0.3, 3001)
-    h = 1e-6
-    fd = (paper_walk.evaluate(t + h).pose - paper_walk.evaluate(t - h).pose) / (2 * h)
-    np.testing.assert_allclose(paper_walk.evaluate(t).velocity, fd, atol=1e-6)
+def assert_derivatives_are_finite_differences(walk: Walk, n: int = 2001) -> None:
+    """Velocity and acceleration of the frames equal central differences of the positions
+    (and of the velocities), at ``n`` times away from the knots where S is not smooth."""
+    h = 1e-5
+    t = np.linspace(0.0, walk.duration, n)
+    knots = walk.knots()
+    gap = np.min(np.abs(t[:, None] - knots[None, :]), axis=1)
+    t = t[gap > 2 * h]
+    now, ahead, behind = walk.evaluate(t), walk.evaluate(t + h), walk.evaluate(t - h)
+    velocity_fd = (ahead.pose - behind.pose) / (2 * h)
+    acceleration_fd = (ahead.velocity - behind.velocity) / (2 * h)
+    second_difference = (ahead.pose - 2 * now.pose + behind.pose) / h**2
+    scale_v = max(1.0, float(np.abs(velocity_fd).max()))
+    scale_a = max(1.0, float(np.abs(acceleration_fd).max()))
+    # central differences: truncation ~ h^2 x third derivative, rounding ~ eps |S| / h
+    np.testing.assert_allclose(now.velocity, velocity_fd, rtol=0, atol=1e-7 * scale_v)
+    np.testing.assert_allclose(now.acceleration, acceleration_fd, rtol=0, atol=1e-7 * scale_a)
+    # the second difference of the positions alone (rounding ~ eps |S| / h^2 ~ 1e-5)
+    np.testing.assert_allclose(now.acceleration, second_difference, rtol=0, atol=1e-3 * scale_a)
+
+
+def test_walk_derivatives_against_finite_differences_straight(paper_walk: Walk) -> None:
+    assert_derivatives_are_finite_differences(paper_walk)
+
+
+@pytest.mark.parametrize("turn", [0.15, -0.3])
+def test_walk_derivatives_against_finite_differences_turning(turn: float) -> None:
+    walk = plan_walk(load_preset("paper", {"turn_per_step": turn, "heading": 0.7}), steps=4)
+    assert_derivatives_are_finite_differences(walk)
 
 
 def test_start_and_stop_stand_with_feet_side_by_side(paper_walk: Walk) -> None:

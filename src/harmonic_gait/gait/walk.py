@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from harmonic_gait.exceptions import ConfigError, GaitError
-from harmonic_gait.gait.elements import Element, evaluate_element
+from harmonic_gait.gait.elements import Element, element_value, evaluate_element
 from harmonic_gait.gait.frames import Frames
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import INDEX, LATERAL, LEFT, N_COMPONENTS, RIGHT, FootPose, side_name
@@ -180,6 +180,16 @@ class Module:
             next_index=self.index + 1,
         )
 
+    def knots(self, column: int | None = None) -> NDArray[np.float64]:
+        """Module times [s] where S is not smooth: the module's ends and every element's
+        start and end (of the elements on ``column`` only, if given), sorted, unique.
+
+        Between knots every element is a single analytic piece; at a knot the acceleration
+        of a harmonic element (and the velocity of a linear one) jumps.
+        """
+        elems = [e for e in self.elements if column is None or e.index == column]
+        return np.unique([0.0, self.duration, *(e.t_b for e in elems), *(e.t_end for e in elems)])
+
     def evaluate(
         self, tau: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -204,19 +214,18 @@ class Module:
         return pos, vel, acc
 
     def value_into(self, tau: float, out: list[float]) -> None:
-        """Per-frame path: write S at module time ``tau`` into the list ``out`` (no numpy)."""
+        """Per-frame path: write S at module time ``tau`` into the list ``out`` (no numpy).
+
+        Each element's change is :func:`~harmonic_gait.gait.elements.element_value`, the
+        scalar form of :func:`~harmonic_gait.gait.elements.evaluate_element` that
+        :meth:`evaluate` uses (both tested against each other).
+        """
         out[:] = self._start_list
         dx_s = dy_s = dx_c = dy_c = 0.0
         for idx, linear, t_b, T, H in self._fast:
-            x = tau - t_b
-            if x <= 0.0:
+            if tau <= t_b:
                 continue
-            if x >= T:
-                ds = H
-            elif linear:
-                ds = H * x / T
-            else:
-                ds = 0.5 * H * (1.0 - math.cos(math.pi * x / T))
+            ds = element_value(linear, t_b, T, H, tau)
             if idx == _SX:
                 dx_s += ds
             elif idx == _SY:
@@ -426,10 +435,9 @@ def _check_swing_path(
 
 def _check_ground(gait: Gait, module: Module) -> None:
     """The swing foot never goes below the support foot's ground level."""
-    z_elems = [e for e in module.elements if e.index == _SZ]
-    if not z_elems:
+    if not any(e.index == _SZ for e in module.elements):
         return
-    knots = sorted({0.0, module.duration, *(e.t_b for e in z_elems), *(e.t_end for e in z_elems)})
+    knots = module.knots(_SZ)
     tau = np.unique(np.concatenate([np.linspace(a, b, 41) for a, b in itertools.pairwise(knots)]))
     z = module.evaluate(tau)[0][:, _SZ] - module.support.z
     i = int(np.argmin(z))
@@ -513,6 +521,10 @@ class Walk:
             com_z=self.com_z,
             meta={"gait": self.gait.gait.name},
         )
+
+    def knots(self) -> NDArray[np.float64]:
+        """Walk times [s] where S is not smooth (see :meth:`Module.knots`), sorted."""
+        return np.unique(np.concatenate([m.t_start + m.knots() for m in self.modules]))
 
     def times(self, rate: float | None = None) -> NDArray[np.float64]:
         """Frame times ``0, 1/rate, ...`` up to the end of the walk, [s]."""
