@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import UnreachablePoseError
 from harmonic_gait.gait.frames import Frames
-from harmonic_gait.gait.pose import INDEX, rotation_rpy_batch
-from harmonic_gait.robot.ik import FrameTargets, JointTrajectory, WholeBodyIK, rotation_angle
-from harmonic_gait.robot.orientation import body_rotation
-from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
+from harmonic_gait.gait.pose import INDEX
+from harmonic_gait.robot.ik import FrameTargets, JointTrajectory, WholeBodyIK
+from harmonic_gait.robot.robotfile import ROBOTS_DIR, SOLE_SITE, load_robot
 
 K_H = 0.5
 
@@ -31,10 +32,13 @@ def synthetic_frames(
     com_z: float = 1.2,
     swing_yaw: float = 0.0,
     rate: float = 50.0,
+    t: np.ndarray | None = None,
 ) -> Frames:
     """One left-swing module: right foot supporting at y = -half_width, left foot moving
-    from ``-step`` to ``+step`` in a ``1 - cos`` arc, CoM forward and onto the support foot."""
-    t = np.arange(0.0, 5.0 + 0.5 / rate, 1.0 / rate)
+    from ``-step`` to ``+step`` in a ``1 - cos`` arc, CoM forward and onto the support foot
+    (at times ``t``, default every ``1 / rate`` s over 5 s)."""
+    if t is None:
+        t = np.arange(0.0, 5.0 + 0.5 / rate, 1.0 / rate)
     n = t.size
     pose = np.zeros((n, 11))
     pose[:, INDEX["swing_x"]] = -step + ramp(t, 2.5, 1.5, 2 * step)
@@ -51,7 +55,7 @@ def synthetic_frames(
         module=np.zeros(n, dtype=np.int64),
         swing_side=np.ones(n, dtype=np.int64),
         pose=pose,
-        velocity=np.gradient(pose, t, axis=0),
+        velocity=np.gradient(pose, t, axis=0) if n > 1 else np.zeros((n, 11)),
         acceleration=np.zeros((n, 11)),
         support=support,
         com_z=com_z,
@@ -68,24 +72,98 @@ def frames():
     return synthetic_frames()
 
 
+# -- references written here, independent of the package's own orientation and FK ----------
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def feet_of(frames: Frames, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right sole poses [x, y, z, roll, pitch, yaw] of frame ``i``: the swing
+    foot is S's swing_* columns, the other one the support pose."""
+    swing, support = frames.pose[i, 0:6], frames.support[i]
+    return (swing, support) if frames.swing_side[i] > 0 else (support, swing)
+
+
+def expected_body_rotation(frames: Frames, i: int, k_h: float) -> np.ndarray:
+    """R_b of docs/method.md section 5, written out for frame ``i``:
+    r = R_nd^T (r_cm - p_nd), r' = (0, K_H r_y, r_z), z'_b = r'/|r'|, x'_b = (1, 0, 0),
+    y'_b = z'_b x x'_b, R_b = R_nd Rz(body_yaw) Ry(body_pitch) Rx(body_roll) [x' y' z']."""
+    left, right = feet_of(frames, i)
+    # ND: yaw = the direction of the sum of the two foot unit vectors (circular mean)
+    psi = math.atan2(
+        math.sin(left[5]) + math.sin(right[5]), math.cos(left[5]) + math.cos(right[5])
+    )
+    p_nd = np.array([0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]), 0.0])
+    r_cm = np.array([frames.pose[i, INDEX["com_x"]], frames.pose[i, INDEX["com_y"]], frames.com_z])
+    r_nd = rot_z(psi)
+    r = r_nd.T @ (r_cm - p_nd)
+    r_proj = np.array([0.0, k_h * r[1], r[2]])
+    z_b = r_proj / np.linalg.norm(r_proj)
+    x_b = np.array([1.0, 0.0, 0.0])
+    y_b = np.cross(z_b, x_b)
+    initial = np.column_stack([x_b, y_b, z_b])
+    roll, pitch, yaw = (frames.pose[i, INDEX[c]] for c in ("body_roll", "body_pitch", "body_yaw"))
+    return r_nd @ rot_z(yaw) @ rot_y(pitch) @ rot_x(roll) @ initial
+
+
+def sole_rotation(foot: np.ndarray) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll) of a sole pose [x, y, z, roll, pitch, yaw]."""
+    return rot_z(foot[5]) @ rot_y(foot[4]) @ rot_x(foot[3])
+
+
+def replay_qpos(robot, traj: JointTrajectory, i: int) -> np.ndarray:
+    """MuJoCo ``qpos`` of frame ``i`` assembled by joint name (not with Robot.qpos); the
+    joints IK does not move (arms, torso) keep the robot file's nominal stance."""
+    model = robot.model
+    q = robot.nominal_qpos.copy()
+    free = model.jnt_qposadr[model.body(robot.base_body).jntadr[0]]
+    q[free : free + 3] = traj.base_position[i]
+    q[free + 3 : free + 7] = traj.base_quaternion[i]
+    for name, value in zip(traj.joint_names, traj.joints[i], strict=True):
+        q[model.joint(name).qposadr[0]] = value
+    return q
+
+
+def geodesic(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle of Ra Rb^T in [rad], from its trace."""
+    return math.acos(min(1.0, max(-1.0, (np.trace(Ra @ Rb.T) - 1.0) / 2.0)))
+
+
 def check_round_trip(robot, frames: Frames, traj: JointTrajectory, k_h: float) -> None:
-    """FK of the IK output reproduces every target at every frame; joints in range."""
-    lf, rf = frames.left_foot, frames.right_foot
-    Rl = rotation_rpy_batch(lf[:, 3], lf[:, 4], lf[:, 5])
-    Rr = rotation_rpy_batch(rf[:, 3], rf[:, 4], rf[:, 5])
-    Rb = body_rotation(frames, k_h)
-    lo, hi = robot.joint_range[:, 0], robot.joint_range[:, 1]
-    assert np.all(traj.joints >= lo) and np.all(traj.joints <= hi)
+    """A plain-MuJoCo forward-kinematics replay of the solved joints puts the soles, the
+    whole-robot CoM and the base body on the targets of every frame, the base body on
+    the orientation of method section 5 computed here; joints in range."""
+    model = robot.model
+    data = mujoco.MjData(model)
+    soles = [model.site(SOLE_SITE[side]).id for side in ("left", "right")]
+    base = model.body(robot.base_body).id
+    for name, q in zip(traj.joint_names, traj.joints.T, strict=True):
+        lo, hi = model.jnt_range[model.joint(name).id]
+        assert lo <= q.min() and q.max() <= hi, name
     for i in range(len(frames)):
-        kin = robot.forward(traj.qpos(robot, i))
-        np.testing.assert_allclose(kin.left_sole_position, lf[i, :3], atol=1e-6)
-        np.testing.assert_allclose(kin.right_sole_position, rf[i, :3], atol=1e-6)
-        np.testing.assert_allclose(kin.com, frames.com[i], atol=1e-6)
-        angles = rotation_angle(
-            np.stack([kin.left_sole_rotation, kin.right_sole_rotation, kin.base_rotation]),
-            np.stack([Rl[i], Rr[i], Rb[i]]),
-        )
-        assert np.all(angles < 1e-6), (i, angles)
+        data.qpos[:] = replay_qpos(robot, traj, i)
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        for site, foot in zip(soles, feet_of(frames, i), strict=True):
+            np.testing.assert_allclose(data.site_xpos[site], foot[:3], atol=1e-6)
+            assert geodesic(data.site_xmat[site].reshape(3, 3), sole_rotation(foot)) < 1e-6
+        com = [frames.pose[i, INDEX["com_x"]], frames.pose[i, INDEX["com_y"]], frames.com_z]
+        np.testing.assert_allclose(data.subtree_com[0], com, atol=1e-6)
+        rb = expected_body_rotation(frames, i, k_h)
+        assert geodesic(data.xmat[base].reshape(3, 3), rb) < 1e-6, i
 
 
 @pytest.mark.parametrize("method", ["newton", "analytic"])
@@ -187,35 +265,114 @@ def test_solver_recovers_after_an_error(lab, frames):
     assert traj.residual.max() < 1e-9
 
 
-def test_joint_velocities(lab, frames):
+def test_joint_velocities_are_the_derivative_of_the_ik_solution(lab):
+    """The trajectory's joint velocities equal a central difference of the IK solved
+    afresh at t +- h (an independent derivative, not the same gradient call)."""
+    rate = 200.0
+    frames = synthetic_frames(rate=rate)
     traj = WholeBodyIK(lab).solve_frames(frames, K_H)
-    expected = np.gradient(traj.joints, traj.t, axis=0, edge_order=2)
-    np.testing.assert_allclose(traj.joint_velocities, expected)
-    assert np.abs(traj.joint_velocities).max() < 5.0
+    h = 1e-4
+    ahead = WholeBodyIK(lab).solve_frames(synthetic_frames(t=frames.t + h), K_H)
+    behind = WholeBodyIK(lab).solve_frames(synthetic_frames(t=frames.t - h), K_H)
+    derivative = (ahead.joints - behind.joints) / (2 * h)
+    assert np.abs(derivative).max() > 0.5  # the legs really move
+    # second-order differences over 1/rate: error ~ (1/rate)^2 / 3 x third derivative
+    # (< 100 rad/s^3 on this module), ~1e-3 rad/s; a wrong time step is off by its factor.
+    # Next to a window edge of synthetic_frames the acceleration jumps: leave those out.
+    edges = np.array([0.0, 0.5, 2.25, 2.48, 2.5, 2.75, 3.25, 4.0, 4.5])
+    smooth = np.min(np.abs(frames.t[:, None] - edges), axis=1) > 1.01 / rate
+    np.testing.assert_allclose(
+        traj.joint_velocities[smooth], derivative[smooth], rtol=0, atol=2e-3
+    )
+    # at the edges themselves the error is first order, ~ jump x (1/rate) / 4
+    np.testing.assert_allclose(traj.joint_velocities, derivative, rtol=0, atol=2e-2)
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
-def test_save_and_load(lab, frames, tmp_path, suffix):
+def test_save_and_load_round_trip_field_by_field(lab, frames, tmp_path, suffix):
     traj = WholeBodyIK(lab).solve_frames(frames.slice(np.arange(len(frames)) < 20), K_H)
     path = traj.save(tmp_path / f"traj{suffix}")
-    if suffix == ".csv":
-        header = path.read_text().splitlines()[0].split(",")
-        assert header[:8] == [
-            "t",
-            "base_x",
-            "base_y",
-            "base_z",
-            "base_qw",
-            "base_qx",
-            "base_qy",
-            "base_qz",
-        ]
-        assert header[8:20] == list(lab.joint_names)
-        assert header[20] == "d_left_hip_yaw" and len(header) == 32
     back = JointTrajectory.load(path)
-    np.testing.assert_allclose(back.joints, traj.joints, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(back.base_quaternion, traj.base_quaternion, atol=1e-9)
-    assert back.joint_names == traj.joint_names
+    # 10 significant digits in CSV, exact in NPZ
+    tol = {"rtol": 1e-9, "atol": 1e-12} if suffix == ".csv" else {"rtol": 0, "atol": 0}
+    for name in ("t", "base_position", "base_quaternion", "joints", "joint_velocities"):
+        np.testing.assert_allclose(getattr(back, name), getattr(traj, name), **tol, err_msg=name)
+    np.testing.assert_allclose(back.residual, traj.residual, rtol=1e-9, atol=0)
+    np.testing.assert_array_equal(back.iterations, traj.iterations)
+    assert back.joint_names == traj.joint_names == lab.joint_names
+    assert back.method == traj.method and len(back.method) == 20
+    if suffix == ".npz":  # NPZ keeps everything; CSV keeps the per-frame fields only
+        assert back.robot == traj.robot == "lab_biped"
+        assert back.meta == traj.meta and back.meta["k_h"] == K_H
+    else:
+        header = path.read_text().splitlines()[0].split(",")
+        base = ["base_x", "base_y", "base_z", "base_qw", "base_qx", "base_qy", "base_qz"]
+        assert header[:8] == ["t", *base]
+        assert header[8:20] == list(lab.joint_names)
+        assert header[20:32] == [f"d_{name}" for name in lab.joint_names]
+        assert header[32:] == ["iterations", "residual", "method"]
+
+
+def test_loading_a_csv_without_the_diagnostics_names_the_file(lab, frames, tmp_path):
+    from harmonic_gait.exceptions import ConfigError
+
+    path = tmp_path / "old.csv"
+    path.write_text("t,base_x\n0.0,1.0\n")
+    with pytest.raises(ConfigError, match=r"old\.csv.*header.*iterations, residual, method"):
+        JointTrajectory.load(path)
+
+
+def mirrored_knee_robot(tmp_path):
+    """The lab biped with its right knee axis mirrored (-y, range [-2.3, 0]) and a
+    nominal stance bending that knee the same way (negative angle)."""
+    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
+    old = '<joint name="right_knee" axis="0 1 0" range="0 2.3"/>'
+    assert xml.count(old) == 1
+    xml = xml.replace(old, '<joint name="right_knee" axis="0 -1 0" range="-2.3 0"/>')
+    (tmp_path / "mirrored.xml").write_text(xml)
+    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
+    toml = toml.replace('model = "lab_biped.xml"', 'model = "mirrored.xml"')
+    toml = toml.replace(
+        'foot_body = "right_foot"',
+        'foot_body = "right_foot"\nnominal = [0.0, 0.0, -0.5, -1.0, -0.5, 0.0]',
+    )
+    (tmp_path / "mirrored.toml").write_text(toml)
+    return load_robot(tmp_path / "mirrored.toml")
+
+
+def test_fast_path_on_a_robot_with_a_mirrored_right_knee(lab, frames, tmp_path):
+    robot = mirrored_knee_robot(tmp_path)
+    fast = WholeBodyIK(robot, method="analytic")
+    assert fast.analytic is not None and fast.analytic_unfit == ""
+    a = fast.solve_frames(frames, K_H)
+    b = WholeBodyIK(robot, method="newton").solve_frames(frames, K_H)
+    assert set(a.method) == {"analytic"}
+    np.testing.assert_allclose(a.joints, b.joints, atol=1e-7)
+    np.testing.assert_allclose(a.base_position, b.base_position, atol=1e-8)
+    check_round_trip(robot, frames, a, K_H)
+    # the mirrored knee bends the same way as the original one: the opposite angle
+    original = WholeBodyIK(lab, method="newton").solve_frames(frames, K_H)
+    np.testing.assert_allclose(a.joints[:, 9], -original.joints[:, 9], atol=1e-7)
+    assert a.joints[:, 9].max() < -0.3
+
+
+def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path):
+    from harmonic_gait.exceptions import ConfigError
+    from harmonic_gait.robot.ik import AnalyticLegs
+
+    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
+    old = '<joint name="right_knee" axis="0 1 0"'
+    xml = xml.replace(old, '<joint name="right_knee" axis="0 0.6 0.8"')
+    (tmp_path / "skew.xml").write_text(xml)
+    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
+    (tmp_path / "skew.toml").write_text(toml.replace('"lab_biped.xml"', '"skew.xml"'))
+    robot = load_robot(tmp_path / "skew.toml")
+    legs, reason = AnalyticLegs.build(robot)
+    assert legs is None and reason.startswith("right leg: joint axes")
+    assert AnalyticLegs.from_robot(robot) is None
+    with pytest.raises(ConfigError, match="right leg: joint axes"):
+        WholeBodyIK(robot, method="analytic")
+    assert "right leg" in WholeBodyIK(robot).analytic_unfit
 
 
 # -- bring your own robot: Talos ----------------------------------------------------------

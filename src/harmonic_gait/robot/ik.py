@@ -41,6 +41,9 @@ solver; when it fails on a frame, the Newton solver decides.
 
 from __future__ import annotations
 
+import csv
+import json
+import logging
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -59,12 +62,17 @@ from harmonic_gait.robot.orientation import body_rotation
 from harmonic_gait.robot.robotfile import Robot
 
 #: Per-frame constants of one analytic leg, as returned by :meth:`AnalyticLegs.prepare`:
-#: ``(R7^T row-major, c0, M row-major, thigh A, shank B, joint signs)``.
+#: ``(R7^T row-major, c0, R_base^T R7 row-major, thigh A, shank B, joint signs)``.
 LegPrep = tuple[
     tuple[float, ...], tuple[float, ...], tuple[float, ...], float, float, tuple[float, ...]
 ]
 
 Method = Literal["auto", "newton", "analytic"]
+
+_CSV_DIAGNOSTICS: tuple[str, ...] = ("iterations", "residual", "method")
+"""Per-frame diagnostics after the joint velocities in a trajectory CSV file."""
+
+_log = logging.getLogger(__name__)
 
 
 def _vex_skew(E: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -159,7 +167,8 @@ class JointTrajectory:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """CSV header: ``t, base_x..base_qz, <12 joints>, d_<12 joints>``."""
+        """CSV header: ``t, base_x..base_qz, <12 joints>, d_<12 joints>, iterations,
+        residual, method``."""
         return (
             "t",
             "base_x",
@@ -171,6 +180,7 @@ class JointTrajectory:
             "base_qz",
             *self.joint_names,
             *(f"d_{name}" for name in self.joint_names),
+            *_CSV_DIAGNOSTICS,
         )
 
     def qpos(self, robot: Robot, i: int) -> NDArray[np.float64]:
@@ -178,8 +188,16 @@ class JointTrajectory:
         return robot.qpos(self.base_position[i], self.base_quaternion[i], self.joints[i])
 
     def save(self, path: str | Path) -> Path:
-        """Write ``.csv`` (header :attr:`columns`) or ``.npz``, whole or not at all."""
+        """Write ``.csv`` (header :attr:`columns`) or ``.npz``, whole or not at all.
+
+        ``.npz`` keeps every field exactly, ``robot`` and ``meta`` included (``meta`` as
+        JSON text). ``.csv`` keeps the per-frame fields -- time, base pose, joints,
+        joint velocities, iterations, residual and method -- with floats to 10
+        significant digits; it does not keep ``robot`` or ``meta``.
+        """
         path = Path(path)
+        n = len(self)
+        methods = list(self.method) if self.method else [""] * n
         if path.suffix.lower() == ".npz":
             return write_npz(
                 path,
@@ -191,6 +209,9 @@ class JointTrajectory:
                 joint_names=np.array(self.joint_names),
                 iterations=self.iterations,
                 residual=self.residual,
+                method=np.array(methods, dtype=str),
+                robot=np.array(self.robot),
+                meta=np.array(json.dumps(self.meta)),
             )
         columns = [
             self.t,
@@ -198,15 +219,19 @@ class JointTrajectory:
             *self.base_quaternion.T,
             *self.joints.T,
             *self.joint_velocities.T,
+            np.asarray(self.iterations, dtype=np.int64),
+            np.asarray(self.residual, dtype=float),
+            np.array(methods, dtype=str),
         ]
         return write_csv(path, self.columns, columns)
 
     @classmethod
     def load(cls, path: str | Path) -> JointTrajectory:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save` (see there for what each format keeps)."""
         path = Path(path)
         if path.suffix.lower() == ".npz":
             with np.load(path) as z:
+                methods = tuple(str(s) for s in z["method"])
                 return cls(
                     t=z["t"],
                     base_position=z["base_position"],
@@ -216,21 +241,36 @@ class JointTrajectory:
                     joint_names=tuple(str(s) for s in z["joint_names"]),
                     iterations=z["iterations"],
                     residual=z["residual"],
+                    method=methods if any(methods) else (),
+                    robot=str(z["robot"]),
+                    meta=json.loads(str(z["meta"])),
                 )
-        with open(path, encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with open(path, encoding="utf-8", newline="") as fh:
+            rows = list(csv.reader(fh))
+        header, body = (rows[0], rows[1:]) if rows else ([], [])
+        col = {name: k for k, name in enumerate(header)}
+        missing = [c for c in _CSV_DIAGNOSTICS if c not in col]
+        if len(header) < 32 + len(_CSV_DIAGNOSTICS) or missing:
+            raise ConfigError(
+                str(path),
+                "header",
+                ",".join(header[:3]) + ",..." if header else "(empty file)",
+                "a joint trajectory CSV written by hgait ik: t, 7 base columns, 12 joints, "
+                f"12 joint velocities, {', '.join(_CSV_DIAGNOSTICS)}",
+            )
         names = tuple(header[8:20])
-        n = table.shape[0]
+        numeric = np.array([[float(v) for v in r[:32]] for r in body], dtype=float).reshape(-1, 32)
+        methods = tuple(r[col["method"]] for r in body)
         return cls(
-            t=table[:, 0],
-            base_position=table[:, 1:4],
-            base_quaternion=table[:, 4:8],
-            joints=table[:, 8:20],
-            joint_velocities=table[:, 20:32],
+            t=numeric[:, 0],
+            base_position=numeric[:, 1:4],
+            base_quaternion=numeric[:, 4:8],
+            joints=numeric[:, 8:20],
+            joint_velocities=numeric[:, 20:32],
             joint_names=names,
-            iterations=np.zeros(n, dtype=np.int64),
-            residual=np.full(n, np.nan),
+            iterations=np.array([int(r[col["iterations"]]) for r in body], dtype=np.int64),
+            residual=np.array([float(r[col["residual"]]) for r in body], dtype=float),
+            method=methods if any(methods) else (),
         )
 
 
@@ -263,6 +303,40 @@ class _LegGeometry:
         self.signs = signs
 
 
+def _leg_geometry(
+    robot: Robot, d: mujoco.MjData, side: str, sole_site: int, tol: float
+) -> _LegGeometry | str:
+    """Geometry of one leg at zero joint angles (``d`` holds its kinematics), or why the
+    closed form does not fit it."""
+    leg = robot.legs[side]
+    jid = leg.joint_ids
+    anchors = d.xanchor[jid].copy()
+    axes = d.xaxis[jid].copy()
+    dots = np.einsum("ij,ij->i", axes, _EXPECTED_AXES)
+    if not np.allclose(np.abs(dots), 1.0, atol=tol):
+        return "joint axes are not along base z, x, y, y, y, x at zero angles"
+    hip, knee, ankle = anchors[0], anchors[3], anchors[4]
+    if not (
+        np.allclose(anchors[1], hip, atol=tol)
+        and np.allclose(anchors[2], hip, atol=tol)
+        and np.allclose(anchors[5], ankle, atol=tol)
+        and np.allclose(knee[:2], hip[:2], atol=tol)
+        and np.allclose(ankle[:2], knee[:2], atol=tol)
+    ):
+        return "hip or ankle axes do not intersect, or the knee is not between them"
+    thigh, shank = hip[2] - knee[2], knee[2] - ankle[2]
+    if thigh <= 0 or shank <= 0:
+        return "the knee is not below the hip and above the ankle at zero angles"
+    return _LegGeometry(
+        hip=hip.copy(),
+        thigh=float(thigh),
+        shank=float(shank),
+        ankle_from_sole=ankle - d.site_xpos[sole_site],
+        sole_rotation0=d.site_xmat[sole_site].reshape(3, 3).copy(),
+        signs=np.sign(dots),
+    )
+
+
 class AnalyticLegs:
     """Closed-form 6-DOF leg IK for hip yaw-roll-pitch / knee / ankle pitch-roll legs.
 
@@ -293,6 +367,35 @@ class AnalyticLegs:
     def from_robot(
         cls, robot: Robot, *, samples: int = 50, tol: float = 1e-9
     ) -> AnalyticLegs | None:
+        """The closed-form legs of ``robot``, or ``None`` when its legs do not fit them.
+
+        ``None`` is not an error: the caller decides (:class:`WholeBodyIK` then uses the
+        Newton solver alone). Why the legs do not fit is logged at INFO level on this
+        module's logger; :meth:`build` returns it as text.
+
+        Args:
+            robot: the loaded robot.
+            samples: random joint configurations on which the closed form must give back
+                the joints that forward kinematics started from.
+            tol: tolerance in [m] on the leg geometry (axes, intersecting anchors).
+        """
+        fast, reason = cls.build(robot, samples=samples, tol=tol)
+        if fast is None:
+            _log.info("%s: no analytic fast path: %s", robot.name, reason)
+        return fast
+
+    @classmethod
+    def build(
+        cls, robot: Robot, *, samples: int = 50, tol: float = 1e-9
+    ) -> tuple[AnalyticLegs | None, str]:
+        """Like :meth:`from_robot`, with the reason: ``(legs, "")`` or ``(None, why)``.
+
+        Each leg must have its six axes along base z, x, y, y, y, x at zero angles (either
+        sign: a mirrored axis is a sign, per joint and per leg), the hip axes meeting at
+        one point, the ankle axes at another, and the knee straight between them; then
+        the closed form is checked on ``samples`` random configurations (knees bent the
+        way each leg's own knee axis bends).
+        """
         m = robot.model
         d = mujoco.MjData(m)
         q0 = robot.nominal_qpos.copy()
@@ -304,47 +407,29 @@ class AnalyticLegs:
         mujoco.mj_kinematics(m, d)
         geoms = []
         for i, side in enumerate(("left", "right")):
-            leg = robot.legs[side]
-            jid = leg.joint_ids
-            anchors = d.xanchor[jid].copy()
-            axes = d.xaxis[jid].copy()
-            dots = np.einsum("ij,ij->i", axes, _EXPECTED_AXES)
-            if not np.allclose(np.abs(dots), 1.0, atol=1e-9):
-                return None
-            signs = np.sign(dots)
-            hip, knee, ankle = anchors[0], anchors[3], anchors[4]
-            if not (
-                np.allclose(anchors[1], hip, atol=1e-9)
-                and np.allclose(anchors[2], hip, atol=1e-9)
-                and np.allclose(anchors[5], ankle, atol=1e-9)
-                and np.allclose(knee[:2], hip[:2], atol=1e-9)
-                and np.allclose(ankle[:2], knee[:2], atol=1e-9)
-            ):
-                return None
-            A, B = hip[2] - knee[2], knee[2] - ankle[2]
-            if A <= 0 or B <= 0:
-                return None
-            sid = robot.sole_site_ids[i]
-            geoms.append(
-                _LegGeometry(
-                    hip=hip.copy(),
-                    thigh=float(A),
-                    shank=float(B),
-                    ankle_from_sole=ankle - d.site_xpos[sid],
-                    sole_rotation0=d.site_xmat[sid].reshape(3, 3).copy(),
-                    signs=signs,
-                )
-            )
+            geom = _leg_geometry(robot, d, side, robot.sole_site_ids[i], tol)
+            if isinstance(geom, str):
+                return None, f"{side} leg: {geom}"
+            geoms.append(geom)
         fast = cls(robot, (geoms[0], geoms[1]))
-        # verify on random configurations: FK -> closed form -> same joints
+        bad = fast._first_mismatch(q0, d, samples)
+        if bad:
+            return None, bad
+        return fast, ""
+
+    def _first_mismatch(self, q0: NDArray[np.float64], d: mujoco.MjData, samples: int) -> str:
+        """FK of random configurations -> closed form -> the same joints? ``""`` if so."""
+        robot, m = self.robot, self.robot.model
+        a = robot.base_qpos_adr
         rng = np.random.default_rng(0)
         lo = np.where(np.isfinite(robot.joint_range[:, 0]), robot.joint_range[:, 0], -1.0)
         hi = np.where(np.isfinite(robot.joint_range[:, 1]), robot.joint_range[:, 1], 1.0)
+        knees = [3, 9]
+        knee_signs = [self.legs[0].signs[3], self.legs[1].signs[3]]
         for _ in range(samples):
             qj = rng.uniform(lo, hi)
-            qj[[3, 9]] = np.clip(np.abs(qj[[3, 9]]), 0.2, None) * np.sign(
-                fast.legs[0].signs[3]
-            )  # a bent knee: the closed form picks q4 >= 0
+            # a bent knee, the way each leg's knee axis bends: the closed form picks q4 >= 0
+            qj[knees] = np.clip(np.abs(qj[knees]), 0.2, None) * np.sign(knee_signs)
             qj = np.clip(qj, lo, hi)
             q = q0.copy()
             q[robot.qpos_adr] = qj
@@ -353,14 +438,23 @@ class AnalyticLegs:
             q[a : a + 3] = rng.normal(size=3)
             d.qpos[:] = q
             mujoco.mj_kinematics(m, d)
-            Rb = d.xmat[robot.base_body_id].reshape(3, 3)
-            pb = d.xpos[robot.base_body_id]
-            for i in range(2):
+            base_rotation = d.xmat[robot.base_body_id].reshape(3, 3)
+            base_position = d.xpos[robot.base_body_id]
+            for i, side in enumerate(("left", "right")):
                 sid = robot.sole_site_ids[i]
-                sol = fast.leg(i, pb, Rb, d.site_xpos[sid], d.site_xmat[sid].reshape(3, 3))
+                sol = self.leg(
+                    i,
+                    base_position,
+                    base_rotation,
+                    d.site_xpos[sid],
+                    d.site_xmat[sid].reshape(3, 3),
+                )
                 if sol is None or not np.allclose(sol, qj[6 * i : 6 * i + 6], atol=1e-6):
-                    return None
-        return fast
+                    return (
+                        f"{side} leg: the closed form does not give back the joints "
+                        f"{np.round(qj[6 * i : 6 * i + 6], 4).tolist()} rad"
+                    )
+        return ""
 
     def leg(
         self,
@@ -388,11 +482,11 @@ class AnalyticLegs:
         ankle = sole_position + R7 @ g.ankle_from_sole
         R7T = R7.T
         c0 = R7T @ (base_rotation @ g.hip - ankle)
-        M = base_rotation.T @ R7
+        R_base7 = base_rotation.T @ R7
         return (
             tuple(R7T.ravel().tolist()),
             tuple(c0.tolist()),
-            tuple(M.ravel().tolist()),
+            tuple(R_base7.ravel().tolist()),
             g.A,
             g.B,
             tuple(g.signs.tolist()),
@@ -401,7 +495,7 @@ class AnalyticLegs:
     @staticmethod
     def leg_prepared(pre: LegPrep, px: float, py: float, pz: float) -> list[float] | None:
         """Closed-form leg IK given :meth:`prepare` output and the base position in [m]."""
-        T, c0, M, A, B, s = pre
+        T, c0, R_base7, A, B, s = pre
         T0, T1, T2, T3, T4, T5, T6, T7, T8 = T
         rx = T0 * px + T1 * py + T2 * pz + c0[0]
         ry = T3 * px + T4 * py + T5 * pz + c0[1]
@@ -421,8 +515,8 @@ class AnalyticLegs:
         q5 = -math.atan2(rx, math.copysign(math.sqrt(ry * ry + rz * rz), rz)) - q5a
         a, b = -q6, -q5 - q4
         ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
-        # N = Rx(a) Ry(b); R = M N; needed: R01, R11, R21, R20, R22
-        _m0, m1, m2, _m3, m4, m5, m6, m7, m8 = M
+        # N = Rx(a) Ry(b); R = R_base7 N; needed: R01, R11, R21, R20, R22
+        _m0, m1, m2, _m3, m4, m5, m6, m7, m8 = R_base7
         n00, n02 = cb, sb
         n10, n12 = sa * sb, -sa * cb
         n20, n22 = -ca * sb, ca * cb
@@ -481,14 +575,19 @@ class WholeBodyIK:
         m = robot.model
         b = robot.base_dof_adr
         self.columns = np.concatenate([np.arange(b, b + 6), robot.dof_adr]).astype(np.int64)
-        self.analytic = AnalyticLegs.from_robot(robot) if method != "newton" else None
+        self.analytic: AnalyticLegs | None = None
+        # why the fast path is not there ("" when it is)
+        self.analytic_unfit = "not tried (method='newton')"
+        if method != "newton":
+            self.analytic, self.analytic_unfit = AnalyticLegs.build(robot)
         if method == "analytic" and self.analytic is None:
             raise ConfigError(
                 str(robot.path),
                 "legs",
                 "analytic",
                 "the analytic fast path needs intersecting hip and ankle axes on a straight "
-                "leg (yaw, roll, pitch, knee, pitch, roll); use method='newton'",
+                f"leg (yaw, roll, pitch, knee, pitch, roll) ({self.analytic_unfit}); "
+                "use method='newton'",
             )
         self.method = method
         # preallocated buffers
@@ -508,6 +607,11 @@ class WholeBodyIK:
         self._lo = robot.joint_range[:, 0] - self.limit_tolerance
         self._hi = robot.joint_range[:, 1] + self.limit_tolerance
         self.qpos = robot.nominal_qpos.copy()
+        self._trace_ok = False  # every rotation error of the last residual below 90 degrees
+        self._last_com: NDArray[np.float64] | None = None
+        self._offsets: list[NDArray[np.float64]] = []  # base position - CoM target history
+        self._joints: list[NDArray[np.float64]] = []  # leg joint history (Newton warm start)
+        self._Jinv: NDArray[np.float64] | None = None  # Broyden inverse Jacobian of the fast path
         self.reset()
 
     # -- state -------------------------------------------------------------------------
@@ -515,10 +619,10 @@ class WholeBodyIK:
     def reset(self, qpos: NDArray[np.float64] | None = None) -> None:
         """Warm start from ``qpos`` (default: the nominal bent-knee stance)."""
         self.qpos[:] = self.robot.nominal_qpos if qpos is None else qpos
-        self._last_com: NDArray[np.float64] | None = None
-        self._offsets: list[NDArray[np.float64]] = []  # base position - CoM target history
-        self._joints: list[NDArray[np.float64]] = []  # leg joint history (Newton warm start)
-        self._Jinv: NDArray[np.float64] | None = None  # Broyden inverse Jacobian of the fast path
+        self._last_com = None
+        self._offsets = []
+        self._joints = []
+        self._Jinv = None
 
     # -- residual and Jacobian (public for tests) ----------------------------------------
 
@@ -677,7 +781,7 @@ class WholeBodyIK:
         q[:] = self.qpos
         q[a + 3 : a + 7] = quat
         adr = self.robot.qpos_adr
-        mass, M = self._mass, self._total_mass
+        mass, total_mass = self._mass, self._total_mass
         Jinv = self._Jinv
         f_old = p_old = None
         for it in range(self.max_iterations + 1):
@@ -688,7 +792,7 @@ class WholeBodyIK:
             q[a : a + 3] = p
             q[adr] = ql + qr
             mujoco.mj_kinematics(m, d)
-            f = mass @ d.xipos / M - tg.com
+            f = mass @ d.xipos / total_mass - tg.com
             res = float(np.max(np.abs(f)))
             if res < self.tol:
                 # safety net: the closed form must have put both soles on target
