@@ -125,3 +125,51 @@ def test_library_raises_config_error_with_fields() -> None:
     with pytest.raises(ConfigError) as info:
         load_preset("paper", {"steps": -3})
     assert info.value.field == "gait.steps" and info.value.value == -3
+
+
+def _floats(value: object) -> list[float]:
+    """Every float of a parsed TOML document."""
+    if isinstance(value, dict):
+        return [x for v in value.values() for x in _floats(v)]
+    if isinstance(value, list):
+        return [x for v in value for x in _floats(v)]
+    return [value] if isinstance(value, float) else []
+
+
+def test_written_gait_file_has_no_float_noise_or_denormals(tmp_path: Path) -> None:
+    from decimal import Decimal
+
+    noisy = {
+        "speed": 0.1,
+        "step_length": 0.35,
+        "timing.module_duration": 5 + 1e-15,  # 5.000000000000001
+        "timing.lift.t_b": 1.5e-323,  # a denormal (issue 10)
+        "timing.transfer.T": 0.1 * 3,  # 0.30000000000000004
+        "com_shift": 0.1 + 0.2,
+        "body_tilt": -1e-17,
+        "timing.com_return": {"t_b": 3.0000015, "T": 1.9999985},  # ends at 5
+        "turns": [0.1 * 3, -0.2 / 3, 0.0],
+        "steps": 3,
+    }
+    gait = load_preset("paper", noisy)
+    path = gait.save(tmp_path / "noisy.toml")
+    text = path.read_text()
+    assert text.startswith("# harmonic-gait gait file") and "rounded to 1e-6" in text
+    values = _floats(tomllib.loads(text))
+    assert len(values) > 30
+    for v in values:
+        assert not (0.0 < abs(v) < 1e-300), v  # no denormal
+        assert Decimal(repr(v)).as_tuple().exponent >= -6, v  # at most 6 decimals
+        assert repr(v) != "-0.0"
+    assert "module_duration = 5.0\n" in text and "com_shift = 0.3\n" in text
+    back = load_gait(path)
+    assert back.timing.lift.t_b == 0.0 and back.gait.body_tilt == 0.0
+    # a window that ended with its module still does
+    assert back.timing.com_return.t_b + back.timing.com_return.T == pytest.approx(5.0, abs=1e-12)
+    # every parameter moved by at most 5e-7: the frames agree to a few times that
+    a, b = plan_walk(gait).frames(), plan_walk(back).frames()
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_allclose(b.pose, a.pose, rtol=0, atol=5e-6)
+    # written again, the file is the same (rounding is idempotent)
+    assert back.to_toml() == text
+    assert gait.as_written().to_dict() == back.to_dict()

@@ -179,6 +179,37 @@ class ExtraElement(BaseModel):
     mirror: bool = True
 
 
+FILE_DECIMALS: int = 6
+"""Decimals kept for every float in a written gait file (1e-6 s, m, rad)."""
+
+FILE_HEADER: str = (
+    "# harmonic-gait gait file (docs/method.md §3, §4): times [s], lengths [m], angles "
+    f"[rad], rounded to 1e-{FILE_DECIMALS}.\n"
+)
+"""First line of every gait file :meth:`Gait.to_toml` writes."""
+
+
+def _rounded(value: Any) -> Any:
+    """``value`` with every float rounded to :data:`FILE_DECIMALS` decimals (dicts and
+    lists walked; ``-0.0`` and anything that rounds to zero become ``0.0``).
+
+    A window ``{t_b, T}`` is rounded by its ends: ``t_b`` and ``t_b + T`` each go to the
+    grid, so that a window ending with its module still does after rounding.
+    """
+    if isinstance(value, dict):
+        out = {key: _rounded(v) for key, v in value.items()}
+        t_b, T = value.get("t_b"), value.get("T")
+        if isinstance(t_b, float) and isinstance(T, float):
+            end = _rounded(t_b + T)
+            out["T"] = max(_rounded(end - out["t_b"]), 10.0**-FILE_DECIMALS)
+        return out
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    if isinstance(value, float):
+        return round(value, FILE_DECIMALS) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return value
+
+
 class Gait(BaseModel):
     """A whole gait file: ``[gait]``, ``[timing]`` and ``[[element]]`` (see module docstring).
 
@@ -207,11 +238,25 @@ class Gait(BaseModel):
         return self.model_dump(exclude_none=True, exclude={"source"})
 
     def to_toml(self) -> str:
-        """The gait as TOML text."""
-        return tomli_w.dumps(self.to_dict())
+        """The gait as TOML text for people: the one writer of gait files (``fit``,
+        ``optimize``'s ``best_gait.toml``, :meth:`save`).
+
+        Every float -- times in [s], lengths in [m], angles in [rad], speed, rate -- is
+        rounded to :data:`FILE_DECIMALS` decimals (1e-6 in SI units, far below what a
+        walk can feel) and written in its shortest form, so that a file never shows float
+        noise (``3.4999999999999996``) or a denormal (``1.5e-323``); ``-0.0`` is written
+        ``0.0``. Reading the file back gives the gait to within that rounding.
+        """
+        return FILE_HEADER + tomli_w.dumps(_rounded(self.to_dict()))
+
+    def as_written(self) -> Gait:
+        """The gait as :meth:`save` writes it and :func:`load_gait` reads it back: every
+        float on the 1e-6 grid of :meth:`to_toml`. Evaluate this one when the file must
+        reproduce the evaluation exactly (an optimiser's best trial)."""
+        return Gait.from_dict(tomllib.loads(self.to_toml()), source=self.source)
 
     def save(self, path: str | Path) -> Path:
-        """Write the gait file whole or not at all."""
+        """Write the gait file (see :meth:`to_toml`) whole or not at all."""
         return write_text_atomic(path, self.to_toml())
 
     def with_overrides(self, overrides: dict[str, Any], source: str = "--set") -> Gait:
