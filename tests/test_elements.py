@@ -84,3 +84,16 @@ def test_invalid_elements_rejected() -> None:
         Element("swing_w", 0.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="kind"):
         Element("swing_z", 0.0, 1.0, 1.0, kind="cubic")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("kind", ["harmonic", "linear"])
+def test_holds_h_exactly_from_the_end_of_its_window(kind: str) -> None:
+    """At tau = t_b + T the element is done, though (t_b + T) - t_b falls an ulp short
+    of T in floating point for these values."""
+    e = Element("com_y", t_b=0.35, T=0.7, H=-0.29, kind=kind)  # type: ignore[arg-type]
+    assert (e.t_end - e.t_b) < e.T  # the rounding this test is about
+    pos, vel, acc = e.evaluate(np.array([e.t_end, e.t_end + 1.0]))
+    np.testing.assert_array_equal(pos, e.H)
+    np.testing.assert_array_equal(vel, 0.0)
+    np.testing.assert_array_equal(acc, 0.0)
+    assert e.value(e.t_end) == e.H

@@ -101,8 +101,10 @@ def evaluate_element(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Vectorised element evaluation (SPEC section 1); see the module docstring."""
     x = tau - t_b
-    inside = (x > 0.0) & (x < T)
-    after = x >= T
+    # the window ends at t_b + T as Element.t_end computes it (tau - t_b can fall an
+    # ulp short of T at tau = t_b + T)
+    after = tau >= t_b + T
+    inside = (x > 0.0) & ~after
     if kind == "linear":
         pos = np.where(after, H, np.where(inside, H * x / T, 0.0))
         vel = np.where(inside, H / T, 0.0)
@@ -122,7 +124,7 @@ def element_value(linear: bool, t_b: float, T: float, H: float, tau: float) -> f
     x = tau - t_b
     if x <= 0.0:
         return 0.0
-    if x >= T:
+    if tau >= t_b + T:
         return H
     if linear:
         return H * x / T
