@@ -252,6 +252,10 @@ class Module:
 def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.0) -> Module:
     """Build the next module of a walk from the state the previous one left (SPEC section 3).
 
+    The steps: the extra ``[[element]]`` entries of this module, the foothold they move,
+    the generated elements (swing foot, body tilt, CoM), the module's duration, and S at
+    its start.
+
     Args:
         gait: the validated gait (parameters, timing windows, extra elements).
         state: robot state at the start of the module.
@@ -262,20 +266,49 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
         ConfigError: an element does not fit in its module.
         GaitError: the feet would cross or collide, or the swing foot would go underground.
     """
-    p, tm, src = gait.gait, gait.timing, gait.source
-    scale = gait.time_scale
     sigma = state.next_swing
     support = state.foot(-sigma)
-    swing0 = state.foot(sigma)
     psi = _wrap(state.heading + (turn if kind == "steady" else 0.0))
-    w = p.foot_spacing
-    forward = 0.0 if kind == "stop" else p.step_length
+    extras, net = _extra_elements(gait, kind, state.next_index, sigma)
+    forward = 0.0 if kind == "stop" else gait.gait.step_length
+    land_fwd, land_lat = forward + net[_SX], sigma * gait.gait.foot_spacing + net[_SY]
+    landing = _landing(support, psi, land_fwd, land_lat, net)
+    _check_footholds(gait, support, landing, sigma, state.next_index, psi - state.heading)
+    elements = _swing_elements(gait, state, psi, forward)
+    sx, sy = _rot2(-psi, state.foot(sigma).x - support.x, state.foot(sigma).y - support.y)
+    _check_swing_path(gait, sx, sy, land_fwd, land_lat, state.next_index, sigma)
+    com_elements, com_end = _com_elements(gait, state, kind, psi, landing)
+    elements += com_elements
+    ex, ey = _rot2(psi, net[_CX], net[_CY])
+    com_end = (com_end[0] + ex, com_end[1] + ey)
+    elements += extras
+    module = Module(
+        index=state.next_index,
+        kind=kind,
+        t_start=state.t,
+        duration=_module_duration(gait, kind, state.next_index, elements),
+        swing_side=sigma,
+        heading=psi,
+        support=support,
+        start=_start_of(state),
+        elements=tuple(elements),
+        landing=landing,
+        com_end=com_end,
+    )
+    _check_ground(gait, module)
+    return module
 
-    # layered extra elements; what they change for good carries into the next module
+
+def _extra_elements(
+    gait: Gait, kind: ModuleKind, index: int, sigma: int
+) -> tuple[list[Element], NDArray[np.float64]]:
+    """The ``[[element]]`` entries of module ``index`` (mirrored for the swing side), and
+    the net change they leave on every component of S (it carries into the next module)."""
+    scale = gait.time_scale
     extras: list[Element] = []
     net = np.zeros(N_COMPONENTS)
     for k, extra in enumerate(gait.element):
-        if not _applies(extra.modules, kind, state.next_index):
+        if not _applies(extra.modules, kind, index):
             continue
         H = extra.H
         if extra.mirror and extra.component in LATERAL:
@@ -285,11 +318,16 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
             Element(extra.component, extra.t_b * scale, extra.T * scale, H, extra.kind, label)
         )
         net[INDEX[extra.component]] += H
+    return extras, net
 
-    # the foothold (module frame: forward, lateral), moved by what the extras leave
-    land_fwd, land_lat = forward + net[_SX], sigma * w + net[_SY]
+
+def _landing(
+    support: FootPose, psi: float, land_fwd: float, land_lat: float, net: NDArray[np.float64]
+) -> FootPose:
+    """Where the swing foot lands: ``(land_fwd, land_lat)`` in the module frame from the
+    support foot, lifted and turned by what the extra elements leave (``net``)."""
     lx, ly = _rot2(psi, land_fwd, land_lat)
-    landing = FootPose(
+    return FootPose(
         support.x + lx,
         support.y + ly,
         support.z + net[_SZ],
@@ -297,85 +335,92 @@ def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.
         net[_SZ + 2],
         psi + net[_SYAW],
     )
-    _check_footholds(gait, support, landing, sigma, state.next_index, psi - state.heading)
 
-    def window(name: str) -> tuple[float, float]:
-        win = getattr(tm, name)
-        return win.t_b * scale, win.T * scale
 
-    elements: list[Element] = []
+def _generated(gait: Gait, name: str, component: str, H: float) -> list[Element]:
+    """The generated element ``name`` of ``[timing]`` on ``component`` (none if ``H = 0``)."""
+    if H == 0.0:
+        return []
+    win = getattr(gait.timing, name)
+    scale = gait.time_scale
+    return [Element(component, win.t_b * scale, win.T * scale, H, "harmonic", name)]
 
-    def add(name: str, component: str, H: float, kind_: str = "harmonic") -> None:
-        if H == 0.0:
-            return
-        t_b, T = window(name)
-        elements.append(Element(component, t_b, T, H, kind_, name))  # type: ignore[arg-type]
 
-    # swing foot transfer, in the module frame
+def _swing_elements(gait: Gait, state: WalkState, psi: float, forward: float) -> list[Element]:
+    """Swing-foot transfer and turn (module frame), lift and two-phase lowering (SPEC
+    section 4, Table 2), and the body tilt countering the lift and its return."""
+    p, tm = gait.gait, gait.timing
+    sigma = state.next_swing
+    support, swing0 = state.foot(-sigma), state.foot(sigma)
     sx, sy = _rot2(-psi, swing0.x - support.x, swing0.y - support.y)
-    add("transfer", "swing_x", forward - sx)
-    add("transfer", "swing_y", sigma * w - sy)
-    add("turn", "swing_yaw", _wrap(psi - swing0.yaw))
-    _check_swing_path(gait, sx, sy, land_fwd, land_lat, state.next_index, sigma)
-    # lift and two-phase lowering (SPEC section 4, Table 2)
     fast = tm.lower_fast_fraction * p.lift_height
-    add("lift", "swing_z", p.lift_height)
-    add("lower_fast", "swing_z", -fast)
-    add("lower_slow", "swing_z", -(p.lift_height - fast))
-    # body tilt countering the lift, and its return
-    add("tilt", "body_roll", sigma * p.body_tilt)
-    add("tilt_return", "body_roll", -sigma * p.body_tilt)
-    # CoM onto the support foot during double support (com_lead ahead of its centre)
-    inset = 0.5 * (w - p.com_shift)
+    return [
+        *_generated(gait, "transfer", "swing_x", forward - sx),
+        *_generated(gait, "transfer", "swing_y", sigma * p.foot_spacing - sy),
+        *_generated(gait, "turn", "swing_yaw", _wrap(psi - swing0.yaw)),
+        *_generated(gait, "lift", "swing_z", p.lift_height),
+        *_generated(gait, "lower_fast", "swing_z", -fast),
+        *_generated(gait, "lower_slow", "swing_z", -(p.lift_height - fast)),
+        *_generated(gait, "tilt", "body_roll", sigma * p.body_tilt),
+        *_generated(gait, "tilt_return", "body_roll", -sigma * p.body_tilt),
+    ]
+
+
+def _com_elements(
+    gait: Gait, state: WalkState, kind: ModuleKind, psi: float, landing: FootPose
+) -> tuple[list[Element], tuple[float, float]]:
+    """CoM onto the support foot during double support (``com_lead`` ahead of its centre,
+    ``(foot_spacing - com_shift) / 2`` inside it), back between the feet in the stop
+    module; and where the CoM ends, ``(x, y)`` in [m] (world)."""
+    p = gait.gait
+    sigma = state.next_swing
+    support = state.foot(-sigma)
+    inset = 0.5 * (p.foot_spacing - p.com_shift)
     ix, iy = _rot2(support.yaw, p.com_lead, sigma * inset)
     com_target = (support.x + ix, support.y + iy)
     cx, cy = _rot2(-psi, com_target[0] - state.com_x, com_target[1] - state.com_y)
-    add("com_forward", "com_x", cx)
-    add("com_sideways", "com_y", cy)
-    com_end = com_target
-    if kind == "stop":
-        mid = (0.5 * (support.x + landing.x), 0.5 * (support.y + landing.y))
-        rx, ry = _rot2(-psi, mid[0] - com_target[0], mid[1] - com_target[1])
-        add("com_return", "com_x", rx)
-        add("com_return", "com_y", ry)
-        com_end = mid
-    ex, ey = _rot2(psi, net[_CX], net[_CY])
-    com_end = (com_end[0] + ex, com_end[1] + ey)
-    elements += extras
+    elements = [
+        *_generated(gait, "com_forward", "com_x", cx),
+        *_generated(gait, "com_sideways", "com_y", cy),
+    ]
+    if kind != "stop":
+        return elements, com_target
+    mid = (0.5 * (support.x + landing.x), 0.5 * (support.y + landing.y))
+    rx, ry = _rot2(-psi, mid[0] - com_target[0], mid[1] - com_target[1])
+    elements += _generated(gait, "com_return", "com_x", rx)
+    elements += _generated(gait, "com_return", "com_y", ry)
+    return elements, mid
 
-    duration = p.module_duration
+
+def _module_duration(gait: Gait, kind: ModuleKind, index: int, elements: list[Element]) -> float:
+    """``T_m`` (the stop module lasts until its last element ends).
+
+    Raises:
+        ConfigError: an element ends after its module.
+    """
+    duration = gait.gait.module_duration
     if kind == "stop":
         duration = max(duration, max(e.t_end for e in elements))
     for e in elements:
         if e.t_end > duration + _EPS_TIME:
-            field_name = _field_of(gait, e)
             raise ConfigError(
-                src,
-                field_name,
+                gait.source,
+                _field_of(gait, e),
                 f"t_b + T = {e.t_end:.6g} s",
-                f"module {state.next_index} ({kind}) lasts {duration:.6g} s; "
+                f"module {index} ({kind}) lasts {duration:.6g} s; "
                 "an element must end within its module",
             )
+    return duration
 
+
+def _start_of(state: WalkState) -> NDArray[np.float64]:
+    """S at the start of the next module, shape (11,): the foot about to swing, the CoM
+    and the body angles the previous module left."""
     start = np.zeros(N_COMPONENTS)
-    start[_SX : _SYAW + 1] = swing0.as_array()
+    start[_SX : _SYAW + 1] = state.foot(state.next_swing).as_array()
     start[_CX], start[_CY] = state.com_x, state.com_y
     start[list(_BODY)] = state.body
-    module = Module(
-        index=state.next_index,
-        kind=kind,
-        t_start=state.t,
-        duration=duration,
-        swing_side=sigma,
-        heading=psi,
-        support=support,
-        start=start,
-        elements=tuple(elements),
-        landing=landing,
-        com_end=com_end,
-    )
-    _check_ground(gait, module)
-    return module
+    return start
 
 
 def _applies(modules: str | Sequence[str] | Sequence[int], kind: str, index: int) -> bool:
