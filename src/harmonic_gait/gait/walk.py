@@ -512,6 +512,8 @@ class Walk:
     modules: list[Module]
     com_z: float
     gait: Gait
+    _starts: list[float] = field(init=False, repr=False, compare=False)
+    """Start time of every module in [s] (for the module lookup)."""
 
     def __post_init__(self) -> None:
         self._starts = [m.t_start for m in self.modules]

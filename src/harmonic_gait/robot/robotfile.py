@@ -359,7 +359,22 @@ class Robot:
                 f"{path}: model = {config.model!r}: MuJoCo cannot compile it: {_one_line(exc)}"
             ) from None
         self.spec = spec
-        self._build_maps()
+        m = self.model
+        self.base_body = config.base_body
+        self.base_body_id = int(m.body(config.base_body).id)
+        self.base_joint_id = self._free_joint()
+        self.base_qpos_adr = int(m.jnt_qposadr[self.base_joint_id])
+        self.base_dof_adr = int(m.jnt_dofadr[self.base_joint_id])
+        self.legs = self._legs()
+        left, right = self.legs["left"], self.legs["right"]
+        self.joint_ids = np.concatenate([left.joint_ids, right.joint_ids])
+        self.joint_names: tuple[str, ...] = left.joints + right.joints
+        self.qpos_adr = m.jnt_qposadr[self.joint_ids].astype(np.int64)
+        self.dof_adr = m.jnt_dofadr[self.joint_ids].astype(np.int64)
+        self.joint_range = self._joint_range()
+        self.sole_site_ids = (left.sole_site_id, right.sole_site_id)
+        self.total_mass = float(m.body_subtreemass[0])
+        self.com_height = float(config.com_height)
         self._data = mujoco.MjData(self.model)
         self.nominal_qpos = self._nominal()
         self._check_geometry()
@@ -414,18 +429,24 @@ class Robot:
             )
         base.add_freejoint(name="hg_floating_base")
 
-    def _build_maps(self) -> None:
-        m, cfg, path = self.model, self.config, self.path
-        self.base_body = cfg.base_body
-        self.base_body_id = int(m.body(cfg.base_body).id)
+    def _free_joint(self) -> int:
+        """Id of the free joint of the base body (added by :meth:`_ensure_free_base`)."""
+        m = self.model
         free = [
             j
             for j in range(m.njnt)
             if m.jnt_bodyid[j] == self.base_body_id and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
         ]
-        self.base_joint_id = free[0]
-        self.base_qpos_adr = int(m.jnt_qposadr[free[0]])
-        self.base_dof_adr = int(m.jnt_dofadr[free[0]])
+        return free[0]
+
+    def _legs(self) -> dict[str, Leg]:
+        """The two legs of the robot file, checked against the model.
+
+        Raises:
+            ConfigError: not six joints on a leg.
+            RobotModelError: a joint missing, not a hinge, used twice or off the chain.
+        """
+        m, cfg, path = self.model, self.config, self.path
         hinges = [
             m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
         ]
@@ -474,18 +495,14 @@ class Robot:
                 sole_position=np.array(leg_cfg.sole_position, dtype=float),
                 sole_rotation=rotation_rpy(*leg_cfg.sole_rotation),
             )
-        self.legs = legs
-        all_ids = np.concatenate([legs["left"].joint_ids, legs["right"].joint_ids])
-        self.joint_ids = all_ids
-        self.joint_names: tuple[str, ...] = legs["left"].joints + legs["right"].joints
-        self.qpos_adr = m.jnt_qposadr[all_ids].astype(np.int64)
-        self.dof_adr = m.jnt_dofadr[all_ids].astype(np.int64)
-        rng = m.jnt_range[all_ids].astype(float).copy()
-        rng[~m.jnt_limited[all_ids].astype(bool)] = (-np.inf, np.inf)
-        self.joint_range = rng
-        self.sole_site_ids = (legs["left"].sole_site_id, legs["right"].sole_site_id)
-        self.total_mass = float(m.body_subtreemass[0])
-        self.com_height = float(cfg.com_height)
+        return legs
+
+    def _joint_range(self) -> NDArray[np.float64]:
+        """``[lower, upper]`` of the 12 leg joints in [rad] (``-inf, inf`` if unlimited)."""
+        m, ids = self.model, self.joint_ids
+        rng = m.jnt_range[ids].astype(float).copy()
+        rng[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
+        return rng
 
     def _check_chain(self, side: str, ids: list[int], foot_id: int) -> None:
         """The six joints lie, in order, on the chain base body -> foot body."""
