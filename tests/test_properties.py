@@ -219,3 +219,14 @@ def test_left_and_right_are_mirror_images_on_a_straight_walk(gait: Gait) -> None
     b_left, b_right = feet_of(b)
     np.testing.assert_allclose(b_left, left, rtol=0, atol=1e-12)
     np.testing.assert_allclose(b_right, right, rtol=0, atol=1e-12)
+
+
+@SETTINGS
+@given(gaits())
+def test_the_per_frame_path_equals_the_batch_path(gait: Gait) -> None:
+    """Walk.pose_at (scalar, allocation-light) against Walk.evaluate (the reference)."""
+    walk = walk_of(gait)
+    t = np.concatenate([np.linspace(-1.0, walk.duration + 1.0, 301), walk.knots()])
+    out = [0.0] * 11
+    single = np.array([list(walk.pose_at(float(x), out)) for x in t])
+    np.testing.assert_allclose(single, walk.evaluate(t).pose, rtol=0, atol=1e-12)

@@ -347,8 +347,8 @@ def _generated(gait: Gait, name: str, component: str, H: float) -> list[Element]
 
 
 def _swing_elements(gait: Gait, state: WalkState, psi: float, forward: float) -> list[Element]:
-    """Swing-foot transfer and turn (module frame), lift and two-phase lowering (SPEC
-    section 4, Table 2), and the body tilt countering the lift and its return."""
+    """Swing-foot transfer and turn (module frame), lift and two-phase lowering
+    (docs/method.md §4, Table 2), and the body tilt countering the lift and its return."""
     p, tm = gait.gait, gait.timing
     sigma = state.next_swing
     support, swing0 = state.foot(-sigma), state.foot(sigma)

@@ -551,6 +551,12 @@ class WholeBodyIK:
 
     The solver keeps the last solution as the warm start of the next frame; :meth:`reset`
     returns it to the robot's nominal bent-knee stance.
+
+    Attributes:
+        analytic: the closed-form legs (:class:`AnalyticLegs`), or ``None`` when the
+            robot's legs do not fit them or ``method="newton"``.
+        analytic_unfit: why :attr:`analytic` is ``None`` (``""`` when it is not).
+        qpos: the last solution (full MuJoCo ``qpos``).
     """
 
     def __init__(
