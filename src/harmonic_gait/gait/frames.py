@@ -8,6 +8,7 @@ that IK, simulation and plotting vectorise over frames.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,8 +31,10 @@ CSV_COLUMNS: tuple[str, ...] = (
     "support_yaw",
     "com_z",
     *(f"d_{name}" for name in COMPONENTS),
+    *(f"dd_{name}" for name in COMPONENTS),
 )
-"""Header of a frames CSV file: the issue's 14 columns first, then extras."""
+"""Header of a frames CSV file: the issue's 14 columns first, then extras (support pose,
+``com_z``, velocities ``d_*`` and accelerations ``dd_*``)."""
 
 
 @dataclass
@@ -137,7 +140,11 @@ class Frames:
 
     def save(self, path: str | Path) -> Path:
         """Write to ``.csv`` (header :data:`CSV_COLUMNS`, swing side as ``left``/``right``)
-        or ``.npz`` (one array per name). The file is written whole or not at all."""
+        or ``.npz`` (one array per name). The file is written whole or not at all.
+
+        ``.npz`` keeps every field exactly (``meta`` as JSON text); ``.csv`` keeps every
+        field but ``meta``, floats to 10 significant digits.
+        """
         path = Path(path)
         if path.suffix.lower() == ".npz":
             return write_npz(
@@ -151,6 +158,7 @@ class Frames:
                 support=self.support,
                 com_z=np.float64(self.com_z),
                 components=np.array(COMPONENTS),
+                meta=np.array(json.dumps(self.meta, default=str)),
             )
         n = len(self)
         columns = [
@@ -161,6 +169,7 @@ class Frames:
             *self.support.T,
             np.full(n, self.com_z),
             *self.velocity.T,
+            *self.acceleration.T,
         ]
         return write_csv(path, CSV_COLUMNS, columns)
 
@@ -179,6 +188,7 @@ class Frames:
                     acceleration=z["acceleration"],
                     support=z["support"],
                     com_z=float(z["com_z"]),
+                    meta=json.loads(str(z["meta"])) if "meta" in z.files else {},
                 )
         with open(path, encoding="utf-8") as fh:
             header = fh.readline().strip().split(",")
@@ -194,6 +204,7 @@ class Frames:
 
         support_cols = [f"support_{k}" for k in ("x", "y", "z", "roll", "pitch", "yaw")]
         d_cols = [f"d_{c}" for c in COMPONENTS]
+        dd_cols = [f"dd_{c}" for c in COMPONENTS]
         n = num.shape[0]
         return cls(
             t=num[:, col["t"]],
@@ -201,7 +212,7 @@ class Frames:
             swing_side=side.astype(np.int64),
             pose=cols(COMPONENTS),
             velocity=cols(d_cols) if all(c in col for c in d_cols) else np.zeros((n, 11)),
-            acceleration=np.zeros((n, 11)),
+            acceleration=cols(dd_cols) if all(c in col for c in dd_cols) else np.zeros((n, 11)),
             support=cols(support_cols)
             if all(c in col for c in support_cols)
             else np.zeros((n, 6)),

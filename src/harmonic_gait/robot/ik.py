@@ -211,7 +211,7 @@ class JointTrajectory:
                 residual=self.residual,
                 method=np.array(methods, dtype=str),
                 robot=np.array(self.robot),
-                meta=np.array(json.dumps(self.meta)),
+                meta=np.array(json.dumps(self.meta, default=str)),
             )
         columns = [
             self.t,
