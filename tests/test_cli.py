@@ -47,7 +47,7 @@ def test_frames_npz(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("fmt", ["png", "svg"])
 def test_plot_writes_figures(tmp_path: Path, fmt: str) -> None:
-    assert main(["plot", "--steps", "2", "-o", str(tmp_path), "--format", fmt]) == 0
+    assert main(["plot", "--steps", "2", "--out", str(tmp_path), "--format", fmt]) == 0
     for name in ("walk", "timing", "footprints"):
         path = tmp_path / f"{name}.{fmt}"
         assert path.stat().st_size > 5000

@@ -1,11 +1,239 @@
-"""Arguments shared by the subcommands: which gait, overrides, steps, rate."""
+"""What the subcommands share: the gait arguments, and one rule for checking flags.
+
+Every flag is checked when the command line is parsed, before any work starts, by an
+argparse ``type=`` function of this module: a wrong value is one line naming the flag,
+the value and what is allowed (``hgait frames: error: argument --rate: '-200': Input
+should be greater than 0``), exit code 2. Output flags follow one rule: ``-o FILE`` for a
+file (its folder must exist, its suffix is checked), ``--out DIR`` for a folder (created
+when written).
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import socket
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
-from harmonic_gait.gait.gaitfile import Gait, load_gait, load_preset, parse_override, preset_names
+from pydantic import Field, TypeAdapter, ValidationError
+
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.gaitfile import (
+    Gait,
+    GaitParams,
+    load_gait,
+    load_preset,
+    parse_override,
+    preset_names,
+    preset_text,
+)
+from harmonic_gait.io import check_input_file, check_output_file, check_output_folder
+
+T = TypeVar("T")
+
+
+# -- argparse types: each turns the text of one flag into a value, or says why not ---------
+
+
+def checked_by(check: Callable[[str], T]) -> Callable[[str], T]:
+    """An argparse ``type=`` from a check that raises :class:`ConfigError`.
+
+    argparse puts the flag in front of the message (``argument -o/--output: ...``), so the
+    message keeps only the value and what is allowed.
+    """
+
+    def parse(text: str) -> T:
+        try:
+            return check(text)
+        except ConfigError as exc:
+            raise argparse.ArgumentTypeError(f"{exc.value!r}: {exc.allowed}") from None
+
+    return parse
+
+
+def value_type(annotation: Any) -> Callable[[str], Any]:
+    """An argparse ``type=`` validating the text with pydantic, e.g. ``Annotated[int, Field(ge=1)]``.
+
+    The message is pydantic's (``Input should be greater than 0``), as in gait files.
+    """
+    adapter: TypeAdapter[Any] = TypeAdapter(annotation)
+
+    def parse(text: str) -> Any:
+        try:
+            return adapter.validate_strings(text)
+        except ValidationError as exc:
+            reason = exc.errors(include_url=False)[0]["msg"]
+            raise argparse.ArgumentTypeError(f"{text!r}: {reason}") from None
+
+    return parse
+
+
+positive_int: Callable[[str], int] = value_type(Annotated[int, Field(ge=1)])
+"""An integer >= 1 (a count of trials, jobs, a decimation)."""
+
+nonnegative_int: Callable[[str], int] = value_type(Annotated[int, Field(ge=0)])
+"""An integer >= 0 (a count of steps, a module index)."""
+
+positive_float: Callable[[str], float] = value_type(
+    Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+)
+"""A finite number > 0 (a rate in [Hz], a duration in [s])."""
+
+nonnegative_float: Callable[[str], float] = value_type(
+    Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+)
+"""A finite number >= 0 (a time in [s], a distance in [m])."""
+
+port_number: Callable[[str], int] = value_type(Annotated[int, Field(ge=1, le=65535)])
+"""A UDP port, 1-65535."""
+
+port_or_any: Callable[[str], int] = value_type(Annotated[int, Field(ge=0, le=65535)])
+"""A UDP port to bind, 0-65535; 0 lets the system pick a free one."""
+
+
+def gait_value(name: str) -> Callable[[str], Any]:
+    """An argparse ``type=`` for the ``[gait]`` key ``name``, with the gait file's own limits."""
+    field = GaitParams.model_fields[name]
+    return value_type(Annotated[(field.annotation, *field.metadata)])
+
+
+def resolve_host(host: str, port: int = 0) -> None:
+    """Look ``host`` up with :func:`socket.getaddrinfo`, before any socket is opened.
+
+    Raises:
+        argparse.ArgumentTypeError: the name does not resolve.
+    """
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise argparse.ArgumentTypeError(
+            f"{host!r}: cannot resolve the host ({exc.strerror})"
+        ) from None
+
+
+def host_name(text: str) -> str:
+    """An argparse ``type=``: a host name or address that resolves."""
+    resolve_host(text)
+    return text
+
+
+def host_port(text: str) -> tuple[str, int]:
+    """An argparse ``type=``: ``HOST:PORT`` (``[::1]:9870`` for IPv6), resolved up front."""
+    host, sep, port_text = text.rpartition(":")
+    host = host.removeprefix("[").removesuffix("]")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT, e.g. 127.0.0.1:9870")
+    try:
+        port = port_number(port_text)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: port {exc}") from None
+    resolve_host(host, port)
+    return host, port
+
+
+def _known_preset(name: str) -> str:
+    preset_text(name)  # raises ConfigError listing the presets
+    return name
+
+
+preset_name: Callable[[str], str] = checked_by(_known_preset)
+"""An argparse ``type=``: the name of a shipped gait."""
+
+input_file: Callable[[str], Path] = checked_by(check_input_file)
+"""An argparse ``type=``: an existing file."""
+
+output_folder: Callable[[str], Path] = checked_by(check_output_folder)
+"""An argparse ``type=``: a folder that exists or can be created (``--out DIR``)."""
+
+
+def output_file(suffixes: Sequence[str]) -> Callable[[str], Path]:
+    """An argparse ``type=``: a file with one of ``suffixes`` in an existing, writable folder."""
+    return checked_by(lambda text: check_output_file(text, suffixes))
+
+
+@contextlib.contextmanager
+def blame_flags(flags: Mapping[str, str]) -> Iterator[None]:
+    """Name the flag behind a library call's error: ``{"fps": "--fps"}`` blames ``--fps``.
+
+    A :class:`ConfigError` raised by a library call (source ``<library call>``) about a
+    field of ``flags`` (or a part of it: ``camera`` covers ``camera.azimuth``) is raised
+    again with the flag as its source.
+    """
+    try:
+        yield
+    except ConfigError as exc:
+        flag = flags.get(exc.field.split(".")[0])
+        if exc.source != "<library call>" or flag is None:
+            raise
+        raise ConfigError(flag, exc.field, exc.value, exc.allowed) from None
+
+
+# -- output flags: -o FILE for a file, --out DIR for a folder ------------------------------
+
+
+def add_output_file(
+    parser: argparse.ArgumentParser,
+    what: str,
+    suffixes: Sequence[str],
+    *,
+    flags: Sequence[str] = ("-o", "--output"),
+    required: bool = False,
+    default: str | None = None,
+) -> None:
+    """A file output, ``-o FILE``: suffix and folder checked before any work.
+
+    Args:
+        parser: the subcommand's parser.
+        what: what the file is, for the help text (``"frames file"``).
+        suffixes: the suffixes the writer knows (``TABLE_SUFFIXES``).
+        flags: the option strings; ``-o``/``--output`` for the command's main output.
+        required: the flag must be given.
+        default: what happens without the flag, for the help text.
+    """
+    help_text = f"{what}, {' or '.join(suffixes)}"
+    if default is not None:
+        help_text += f" (default: {default})"
+    parser.add_argument(
+        *flags, type=output_file(suffixes), metavar="FILE", required=required, help=help_text
+    )
+
+
+def add_output_folder(
+    parser: argparse.ArgumentParser,
+    what: str = "output folder",
+    *,
+    flag: str = "--out",
+    default: str | None = None,
+    default_help: str | None = None,
+    required: bool = False,
+) -> None:
+    """A folder output, ``--out DIR``: created when written; checked before any work.
+
+    Args:
+        parser: the subcommand's parser.
+        what: what the folder holds, for the help text.
+        flag: the option string.
+        default: the folder without the flag (checked like a given one).
+        default_help: what happens without the flag, for the help text (default: ``default``).
+        required: the flag must be given.
+    """
+    help_text = f"{what}, created if missing"
+    shown = default_help or default
+    if shown is not None:
+        help_text += f" (default: {shown})"
+    parser.add_argument(
+        flag,
+        type=output_folder,
+        metavar="DIR",
+        default=default,
+        required=required,
+        help=help_text,
+    )
+
+
+# -- the arguments every gait command takes ----------------------------------------------
 
 
 def add_gait_arguments(parser: argparse.ArgumentParser, *, steps: bool = True) -> None:
@@ -14,20 +242,37 @@ def add_gait_arguments(parser: argparse.ArgumentParser, *, steps: bool = True) -
     group.add_argument(
         "--preset",
         metavar="NAME",
-        help=f"a shipped gait ({', '.join(preset_names())}); default: paper",
+        type=preset_name,
+        help=f"a shipped gait: {', '.join(preset_names())} (default: paper)",
     )
-    group.add_argument("--gait", metavar="FILE", type=Path, help="a gait file (TOML)")
+    group.add_argument(
+        "--gait",
+        metavar="FILE",
+        type=input_file,
+        help="a gait file (TOML) instead of a preset (default: --preset paper)",
+    )
     parser.add_argument(
         "--set",
         metavar="KEY=VALUE",
         action="append",
         default=[],
         dest="overrides",
-        help="override a gait key, e.g. --set speed=0.1 or --set timing.lift.t_b=2.3",
+        help="override a gait key, e.g. --set speed=0.1 or --set timing.lift.t_b=2.3; "
+        "repeatable (default: no overrides)",
     )
     if steps:
-        parser.add_argument("--steps", type=int, metavar="N", help="steady steps (default: gait)")
-        parser.add_argument("--rate", type=float, metavar="HZ", help="frame rate (default: gait)")
+        parser.add_argument(
+            "--steps",
+            type=gait_value("steps"),
+            metavar="N",
+            help="steady steps (default: the gait's)",
+        )
+        parser.add_argument(
+            "--rate",
+            type=gait_value("rate"),
+            metavar="HZ",
+            help="frame rate [Hz] (default: the gait's)",
+        )
 
 
 def gait_from_args(args: argparse.Namespace) -> Gait:
@@ -47,6 +292,6 @@ def add_robot_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot",
         metavar="FILE",
-        type=Path,
-        help="robot file (TOML); default: the shipped laboratory biped",
+        type=input_file,
+        help="robot file (TOML) (default: the shipped laboratory biped)",
     )

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_file,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+)
 from harmonic_gait.gait.gaitfile import parse_override, preset_names
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import FIGURE_SUFFIXES, GAIT_SUFFIXES, JSON_SUFFIXES, write_text_atomic
 from harmonic_gait.simplified.compare import SPECIAL_NAMES, compare_gaits, lipm_walk_for
 from harmonic_gait.simplified.fit import fit_gait, plot_fit
 from harmonic_gait.simplified.lipm import plot_lipm
@@ -28,14 +33,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     add_gait_arguments(p, steps=False)
     add_robot_argument(p)
-    p.add_argument("-o", "--output", type=Path, required=True, help="gait file to write")
-    p.add_argument("--plot", type=Path, metavar="FILE", help="figure of the fit (.png/.svg)")
-    p.add_argument("--json", type=Path, metavar="FILE", help="fit summary (residuals, status)")
-    p.add_argument(
-        "--layers", type=int, default=2, help="zero-net element pairs on com_x, com_y (0-4)"
+    add_output_file(p, "gait file to write", GAIT_SUFFIXES, required=True)
+    add_output_file(p, "figure of the fit", FIGURE_SUFFIXES, flags=("--plot",), default="none")
+    add_output_file(
+        p, "fit summary (residuals, status)", JSON_SUFFIXES, flags=("--json",), default="none"
     )
     p.add_argument(
-        "--zmp-inset", type=float, default=0.0, metavar="M", help="pendulum ZMP inset [m]"
+        "--layers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="zero-net element pairs on com_x, com_y, 0-4 (default: 2)",
+    )
+    p.add_argument(
+        "--zmp-inset",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="pendulum ZMP inset [m] (default: 0)",
     )
     p.set_defaults(func=run_fit)
 
@@ -53,8 +68,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("gaits", nargs="+", metavar="GAIT", help="gait file, preset, fitted or zmp")
     add_gait_arguments(p, steps=False)
     add_robot_argument(p)
-    p.add_argument("--steps", type=int, default=10, metavar="N", help="steady steps (10)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="write compare.png/.json/.csv here")
+    p.add_argument("--steps", type=int, default=10, metavar="N", help="steady steps (default: 10)")
+    add_output_folder(p, "folder of compare.png/.json/.csv", default_help="print the table only")
     p.set_defaults(func=run_compare)
     add_lipm_parser(sub)
 
@@ -62,10 +77,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def add_lipm_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "lipm",
-        help="the simplified model's walk (LIP, SPEC 9) drawn like the paper's Figs. 3 and 4",
+        help="the simplified model's walk (LIP, method §9) drawn like the paper's Figs. 3 and 4",
+        description="The simplified model's walk (LIP, docs/method.md §9) drawn like the "
+        "paper's Figs. 3 and 4.",
     )
     add_gait_arguments(p)
-    p.add_argument("-o", "--output", type=Path, required=True, help="figure (.png or .svg)")
+    add_output_file(p, "figure", FIGURE_SUFFIXES, required=True)
     p.add_argument(
         "--preview", action="store_true", help="draw Kajita's preview control over it too"
     )

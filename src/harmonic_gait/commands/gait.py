@@ -1,4 +1,4 @@
-"""``hgait preset | frames | plot | info``: the gait generator (SPEC sections 1-4)."""
+"""``hgait preset | frames | plot | info``: the gait generator (``docs/method.md`` §1-§4)."""
 
 from __future__ import annotations
 
@@ -6,40 +6,63 @@ import argparse
 import sys
 from pathlib import Path
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_file,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+    nonnegative_int,
+    preset_name,
+)
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.characteristics import format_table, measure, requested
 from harmonic_gait.gait.gaitfile import preset_names, preset_text
 from harmonic_gait.gait.walk import plan_walk
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import GAIT_SUFFIXES, TABLE_SUFFIXES, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("preset", help="write a shipped gait as an editable gait file")
-    p.add_argument("name", nargs="?", help=f"one of: {', '.join(preset_names())}")
-    p.add_argument("-o", "--output", type=Path, help="gait file to write (default: print)")
+    summary = "write a shipped gait as an editable gait file"
+    p = sub.add_parser("preset", help=summary, description=summary)
+    p.add_argument(
+        "name",
+        nargs="?",
+        type=preset_name,
+        help=f"one of: {', '.join(preset_names())} (default: list them)",
+    )
+    add_output_file(p, "gait file to write", GAIT_SUFFIXES, default="print it")
     p.add_argument("--list", action="store_true", help="list the presets")
     p.set_defaults(func=run_preset)
 
-    p = sub.add_parser("frames", help="write the pose frames of a walk (CSV or NPZ)")
+    summary = "write the pose frames of a walk (CSV or NPZ)"
+    p = sub.add_parser("frames", help=summary, description=summary)
     add_gait_arguments(p)
-    p.add_argument("-o", "--output", type=Path, required=True, help="frames.csv or frames.npz")
+    add_output_file(p, "frames file", TABLE_SUFFIXES, required=True)
     p.set_defaults(func=run_frames)
 
-    p = sub.add_parser("plot", help="draw a walk (paper Fig. 9), its element timing (Fig. 7)")
+    summary = "draw a walk (paper Fig. 9), its element timing (Fig. 7) and footprints"
+    p = sub.add_parser("plot", help=summary, description=summary)
     add_gait_arguments(p)
-    p.add_argument("-o", "--out", type=Path, default=Path("."), help="output folder")
-    p.add_argument("--format", choices=("png", "svg"), default="png")
+    add_output_folder(p, default=".", default_help="the current folder")
     p.add_argument(
-        "--module", type=int, help="module for the timing chart (default: first steady)"
+        "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
+    )
+    p.add_argument(
+        "--module",
+        type=nonnegative_int,
+        metavar="K",
+        help="module of the timing chart, 0 = start (default: the first steady one)",
     )
     add_robot_argument(p)
     p.add_argument("--no-joints", action="store_true", help="skip the joint-angle figure (IK)")
     p.set_defaults(func=run_plot)
 
-    p = sub.add_parser("info", help="measure a walk's Table-1 figures beside the requested ones")
+    summary = "measure a walk's Table-1 figures beside the requested ones"
+    p = sub.add_parser("info", help=summary, description=summary)
     add_gait_arguments(p)
     p.set_defaults(func=run_info)
 
@@ -72,6 +95,10 @@ def run_frames(args: argparse.Namespace) -> int:
 def run_plot(args: argparse.Namespace) -> int:
     gait = gait_from_args(args)
     walk = plan_walk(gait)
+    if args.module is not None and args.module >= len(walk.modules):
+        raise ConfigError(
+            "--module", "module", args.module, f"a module of the walk, 0-{len(walk.modules) - 1}"
+        )
     frames = walk.frames()
     out: Path = args.out
     ext = args.format

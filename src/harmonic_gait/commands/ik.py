@@ -1,23 +1,31 @@
-"""``hgait ik``: frames -> joint trajectories for a robot (SPEC sections 5, 6)."""
+"""``hgait ik``: frames -> joint trajectories for a robot (``docs/method.md`` §5, §6)."""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_file,
+    add_robot_argument,
+    gait_from_args,
+)
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.io import FIGURE_SUFFIXES, TABLE_SUFFIXES
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.viz.plotting import plot_joints
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ik", help="joint trajectories of a walk for a robot (CSV or NPZ)")
+    summary = "joint trajectories of a walk for a robot (CSV or NPZ)"
+    p = sub.add_parser("ik", help=summary, description=summary)
     add_gait_arguments(p)
     add_robot_argument(p)
-    p.add_argument("-o", "--output", type=Path, required=True, help="joints.csv or joints.npz")
-    p.add_argument("--plot", type=Path, metavar="FILE", help="also draw the joint angles")
+    add_output_file(p, "joints file", TABLE_SUFFIXES, required=True)
+    add_output_file(
+        p, "also draw the joint angles", FIGURE_SUFFIXES, flags=("--plot",), default="none"
+    )
     p.set_defaults(func=run_ik)
 
 

@@ -7,6 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from harmonic_gait.commands.common import add_output_folder
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.tune.optimize import _redact, default_storage, optimise
 from harmonic_gait.tune.study import StudySpec, load_study, load_study_preset
@@ -25,11 +26,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "study",
         nargs="?",
-        help="study file (TOML), or the name of a shipped study (paper)",
+        help="study file (TOML), or the name of a shipped study (paper) (default: --preset-study)",
     )
-    p.add_argument("--preset-study", metavar="NAME", help="run a shipped study (paper)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--trials", type=int, metavar="N", help="budget of finished trials")
+    p.add_argument(
+        "--preset-study",
+        metavar="NAME",
+        help="run a shipped study (paper) (default: the STUDY argument)",
+    )
+    add_output_folder(p, required=True)
+    p.add_argument(
+        "--trials",
+        type=int,
+        metavar="N",
+        help="budget of finished trials (default: the study file's)",
+    )
     p.add_argument("--jobs", type=int, default=1, metavar="J", help="worker processes (default 1)")
     p.add_argument(
         "--storage",

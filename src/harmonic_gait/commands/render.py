@@ -9,14 +9,26 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import cast
+from typing import Final, cast
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_file,
+    add_output_folder,
+    add_robot_argument,
+    blame_flags,
+    gait_from_args,
+    nonnegative_float,
+    positive_float,
+    positive_int,
+)
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.io import check_output_file
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.viz.render import (
     CAMERA_PRESETS,
+    VIDEO_SUFFIXES,
     CameraSpec,
     Markers,
     check_video_output,
@@ -28,19 +40,28 @@ from harmonic_gait.viz.render import (
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """``"640x480"`` -> ``(640, 480)``.
+    """``"640x480"`` -> ``(640, 480)``; an argparse ``type=`` for ``--size``.
 
     Raises:
-        ConfigError: not ``WIDTHxHEIGHT`` with positive integers.
+        argparse.ArgumentTypeError: not ``WIDTHxHEIGHT`` with positive integers.
     """
     parts = text.lower().split("x")
     try:
-        width, height = (int(p) for p in parts)
-    except ValueError:
-        raise ConfigError("--size", "size", text, "WIDTHxHEIGHT in pixels, e.g. 640x480") from None
-    if width <= 0 or height <= 0:
-        raise ConfigError("--size", "size", text, "WIDTHxHEIGHT with positive integers")
+        width, height = (positive_int(p) for p in parts)
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected WIDTHxHEIGHT in pixels, e.g. 640x480"
+        ) from None
     return width, height
+
+
+SIZE_FLAGS: Final[dict[str, str]] = {
+    "size": "--size",
+    "width": "--size",
+    "height": "--size",
+    "fps": "--fps",
+}
+"""Fields of the renderer's errors and the flags that set them."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,39 +69,50 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "render",
         help="render a video (and stills) of a walk: IK replayed kinematically, no physics",
         description=(
-            "Plan the walk, solve whole-body IK and render the kinematic replay offscreen "
-            "(MUJOCO_GL, default egl) to an H.264 MP4 and/or PNG stills."
+            "Render a video (and stills) of a walk: plan it, solve whole-body IK and render "
+            "the kinematic replay offscreen (MUJOCO_GL, default egl) to an H.264 MP4 and/or "
+            "PNG stills; no physics."
         ),
     )
     add_gait_arguments(p)
     add_robot_argument(p)
-    p.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        help="video file (.mp4, .mkv, .mov); default walk.mp4 unless only --still is given",
+    add_output_file(
+        p, "video file", VIDEO_SUFFIXES, default="walk.mp4, or none if only --still is given"
     )
-    p.add_argument("--fps", type=float, default=30.0, help="video frame rate [Hz] (default 30)")
-    p.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
+    p.add_argument(
+        "--fps",
+        type=positive_float,
+        default=30.0,
+        metavar="HZ",
+        help="video frame rate [Hz] (default: 30)",
+    )
+    p.add_argument(
+        "--size",
+        type=parse_size,
+        default="640x480",
+        metavar="WxH",
+        help="image size WIDTHxHEIGHT in pixels (default: 640x480)",
+    )
     p.add_argument(
         "--camera",
         default="three_quarter",
         metavar="SPEC",
         help=(
             f"a view ({', '.join(CAMERA_PRESETS)}) and/or KEY=VALUE options, e.g. "
-            "'side,distance=5' or 'azimuth=120,elevation=-20' (default three_quarter)"
+            "'side,distance=5' or 'azimuth=120,elevation=-20' (default: three_quarter)"
         ),
     )
     p.add_argument("--no-footprints", action="store_true", help="do not draw the footholds")
     p.add_argument("--com", action="store_true", help="draw the CoM and its ground projection")
     p.add_argument(
-        "--still", type=float, nargs="+", metavar="T", help="also write PNG stills at times T [s]"
+        "--still",
+        type=nonnegative_float,
+        nargs="+",
+        metavar="T",
+        help="also write PNG stills at times T [s] (default: no stills)",
     )
-    p.add_argument(
-        "--still-out",
-        type=Path,
-        metavar="DIR",
-        help="folder of the stills (default: the video's folder, or .)",
+    add_output_folder(
+        p, "folder of the stills", flag="--still-out", default_help="the video's folder, or ."
     )
     p.add_argument("--sheet", action="store_true", help="write the stills as one contact sheet")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -88,13 +120,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_render(args: argparse.Namespace) -> int:
-    width, height = parse_size(args.size)
+    with blame_flags({**SIZE_FLAGS, "camera": "--camera"}):
+        return _render(args)
+
+
+def _render(args: argparse.Namespace) -> int:
+    width, height = args.size
     camera = CameraSpec.parse(args.camera)
     output: Path | None = args.output
     if output is None and not args.still:
-        output = Path("walk.mp4")
+        output = check_output_file("walk.mp4", VIDEO_SUFFIXES, source="-o")
     if output is not None:
-        check_video_output(output, width, height, args.fps)
+        with blame_flags({"path": "-o"}):
+            check_video_output(output, width, height, args.fps)
     gait = gait_from_args(args)
     walk = plan_walk(gait)
     for t in args.still or ():

@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+)
 from harmonic_gait.pipeline import run_paper_job
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="the main job: a gait end to end, figures and summary")
+    summary = "the main job: a gait end to end, figures and summary"
+    p = sub.add_parser("run", help=summary, description=summary)
     add_gait_arguments(p, steps=True)
     add_robot_argument(p)
-    p.add_argument("-o", "--out", type=Path, default=Path("results"), help="output folder")
+    add_output_folder(p, default="results")
     p.set_defaults(func=run)
 
 

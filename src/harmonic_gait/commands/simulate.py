@@ -12,7 +12,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+)
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
@@ -28,10 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate",
         help="simulate a walk on the detailed model: foot moments, ZMP, falls, criteria",
+        description="Simulate a walk on the detailed model: foot moments, ZMP, falls, criteria.",
     )
     add_gait_arguments(p)
     add_robot_argument(p)
-    p.add_argument("-o", "--out", type=Path, default=Path("simulation"), help="output folder")
+    add_output_folder(p, default="simulation")
     p.add_argument("--video", action="store_true", help="also write walk.mp4 (needs imageio)")
     p.add_argument(
         "--decimation",
@@ -40,7 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="write every N-th simulation step to series.npz/.csv (default 5; criteria use all)",
     )
-    p.add_argument("--format", choices=("png", "svg"), default="png", help="figure format")
+    p.add_argument(
+        "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
+    )
     p.set_defaults(func=run)
 
 

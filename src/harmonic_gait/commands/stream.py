@@ -22,26 +22,50 @@ def _host_port(text: str) -> tuple[str, int]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("stream", help="walk online and stream frames over UDP")
+    summary = "walk online and stream frames over UDP (method §10)"
+    p = sub.add_parser("stream", help=summary, description=summary)
     add_gait_arguments(p, steps=False)
     add_robot_argument(p)
-    p.add_argument("--rate", type=float, default=500.0, metavar="HZ", help="tick rate (500)")
+    p.add_argument(
+        "--rate", type=float, default=500.0, metavar="HZ", help="tick rate [Hz] (default: 500)"
+    )
     p.add_argument("--to", required=True, metavar="HOST:PORT", help="where frames go")
     p.add_argument(
-        "--command-port", type=int, default=9871, help="UDP port for commands (0: any free)"
+        "--command-port",
+        type=int,
+        default=9871,
+        metavar="PORT",
+        help="UDP port for commands, 0: any free (default: 9871)",
     )
     p.add_argument("--joints", action="store_true", help="add the 12 joint angles (IK)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop streaming after S seconds")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="stop streaming after S seconds (default: when the walk ends)",
+    )
     p.add_argument("--wait", action="store_true", help="stand until a 'start' command")
-    p.add_argument("--steps", type=int, metavar="N", help="stop after N steady steps")
+    p.add_argument(
+        "--steps", type=int, metavar="N", help="stop after N steady steps (default: no limit)"
+    )
     p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO for the loop")
     p.set_defaults(func=run_stream)
 
-    p = sub.add_parser("listen", help="receive, decode and check a frame stream")
-    p.add_argument("--port", type=int, required=True, help="UDP port to listen on")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--idle-timeout", type=float, metavar="S", help="stop after S s of silence")
+    summary = "receive, decode and check a frame stream (docs/streaming.md)"
+    p = sub.add_parser("listen", help=summary, description=summary)
+    p.add_argument("--port", type=int, required=True, metavar="PORT", help="UDP port to listen on")
+    p.add_argument(
+        "--host", default="127.0.0.1", metavar="HOST", help="address to bind (default: 127.0.0.1)"
+    )
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: no limit)"
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        metavar="S",
+        help="stop after S s of silence (default: wait for ever)",
+    )
     p.add_argument("--joints", action="store_true", help="require joint angles in every frame")
     p.set_defaults(func=run_listen)
 
