@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -45,15 +46,57 @@ def test_frames_npz(tmp_path: Path) -> None:
     np.testing.assert_array_equal(frames.acceleration, expected.acceleration)
 
 
-@pytest.mark.parametrize("fmt", ["png", "svg"])
-def test_plot_writes_figures(tmp_path: Path, fmt: str) -> None:
-    assert main(["plot", "--steps", "2", "--out", str(tmp_path), "--format", fmt]) == 0
-    for name in ("walk", "timing", "footprints"):
-        path = tmp_path / f"{name}.{fmt}"
-        assert path.stat().st_size > 5000
-        head = path.read_bytes()[:8]
-        assert head.startswith(b"\x89PNG") if fmt == "png" else b"<?xml" in head
-    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+FIGURE_LABELS: dict[str, tuple[str, ...]] = {
+    "walk": ("x [m]", "y [m]", "z [m]", "angle [rad]", "t [s]"),
+    "timing": ("time in module [s]",),
+    "footprints": ("x [m]", "y [m]"),
+    "joints": ("hip_yaw [rad]", "knee [rad]", "ankle_roll [rad]", "t [s]"),
+}
+"""The figures of ``hgait plot`` and axis labels each must carry (paper Figs. 7, 9)."""
+
+FIGURE_DPI = 120
+"""Resolution of the package's PNG figures, in [pixel / inch]."""
+
+
+def read_svg(path: Path) -> tuple[float, float, list[str]]:
+    """Width and height in [pt] and the texts of an SVG drawn by matplotlib.
+
+    matplotlib draws text as paths and keeps each text in a comment before its glyphs.
+    """
+    import xml.etree.ElementTree as ET
+
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    root = ET.parse(path, parser=parser).getroot()
+    assert root.tag == "{http://www.w3.org/2000/svg}svg"
+    width, height = (float(root.attrib[k].removesuffix("pt")) for k in ("width", "height"))
+    texts = [str(el.text).strip() for el in root.iter() if el.tag is ET.Comment]
+    return width, height, texts
+
+
+def test_plot_writes_figures(tmp_path: Path) -> None:
+    from matplotlib.colors import to_rgb
+    from PIL import Image
+
+    for fmt in ("png", "svg"):
+        argv = ["plot", "--steps", "2", "--rate", "20", "--out", str(tmp_path / fmt)]
+        assert main([*argv, "--format", fmt]) == 0
+    for name, labels in FIGURE_LABELS.items():
+        width_pt, height_pt, texts = read_svg(tmp_path / "svg" / f"{name}.svg")
+        assert set(labels) <= set(texts), f"{name}.svg lacks {set(labels) - set(texts)}"
+        with Image.open(tmp_path / "png" / f"{name}.png") as image:
+            assert image.format == "PNG"
+            rgb = np.asarray(image.convert("RGB"), dtype=int)
+        # the same figure by two backends: PNG pixels = SVG points / 72 * dpi (text metrics
+        # differ a little between the two, so the tight crop differs by a few pixels)
+        height_px, width_px = rgb.shape[:2]
+        assert width_px == pytest.approx(width_pt / 72 * FIGURE_DPI, rel=0.01)
+        assert height_px == pytest.approx(height_pt / 72 * FIGURE_DPI, rel=0.01)
+        # not blank: the left leg drawn in blue and the right in red, beside grey axes
+        chromatic = rgb.max(axis=-1) - rgb.min(axis=-1) > 60
+        blue, red = (np.argmax(to_rgb(c)) for c in ("tab:blue", "tab:red"))
+        assert (chromatic & (rgb.argmax(axis=-1) == blue)).sum() > 500, name
+        assert (chromatic & (rgb.argmax(axis=-1) == red)).sum() > 500, name
+    assert not list(tmp_path.glob("*/.*"))  # no temporary files left behind
 
 
 def test_info_prints_requested_and_measured(capsys: pytest.CaptureFixture[str]) -> None:
@@ -117,3 +160,86 @@ def test_output_piped_into_a_closed_reader_is_no_traceback() -> None:
     proc = subprocess.run(script, shell=True, capture_output=True, text=True, timeout=120)
     assert proc.stdout.startswith("gait 'paper'")
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
+
+
+def _help(argv: list[str]) -> str:
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(argv) == 0
+    return out.getvalue()
+
+
+def _subcommands() -> list[str]:
+    """The subcommands ``hgait --help`` lists under COMMAND."""
+    lines = _help(["--help"]).splitlines()
+    start = lines.index("  COMMAND") + 1
+    names = []
+    for line in lines[start:]:
+        if not line.startswith("    "):
+            break
+        if not line.startswith("     "):
+            names.append(line.split()[0])
+    return names
+
+
+def _help_entries(text: str) -> list[tuple[str, str]]:
+    """``(invocation, help)`` of every argument of an argparse help text."""
+    entries: list[tuple[str, str]] = []
+    for line in text.splitlines():
+        if line.startswith("  ") and not line.startswith("   "):
+            invocation, _, help_text = line[2:].partition("  ")
+            entries.append((invocation.strip(), help_text.strip()))
+        elif line.startswith("   ") and entries:
+            invocation, help_text = entries[-1]
+            entries[-1] = (invocation, f"{help_text} {line.strip()}".strip())
+    return entries
+
+
+def _optional_in_usage(usage: str, flag: str) -> bool:
+    """``flag`` stands inside ``[...]`` in the usage line."""
+    found = re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", usage)
+    assert found is not None, f"{flag} not in {usage!r}"
+    before = usage[: found.start()]
+    return before.count("[") > before.count("]")
+
+
+def test_every_subcommand_is_listed() -> None:
+    expected = {"preset", "info", "frames", "plot", "ik", "render", "simulate", "run"}
+    expected |= {"fit", "compare", "lipm", "optimize", "stream", "listen"}
+    assert expected <= set(_subcommands())
+
+
+@pytest.mark.parametrize("command", _subcommands())
+def test_help_has_a_description_and_every_default(
+    command: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``hgait CMD --help``: a description; each option a help text, with its default."""
+    monkeypatch.setenv("COLUMNS", "300")  # one line per entry where argparse allows
+    usage, _, body = _help([command, "--help"]).partition("\n\n")
+    description = body.split("\n\n")[0]
+    assert not description.endswith(":"), f"hgait {command} has no description"
+    for invocation, help_text in _help_entries(body.split("\n\n", 1)[1]):
+        if invocation == "-h, --help":
+            continue
+        assert help_text, f"hgait {command}: {invocation} has no help text"
+        flags = [part.split()[0] for part in invocation.split(", ")]
+        takes_value = " " in invocation.split(", ")[0]
+        if flags[0].startswith("-") and takes_value and _optional_in_usage(usage, flags[0]):
+            assert "(default: " in help_text, f"hgait {command}: {invocation}: no default"
+
+
+def test_output_flags_follow_one_rule(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``-o`` always names a FILE, ``--out`` always a DIR."""
+    monkeypatch.setenv("COLUMNS", "300")
+    seen = set()
+    for command in _subcommands():
+        for invocation, _ in _help_entries(_help([command, "--help"])):
+            for part in invocation.split(", "):
+                flag, _, metavar = part.partition(" ")
+                if flag in ("-o", "--output", "--out"):
+                    assert metavar == ("DIR" if flag == "--out" else "FILE"), (command, part)
+                    seen.add(flag)
+    assert seen == {"-o", "--output", "--out"}

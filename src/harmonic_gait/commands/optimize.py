@@ -40,7 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="budget of finished trials (default: the study file's)",
     )
-    p.add_argument("--jobs", type=int, default=1, metavar="J", help="worker processes (default 1)")
+    p.add_argument(
+        "--jobs", type=int, default=1, metavar="J", help="worker processes (default: 1)"
+    )
     p.add_argument(
         "--storage",
         metavar="URL",

@@ -44,7 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=5,
         metavar="N",
-        help="write every N-th simulation step to series.npz/.csv (default 5; criteria use all)",
+        help="write every N-th simulation step to series.npz/.csv; the criteria use every "
+        "step (default: 5)",
     )
     p.add_argument(
         "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"

@@ -1,0 +1,434 @@
+"""Every subcommand against a table of a user's mistakes: one line, exit 2, no work done.
+
+Each case names one mistake (an unresolvable host, an unwritable output, a missing input
+file, an out-of-range value of a numeric flag, a wrong output suffix) and the text the
+message must contain (the flag the user typed, or the value for a positional argument).
+A case passes when ``hgait`` exits with code 2, prints exactly one line on stderr and
+nothing on stdout (it was refused before any work started), prints no traceback, and
+leaves its working folder empty (no output folder created before refusing).
+
+Cases of commands whose checks belong to a colleague's branch are in :data:`PENDING`
+(strict xfail: once fixed they fail as XPASS, so the entry is then removed), and
+commands not yet on this branch in :data:`AWAITING_MERGE`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import functools
+import os
+import re
+import shlex
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from harmonic_gait.cli import describe_os_error, main
+from harmonic_gait.commands.common import (
+    gait_value,
+    host_port,
+    port_number,
+    positive_float,
+    positive_int,
+)
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.io import check_output_file, check_output_folder
+
+UNWRITABLE = "/proc/forbidden"
+"""Nothing can be created under ``/proc``, not even by root."""
+
+NETWORK_COMMANDS = frozenset({"stream", "listen", "command"})
+"""Commands that would run until stopped if a bad value got through: run them in a
+subprocess with a timeout instead of in the test process."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One mistake: ``argv`` (``{missing}`` is a file that does not exist) and the text
+    the one-line message must contain."""
+
+    name: str
+    argv: tuple[str, ...]
+    names: str
+
+
+def case(name: str, names: str, command_line: str) -> Case:
+    """A case from its command line (shell words; ``{unwritable}`` is :data:`UNWRITABLE`)."""
+    return Case(name, tuple(shlex.split(command_line.replace("{unwritable}", UNWRITABLE))), names)
+
+
+CASES: list[Case] = [
+    # preset
+    case("preset-suffix", "-o", "preset paper -o paper.txt"),
+    case("preset-unwritable", "-o", "preset paper -o {unwritable}/paper.toml"),
+    case("preset-no-folder", "-o", "preset paper -o no/such/dir/paper.toml"),
+    case("preset-unknown", "banana", "preset banana"),
+    # info
+    case("info-missing-gait", "--gait", "info --gait {missing}"),
+    case("info-unknown-preset", "--preset", "info --preset banana"),
+    case("info-steps-negative", "--steps", "info --steps -1"),
+    case("info-steps-fraction", "--steps", "info --steps 1.5"),
+    case("info-rate-negative", "--rate", "info --rate -200"),
+    case("info-rate-zero", "--rate", "info --rate 0"),
+    case("info-rate-nan", "--rate", "info --rate nan"),
+    # frames
+    case("frames-suffix", "-o", "frames -o f.xlsx"),
+    case("frames-no-folder", "-o", "frames -o nonexistent/dir/f.csv"),
+    case("frames-unwritable", "-o", "frames -o {unwritable}/f.csv"),
+    case("frames-output-is-folder", "-o", "frames -o /tmp"),
+    case("frames-rate-negative", "--rate", "frames --rate -200 -o f.csv"),
+    case("frames-steps-negative", "--steps", "frames --steps -1 -o f.csv"),
+    case("frames-missing-gait", "--gait", "frames --gait {missing} -o f.csv"),
+    # plot
+    case("plot-unwritable", "--out", "plot --out {unwritable}"),
+    case("plot-out-is-file", "--out", "plot --out /proc/version"),
+    case("plot-module-negative", "--module", "plot --module -1 --out figs"),
+    case("plot-module-too-large", "--module", "plot --module 99 --out figs"),
+    case("plot-format", "--format", "plot --format gif --out figs"),
+    case("plot-missing-robot", "--robot", "plot --robot {missing} --out figs"),
+    case("plot-rate-zero", "--rate", "plot --rate 0 --out figs"),
+    # ik
+    case("ik-suffix", "-o", "ik -o joints.txt"),
+    case("ik-plot-suffix", "--plot", "ik -o joints.csv --plot joints.pdf"),
+    case("ik-unwritable", "-o", "ik -o {unwritable}/joints.csv"),
+    case("ik-missing-robot", "--robot", "ik --robot {missing} -o joints.csv"),
+    case("ik-steps-negative", "--steps", "ik --steps -2 -o joints.csv"),
+    case("ik-rate-zero", "--rate", "ik --rate 0 -o joints.csv"),
+    # render
+    case("render-suffix", "-o", "render -o x.gif"),
+    case("render-unwritable", "-o", "render -o {unwritable}/walk.mp4"),
+    case("render-fps-zero", "--fps", "render --fps 0 -o walk.mp4"),
+    case("render-size-zero", "--size", "render --size 0x480 -o walk.mp4"),
+    case("render-size-odd", "--size", "render --size 641x480 -o walk.mp4"),
+    case("render-size-huge", "--size", "render --size 100000x480 -o walk.mp4"),
+    case("render-still-negative", "--still", "render --still -1 -o walk.mp4"),
+    case("render-still-after-walk", "--still", "render --still 1e6 -o walk.mp4"),
+    case("render-still-out", "--still-out", "render --still 1 --still-out {unwritable}"),
+    case("render-camera", "--camera", "render --camera side,distance=-1 -o w.mp4"),
+    case("render-steps-negative", "--steps", "render --steps -1 -o walk.mp4"),
+    case("render-missing-robot", "--robot", "render --robot {missing} -o w.mp4"),
+    # simulate
+    case("simulate-unwritable", "--out", "simulate --steps 1 --out {unwritable}"),
+    case("simulate-decimation", "--decimation", "simulate --steps 0 --decimation 0 --out s"),
+    case("simulate-steps-negative", "--steps", "simulate --steps -1 --out s"),
+    case("simulate-rate-zero", "--rate", "simulate --rate 0 --out s"),
+    case("simulate-format", "--format", "simulate --format gif --out s"),
+    case("simulate-missing-robot", "--robot", "simulate --robot {missing} --out s"),
+    # run
+    case("run-unwritable", "--out", "run --out {unwritable}"),
+    case("run-steps-negative", "--steps", "run --steps -1 --out r"),
+    case("run-rate-zero", "--rate", "run --rate 0 --out r"),
+    case("run-missing-gait", "--gait", "run --gait {missing} --out r"),
+    # fit
+    case("fit-suffix", "-o", "fit -o gait.txt"),
+    case("fit-no-folder", "-o", "fit -o no/dir/gait.toml"),
+    case("fit-plot-suffix", "--plot", "fit -o g.toml --plot fit.pdf"),
+    case("fit-json-suffix", "--json", "fit -o g.toml --json fit.txt"),
+    case("fit-layers-large", "--layers", "fit -o g.toml --layers 5"),
+    case("fit-layers-negative", "--layers", "fit -o g.toml --layers -1"),
+    case("fit-zmp-inset-nan", "--zmp-inset", "fit -o g.toml --zmp-inset nan"),
+    case("fit-missing-robot", "--robot", "fit -o g.toml --robot {missing}"),
+    # compare
+    case("compare-unknown-gait", "banana", "compare paper banana --steps 0"),
+    case("compare-missing-gait", "{missing}", "compare paper {missing} --steps 0"),
+    case("compare-steps-negative", "--steps", "compare paper --steps -1"),
+    case("compare-unwritable", "--out", "compare paper --steps 0 --out {unwritable}"),
+    # lipm
+    case("lipm-suffix", "-o", "lipm -o lipm.pdf"),
+    case("lipm-unwritable", "-o", "lipm -o {unwritable}/lipm.png"),
+    case("lipm-rate-zero", "--rate", "lipm --rate 0 -o lipm.png"),
+    case("lipm-steps-negative", "--steps", "lipm --steps -1 -o lipm.png"),
+    # optimize
+    case("optimize-trials-zero", "--trials", "optimize paper --trials 0 --out o0"),
+    case("optimize-jobs-zero", "--jobs", "optimize paper --jobs 0 --out o0"),
+    case("optimize-unwritable", "--out", "optimize paper --out {unwritable}"),
+    case("optimize-missing-study", "{missing}", "optimize {missing} --out o0"),
+    # stream
+    case("stream-unresolvable", "--to", "stream --to nohost:9870 --duration 0.5 --command-port 0"),
+    case("stream-port", "--to", "stream --to 127.0.0.1:99999 --duration 0.5 --command-port 0"),
+    case(
+        "stream-rate-zero",
+        "--rate",
+        "stream --to 127.0.0.1:9 --rate 0 --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-rate-negative",
+        "--rate",
+        "stream --to 127.0.0.1:9 --rate -500 --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-command-port",
+        "--command-port",
+        "stream --to 127.0.0.1:9 --duration 0.5 --command-port 70000",
+    ),
+    case(
+        "stream-duration-zero",
+        "--duration",
+        "stream --to 127.0.0.1:9 --command-port 0 --duration 0",
+    ),
+    case(
+        "stream-steps-negative",
+        "--steps",
+        "stream --to 127.0.0.1:9 --steps -1 --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-missing-gait",
+        "--gait",
+        "stream --to 127.0.0.1:9 --gait {missing} --duration 0.5 --command-port 0",
+    ),
+    # listen
+    case("listen-port", "--port", "listen --port 99999 --duration 0.5"),
+    case("listen-unresolvable", "--host", "listen --port 9 --host nohost"),
+    case("listen-duration-zero", "--duration", "listen --port 9 --duration 0"),
+    case(
+        "listen-idle-timeout", "--idle-timeout", "listen --port 9 --duration 0.5 --idle-timeout -1"
+    ),
+    # command (on the realtime branch)
+    case("command-unresolvable", "nohost", "command nohost:9871 stop"),
+    case("command-port", "99999", "command 127.0.0.1:99999 stop"),
+    case("command-timeout", "--timeout", "command 127.0.0.1:9 stop --timeout 0"),
+]
+
+PENDING: dict[str, str] = {
+    # sim (commands/simulate.py)
+    "simulate-decimation": "sim: --decimation 0 is not refused; the simulation runs",
+    # simplified (commands/fit.py)
+    "fit-layers-large": "simplified: reported as '<library call>: fit.layers', not --layers",
+    "fit-layers-negative": "simplified: reported as '<library call>: fit.layers', not --layers",
+    "fit-zmp-inset-nan": "simplified: reported as '<library call>: lipm.zmp_inset'",
+    "compare-unknown-gait": "simplified: compare simulates 'paper' before refusing 'banana'",
+    "compare-missing-gait": "simplified: compare simulates 'paper' before refusing the file",
+    "compare-steps-negative": "simplified: compare's own --steps is reported as '(--set)'",
+    # tune (commands/optimize.py)
+    "optimize-trials-zero": "tune: --trials 0 prints the study line, creates o0/ first",
+    "optimize-jobs-zero": "tune: --jobs 0 prints the study line, creates o0/ first",
+    # realtime (commands/stream.py)
+    "stream-unresolvable": "realtime: --to is resolved only when streaming starts",
+    "stream-rate-zero": "realtime: stream's own --rate is reported as '(--set): gait.rate'",
+    "stream-rate-negative": "realtime: stream's own --rate is reported as '(--set): gait.rate'",
+    "stream-command-port": "realtime: --command-port 70000 refused after 'streaming ...'",
+    "stream-duration-zero": "realtime: --duration 0 refused after 'streaming ...'",
+    "stream-steps-negative": "realtime: stream's own --steps is reported as '(--set)'",
+    "listen-port": "realtime: listen --port 99999 is reported as '<library call>: port'",
+    "listen-unresolvable": "realtime: listen --host nohost ends in a bare gaierror line",
+    "listen-duration-zero": "realtime: reported as '<library call>: duration'",
+    "listen-idle-timeout": "realtime: reported as '<library call>: idle_timeout'",
+    "issue-stream-nohost": "realtime: --to is resolved only when streaming starts",
+}
+"""Cases failing because of a colleague's command-specific checks (who, what fails)."""
+
+AWAITING_MERGE: frozenset[str] = frozenset({"command"})
+"""Subcommands that another branch adds (``hgait command``: realtime); their cases fail
+until it is merged, then this set is emptied."""
+
+
+def _marks(name: str, command: str) -> list[pytest.MarkDecorator]:
+    """Strict xfail for a case of :data:`PENDING` or of a command in :data:`AWAITING_MERGE`."""
+    if command in AWAITING_MERGE:
+        return [pytest.mark.xfail(strict=True, reason=f"hgait {command}: not merged yet")]
+    if name in PENDING:
+        return [pytest.mark.xfail(strict=True, reason=PENDING[name])]
+    return []
+
+
+def _params() -> list[object]:
+    return [pytest.param(c, id=c.name, marks=_marks(c.name, c.argv[0])) for c in CASES]
+
+
+@functools.cache
+def _subcommands() -> frozenset[str]:
+    """The subcommands ``hgait --help`` lists."""
+    proc_out = _run_in_process(["--help"])
+    assert proc_out[0] == 0
+    lines = proc_out[1].splitlines()
+    start = lines.index("  COMMAND") + 1
+    names = set()
+    for line in lines[start:]:
+        if not line.startswith("    "):
+            break
+        if not line.startswith("     "):
+            names.add(line.split()[0])
+    return frozenset(names)
+
+
+def _run_in_process(argv: list[str]) -> tuple[int, str, str]:
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+def _run_in_subprocess(argv: list[str], cwd: Path) -> tuple[int, str, str]:
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "harmonic_gait.cli", *argv],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"hgait {' '.join(argv)} still running after 120 s: nothing refused it")
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def _names(message: str, text: str) -> bool:
+    """``text`` appears in ``message`` as a whole flag or word (``-o`` is not ``--out``)."""
+    return re.search(rf"(?<![\w-]){re.escape(text)}(?![\w-])", message) is not None
+
+
+def test_table_covers_every_subcommand() -> None:
+    in_table = {c.argv[0] for c in CASES}
+    assert _subcommands() | AWAITING_MERGE == in_table
+
+
+@pytest.mark.parametrize("bad", _params())
+def test_mistake_is_one_line_before_any_work(
+    bad: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    missing = str(tmp_path / "missing.toml")
+    argv = [a.replace("{missing}", missing) for a in bad.argv]
+    names = bad.names.replace("{missing}", missing)
+    # a subcommand that does not exist would pass every check below (argparse refuses it)
+    assert bad.argv[0] in _subcommands(), f"hgait {bad.argv[0]} is not a subcommand"
+    if bad.argv[0] in NETWORK_COMMANDS:
+        code, out, err = _run_in_subprocess(argv, work)
+    else:
+        monkeypatch.chdir(work)
+        code, out, err = _run_in_process(argv)
+    assert "Traceback" not in out + err
+    lines = err.splitlines()
+    assert (code, len(lines), out) == (2, 1, ""), (code, err, out)
+    assert lines[0].startswith("hgait") and ": error: " in lines[0]
+    assert _names(lines[0], names), f"{lines[0]!r} does not name {names!r}"
+    assert not list(work.iterdir()), "something was created before the refusal"
+
+
+ISSUE_CASES = [
+    # the issue's command lines; the stream bounded, on a free command port
+    case(
+        "issue-stream-nohost",
+        "--to",
+        "stream --preset paper --to nohost:9870 --duration 1 --command-port 0",
+    ),
+    case("issue-simulate-proc", "--out", "simulate --preset paper --steps 1 --out {unwritable}"),
+    case("issue-frames-rate", "--rate", "frames --rate -200 -o f.csv"),
+]
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [pytest.param(c, id=c.name, marks=_marks(c.name, c.argv[0])) for c in ISSUE_CASES],
+)
+def test_issue_cases_in_a_real_process(bad: Case, tmp_path: Path) -> None:
+    """The measured cases of issue 10, run as a user runs them: stderr of the process."""
+    code, out, err = _run_in_subprocess(list(bad.argv), tmp_path)
+    assert "Traceback" not in out + err
+    assert (code, len(err.splitlines()), out) == (2, 1, ""), (code, err, out)
+    assert _names(err, bad.names), err
+    assert not list(tmp_path.iterdir())
+
+
+def test_parser_error_is_one_line_without_usage() -> None:
+    code, out, err = _run_in_process(["frames", "--steps"])  # value missing: argparse's own
+    assert code == 2 and out == ""
+    assert err == "hgait frames: error: argument --steps: expected one argument\n"
+    code, out, err = _run_in_process([])
+    assert (code, out) == (2, "")
+    assert err == "hgait: error: the following arguments are required: COMMAND\n"
+
+
+def test_os_error_is_described_in_one_line() -> None:
+    denied = OSError(errno.EACCES, os.strerror(errno.EACCES), "/srv/out/f.csv")
+    assert describe_os_error(denied) == "/srv/out/f.csv: Permission denied"
+    unresolved = socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+    assert describe_os_error(unresolved) == "Name or service not known (gaierror)"
+
+
+def test_rate_flag_has_the_gait_files_limits() -> None:
+    """``--rate`` and ``--set rate=`` refuse the same values for the same reason."""
+    for value in ("0", "-200", "100001"):
+        code, _, via_flag = _run_in_process(["info", "--rate", value])
+        assert code == 2
+        with pytest.raises(ConfigError) as via_file:
+            load_preset("paper", {"rate": float(value)})
+        assert via_flag.rstrip().endswith(via_file.value.allowed)
+    assert gait_value("rate")("100000") == 100000.0  # the upper end is allowed
+
+
+def test_number_types_at_their_bounds() -> None:
+    assert port_number("1") == 1 and port_number("65535") == 65535
+    for text in ("0", "65536", "-1", "80.5", "http"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            port_number(text)
+    assert positive_int("1") == 1
+    with pytest.raises(argparse.ArgumentTypeError, match="greater than or equal to 1"):
+        positive_int("0")
+    assert positive_float("1e-9") == 1e-9
+    for text in ("0", "-1", "nan", "inf", "fast"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            positive_float(text)
+
+
+def test_host_port_is_parsed_and_resolved() -> None:
+    assert host_port("127.0.0.1:9870") == ("127.0.0.1", 9870)
+    assert host_port("[::1]:9870") == ("::1", 9870)
+    assert host_port("localhost:1") == ("localhost", 1)
+    for text, reason in (
+        ("127.0.0.1", "expected HOST:PORT"),
+        (":9870", "expected HOST:PORT"),
+        ("127.0.0.1:0", "port"),
+        ("nohost:9870", "cannot resolve the host"),
+    ):
+        with pytest.raises(argparse.ArgumentTypeError, match=reason):
+            host_port(text)
+
+
+def test_output_file_checks(tmp_path: Path) -> None:
+    suffixes = (".csv", ".npz")
+    assert check_output_file(tmp_path / "f.CSV", suffixes) == tmp_path / "f.CSV"
+    for path, reason in (
+        (tmp_path / "f.xlsx", "must end in .csv or .npz"),
+        (tmp_path / "f", "must end in .csv or .npz"),
+        (tmp_path / "no" / "f.csv", f"folder {tmp_path / 'no'} does not exist"),
+        (Path(UNWRITABLE) / "f.csv", "does not exist"),
+        (Path("/proc/f.csv"), "cannot write in folder /proc"),
+    ):
+        with pytest.raises(ConfigError, match=re.escape(reason)):
+            check_output_file(path, suffixes, source="-o")
+    (tmp_path / "d.csv").mkdir()
+    with pytest.raises(ConfigError, match="is a folder"):
+        check_output_file(tmp_path / "d.csv", suffixes)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.csv"]  # no probe left behind
+
+
+def test_output_folder_checks_create_nothing(tmp_path: Path) -> None:
+    deep = tmp_path / "a" / "b" / "c"
+    assert check_output_folder(deep) == deep
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "file").write_text("x")
+    for path, reason in (
+        (tmp_path / "file", "is a file"),
+        (tmp_path / "file" / "sub", f"is inside the file {tmp_path / 'file'}"),
+        (Path(UNWRITABLE), "cannot write in folder /proc"),
+    ):
+        with pytest.raises(ConfigError, match=re.escape(reason)):
+            check_output_folder(path, source="--out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_pending_and_awaiting_entries_name_real_cases() -> None:
+    names = {c.name for c in CASES + ISSUE_CASES}
+    assert set(PENDING) <= names
+    assert {c.argv[0] for c in CASES} >= AWAITING_MERGE
