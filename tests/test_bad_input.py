@@ -31,8 +31,10 @@ import pytest
 from harmonic_gait.cli import describe_os_error, main
 from harmonic_gait.commands.common import (
     gait_value,
+    host_name,
     host_port,
     port_number,
+    port_or_any,
     positive_float,
     positive_int,
 )
@@ -369,6 +371,9 @@ def test_rate_flag_has_the_gait_files_limits() -> None:
 
 def test_number_types_at_their_bounds() -> None:
     assert port_number("1") == 1 and port_number("65535") == 65535
+    assert port_or_any("0") == 0 and port_or_any("65535") == 65535
+    with pytest.raises(argparse.ArgumentTypeError):
+        port_or_any("65536")
     for text in ("0", "65536", "-1", "80.5", "http"):
         with pytest.raises(argparse.ArgumentTypeError):
             port_number(text)
@@ -385,6 +390,9 @@ def test_host_port_is_parsed_and_resolved() -> None:
     assert host_port("127.0.0.1:9870") == ("127.0.0.1", 9870)
     assert host_port("[::1]:9870") == ("::1", 9870)
     assert host_port("localhost:1") == ("localhost", 1)
+    assert host_name("localhost") == "localhost"
+    with pytest.raises(argparse.ArgumentTypeError, match="'nohost': cannot resolve the host"):
+        host_name("nohost")
     for text, reason in (
         ("127.0.0.1", "expected HOST:PORT"),
         (":9870", "expected HOST:PORT"),
