@@ -389,8 +389,8 @@ def test_unwritable_output_folder_is_a_one_line_error_before_any_work(
     assert main([command, "--steps", "1", "--out", target]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
-    assert err[0].startswith("hgait: error: --out: folder = ")
-    assert target in err[0] and "can be created and written" in err[0]
+    assert err[0].startswith(f"hgait {command}: error: argument --out: '{target}': ")
+    assert "cannot write in" in err[0] or "inside the file" in err[0]
 
 
 def test_video(sim, standing, tmp_path):

@@ -9,7 +9,6 @@ trajectory on the detailed model (section 7) and reports the foot-moment criteri
 from __future__ import annotations
 
 import json
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,11 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.characteristics import measure, requested
 from harmonic_gait.gait.gaitfile import Gait, load_preset
 from harmonic_gait.gait.walk import plan_walk
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import Simulator
@@ -43,26 +41,6 @@ class JobResult:
     out: Path
     files: list[Path] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
-
-
-def check_output_folder(out: str | Path, *, source: str = "--out") -> Path:
-    """Create the output folder ``out`` if needed and check that files can be written in
-    it, before any long computation.
-
-    Raises:
-        ConfigError: the folder cannot be created or written (``source`` names the flag).
-    """
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise ConfigError(
-            source, "folder", str(out), f"a folder that can be created and written ({reason})"
-        ) from None
-    return out
 
 
 def run_paper_job(

@@ -8,11 +8,15 @@ if "DISPLAY" not in os.environ:  # headless offscreen rendering for --video
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
-from pathlib import Path
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+)
 from harmonic_gait.gait.walk import plan_walk
-from harmonic_gait.pipeline import check_output_folder
+from harmonic_gait.io import check_output_folder
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
 from harmonic_gait.viz.progress import progress_bar
@@ -28,25 +32,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate",
         help="simulate a walk on the detailed model: foot moments, ZMP, falls, criteria",
+        description="Simulate a walk on the detailed model: foot moments, ZMP, falls, criteria.",
     )
     add_gait_arguments(p)
     add_robot_argument(p)
-    p.add_argument("-o", "--out", type=Path, default=Path("simulation"), help="output folder")
+    add_output_folder(p, default="simulation")
     p.add_argument("--video", action="store_true", help="also write walk.mp4 (needs imageio)")
     p.add_argument(
         "--decimation",
         type=int,
         default=5,
         metavar="N",
-        help="write every N-th simulation step to series.npz/.csv (default 5; criteria use all)",
+        help="write every N-th simulation step to series.npz/.csv; the criteria use every "
+        "step (default: 5)",
     )
-    p.add_argument("--format", choices=("png", "svg"), default="png", help="figure format")
+    p.add_argument(
+        "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     gait = gait_from_args(args)
-    out = check_output_folder(args.out)
+    out = check_output_folder(args.out, source="--out")
     robot = load_robot(args.robot)
     walk = plan_walk(gait)
     sim = Simulator(robot)
