@@ -198,13 +198,6 @@ CASES: list[Case] = [
 ]
 
 PENDING: dict[str, str] = {
-    # sim (commands/simulate.py)
-    "simulate-decimation": "sim: --decimation 0 is not refused; the simulation runs",
-    # simplified (commands/fit.py)
-    "fit-layers-large": "simplified: reported as '<library call>: fit.layers', not --layers",
-    "fit-layers-negative": "simplified: reported as '<library call>: fit.layers', not --layers",
-    "fit-zmp-inset-nan": "simplified: reported as '<library call>: lipm.zmp_inset'",
-    "compare-steps-negative": "simplified: compare's own --steps is reported as '(--set)'",
     # tune (commands/optimize.py)
     "optimize-trials-zero": "tune: --trials 0 prints the study line, creates o0/ first",
     "optimize-jobs-zero": "tune: --jobs 0 prints the study line, creates o0/ first",

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Annotated
+
+from pydantic import Field
 
 from harmonic_gait.commands.common import (
     add_gait_arguments,
@@ -11,6 +14,9 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     gait_from_args,
+    nonnegative_float,
+    nonnegative_int,
+    value_type,
 )
 from harmonic_gait.gait.gaitfile import parse_override, preset_names
 from harmonic_gait.io import FIGURE_SUFFIXES, GAIT_SUFFIXES, JSON_SUFFIXES, write_text_atomic
@@ -40,14 +46,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--layers",
-        type=int,
+        type=value_type(Annotated[int, Field(ge=0, le=4)]),
         default=2,
         metavar="N",
         help="zero-net element pairs on com_x, com_y, 0-4 (default: 2)",
     )
     p.add_argument(
         "--zmp-inset",
-        type=float,
+        type=nonnegative_float,
         default=0.0,
         metavar="M",
         help="pendulum ZMP inset [m] (default: 0)",
@@ -68,7 +74,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("gaits", nargs="+", metavar="GAIT", help="gait file, preset, fitted or zmp")
     add_gait_arguments(p, steps=False)
     add_robot_argument(p)
-    p.add_argument("--steps", type=int, default=10, metavar="N", help="steady steps (default: 10)")
+    p.add_argument(
+        "--steps", type=nonnegative_int, default=10, metavar="N", help="steady steps (default: 10)"
+    )
     add_output_folder(p, "folder of compare.png/.json/.csv", default_help="print the table only")
     p.set_defaults(func=run_compare)
     add_lipm_parser(sub)

@@ -14,6 +14,7 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     gait_from_args,
+    positive_int,
 )
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_folder
@@ -40,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video", action="store_true", help="also write walk.mp4 (needs imageio)")
     p.add_argument(
         "--decimation",
-        type=int,
+        type=positive_int,
         default=5,
         metavar="N",
         help="write every N-th simulation step to series.npz/.csv; the criteria use every "
