@@ -1,7 +1,11 @@
-"""Online generator (SPEC section 10): frames equal the batch generator's; commands act
-at module boundaries; impossible commands are refused before they take effect."""
+"""Online generator (docs/method.md §10): frames equal the batch generator's; commands act
+at module boundaries; impossible commands are refused before they take effect, by a
+check that runs off the caller's thread."""
 
 from __future__ import annotations
+
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +13,34 @@ import pytest
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.walk import WalkState, plan_module, plan_walk
-from harmonic_gait.realtime.online import OnlineGenerator
+from harmonic_gait.realtime.online import IKCheck, OnlineGenerator
+
+
+class StepLimit:
+    """A picklable checker (it runs in the worker process): refuses steps over 0.5 m."""
+
+    def __call__(self, module, gait) -> None:
+        if gait.gait.step_length > 0.5:
+            raise ConfigError("ik", "step_length", gait.gait.step_length, "beyond the legs")
+
+
+class GatedCheck:
+    """A checker that writes the index of each module it checks into ``folder``, then
+    waits until the file ``folder/open`` exists (a condition across processes)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def __call__(self, module, gait) -> None:
+        (self.folder / f"checked-{module.index}").touch()
+        deadline = time.monotonic() + 60.0
+        while not (self.folder / "open").exists():
+            if time.monotonic() > deadline:
+                raise ConfigError("test", "gate", str(self.folder), "never opened")
+            time.sleep(0.005)  # polling a condition with a deadline
+
+    def checked(self) -> list[int]:
+        return sorted(int(f.name.split("-")[1]) for f in self.folder.glob("checked-*"))
 
 
 def _run(gen: OnlineGenerator, on_tick=None, limit: int = 200_000) -> np.ndarray:
@@ -108,11 +139,7 @@ def test_impossible_command_is_refused_and_walk_goes_on() -> None:
 
 
 def test_refusal_by_checker_keeps_last_good_parameters() -> None:
-    def checker(module, gait) -> None:
-        if gait.gait.step_length > 0.5:
-            raise ConfigError("ik", "step_length", gait.gait.step_length, "beyond the legs")
-
-    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=checker)
+    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=StepLimit())
     gen.request("start")
     gen.request("step_length", 0.3)
     with pytest.raises(ConfigError, match="beyond the legs"):
@@ -143,7 +170,8 @@ def test_joint_solver_matches_batch_ik_and_refuses_unreachable_step() -> None:
     gait = load_preset("paper")
     robot = load_robot()
     js = JointSolver(robot, gait.gait.k_h)
-    gen = OnlineGenerator(gait, rate=50, solver=js, checker=js.check, steps=1)
+    assert js.checker == IKCheck(robot.path)
+    gen = OnlineGenerator(gait, rate=50, solver=js, checker=js.checker, steps=1)
     gen.request("start")
     times, joints = [], []
     while not gen.finished:
@@ -156,7 +184,69 @@ def test_joint_solver_matches_batch_ik_and_refuses_unreachable_step() -> None:
     batch = WholeBodyIK(robot).solve_frames(walk.evaluate(t[keep]), gait.gait.k_h)
     np.testing.assert_allclose(np.asarray(joints)[keep], batch.joints, atol=1e-9)
     # a step the legs cannot make is refused when asked, not when it would be walked
-    gen2 = OnlineGenerator(gait, rate=50, solver=js, checker=js.check)
+    gen2 = OnlineGenerator(gait, rate=50, solver=js, checker=js.checker)
     with pytest.raises(ConfigError, match="cannot reach"):
         gen2.request("step_length", 1.2)
     assert gen2.gait.gait.step_length == 0.4
+
+
+def _wait_for(condition, what: str, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.005)
+
+
+def _speed_asked_in_module_0(tmp_path: Path):
+    """A 20-Hz walk in its start module, ``speed 0.1`` submitted, its check under way."""
+    gate = GatedCheck(tmp_path)
+    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=gate)
+    gen.request("start")
+    assert gen.tick().module == 0
+    reply = gen.submit("speed", 0.1)  # module 0 runs: the trial is of module 1
+    _wait_for(lambda: gate.checked() == [1], "the check of module 1 to start")
+    return gate, gen, reply
+
+
+def test_ticks_go_on_while_a_command_is_checked(tmp_path: Path) -> None:
+    gate, gen, reply = _speed_asked_in_module_0(tmp_path)
+    with gen:
+        for _ in range(10):  # 0.5 s of walking inside the start module (5 s long)
+            frame = gen.tick()
+            assert frame.module == 0
+        assert not reply.done()  # the gate is shut: no verdict yet, the ticks went on
+        (tmp_path / "open").touch()
+        assert reply.result(timeout=60.0) == "speed = 0.1 from the next module"
+        while gen.tick().module < 2:
+            pass
+    assert gate.checked() == [1]
+    assert gen.modules[1].duration == pytest.approx(0.4 / 0.1)  # L / v, the new speed
+
+
+def test_a_boundary_before_the_verdict_keeps_the_old_step_and_rechecks(tmp_path: Path) -> None:
+    gate, gen, reply = _speed_asked_in_module_0(tmp_path)
+    with gen:
+        while gen.tick().module < 1:  # the boundary passes while module 1 is checked
+            pass
+        assert not reply.done()
+        (tmp_path / "open").touch()
+        # the verdict on module 1 is stale: the same command is tried on module 2
+        assert reply.result(timeout=60.0) == "speed = 0.1 from the next module"
+        while gen.tick().module < 3:
+            pass
+    assert gate.checked() == [1, 2]
+    assert gen.modules[1].duration == pytest.approx(0.4 / 0.08)  # walked with the old speed
+    assert gen.modules[2].duration == pytest.approx(0.4 / 0.1)  # the command, one later
+
+
+def test_commands_are_tried_in_order_each_on_top_of_the_last() -> None:
+    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=StepLimit())
+    with gen:
+        first = gen.submit("step_length", 0.3)
+        second = gen.submit("speed", 0.1)
+        assert second.result(timeout=60.0) == "speed = 0.1 from the next module"
+        assert first.done()
+        gen.request("start")
+        gen.tick()
+    assert gen.modules[0].kind == "start"
+    assert gen.gait.gait.step_length == 0.3 and gen.gait.gait.speed == 0.1

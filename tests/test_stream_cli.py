@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import threading
+import time
 
 import pytest
 
 from harmonic_gait.cli import main
-from harmonic_gait.realtime.streaming import listen
+from harmonic_gait.realtime.streaming import Listener
 
 
 def _free_port() -> int:
@@ -18,11 +21,13 @@ def _free_port() -> int:
 
 
 def test_stream_command_reaches_listener_with_joints(capsys: pytest.CaptureFixture[str]) -> None:
-    port = _free_port()
+    listener = Listener(0)  # bound before the stream starts
+    port = listener.address[1]
     box = {}
 
-    def receive() -> None:
-        box["stats"] = listen(port, duration=4.0, idle_timeout=1.5, report_every=None)
+    def receive() -> None:  # 1 s at 200 Hz is 200 frames; the deadline is generous
+        with listener:
+            box["stats"] = listener.run(duration=60.0, max_frames=200, report_every=None)
 
     thread = threading.Thread(target=receive, daemon=True)
     thread.start()
@@ -59,19 +64,27 @@ def test_stream_bad_address_is_one_line(capsys: pytest.CaptureFixture[str]) -> N
 def test_stream_refuses_an_unreachable_step_and_keeps_streaming(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    port, command_port = _free_port(), _free_port()
+    listener = Listener(0)  # bound before the stream starts
+    port, command_port = listener.address[1], _free_port()
     replies: list[str] = []
     box = {}
 
-    def receive() -> None:
-        box["stats"] = listen(port, duration=5.0, idle_timeout=1.5, report_every=None)
+    def receive() -> None:  # 4 s at 200 Hz is 800 frames
+        with listener:
+            box["stats"] = listener.run(duration=60.0, max_frames=800, report_every=None)
 
     def command() -> None:
-        import time
-
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(2.0)
-            time.sleep(0.8)  # the streamer binds its command socket after loading the robot
+            s.settimeout(0.2)
+            deadline = time.monotonic() + 30.0
+            while True:  # the command socket opens after the robot loads: ping until it does
+                s.sendto(b"ping", ("127.0.0.1", command_port))
+                try:
+                    if s.recv(4096) == b"ok pong\n":
+                        break
+                except OSError:  # no reply yet, or ICMP port unreachable
+                    assert time.monotonic() < deadline, "the stream never answered"
+            s.settimeout(30.0)
             for line in (b"step_length 1.2", b"speed 0.1", b"jump"):
                 s.sendto(line, ("127.0.0.1", command_port))
                 replies.append(s.recv(4096).decode().strip())
@@ -87,7 +100,7 @@ def test_stream_refuses_an_unreachable_step_and_keeps_streaming(
             "--rate",
             "200",
             "--duration",
-            "2.0",
+            "4.0",
             "--command-port",
             str(command_port),
         ]
@@ -99,5 +112,114 @@ def test_stream_refuses_an_unreachable_step_and_keeps_streaming(
     assert replies[1].startswith("ok speed 0.1")
     assert replies[2].startswith("error") and "unknown command" in replies[2]
     stats = box["stats"]
-    assert stats.lost == 0 and stats.received >= 395  # the stream never stopped
+    assert stats.lost == 0 and stats.received == 800  # the stream never stopped
     capsys.readouterr()
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hgait: error: "), err
+    return err.strip()
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (
+            ["stream", "--to", "nohost.invalid:9870", "--duration", "1"],
+            "hgait: error: --to nohost.invalid:9870: host = 'nohost.invalid': not a known host",
+        ),
+        (
+            ["stream", "--to", "127.0.0.1:99999"],
+            "hgait: error: --to 127.0.0.1:99999: port = 99999: an integer port in 1-65535",
+        ),
+        (
+            ["stream", "--to", "127.0.0.1:9870", "--command-port", "70000"],
+            "hgait: error: --command-port: command_port = 70000: an integer port in 0-65535",
+        ),
+        (
+            ["stream", "--to", "127.0.0.1:9870", "--rate", "0"],
+            "hgait: error: --rate: rate = 0.0: a frame rate in (0, 10000] Hz",
+        ),
+        (
+            ["stream", "--to", "127.0.0.1:9870", "--duration", "-1"],
+            "hgait: error: --duration: duration = -1.0: > 0 s",
+        ),
+        (
+            ["listen", "--port", "99999"],
+            "hgait: error: --port: port = 99999: an integer port in 0-65535",
+        ),
+        (
+            ["listen", "--port", "9870", "--host", "nohost.invalid"],
+            "hgait: error: --host: host = 'nohost.invalid': not a known host",
+        ),
+        (
+            ["command", "127.0.0.1:9871", "sped 0.1"],
+            "hgait: error: COMMAND: command = 'sped 0.1': unknown command 'sped'; valid: speed",
+        ),
+        (
+            ["command", "127.0.0.1", "speed 0.1"],
+            "hgait: error: HOST:PORT: HOST:PORT = '127.0.0.1': expected e.g. 127.0.0.1:9870",
+        ),
+    ],
+)
+def test_bad_flags_are_one_line_errors_naming_the_flag(capsys, argv, expected) -> None:
+    assert _one_line_error(capsys, argv).startswith(expected)
+
+
+def test_a_busy_port_is_a_one_line_error_naming_the_flag(capsys) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        err = _one_line_error(capsys, ["listen", "--port", str(port), "--duration", "1"])
+    assert err.startswith(f"hgait: error: --port: port = {port}: cannot bind 127.0.0.1:{port}")
+
+
+def test_every_option_has_a_help_text_with_its_default() -> None:
+    from harmonic_gait.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")  # argparse has no public walk
+    for name in ("stream", "listen", "command"):
+        command = sub.choices[name]
+        assert command.description, name
+        for action in command._actions:
+            if action.dest in ("help", "preset", "gait", "overrides", "robot"):
+                continue  # help, and the shared gait/robot options of commands/common.py
+            assert action.help and action.help.endswith(")"), (name, action.dest)
+
+
+def test_hgait_command_sends_prints_the_reply_and_exits_2_on_an_error_reply(capsys) -> None:
+    from harmonic_gait.realtime.streaming import Streamer
+    from test_streaming import FakeSource
+
+    source = FakeSource(500.0, stop_after=None)
+    with Streamer(source, "127.0.0.1", _free_port(), 500.0, command_port=0) as streamer:
+        box = {}
+        thread = threading.Thread(target=lambda: box.setdefault("s", streamer.run(duration=60)))
+        thread.start()
+        address = f"127.0.0.1:{streamer.command_address[1]}"
+        try:
+            assert main(["command", address, "speed 0.1"]) == 0
+            assert capsys.readouterr().out == "ok speed 0.1\n"
+            assert main(["command", address, "speed -1"]) == 2  # FakeSource refuses < 0
+            assert capsys.readouterr().out.startswith("error speed refused: ")
+            # as a user runs it: the console script, in another process
+            done = subprocess.run(
+                [sys.executable, "-m", "harmonic_gait.cli", "command", address, "ping"],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert (done.returncode, done.stdout, done.stderr) == (0, "ok pong\n", "")
+        finally:
+            streamer.request_stop()
+            thread.join(timeout=10)
+    assert source.commands[0].value == 0.1
+
+
+def test_hgait_command_without_a_stream_is_a_one_line_error(capsys) -> None:
+    port = _free_port()
+    err = _one_line_error(capsys, ["command", f"127.0.0.1:{port}", "ping", "--timeout", "0.5"])
+    assert f"127.0.0.1:{port}" in err and "hgait stream --command-port" in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import socket
@@ -241,7 +242,10 @@ def test_parse_command(line, expected):
         ("fly 3", "unknown command 'fly'; valid: speed"),
         ("speed", r"speed needs a value \(mean walking speed in \[m/s\]\)"),
         ("speed fast", "speed: value 'fast' is not a number"),
-        ("speed nan", "is not finite"),
+        ("speed nan", "is not a number"),
+        ("speed 1_0", "is not a number"),
+        ("speed 1e999", "is not finite"),
+        ("speed infinity", "is not a number"),
         ("speed 0.1 0.2", "too many words"),
         ("stop now", "stop takes no value"),
         (b"\xff\xfe", "not UTF-8"),
@@ -389,7 +393,7 @@ def test_500hz_stream_with_joints_meets_the_targets():
 
 def _command_client(address):
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    client.settimeout(3.0)
+    client.settimeout(30.0)  # a deadline for each reply, not a wait
 
     def ask(payload: bytes | str, n_replies: int = 1) -> list[str]:
         client.sendto(payload.encode() if isinstance(payload, str) else payload, address)
@@ -503,19 +507,114 @@ def test_online_generator_is_a_frame_source_and_acks_reach_the_client():
 
     gen = OnlineGenerator(load_preset("paper"), rate=500.0)
     assert isinstance(gen, FrameSource)
-    with Streamer(gen, LOOPBACK, free_udp_port(), 500.0, command_port=0) as streamer:
+    gen.request("start")
+    with Streamer(gen, LOOPBACK, free_udp_port(), 500.0, command_port=0) as streamer, gen:
         thread, box = _streamer_in_thread(streamer)
         client, ask = _command_client(streamer.command_address)
         with client:
             ok = ask("speed 0.1")[0]
             bad = ask("turn 2")[0]
             streamer.request_stop()
-        thread.join(timeout=3.0)
+        thread.join(timeout=10.0)
     assert ok == "ok speed 0.1: speed = 0.1 from the next module"
     assert bad.startswith("error turn refused:")
     assert "gait.turn_per_step = 2.0: Input should be less than or equal to 1" in bad
-    assert gen._pending.overrides == {"speed": 0.1}
-    assert box["stats"].ticks == gen._tick
+    stats = box["stats"]
+    assert (stats.commands_ok, stats.commands_refused) == (1, 1)
+    assert gen.time == pytest.approx(stats.ticks / 500.0)  # one tick per frame sent
+    # the accepted speed walks from the next module on; the refused turn never
+    while gen.tick().module < 1:
+        pass
+    assert gen.modules[0].duration < 5.0 + 1e-9 and stats.ticks < 5.0 * 500
+    assert gen.modules[1].duration == pytest.approx(0.4 / 0.1)  # L / v
+    assert gen.modules[1].heading == 0.0
+
+
+# The frame header as docs/streaming.md section 1 lays it out, written here independently
+# of harmonic_gait.realtime.protocol: magic, version, flags, seq, send_ns, t, module,
+# swing_side, 3 padding bytes.
+DOCUMENTED_HEADER = "<4sHHQQdib3x"
+
+
+def _receive_raw(rx: socket.socket, n: int) -> list[bytes]:
+    """``n`` datagrams from ``rx`` (its timeout is the deadline of each one)."""
+    return [rx.recv(512) for _ in range(n)]
+
+
+def test_sequence_numbers_count_up_and_the_listener_agrees_with_an_independent_receiver():
+    rate = 500.0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        rx.bind((LOOPBACK, 0))
+        rx.settimeout(10.0)
+        datagrams = []
+        for _ in range(2):  # two streams one after the other: one restart
+            stats = stream(FakeSource(rate, n_frames=300), LOOPBACK, rx.getsockname()[1], rate)
+            assert (stats.ticks, stats.send_errors) == (300, 0)
+            datagrams += _receive_raw(rx, stats.ticks)
+    seqs = [struct.unpack_from(DOCUMENTED_HEADER, d)[3] for d in datagrams]
+    times = [struct.unpack_from(DOCUMENTED_HEADER, d)[5] for d in datagrams]
+    assert seqs == list(range(300)) * 2  # 0, 1, 2, ... per stream
+    np.testing.assert_allclose(times, [k / rate for k in range(300)] * 2, rtol=0, atol=1e-12)
+    restarts = sum(1 for a, b in itertools.pairwise(seqs) if b == 0 and a != 0)
+    assert restarts == 1
+
+    with Listener(0) as listener, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        thread, box = _run_listener_in_thread(
+            listener, duration=30.0, max_frames=len(datagrams), report_every=None
+        )
+        for d in datagrams:
+            tx.sendto(d, listener.address)
+        thread.join(timeout=30.0)
+    assert not thread.is_alive()
+    heard = box["stats"]
+    assert heard.received == len(datagrams) == 600
+    assert heard.restarts == restarts
+    assert (heard.lost, heard.reordered, heard.duplicates, heard.bad) == (0, 0, 0, 0)
+    assert (heard.first_seq, heard.last_seq) == (0, seqs[-1])
+
+
+def test_a_slow_check_never_makes_a_tick_late_and_its_reply_comes_later():
+    """A source whose verdict comes from another thread: the streamer ticks on and
+    answers when the verdict is known (docs/streaming.md section 3)."""
+    from concurrent.futures import Future
+
+    class DeferredSource(FakeSource):
+        def __init__(self) -> None:
+            super().__init__(500.0, stop_after=None)
+            self.verdicts: list[Future] = []
+
+        def command(self, cmd: Command):
+            verdict: Future = Future()
+            self.verdicts.append(verdict)
+            return verdict
+
+    source = DeferredSource()
+    with Streamer(source, LOOPBACK, free_udp_port(), 500.0, command_port=0) as streamer:
+        thread, box = _streamer_in_thread(streamer)
+        client, ask = _command_client(streamer.command_address)
+        with client:
+            client.sendto(b"speed 0.1\nturn 0.3\n", streamer.command_address)
+            deadline = time.monotonic() + 30.0
+            while len(source.verdicts) < 2:
+                assert time.monotonic() < deadline
+                time.sleep(0.001)
+            k_asked = source.k
+            assert ask("ping") == ["ok pong"]  # answered while the verdicts are pending
+            while source.k < k_asked + 100:  # 0.2 s of ticks with the verdicts pending
+                assert time.monotonic() < deadline
+                time.sleep(0.001)
+            source.verdicts[1].set_exception(ConfigError("<command>", "turn", 0.3, "no"))
+            source.verdicts[0].set_result("from the next module")
+            replies = [client.recv(4096).decode().rstrip("\n") for _ in range(2)]
+            streamer.request_stop()
+        thread.join(timeout=10.0)
+    assert sorted(replies) == [
+        "error turn refused: <command>: turn = 0.3: no",
+        "ok speed 0.1: from the next module",
+    ]
+    stats = box["stats"]
+    assert (stats.commands_ok, stats.commands_refused) == (2, 1)  # ping, speed; turn
 
 
 def test_stream_ends_when_the_source_is_finished_even_without_a_listener():

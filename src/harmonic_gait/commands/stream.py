@@ -1,88 +1,176 @@
-"""``hgait stream`` and ``hgait listen``: real-time frames over UDP (SPEC section 10).
+"""``hgait stream``, ``hgait listen``: real-time frames over UDP (docs/method.md §10).
 
-The datagram format and the command protocol are in ``docs/streaming.md``.
+The datagram format and the command protocol are in ``docs/streaming.md``. Every option
+is checked before a socket is opened; a library check that fails is reported under the
+flag the user typed.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
+import warnings
+from collections.abc import Iterator, Mapping
 
 from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
-from harmonic_gait.realtime.streaming import listen, stream
+from harmonic_gait.realtime.streaming import (
+    RealtimeUnavailableWarning,
+    check_port,
+    check_rate,
+    check_seconds,
+    listen,
+    resolve_host,
+    stream,
+)
 from harmonic_gait.robot.robotfile import load_robot
 
+LIBRARY_CALL = "<library call>"
 
-def _host_port(text: str) -> tuple[str, int]:
+
+def parse_host_port(text: str, flag: str) -> tuple[str, int]:
+    """``HOST:PORT`` typed for ``flag`` as ``(IPv4 address, port)``; resolves the host.
+
+    Raises:
+        ConfigError: not ``HOST:PORT``, a port outside 1-65535 or an unknown host.
+    """
     host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError("--to", "HOST:PORT", text, "expected e.g. 127.0.0.1:9870")
-    return host, int(port)
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(flag, "HOST:PORT", text, "expected e.g. 127.0.0.1:9870")
+    check_port(int(port), field="port", allow_zero=False, source=f"{flag} {text}")
+    return resolve_host(host, source=f"{flag} {text}"), int(port)
+
+
+@contextlib.contextmanager
+def flags_named(flags: Mapping[str, str]) -> Iterator[None]:
+    """Report a library :class:`ConfigError` on field ``f`` as one on the flag ``flags[f]``."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.source != LIBRARY_CALL or exc.field not in flags:
+            raise
+        raise ConfigError(flags[exc.field], exc.field, exc.value, exc.allowed) from None
+
+
+@contextlib.contextmanager
+def realtime_warnings_to_stderr() -> Iterator[None]:
+    """Print a :class:`RealtimeUnavailableWarning` as one ``hgait: warning:`` line."""
+
+    def show(message: Warning | str, category: type[Warning], *args: object) -> None:
+        print(f"hgait: warning: --realtime: {message}", file=sys.stderr, flush=True)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", RealtimeUnavailableWarning)
+        warnings.showwarning = show  # type: ignore[assignment]
+        yield
+
+
+STREAM_FLAGS = {"command_port": "--command-port"}
+"""Library fields checked only when the sockets open, and the flags that set them."""
+LISTEN_FLAGS = {"port": "--port"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("stream", help="walk online and stream frames over UDP")
+    summary = "walk online and stream one UDP frame per tick; take commands meanwhile"
+    p = sub.add_parser("stream", help=summary, description=summary + " (docs/streaming.md)")
     add_gait_arguments(p, steps=False)
     add_robot_argument(p)
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ", help="tick rate (500)")
-    p.add_argument("--to", required=True, metavar="HOST:PORT", help="where frames go")
+    p.add_argument("--to", required=True, metavar="HOST:PORT", help="where frames go (required)")
     p.add_argument(
-        "--command-port", type=int, default=9871, help="UDP port for commands (0: any free)"
+        "--command-port",
+        type=int,
+        default=9871,
+        metavar="PORT",
+        help="UDP port for commands on 127.0.0.1, 0: any free one (9871)",
     )
-    p.add_argument("--joints", action="store_true", help="add the 12 joint angles (IK)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop streaming after S seconds")
-    p.add_argument("--wait", action="store_true", help="stand until a 'start' command")
-    p.add_argument("--steps", type=int, metavar="N", help="stop after N steady steps")
-    p.add_argument("--realtime", action="store_true", help="try SCHED_FIFO for the loop")
+    p.add_argument(
+        "--joints", action="store_true", help="add the 12 joint angles from the IK (off)"
+    )
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (no limit)")
+    p.add_argument(
+        "--wait", action="store_true", help="stand until a 'start' command (start at once)"
+    )
+    p.add_argument(
+        "--steps", type=int, metavar="N", help="stop after N steady steps (until 'stop')"
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the loop under SCHED_FIFO; warns and goes on without the privilege (off)",
+    )
     p.set_defaults(func=run_stream)
 
-    p = sub.add_parser("listen", help="receive, decode and check a frame stream")
-    p.add_argument("--port", type=int, required=True, help="UDP port to listen on")
+    summary = "receive, decode and check a frame stream (loss, rate, latency, jitter)"
+    p = sub.add_parser("listen", help=summary, description=summary)
+    p.add_argument("--port", type=int, required=True, help="UDP port to listen on (required)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--idle-timeout", type=float, metavar="S", help="stop after S s of silence")
-    p.add_argument("--joints", action="store_true", help="require joint angles in every frame")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (no limit)")
+    p.add_argument(
+        "--idle-timeout", type=float, metavar="S", help="stop after S s of silence (never)"
+    )
+    p.add_argument(
+        "--joints", action="store_true", help="require joint angles in every frame (off)"
+    )
     p.set_defaults(func=run_listen)
 
 
 def run_stream(args: argparse.Namespace) -> int:
-    host, port = _host_port(args.to)
+    host, port = parse_host_port(args.to, "--to")
+    check_rate(args.rate, source="--rate")
+    check_port(args.command_port, field="command_port", allow_zero=True, source="--command-port")
+    check_seconds("duration", args.duration, source="--duration")
+    if args.steps is not None and args.steps < 0:
+        raise ConfigError("--steps", "steps", args.steps, ">= 0")
     gait = gait_from_args(args)
-    # the IK checks every commanded step before it takes effect, joints sent or not
-    ik = JointSolver(load_robot(args.robot), gait.gait.k_h)
-    gen = OnlineGenerator(
-        gait,
-        rate=args.rate,
-        solver=ik if args.joints else None,
-        checker=ik.check,
-        steps=args.steps,
-    )
-    if not args.wait:
-        gen.request("start")
-    print(
-        f"streaming '{gait.gait.name}' at {args.rate:g} Hz to {host}:{port}"
-        f"{' with joints' if args.joints else ''}; commands on UDP {args.command_port}"
-    )
-    stats = stream(
-        gen,
-        host,
-        port,
-        args.rate,
-        command_port=args.command_port,
-        duration=args.duration,
-        realtime=args.realtime,
-    )
+    robot = load_robot(args.robot)
+    ik = JointSolver(robot, gait.gait.k_h)
+    # every commanded step is IK-checked before it takes effect, joints sent or not
+    with (
+        OnlineGenerator(
+            gait,
+            rate=args.rate,
+            solver=ik if args.joints else None,
+            checker=ik.checker,
+            steps=args.steps,
+        ) as gen,
+        flags_named(STREAM_FLAGS),
+        realtime_warnings_to_stderr(),
+    ):
+        gen.prepare_checks().result()  # start the checking worker before the first tick
+        if not args.wait:
+            gen.request("start")
+        print(
+            f"streaming '{gait.gait.name}' at {args.rate:g} Hz to {host}:{port}"
+            f"{' with joints' if args.joints else ''}; commands on UDP {args.command_port}",
+            flush=True,
+        )
+        stats = stream(
+            gen,
+            host,
+            port,
+            args.rate,
+            command_port=args.command_port,
+            duration=args.duration,
+            realtime=args.realtime,
+        )
     print(stats.summary())
     return 0
 
 
 def run_listen(args: argparse.Namespace) -> int:
-    stats = listen(
-        args.port,
-        host=args.host,
-        duration=args.duration,
-        expect_joints=True if args.joints else None,
-        idle_timeout=args.idle_timeout,
-    )
+    check_port(args.port, field="port", allow_zero=True, source="--port")
+    resolve_host(args.host, source="--host")
+    check_seconds("duration", args.duration, source="--duration")
+    check_seconds("idle_timeout", args.idle_timeout, source="--idle-timeout")
+    with flags_named(LISTEN_FLAGS):
+        stats = listen(
+            args.port,
+            host=args.host,
+            duration=args.duration,
+            expect_joints=True if args.joints else None,
+            idle_timeout=args.idle_timeout,
+        )
     return 0 if stats.bad == 0 and stats.lost == 0 else 1

@@ -1,24 +1,40 @@
-"""Online frame generator: one frame per tick while walking (SPEC section 10).
+"""Online frame generator: one frame per tick while walking (docs/method.md §10).
 
 The generator starts from a standing robot and yields frames at a fixed rate. Commands
-(start, stop, new speed / step length / lift height / turn) take effect at the next
-module boundary, never mid-step: the next module is planned with
+(start, stop, new speed / step length / lift height / turn / body tilt / CoM shift) take
+effect at a module boundary, never mid-step: the next module is planned with
 :func:`~harmonic_gait.gait.walk.plan_module` from the state the current one leaves, exactly
 as the batch planner does, so for the same command sequence the frames are identical to
 the batch generator's (:func:`~harmonic_gait.gait.walk.plan_walk`).
 
-A command that would make the next step impossible is refused when it arrives (before
-it takes effect): the new parameters are validated, the next module is planned on trial
-and, when an IK is attached, solved at a coarse rate. The robot keeps walking with the
-last good parameters.
+A command that would make the next step impossible is refused before it takes effect:
+the new parameters are validated, the next module is planned on trial and, with a
+``checker`` (e.g. :class:`IKCheck`), solved at a coarse rate. That trial costs tens of
+milliseconds of Python, so it never runs on the caller's thread: :meth:`OnlineGenerator.submit`
+hands it to a checking thread, which runs it in a worker *process* (a thread would hold
+the GIL and delay the ticks) and returns a :class:`~concurrent.futures.Future` of the
+verdict. Trials run one at a time, in the order the commands came.
+
+The verdict takes effect at the next module boundary. If that boundary arrives while
+the trial still runs, the walk goes on with the last good parameters (as for a refused
+command), and the trial is run again against the module that is now next: the command
+then takes effect at the following boundary, and its reply comes once that check is
+done. Only after :data:`MAX_CHECK_ATTEMPTS` such misses is the command refused (send it
+again).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import multiprocessing
+import queue
+import threading
 from collections.abc import Callable
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +45,7 @@ from harmonic_gait.gait.pose import N_COMPONENTS, mean_yaw, rotation_rpy
 from harmonic_gait.gait.walk import Module, ModuleKind, WalkState, plan_module
 
 if TYPE_CHECKING:
+    from harmonic_gait.robot.ik import WholeBodyIK
     from harmonic_gait.robot.robotfile import Robot
 
 #: Parameters a running walk may change, with the ``[gait]`` key each one sets.
@@ -63,11 +80,76 @@ class OnlineFrame:
     joints: NDArray[np.float64] | None = None
 
 
+MAX_CHECK_ATTEMPTS: Final[int] = 3
+"""Module boundaries a command's trial may miss before the command is refused."""
+
+ModuleChecker = Callable[[Module, Gait], None]
+"""``checker(module, gait)`` raises a HarmonicGaitError to refuse a planned module.
+
+It runs in the checking worker process, so it must be picklable (a module-level
+function or an object such as :class:`IKCheck`, not a lambda or a closure).
+"""
+
+
 @dataclass
 class _Pending:
+    """What takes effect at the next module boundary (guarded by the generator's lock)."""
+
     overrides: dict[str, Any] = field(default_factory=dict)
+    gait: Gait | None = None  # the gait with ``overrides``, checked
     start: bool = False
     stop: bool = False
+
+
+@dataclass(frozen=True)
+class TrialVerdict:
+    """Outcome of a trial of commanded parameters (:func:`trial_module`).
+
+    Attributes:
+        gait: the gait with the overrides applied, when the next module is feasible.
+        refusal: why it is not (one line), when ``gait`` is ``None``.
+    """
+
+    gait: Gait | None
+    refusal: str = ""
+
+
+def trial_module(
+    checker: ModuleChecker | None,
+    gait: Gait,
+    overrides: dict[str, Any],
+    state: WalkState,
+    kind: ModuleKind,
+) -> TrialVerdict:
+    """Apply ``overrides`` to ``gait``, plan the ``kind`` module from ``state`` and check it.
+
+    Pure (inputs in, verdict out) and picklable, so that it can run in a worker process.
+    A refusal is returned, not raised: the package's exceptions carry several
+    constructor arguments and do not survive pickling.
+    """
+    try:
+        candidate = gait.with_overrides(overrides, source="command")
+        turn = candidate.gait.turn_per_step if kind == "steady" else 0.0
+        module = plan_module(candidate, state, kind, turn)
+        if checker is not None:
+            checker(module, candidate)
+    except HarmonicGaitError as exc:
+        return TrialVerdict(None, str(exc))
+    return TrialVerdict(candidate)
+
+
+@functools.cache
+def _shared_executor() -> ProcessPoolExecutor:
+    """The worker process of every generator without its own ``check_executor``."""
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+
+@dataclass(frozen=True)
+class _CheckJob:
+    name: str
+    key: str
+    number: float
+    reply: Future[str]
 
 
 class OnlineGenerator:
@@ -78,10 +160,14 @@ class OnlineGenerator:
         rate: tick rate in [Hz] (default: the gait's ``rate``).
         solver: optional per-frame joint solver ``solver(frame, com_z) -> joints (12,)``
             (e.g. :class:`JointSolver`, a warm-started whole-body IK).
-        checker: optional ``checker(module, gait) -> None`` that raises to refuse a
-            module (e.g. IK of its frames at a coarse rate).
+        checker: optional :data:`ModuleChecker` that raises to refuse a module (e.g.
+            :class:`IKCheck`: IK of its frames at a coarse rate); picklable.
         steps: if given, stop by itself after this many steady modules (as the batch
             walk with ``steps`` does); otherwise walk until a ``stop`` command.
+        check_executor: where trials of commanded parameters run; default: one
+            worker process shared by all generators (started on first use). A
+            :class:`~concurrent.futures.ThreadPoolExecutor` accepts unpicklable
+            checkers but delays the ticks while it runs (the GIL).
 
     Example:
         >>> gen = OnlineGenerator(load_preset("paper"), rate=500)
@@ -95,8 +181,9 @@ class OnlineGenerator:
         *,
         rate: float | None = None,
         solver: Callable[[OnlineFrame, float], NDArray[np.float64]] | None = None,
-        checker: Callable[[Module, Gait], None] | None = None,
+        checker: ModuleChecker | None = None,
         steps: int | None = None,
+        check_executor: Executor | None = None,
     ) -> None:
         self.gait = gait
         self.rate = float(gait.gait.rate if rate is None else rate)
@@ -109,6 +196,11 @@ class OnlineGenerator:
         self.module: Module | None = None
         self.modules: list[Module] = []
         self._pending = _Pending()
+        self._lock = threading.Lock()  # guards gait, state, module, _pending, _epoch
+        self._epoch = 0  # +1 whenever the module that follows the current one changes
+        self._executor = check_executor
+        self._jobs: queue.SimpleQueue[_CheckJob | None] = queue.SimpleQueue()
+        self._check_thread: threading.Thread | None = None
         self._tick = 0
         self._stopping = False
         self._finished = False
@@ -124,23 +216,22 @@ class OnlineGenerator:
 
     # -- commands -------------------------------------------------------------------
 
-    def request(self, name: str, value: Any = None) -> str:
-        """Queue a command; returns a one-line acknowledgement.
+    def submit(self, name: str, value: Any = None) -> Future[str]:
+        """Queue a command without waiting for its check; returns its reply's future.
 
-        Commands: ``start``, ``stop``, or one of :data:`TUNABLE` with a value.
+        ``start`` and ``stop`` are settled at once; a :data:`TUNABLE` parameter is
+        tried (planned and checked, see the module docstring) off the caller's thread.
+        The future's result is a one-line acknowledgement; its exception a
+        :class:`~harmonic_gait.exceptions.ConfigError` when the command is refused (the
+        walk then goes on with the last good parameters).
 
         Raises:
-            ConfigError: unknown command, bad value, or parameters that make the next
-                step impossible; nothing is queued then.
+            ConfigError: unknown command or a value that is not a number.
         """
-        if name == "start":
-            if self._finished:
-                raise ConfigError("command", "start", None, "the walk has ended")
-            self._pending.start = True
-            return "start queued"
-        if name == "stop":
-            self._pending.stop = True
-            return "stop at the next module boundary"
+        reply: Future[str] = Future()
+        if name in ("start", "stop"):
+            reply.set_result(self._start_or_stop(name))
+            return reply
         if name not in TUNABLE:
             allowed = ", ".join(["start", "stop", *TUNABLE])
             raise ConfigError("command", name, value, f"unknown command; valid: {allowed}")
@@ -148,23 +239,103 @@ class OnlineGenerator:
             number = float(value)
         except (TypeError, ValueError):
             raise ConfigError("command", name, value, "needs a number") from None
-        overrides = {**self._pending.overrides, TUNABLE[name]: number}
-        candidate = self.gait.with_overrides(overrides, source="command")
-        self._trial(candidate)
-        self._pending.overrides = overrides
-        return f"{name} = {number:g} from the next module"
+        self._start_check_thread()
+        self._jobs.put(_CheckJob(name, TUNABLE[name], number, reply))
+        return reply
 
-    def _trial(self, gait: Gait) -> None:
-        """Plan (and check) the module that would follow with ``gait``; raise to refuse."""
-        state = self.module.end_state() if self.module is not None else self.state
-        kind: ModuleKind = "steady" if self.module is not None else "start"
-        turn = gait.gait.turn_per_step if kind == "steady" else 0.0
-        try:
-            module = plan_module(gait, state, kind, turn)
-            if self.checker is not None:
-                self.checker(module, gait)
-        except HarmonicGaitError as exc:
-            raise ConfigError("command", "next step", "refused", str(exc)) from None
+    def request(self, name: str, value: Any = None) -> str:
+        """Apply a command and wait for its verdict; returns a one-line acknowledgement.
+
+        Commands: ``start``, ``stop``, or one of :data:`TUNABLE` with a value.
+
+        Raises:
+            ConfigError: unknown command, bad value, or parameters that make the next
+                step impossible; nothing is queued then.
+        """
+        return self.submit(name, value).result()
+
+    def prepare_checks(self) -> Future[str]:
+        """Start the checking worker and try the current parameters (loads the checker).
+
+        Call before a real-time stream so that the first command is not answered
+        late by the worker's start-up; the future fails if the gait's next module is
+        not feasible.
+        """
+        return self.submit("speed", self.gait.gait.speed)
+
+    def close(self) -> None:
+        """Stop the checking thread (idempotent); the shared worker process stays."""
+        if self._check_thread is not None:
+            self._jobs.put(None)
+            self._check_thread.join()
+            self._check_thread = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _start_or_stop(self, name: str) -> str:
+        with self._lock:
+            if name == "stop":
+                self._pending.stop = True
+                return "stop at the next module boundary"
+            if self._finished:
+                raise ConfigError("command", "start", None, "the walk has ended")
+            self._pending.start = True
+            return "start queued"
+
+    def _start_check_thread(self) -> None:
+        if self._check_thread is None:
+            self._check_thread = threading.Thread(
+                target=self._serve_checks, name="hgait-command-check", daemon=True
+            )
+            self._check_thread.start()
+
+    def _serve_checks(self) -> None:
+        """The checking thread: one trial at a time, in the order the commands came."""
+        while (job := self._jobs.get()) is not None:
+            try:
+                job.reply.set_result(self._settle(job))
+            except HarmonicGaitError as exc:
+                job.reply.set_exception(exc)
+            except Exception as exc:  # a broken worker: the client gets an answer anyway
+                job.reply.set_exception(exc)
+
+    def _settle(self, job: _CheckJob) -> str:
+        """Try ``job`` until its verdict is for the module that is still next."""
+        executor = self._executor or _shared_executor()
+        for _ in range(MAX_CHECK_ATTEMPTS):
+            with self._lock:
+                epoch = self._epoch
+                overrides = {**self._pending.overrides, job.key: job.number}
+                state, kind = self._next_start()
+                gait = self.gait
+            verdict = executor.submit(
+                trial_module, self.checker, gait, overrides, state, kind
+            ).result()
+            with self._lock:
+                if self._epoch != epoch:
+                    continue  # the boundary came first: try against the module now next
+                if verdict.gait is None:
+                    raise ConfigError("command", "next step", "refused", verdict.refusal)
+                self._pending.overrides = overrides
+                self._pending.gait = verdict.gait
+                return f"{job.name} = {job.number:g} from the next module"
+        raise ConfigError(
+            "command",
+            job.name,
+            job.number,
+            f"not applied: {MAX_CHECK_ATTEMPTS} module boundaries passed during its check; "
+            "send it again",
+        )
+
+    def _next_start(self) -> tuple[WalkState, ModuleKind]:
+        """Where the next module starts and its kind (``start`` while standing)."""
+        if self.module is not None:
+            return self.module.end_state(), "steady"
+        return self.state, "start"
 
     # -- ticking --------------------------------------------------------------------
 
@@ -183,10 +354,13 @@ class OnlineGenerator:
         t = self._tick / self.rate
         self._tick += 1
         module = self.module
-        while module is not None and t >= module.t_end:
-            module = self._next_module(module)
-        if module is None and self._pending.start and not self._finished:
-            module = self._begin(t)
+        if (module is not None and t >= module.t_end) or (module is None and self._pending.start):
+            with self._lock:
+                while module is not None and t >= module.t_end:
+                    module = self._next_module(module)
+                if module is None and self._pending.start and not self._finished:
+                    module = self._begin(t)
+                self._epoch += 1
         frame = self._frame
         frame.t = t
         if module is None:
@@ -211,13 +385,19 @@ class OnlineGenerator:
         f = self.tick()
         return f.t, f.module, f.swing_side, f.pose, f.joints
 
-    def command(self, cmd: Any) -> str:
-        """Apply a parsed streaming command (``cmd.name``, ``cmd.value``)."""
-        return self.request(cmd.name, cmd.value)
+    def command(self, cmd: Any) -> Future[str]:
+        """Submit a parsed streaming command (``cmd.name``, ``cmd.value``); see :meth:`submit`.
+
+        The streamer sends the reply when the future is done, so the trial never
+        holds up its pacing loop.
+        """
+        return self.submit(cmd.name, cmd.value)
 
     def _apply_pending(self) -> None:
-        if self._pending.overrides:
-            self.gait = self.gait.with_overrides(self._pending.overrides, source="command")
+        """Switch to the checked parameters (caller holds the lock)."""
+        if self._pending.gait is not None:
+            self.gait = self._pending.gait
+            self._pending.gait = None
             self._pending.overrides = {}
 
     def _begin(self, t: float) -> Module | None:
@@ -258,6 +438,7 @@ class OnlineGenerator:
         return self._plan(kind, state)
 
     def _plan(self, kind: ModuleKind, state: WalkState) -> Module:
+        """Plan and enter the next module (caller holds the lock)."""
         turn = self.gait.gait.turn_per_step if kind == "steady" else 0.0
         module = plan_module(self.gait, state, kind, turn)
         self.modules.append(module)
@@ -280,12 +461,12 @@ class OnlineGenerator:
 class JointSolver:
     """Warm-started whole-body IK per tick, and the IK check of a planned module.
 
-    Use as ``OnlineGenerator(gait, solver=js, checker=js.check)``.
+    Use as ``OnlineGenerator(gait, solver=js, checker=js.checker)``.
 
     Args:
         robot: the robot (:func:`~harmonic_gait.robot.robotfile.load_robot`).
-        k_h: under-rotation coefficient of SPEC section 5.
-        check_rate: frame rate in [Hz] at which :meth:`check` solves a planned module.
+        k_h: under-rotation coefficient of docs/method.md §5.
+        check_rate: frame rate in [Hz] at which :attr:`checker` solves a planned module.
     """
 
     def __init__(self, robot: Robot, k_h: float, *, check_rate: float = 10.0) -> None:
@@ -293,9 +474,9 @@ class JointSolver:
 
         self.robot = robot
         self.k_h = float(k_h)
-        self.check_rate = float(check_rate)
+        self.checker = IKCheck(robot.path, check_rate=check_rate)
+        """The IK check of a planned module, for ``OnlineGenerator(checker=...)``."""
         self.ik = WholeBodyIK(robot)
-        self._checker = WholeBodyIK(robot)
         self._joints = np.zeros(12)
         self._targets = FrameTargets(
             left_position=np.zeros(3),
@@ -335,11 +516,38 @@ class JointSolver:
         self._joints[:] = self.robot.joints_of(self.ik.qpos)
         return self._joints
 
-    def check(self, module: Module, gait: Gait) -> None:
+
+@functools.lru_cache(maxsize=4)
+def _checking_ik(robot_path: Path) -> WholeBodyIK:
+    """One whole-body IK per robot file, kept by the process that checks modules."""
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.robot.robotfile import load_robot
+
+    return WholeBodyIK(load_robot(robot_path))
+
+
+@dataclass(frozen=True)
+class IKCheck:
+    """The IK check of a planned module: solve its frames at ``check_rate``; picklable.
+
+    A :data:`ModuleChecker`: it raises
+    :class:`~harmonic_gait.exceptions.UnreachablePoseError` when a frame is out of reach.
+    It carries only the robot file's path, so it can be sent to the checking worker
+    process, which loads the robot once and keeps its IK.
+
+    Attributes:
+        robot_path: the robot file (:attr:`~harmonic_gait.robot.robotfile.Robot.path`).
+        check_rate: frame rate in [Hz] at which a module is solved.
+    """
+
+    robot_path: Path
+    check_rate: float = 10.0
+
+    def __call__(self, module: Module, gait: Gait) -> None:
         """Solve ``module`` at :attr:`check_rate`; raise if a frame is out of reach."""
         from harmonic_gait.gait.walk import Walk
 
         walk = Walk(modules=[module], com_z=gait.gait.com_height, gait=gait)
         n = max(2, int(module.duration * self.check_rate) + 1)
         frames = walk.evaluate(module.t_start + np.linspace(0.0, module.duration, n))
-        self._checker.solve_frames(frames, gait.gait.k_h)
+        _checking_ik(Path(self.robot_path)).solve_frames(frames, gait.gait.k_h)

@@ -307,13 +307,30 @@ def _valid_names() -> str:
     return ", ".join(COMMANDS)
 
 
+def _reject_constant(text: str) -> float:
+    raise ValueError(text)  # NaN, Infinity: not numbers of RFC 8259
+
+
 def _number(name: str, raw: object) -> float:
-    if isinstance(raw, bool) or not isinstance(raw, int | float | str):
-        raise CommandError(f"{name}: value {raw!r} is not a number")
+    """``raw`` as a float; a string must be a JSON number (RFC 8259), e.g. ``-0.05``, ``1e-3``.
+
+    Python's ``float()`` would also read ``1_0`` (as 10), ``nan`` or ``infinity``; the
+    JSON grammar keeps the text and the JSON forms of a command to one number syntax.
+    """
+    not_a_number = CommandError(
+        f"{name}: value {raw!r} is not a number (expected a decimal such as 0.1 or -2e-3)"
+    )
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw.strip(), parse_constant=_reject_constant)
+        except ValueError:
+            raise not_a_number from None
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        raise not_a_number
     try:
         value = float(raw)
-    except ValueError:
-        raise CommandError(f"{name}: value {raw!r} is not a number") from None
+    except OverflowError:
+        value = math.inf
     if not math.isfinite(value):
         raise CommandError(f"{name}: value {raw!r} is not finite")
     return value

@@ -1,6 +1,6 @@
 """Real-time frame streaming over UDP: pacing, commands, and the reference listener.
 
-SPEC section 10: frames are produced at a fixed rate, online, while the robot
+docs/method.md §10: frames are produced at a fixed rate, online, while the robot
 walks, and the parameters of the next step can change during the walk. This
 module is the transport for that:
 
@@ -36,7 +36,9 @@ import select
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, fields
 from typing import Final, Protocol, Self, runtime_checkable
 
@@ -61,11 +63,18 @@ __all__ = [
     "FrameTuple",
     "ListenStats",
     "Listener",
+    "NoReplyError",
     "NsHistogram",
+    "RealtimeUnavailableWarning",
     "StopReason",
     "StreamStats",
     "Streamer",
+    "check_port",
+    "check_rate",
+    "check_seconds",
     "listen",
+    "resolve_host",
+    "send_command",
     "stream",
 ]
 
@@ -81,6 +90,11 @@ REORDER_WINDOW: Final[int] = 4096
 _WHERE: Final[str] = "<library call>"
 
 
+class RealtimeUnavailableWarning(UserWarning):
+    """``realtime=True`` was asked for but ``SCHED_FIFO`` was refused; the stream runs
+    at normal priority."""
+
+
 # -- the frame source -------------------------------------------------------------------
 
 FrameTuple = tuple[float, int, int, NDArray[np.float64], NDArray[np.float64] | None]
@@ -93,10 +107,13 @@ class FrameSource(Protocol):
 
     ``next_frame`` is called once per tick, ahead of the tick's deadline; it should
     take well under one period. ``command`` applies or queues a parsed command
-    (``speed``, ``step_length``, ``lift_height``, ``turn``, ``start``, ``stop``);
-    it refuses a command by raising a
+    (``speed``, ``step_length``, ``lift_height``, ``turn``, ``body_tilt``,
+    ``com_shift``, ``start``, ``stop``); it refuses a command by raising a
     :class:`~harmonic_gait.exceptions.HarmonicGaitError` subclass whose message is
-    sent back to the client. A command received while tick ``k`` waits for its
+    sent back to the client. A command that needs a long check returns a
+    :class:`~concurrent.futures.Future` instead: the streamer keeps ticking and sends
+    the reply when the future is done (its result is the acknowledgement, its
+    exception the refusal). A command received while tick ``k`` waits for its
     deadline can affect frames from ``k + 1`` on (frame ``k`` is already encoded).
     """
 
@@ -104,10 +121,11 @@ class FrameSource(Protocol):
         """Return ``(t [s], module, swing_side, pose (11,), joints (12,) [rad] or None)``."""
         ...
 
-    def command(self, cmd: Command) -> str | None:
+    def command(self, cmd: Command) -> str | Future[str] | None:
         """Apply or queue ``cmd``; raise a HarmonicGaitError subclass to refuse it.
 
-        May return a short acknowledgement, appended to the ``ok`` reply.
+        May return a short acknowledgement, appended to the ``ok`` reply, or a future
+        of it (the verdict comes later; it must never block).
         """
         ...
 
@@ -274,12 +292,44 @@ class StreamStats:
 # -- the streamer -----------------------------------------------------------------------
 
 
-def _check_port(field: str, port: int | None, *, allow_zero: bool) -> None:
+def check_port(port: int | None, *, field: str, allow_zero: bool, source: str = _WHERE) -> None:
+    """Raise a :class:`ConfigError` naming ``source`` and ``field`` unless ``port`` is a UDP port.
+
+    ``None`` passes (no socket); 0 (an ephemeral port) only with ``allow_zero``.
+    """
     low = 0 if allow_zero else 1
     if port is None:
         return
     if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= 65535:
-        raise ConfigError(_WHERE, field, port, f"an integer port in [{low}, 65535]")
+        raise ConfigError(source, field, port, f"an integer port in {low}-65535")
+
+
+def resolve_host(host: str, *, field: str = "host", source: str = _WHERE) -> str:
+    """The IPv4 address of ``host`` (a name or an address), resolved once.
+
+    Raises:
+        ConfigError: the name does not resolve (names ``source`` and ``field``).
+    """
+    try:
+        infos = socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        reason = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
+        raise ConfigError(
+            source, field, host, f"not a known host ({reason}); use an IPv4 address or a name"
+        ) from None
+    return str(infos[0][4][0])
+
+
+def check_seconds(field: str, value: float | None, *, source: str = _WHERE) -> None:
+    """Raise a :class:`ConfigError` unless ``value`` is ``None`` or a time > 0 in [s]."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ConfigError(source, field, value, "> 0 s")
+
+
+def check_rate(rate: float, *, source: str = _WHERE) -> None:
+    """Raise a :class:`ConfigError` unless ``rate`` is a frame rate the streamer accepts."""
+    if not (isinstance(rate, int | float) and math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
+        raise ConfigError(source, "rate", rate, f"a frame rate in (0, {MAX_RATE_HZ:g}] Hz")
 
 
 def _one_line(text: str) -> str:
@@ -348,8 +398,9 @@ class Streamer(_Stoppable):
             current tick (the source is told first).
 
     Raises:
-        ConfigError: a bad rate, port or timing option.
-        OSError: a socket cannot be created, resolved or bound.
+        ConfigError: a bad rate, port, host or timing option, or a command port that
+            cannot be bound.
+        OSError: a socket cannot be created.
     """
 
     def __init__(
@@ -369,10 +420,9 @@ class Streamer(_Stoppable):
         realtime_priority: int = 10,
         graceful_stop: bool = True,
     ) -> None:
-        if not (isinstance(rate, int | float) and math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
-            raise ConfigError(_WHERE, "rate", rate, f"a frame rate in (0, {MAX_RATE_HZ:g}] Hz")
-        _check_port("port", port, allow_zero=False)
-        _check_port("command_port", command_port, allow_zero=True)
+        check_rate(rate)
+        check_port(port, field="port", allow_zero=False)
+        check_port(command_port, field="command_port", allow_zero=True)
         if not (math.isfinite(spin_s) and 0 <= spin_s < 1.0 / rate):
             raise ConfigError(_WHERE, "spin_s", spin_s, f"in [0, period = {1.0 / rate:g} s)")
         if not (math.isfinite(miss_fraction) and miss_fraction > 0):
@@ -393,16 +443,16 @@ class Streamer(_Stoppable):
         self.realtime = realtime
         self.realtime_priority = realtime_priority
         self.graceful_stop = graceful_stop
-        self._realtime_active = False
+        address = resolve_host(host)
+        command_address = None if command_port is None else resolve_host(command_host)
 
         self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._cmd: socket.socket | None = None
         try:
-            self._sock.connect((host, port))
-            if command_port is not None:
+            self._sock.connect((address, port))
+            if command_address is not None:
                 self._cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                self._cmd.bind((command_host, command_port))
-                self._cmd.setblocking(False)
+                self._bind_command_socket(self._cmd, command_address, command_port)
         except BaseException:
             self.close()
             raise
@@ -414,6 +464,16 @@ class Streamer(_Stoppable):
         self._reset()
 
     # -- resources --
+
+    @staticmethod
+    def _bind_command_socket(sock: socket.socket, address: str, port: int | None) -> None:
+        try:
+            sock.bind((address, port))
+        except OSError as exc:
+            raise ConfigError(
+                _WHERE, "command_port", port, f"cannot bind {address}:{port}: {exc.strerror}"
+            ) from None
+        sock.setblocking(False)
 
     @property
     def command_address(self) -> tuple[str, int] | None:
@@ -443,6 +503,8 @@ class Streamer(_Stoppable):
         self._stop_command = False
         self._stopping = False
         self._stop_reason: StopReason | None = None
+        self._next_progress = 0
+        self._awaiting: list[tuple[Command, Future[str], tuple[str, int]]] = []
 
     def stats(self) -> StreamStats:
         """A snapshot of the pacing statistics (final once :meth:`run` has returned)."""
@@ -488,8 +550,7 @@ class Streamer(_Stoppable):
             ProtocolError: the source returned a frame of the wrong shape.
             HarmonicGaitError: raised by ``source.next_frame()`` (the stream ends).
         """
-        if duration is not None and not (math.isfinite(duration) and duration > 0):
-            raise ConfigError(_WHERE, "duration", duration, "> 0 s or None")
+        check_seconds("duration", duration)
         if self._sock is None:
             raise HarmonicGaitError("Streamer.run() after close(): create a new Streamer")
         self._reset()
@@ -502,6 +563,7 @@ class Streamer(_Stoppable):
         finally:
             if previous is not None:
                 os.sched_setscheduler(0, *previous)
+            self._answer_unsettled()
         return self.stats()
 
     def _enter_realtime(self) -> tuple[int, os.sched_param] | None:
@@ -510,7 +572,15 @@ class Streamer(_Stoppable):
         try:
             previous = (os.sched_getscheduler(0), os.sched_getparam(0))
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
-        except (AttributeError, OSError):  # not Linux, or no privilege
+        except (AttributeError, OSError) as exc:  # not Linux, or no privilege
+            reason = exc.strerror if isinstance(exc, OSError) else "not available on this OS"
+            warnings.warn(
+                f"realtime: SCHED_FIFO refused ({reason}); streaming at normal priority, "
+                "so ticks can be late by milliseconds on a loaded machine. Grant "
+                "CAP_SYS_NICE (sudo setcap cap_sys_nice+ep <python>) or an rtprio limit",
+                RealtimeUnavailableWarning,
+                stacklevel=3,
+            )
             return None
         self._realtime_active = True
         return previous
@@ -579,6 +649,8 @@ class Streamer(_Stoppable):
         wake = deadline - self.spin_ns
         cmd = self._cmd
         now = clock()
+        if self._awaiting:
+            self._send_verdicts()
         if self.progress is not None and now >= self._next_progress and now < wake:
             self._next_progress += self.progress_every_ns
             self.progress(self.stats())
@@ -591,6 +663,8 @@ class Streamer(_Stoppable):
                 readable, _, _ = select.select((cmd,), (), (), timeout)
                 if readable:
                     self._serve_one(cmd)
+                if self._awaiting:
+                    self._send_verdicts()
             now = clock()
         while clock() < deadline:
             pass
@@ -598,7 +672,7 @@ class Streamer(_Stoppable):
     # -- commands --
 
     def _serve_one(self, cmd_sock: socket.socket) -> None:
-        """Receive one command datagram and answer each of its lines."""
+        """Receive one command datagram and answer each of its lines (some later)."""
         try:
             data, addr = cmd_sock.recvfrom(MAX_COMMAND_DATAGRAM + 1)
         except (BlockingIOError, InterruptedError):
@@ -606,22 +680,58 @@ class Streamer(_Stoppable):
         except OSError:  # e.g. ICMP error from an earlier reply; nothing to answer
             return
         if len(data) > MAX_COMMAND_DATAGRAM:
-            replies = [f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes"]
             self._malformed += 1
-        else:
-            lines = [line for line in data.split(b"\n") if line.strip()] or [data]
-            replies = [self.handle_line(line) for line in lines]
-        for reply in replies:
+            self._reply(f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes", addr)
+            return
+        for line in [line for line in data.split(b"\n") if line.strip()] or [data]:
+            outcome = self._execute(line)
+            if isinstance(outcome, str):
+                self._reply(outcome, addr)
+            else:
+                self._awaiting.append((*outcome, addr))
+
+    def _reply(self, text: str, addr: tuple[str, int]) -> None:
+        if self._cmd is not None:
             with contextlib.suppress(OSError):
-                cmd_sock.sendto(reply.encode("utf-8") + b"\n", addr)
+                self._cmd.sendto(text.encode("utf-8") + b"\n", addr)
+
+    def _send_verdicts(self) -> None:
+        """Answer the commands whose deferred verdict has come (in the idle time)."""
+        still = []
+        for cmd, verdict, addr in self._awaiting:
+            if verdict.done():
+                self._reply(self._verdict_reply(cmd, verdict), addr)
+            else:
+                still.append((cmd, verdict, addr))
+        self._awaiting[:] = still
+
+    def _answer_unsettled(self) -> None:
+        """At the end of a stream: answer every command still waiting for its verdict."""
+        for cmd, verdict, addr in self._awaiting:
+            if verdict.done():
+                self._reply(self._verdict_reply(cmd, verdict), addr)
+            else:
+                self._refused += 1
+                self._reply(f"error {cmd.name} not applied: the stream ended first", addr)
+        self._awaiting.clear()
 
     def handle_line(self, line: str | bytes) -> str:
         """Parse and execute one command line; return its one-line reply.
 
         Replies are ``ok <what was done>`` or ``error <reason>``; nothing here
-        raises for a bad line or a refused command. Exposed so that another
-        transport (a TCP server, a GUI) can reuse the same semantics.
+        raises for a bad line or a refused command. A deferred verdict is waited
+        for. Exposed so that another transport (a TCP server, a GUI) can reuse the
+        same semantics; the streamer itself never waits.
         """
+        outcome = self._execute(line)
+        if isinstance(outcome, str):
+            return outcome
+        cmd, verdict = outcome
+        verdict.exception()  # waits
+        return self._verdict_reply(cmd, verdict)
+
+    def _execute(self, line: str | bytes) -> str | tuple[Command, Future[str]]:
+        """The reply to ``line``, or the command and the future of its verdict."""
         try:
             cmd = parse_command(line)
         except CommandError as exc:
@@ -638,10 +748,27 @@ class Streamer(_Stoppable):
         try:
             ack = self.source.command(cmd)
         except HarmonicGaitError as exc:
-            self._refused += 1
-            return f"error {cmd.name} refused: {_one_line(str(exc))}"
+            return self._refusal(cmd, exc)
+        if isinstance(ack, Future):
+            return cmd, ack
+        return self._acceptance(cmd, ack)
+
+    def _verdict_reply(self, cmd: Command, verdict: Future[str]) -> str:
+        """The reply to ``cmd`` once its deferred ``verdict`` is done."""
+        exc = verdict.exception()
+        if exc is None:
+            return self._acceptance(cmd, verdict.result())
+        if isinstance(exc, HarmonicGaitError):
+            return self._refusal(cmd, exc)
+        return self._refusal(cmd, HarmonicGaitError(f"its check failed: {exc!r}"))
+
+    def _acceptance(self, cmd: Command, ack: str | None) -> str:
         self._ok += 1
         return f"ok {cmd}: {_one_line(ack)}" if ack else f"ok {cmd}"
+
+    def _refusal(self, cmd: Command, exc: HarmonicGaitError) -> str:
+        self._refused += 1
+        return f"error {cmd.name} refused: {_one_line(str(exc))}"
 
     def _handle_stop(self, cmd: Command) -> str:
         """``stop``: graceful (source finishes) the first time, immediate otherwise."""
@@ -649,6 +776,8 @@ class Streamer(_Stoppable):
         if self.graceful_stop and not self._stopping:
             try:
                 ack = self.source.command(cmd)
+                if isinstance(ack, Future):  # a stop needs no check: settled at once
+                    ack = ack.result() if ack.done() else None
             except HarmonicGaitError as exc:
                 self._stop_command = True
                 return (
@@ -698,6 +827,7 @@ def stream(
     Raises:
         ConfigError, ProtocolError, HarmonicGaitError, OSError: as :class:`Streamer`.
     """
+    check_seconds("duration", duration)  # before any socket is opened
     with Streamer(
         source, host, port, rate, command_port=command_port, command_host=command_host,
         progress=progress, realtime=realtime, graceful_stop=graceful_stop,
@@ -804,16 +934,21 @@ class Listener(_Stoppable):
             the listener is busy).
 
     Raises:
-        ConfigError: a bad port.
-        OSError: the socket cannot be bound.
+        ConfigError: a bad port or host, or the socket cannot be bound.
     """
 
     def __init__(self, port: int, *, host: str = "127.0.0.1", rcvbuf: int = 1 << 20) -> None:
-        _check_port("port", port, allow_zero=True)
+        check_port(port, field="port", allow_zero=True)
+        address = resolve_host(host)
         self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-            self._sock.bind((host, port))
+            self._sock.bind((address, port))
+        except OSError as exc:
+            self.close()
+            raise ConfigError(
+                _WHERE, "port", port, f"cannot bind {address}:{port}: {exc.strerror}"
+            ) from None
         except BaseException:
             self.close()
             raise
@@ -863,75 +998,119 @@ class Listener(_Stoppable):
         sock = self._sock
         if sock is None:
             raise HarmonicGaitError("Listener.run() after close(): create a new Listener")
-        for name, value in (("duration", duration), ("idle_timeout", idle_timeout)):
-            if value is not None and not (math.isfinite(value) and value > 0):
-                raise ConfigError(_WHERE, name, value, "> 0 s or None")
+        check_seconds("duration", duration)
+        check_seconds("idle_timeout", idle_timeout)
         self._stop_event.clear()
-        clock = time.monotonic_ns
-        start = clock()
-        end = start + int(duration * 1e9) if duration is not None else None
-        idle_ns = int(idle_timeout * 1e9) if idle_timeout is not None else None
-        report_ns = int(report_every * 1e9) if report_every else None
-        next_report = start + report_ns if report_ns else None
-
+        clock = _ListenClock(duration, idle_timeout, report_every)
+        counts = _ListenCounts(expect_joints, on_frame)
         buf = bytearray(MAX_DATAGRAM + 1)
         view = memoryview(buf)
-        seqs = _SequenceTracker()
-        latency = NsHistogram()
-        st = _ArrivalStats()
-        st.last_activity = start
         try:
             while not self._stop_event.is_set():
-                now = clock()
-                limits = [now + 100_000_000]  # wake at least every 0.1 s for request_stop
-                if end is not None:
-                    limits.append(end)
-                if idle_ns is not None:
-                    limits.append(st.last_activity + idle_ns)
-                if next_report is not None:
-                    if now >= next_report:
-                        out("listen: " + st.result(seqs, latency).summary())
-                        next_report += report_ns  # type: ignore[operator]
-                    limits.append(next_report)
-                if end is not None and now >= end:
+                now = time.monotonic_ns()
+                if clock.report_due(now):
+                    out("listen: " + counts.result().summary())
+                if clock.expired(now):
                     break
-                if idle_ns is not None and now >= st.last_activity + idle_ns:
-                    break
-                sock.settimeout(max(min(limits) - now, 1_000) / 1e9)
+                sock.settimeout(clock.timeout_s(now))
                 try:
                     n = sock.recv_into(buf)
                 except TimeoutError:
                     continue
-                recv_ns = clock()
-                st.last_activity = recv_ns
-                try:
-                    frame = decode_frame(view[:n])
-                    if expect_joints is not None and (frame.joints is not None) != expect_joints:
-                        raise ProtocolError(
-                            f"frame seq {frame.seq} "
-                            f"{'has no' if expect_joints else 'has'} joints "
-                            f"(listening with expect_joints={expect_joints})"
-                        )
-                except ProtocolError as exc:
-                    st.bad += 1
-                    st.last_error = str(exc)
-                    continue
-                restarts = seqs.restarts
-                seqs.add(frame.seq)
-                if seqs.restarts != restarts:
-                    st.prev_recv = None  # a new stream: no interarrival across the gap
-                latency.add(recv_ns - frame.send_ns)
-                st.add(recv_ns, frame.send_ns, frame.joints is not None)
-                if on_frame is not None:
-                    on_frame(frame, recv_ns)
-                if max_frames is not None and st.received >= max_frames:
+                recv_ns = time.monotonic_ns()
+                clock.last_activity = recv_ns
+                counts.add(view[:n], recv_ns)
+                if max_frames is not None and counts.arrivals.received >= max_frames:
                     break
         except KeyboardInterrupt:
             pass
-        result = st.result(seqs, latency)
+        result = counts.result()
         if report_every is not None:
             out("listen: final: " + result.summary())
         return result
+
+
+class _ListenClock:
+    """When the listener reports, when it ends, and how long one receive may wait."""
+
+    def __init__(
+        self, duration: float | None, idle_timeout: float | None, report_every: float | None
+    ) -> None:
+        start = time.monotonic_ns()
+        self.end = start + int(duration * 1e9) if duration is not None else None
+        self.idle_ns = int(idle_timeout * 1e9) if idle_timeout is not None else None
+        self.report_ns = int(report_every * 1e9) if report_every else None
+        self.next_report = start + self.report_ns if self.report_ns else None
+        self.last_activity = start
+
+    def report_due(self, now: int) -> bool:
+        """True (once per interval) when a periodic summary is due."""
+        if self.next_report is None or self.report_ns is None or now < self.next_report:
+            return False
+        self.next_report += self.report_ns
+        return True
+
+    def expired(self, now: int) -> bool:
+        """True when ``duration`` or ``idle_timeout`` has run out."""
+        if self.end is not None and now >= self.end:
+            return True
+        return self.idle_ns is not None and now >= self.last_activity + self.idle_ns
+
+    def timeout_s(self, now: int) -> float:
+        """How long the next receive may wait in [s]: at most 0.1 s, for ``request_stop``."""
+        limits = [now + 100_000_000]
+        if self.end is not None:
+            limits.append(self.end)
+        if self.idle_ns is not None:
+            limits.append(self.last_activity + self.idle_ns)
+        if self.next_report is not None:
+            limits.append(self.next_report)
+        return max(min(limits) - now, 1_000) / 1e9
+
+
+class _ListenCounts:
+    """Decodes each datagram and keeps the sequence, latency and arrival statistics."""
+
+    def __init__(
+        self,
+        expect_joints: bool | None,
+        on_frame: Callable[[DecodedFrame, int], object] | None,
+    ) -> None:
+        self.expect_joints = expect_joints
+        self.on_frame = on_frame
+        self.seqs = _SequenceTracker()
+        self.latency = NsHistogram()
+        self.arrivals = _ArrivalStats()
+
+    def add(self, data: memoryview, recv_ns: int) -> None:
+        """Count one datagram received at ``recv_ns`` [ns]."""
+        try:
+            frame = self._decode(data)
+        except ProtocolError as exc:
+            self.arrivals.bad += 1
+            self.arrivals.last_error = str(exc)
+            return
+        restarts = self.seqs.restarts
+        self.seqs.add(frame.seq)
+        if self.seqs.restarts != restarts:
+            self.arrivals.prev_recv = None  # a new stream: no interarrival across the gap
+        self.latency.add(recv_ns - frame.send_ns)
+        self.arrivals.add(recv_ns, frame.send_ns, frame.joints is not None)
+        if self.on_frame is not None:
+            self.on_frame(frame, recv_ns)
+
+    def _decode(self, data: memoryview) -> DecodedFrame:
+        frame = decode_frame(data)
+        if self.expect_joints is not None and (frame.joints is not None) != self.expect_joints:
+            raise ProtocolError(
+                f"frame seq {frame.seq} {'has no' if self.expect_joints else 'has'} joints "
+                f"(listening with expect_joints={self.expect_joints})"
+            )
+        return frame
+
+    def result(self) -> ListenStats:
+        """The statistics so far."""
+        return self.arrivals.result(self.seqs, self.latency)
 
 
 class _ArrivalStats:
@@ -940,7 +1119,6 @@ class _ArrivalStats:
     def __init__(self) -> None:
         self.received = self.bad = self.joints = 0
         self.last_error = ""
-        self.last_activity = 0
         self.first_recv = self.last_recv = 0
         self.prev_recv: int | None = None
         self.prev_send = 0
@@ -1000,6 +1178,7 @@ def listen(
     report_every: float | None = 1.0,
     out: Callable[[str], object] = print,
     idle_timeout: float | None = None,
+    max_frames: int | None = None,
 ) -> ListenStats:
     """Listen for frames on ``host:port``; the CLI's ``hgait listen --port PORT``.
 
@@ -1016,4 +1195,53 @@ def listen(
             report_every=report_every,
             out=out,
             idle_timeout=idle_timeout,
+            max_frames=max_frames,
         )
+
+
+# -- the command client -----------------------------------------------------------------
+
+
+class NoReplyError(HarmonicGaitError):
+    """A command got no reply: nothing listens there, or the datagram was lost."""
+
+
+def send_command(host: str, port: int, line: str, *, timeout: float = 2.0) -> str:
+    """Send one command line to a streamer's command socket; return its reply line.
+
+    The client of ``docs/streaming.md`` section 3 (``hgait command``). The command is
+    sent once: a lost datagram is not resent, since ``stop`` twice is not ``stop``.
+
+    Args:
+        host: the streamer's host (name or IPv4 address).
+        port: its command port.
+        line: one command line, e.g. ``"speed 0.1"``.
+        timeout: how long to wait for the reply in [s].
+
+    Returns:
+        The reply without its newline: ``ok ...`` or ``error ...``.
+
+    Raises:
+        ConfigError: a bad port, host or timeout.
+        NoReplyError: no reply within ``timeout``, or nothing listens on the port.
+    """
+    check_port(port, field="port", allow_zero=False)
+    check_seconds("timeout", timeout)
+    address = resolve_host(host)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(timeout)
+        sock.connect((address, port))
+        try:
+            sock.send(line.encode("utf-8"))
+            reply = sock.recv(MAX_COMMAND_DATAGRAM)
+        except TimeoutError:
+            raise NoReplyError(
+                f"no reply from {host}:{port} within {timeout:g} s "
+                f"(is 'hgait stream --command-port {port}' running there?)"
+            ) from None
+        except ConnectionRefusedError:
+            raise NoReplyError(
+                f"nothing listens on {host}:{port} "
+                f"(start 'hgait stream --command-port {port}' first)"
+            ) from None
+    return reply.decode("utf-8", errors="replace").rstrip("\n")
