@@ -1,32 +1,53 @@
-"""Benchmark of the real-time stream on loopback (issue 7): pacing, loss, send-path cost.
+"""Benchmark of the real-time stream on loopback (issues 7, 10): pacing, loss, commands.
 
 Streams the paper's gait walked by the online generator, with joint angles from the
 warm-started whole-body IK (``--source sine``: synthetic sinusoids instead), at
-``--rate`` Hz for ``--duration`` s to a listener in another process, on 127.0.0.1, then prints the pacing statistics of
-the streamer, what the listener saw, and the cost of the per-tick send path
-(in the stream, and in a tight loop).
+``--rate`` Hz for ``--duration`` s to a listener in another process, on 127.0.0.1, twice:
+once without commands, once with ``--commands`` step-changing commands per 10 s sent by
+that other process (``step_length 2.0`` among them, which the IK check refuses). It
+prints the pacing statistics of both runs, what the listener saw, the replies and how
+long they took, and the cost of the per-tick send path (in the stream, and in a tight
+loop). The commands are checked off the pacing loop (docs/streaming.md section 3), so
+the late-tick count of the run with commands should equal that of the run without.
 
 Usage::
 
-    python benchmarks/bench_stream.py                  # 500 Hz, 60 s, joints
+    python benchmarks/bench_stream.py                  # 500 Hz, 2 x 60 s, joints
     python benchmarks/bench_stream.py --duration 10 --realtime
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import multiprocessing as mp
 import socket
+import threading
 import time
 from multiprocessing.connection import Connection
 
 import numpy as np
 
 from harmonic_gait.realtime.protocol import Command, FrameEncoder
-from harmonic_gait.realtime.streaming import Listener, ListenStats, stream
+from harmonic_gait.realtime.streaming import (
+    FrameSource,
+    Listener,
+    ListenStats,
+    Streamer,
+    StreamStats,
+)
 
 LOOPBACK = "127.0.0.1"
+
+STEP_COMMANDS = (
+    "step_length 2.0",
+    "speed 0.1",
+    "step_length 0.3",
+    "step_length 2.0",
+    "speed 0.08",
+)
+"""The commands sent in turn; ``step_length 2.0`` is out of the legs' reach (refused)."""
 
 
 class SineSource:
@@ -51,11 +72,39 @@ class SineSource:
         pass
 
 
-def _listener_process(conn: Connection, duration: float) -> None:
+def _commander(port: int, interval: float, stop: threading.Event, replies: list) -> None:
+    """Send :data:`STEP_COMMANDS` in turn, one every ``interval`` s; keep reply and delay."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(5.0)
+        for line in itertools.cycle(STEP_COMMANDS):
+            if stop.wait(interval):
+                return
+            t0 = time.monotonic()
+            sock.sendto(line.encode(), (LOOPBACK, port))
+            try:
+                reply = sock.recv(4096).decode().strip()
+            except TimeoutError:
+                reply = "(no reply)"
+            replies.append((line, reply, time.monotonic() - t0))
+
+
+def _listener_process(conn: Connection, duration: float, interval: float | None) -> None:
+    """Receive the frames and, when ``interval`` is set, send the commands (this process)."""
     with Listener(0, host=LOOPBACK) as listener:
         conn.send(listener.address[1])
+        command_port = conn.recv()
+        stop, replies = threading.Event(), []
+        commander = None
+        if interval is not None:
+            commander = threading.Thread(
+                target=_commander, args=(command_port, interval, stop, replies)
+            )
+            commander.start()
         stats = listener.run(duration=duration, idle_timeout=2.0, report_every=None)
-    conn.send(stats)
+        stop.set()
+        if commander is not None:
+            commander.join()
+    conn.send((stats, replies))
 
 
 def tight_loop_cost(n: int, joints: bool) -> tuple[float, float]:
@@ -91,10 +140,102 @@ def tight_loop_cost(n: int, joints: bool) -> tuple[float, float]:
     return (t2 - t1) / n, (t1 - t0) / n
 
 
+def run_once(
+    args: argparse.Namespace, joints: bool, commands: float | None
+) -> tuple[StreamStats, ListenStats, list]:
+    """One stream; ``commands`` per 10 s from the listener's process, or none."""
+    interval = None if commands is None else 10.0 / commands
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_listener_process, args=(child, args.duration + 30.0, interval))
+    proc.start()
+    try:
+        port = parent.recv()
+        source = make_source(args, joints)
+        with Streamer(
+            source, LOOPBACK, port, args.rate, command_port=0, realtime=args.realtime
+        ) as s:
+            parent.send(s.command_address[1])  # type: ignore[index]
+            stats = s.run(duration=args.duration)
+        heard, replies = parent.recv()
+    finally:
+        proc.join(timeout=40.0)
+        if proc.is_alive():
+            proc.terminate()
+    return stats, heard, replies
+
+
+def make_source(args: argparse.Namespace, joints: bool) -> FrameSource:
+    """The online generator with its IK check (as ``hgait stream``), or sinusoids."""
+    if args.source == "sine":
+        return SineSource(args.rate, joints)
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+    from harmonic_gait.robot.robotfile import load_robot
+
+    gait = load_preset("paper")
+    ik = JointSolver(load_robot(), gait.gait.k_h)
+    gen = OnlineGenerator(gait, rate=args.rate, solver=ik if joints else None, checker=ik.checker)
+    gen.prepare_checks()  # the worker is up before the first tick
+    gen.request("start")
+    return gen
+
+
+def report(title: str, stats: StreamStats, heard: ListenStats, replies: list) -> None:
+    us = 1e6
+    print(title)
+    print("  streamer")
+    print(f"    ticks             {stats.ticks}  (realtime={stats.realtime})")
+    print(f"    achieved rate     {stats.achieved_rate_hz:.3f} Hz (target {stats.rate_hz:g})")
+    print(
+        f"    late ticks        {stats.misses} ({100 * stats.miss_ratio:.2f} %, "
+        f"late > {stats.miss_threshold_s * us:.0f} us)"
+    )
+    print(
+        f"    jitter            p50 {stats.jitter_p50_s * us:.1f} us, "
+        f"p99 {stats.jitter_p99_s * us:.1f} us, max {stats.jitter_max_s * us:.1f} us"
+    )
+    print(
+        f"    source next_frame mean {stats.source_mean_s * us:.1f} us, "
+        f"max {stats.source_max_s * us:.1f} us"
+    )
+    print(
+        f"    send path         mean {stats.send_path_mean_s * us:.1f} us, "
+        f"max {stats.send_path_max_s * us:.1f} us (in the stream, receiver wake-up included)"
+    )
+    print(f"    send errors       {stats.send_errors}")
+    print(
+        f"    commands          ok {stats.commands_ok}, refused {stats.commands_refused}, "
+        f"malformed {stats.commands_malformed}"
+    )
+    print("  listener")
+    print(f"    received          {heard.received}  (bad {heard.bad}, restarts {heard.restarts})")
+    print(
+        f"    lost / reordered / duplicates  {heard.lost} / {heard.reordered} / {heard.duplicates}"
+    )
+    print(f"    rate              {heard.rate_hz:.3f} Hz")
+    print(
+        f"    latency           p50 {heard.latency_p50_s * us:.1f} us, "
+        f"p99 {heard.latency_p99_s * us:.1f} us, max {heard.latency_max_s * us:.1f} us"
+    )
+    print(
+        f"    inter-arrival     mean {heard.interarrival_mean_s * us:.1f} us, "
+        f"std {heard.interarrival_std_s * us:.1f} us, RFC 3550 jitter {heard.jitter_s * us:.1f} us"
+    )
+    if replies:
+        delays = sorted(delay for _, _, delay in replies)
+        print(
+            f"  replies           {len(replies)}, delay median {1e3 * delays[len(delays) // 2]:.0f} ms, "
+            f"max {1e3 * delays[-1]:.0f} ms"
+        )
+        for line, reply, delay in replies[: len(STEP_COMMANDS)]:
+            print(f"    {line!r:20} -> {reply[:70]}  ({1e3 * delay:.0f} ms)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=60.0, help="stream length [s]")
-    parser.add_argument("--rate", type=float, default=500.0, help="frame rate [Hz]")
+    parser.add_argument("--duration", type=float, default=60.0, help="length of each run [s] (60)")
+    parser.add_argument("--rate", type=float, default=500.0, help="frame rate [Hz] (500)")
     parser.add_argument("--no-joints", action="store_true", help="frames without joints")
     parser.add_argument(
         "--source",
@@ -103,86 +244,30 @@ def main() -> None:
         help="gait: the online generator + IK (default); sine: synthetic frames",
     )
     parser.add_argument(
+        "--commands", type=float, default=5.0, help="commands per 10 s in the second run (5)"
+    )
+    parser.add_argument(
         "--realtime", action="store_true", help="ask for SCHED_FIFO (needs privilege)"
     )
     args = parser.parse_args()
     joints = not args.no_joints
-
-    ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe()
-    proc = ctx.Process(target=_listener_process, args=(child, args.duration + 30.0))
-    proc.start()
-    try:
-        port = parent.recv()
-        print(
-            f"streaming {args.rate:g} Hz for {args.duration:g} s to {LOOPBACK}:{port}, "
-            f"source={args.source}, joints={'yes' if joints else 'no'}, "
-            f"realtime={'asked' if args.realtime else 'no'}"
-        )
-        if args.source == "gait":
-            from harmonic_gait.gait.gaitfile import load_preset
-            from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
-            from harmonic_gait.robot.robotfile import load_robot
-
-            gait = load_preset("paper")
-            solver = JointSolver(load_robot(), gait.gait.k_h) if joints else None
-            source = OnlineGenerator(gait, rate=args.rate, solver=solver)
-            source.request("start")
-        else:
-            source = SineSource(args.rate, joints)
-        stats = stream(
-            source,
-            LOOPBACK,
-            port,
-            args.rate,
-            duration=args.duration,
-            realtime=args.realtime,
-        )
-        heard: ListenStats = parent.recv()
-    finally:
-        proc.join(timeout=40.0)
-        if proc.is_alive():
-            proc.terminate()
+    print(
+        f"streaming {args.rate:g} Hz for {args.duration:g} s to {LOOPBACK}, twice, "
+        f"source={args.source}, joints={'yes' if joints else 'no'}, "
+        f"realtime={'asked' if args.realtime else 'no'}"
+    )
+    quiet = run_once(args, joints, None)
+    commanded = run_once(args, joints, args.commands)
+    report("run without commands", *quiet)
+    report(f"run with {args.commands:g} step-changing commands per 10 s", *commanded)
+    print(
+        f"late ticks: {quiet[0].misses} without commands, {commanded[0].misses} with "
+        f"({'equal' if quiet[0].misses == commanded[0].misses else 'NOT equal'})"
+    )
     hot, enc = tight_loop_cost(100_000, joints)
-
-    us = 1e6
-    print("streamer")
-    print(f"  ticks             {stats.ticks}  (realtime={stats.realtime})")
-    print(f"  achieved rate     {stats.achieved_rate_hz:.3f} Hz (target {stats.rate_hz:g})")
     print(
-        f"  deadline misses   {stats.misses} ({100 * stats.miss_ratio:.2f} %, "
-        f"late > {stats.miss_threshold_s * us:.0f} us)"
-    )
-    print(
-        f"  jitter            p50 {stats.jitter_p50_s * us:.1f} us, "
-        f"p99 {stats.jitter_p99_s * us:.1f} us, max {stats.jitter_max_s * us:.1f} us"
-    )
-    print(
-        f"  source next_frame mean {stats.source_mean_s * us:.1f} us, "
-        f"max {stats.source_max_s * us:.1f} us"
-    )
-    print(
-        f"  send path         mean {stats.send_path_mean_s * us:.1f} us, "
-        f"max {stats.send_path_max_s * us:.1f} us (in the stream, receiver wake-up included)"
-    )
-    print(
-        f"                    {hot * us:.2f} us encode+stamp+send, {enc * us:.2f} us encode "
-        "(tight loop, 100000 ticks)"
-    )
-    print(f"  send errors       {stats.send_errors}")
-    print("listener")
-    print(f"  received          {heard.received}  (bad {heard.bad})")
-    print(
-        f"  lost / reordered / duplicates  {heard.lost} / {heard.reordered} / {heard.duplicates}"
-    )
-    print(f"  rate              {heard.rate_hz:.3f} Hz")
-    print(
-        f"  latency           p50 {heard.latency_p50_s * us:.1f} us, "
-        f"p99 {heard.latency_p99_s * us:.1f} us, max {heard.latency_max_s * us:.1f} us"
-    )
-    print(
-        f"  inter-arrival     mean {heard.interarrival_mean_s * us:.1f} us, "
-        f"std {heard.interarrival_std_s * us:.1f} us, RFC 3550 jitter {heard.jitter_s * us:.1f} us"
+        f"send path, tight loop: {hot * 1e6:.2f} us encode+stamp+send, {enc * 1e6:.2f} us encode "
+        "(100000 ticks)"
     )
 
 

@@ -216,7 +216,7 @@ def test_ticks_go_on_while_a_command_is_checked(tmp_path: Path) -> None:
             assert frame.module == 0
         assert not reply.done()  # the gate is shut: no verdict yet, the ticks went on
         (tmp_path / "open").touch()
-        assert reply.result(timeout=60.0) == "speed = 0.1 from the next module"
+        assert gen.await_reply(reply, timeout=60.0) == "speed = 0.1 from the next module"
         while gen.tick().module < 2:
             pass
     assert gate.checked() == [1]
@@ -231,7 +231,7 @@ def test_a_boundary_before_the_verdict_keeps_the_old_step_and_rechecks(tmp_path:
         assert not reply.done()
         (tmp_path / "open").touch()
         # the verdict on module 1 is stale: the same command is tried on module 2
-        assert reply.result(timeout=60.0) == "speed = 0.1 from the next module"
+        assert gen.await_reply(reply, timeout=60.0) == "speed = 0.1 from the next module"
         while gen.tick().module < 3:
             pass
     assert gate.checked() == [1, 2]
@@ -244,8 +244,8 @@ def test_commands_are_tried_in_order_each_on_top_of_the_last() -> None:
     with gen:
         first = gen.submit("step_length", 0.3)
         second = gen.submit("speed", 0.1)
-        assert second.result(timeout=60.0) == "speed = 0.1 from the next module"
-        assert first.done()
+        assert gen.await_reply(second, timeout=60.0) == "speed = 0.1 from the next module"
+        assert first.result() == "step_length = 0.3 from the next module"
         gen.request("start")
         gen.tick()
     assert gen.modules[0].kind == "start"

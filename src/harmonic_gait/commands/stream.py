@@ -139,7 +139,7 @@ def run_stream(args: argparse.Namespace) -> int:
         flags_named(STREAM_FLAGS),
         realtime_warnings_to_stderr(),
     ):
-        gen.prepare_checks().result()  # start the checking worker before the first tick
+        gen.prepare_checks()  # start the checking worker before the first tick
         if not args.wait:
             gen.request("start")
         print(

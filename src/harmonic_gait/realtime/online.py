@@ -11,9 +11,11 @@ A command that would make the next step impossible is refused before it takes ef
 the new parameters are validated, the next module is planned on trial and, with a
 ``checker`` (e.g. :class:`IKCheck`), solved at a coarse rate. That trial costs tens of
 milliseconds of Python, so it never runs on the caller's thread: :meth:`OnlineGenerator.submit`
-hands it to a checking thread, which runs it in a worker *process* (a thread would hold
-the GIL and delay the ticks) and returns a :class:`~concurrent.futures.Future` of the
-verdict. Trials run one at a time, in the order the commands came.
+hands it to a worker *process* (a thread would hold the GIL and delay the ticks) and
+returns a :class:`~concurrent.futures.Future` of the reply. Trials run one at a time, in
+the order the commands came, each on top of the ones accepted before it. The generator
+itself is single-threaded: :meth:`~OnlineGenerator.tick` (cheaply) picks up a finished
+trial, so the thread that ticks never waits for one and nothing is locked.
 
 The verdict takes effect at the next module boundary. If that boundary arrives while
 the trial still runs, the walk goes on with the last good parameters (as for a refused
@@ -28,10 +30,9 @@ from __future__ import annotations
 import functools
 import math
 import multiprocessing
-import queue
-import threading
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, Self
@@ -93,7 +94,7 @@ function or an object such as :class:`IKCheck`, not a lambda or a closure).
 
 @dataclass
 class _Pending:
-    """What takes effect at the next module boundary (guarded by the generator's lock)."""
+    """What takes effect at the next module boundary."""
 
     overrides: dict[str, Any] = field(default_factory=dict)
     gait: Gait | None = None  # the gait with ``overrides``, checked
@@ -146,10 +147,23 @@ def _shared_executor() -> ProcessPoolExecutor:
 
 @dataclass(frozen=True)
 class _CheckJob:
+    """A commanded parameter waiting for its verdict."""
+
     name: str
     key: str
     number: float
     reply: Future[str]
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """A job's trial under way in the worker, against the module next at ``epoch``."""
+
+    job: _CheckJob
+    epoch: int
+    attempt: int
+    overrides: dict[str, Any]
+    verdict: Future[TrialVerdict]
 
 
 class OnlineGenerator:
@@ -196,11 +210,10 @@ class OnlineGenerator:
         self.module: Module | None = None
         self.modules: list[Module] = []
         self._pending = _Pending()
-        self._lock = threading.Lock()  # guards gait, state, module, _pending, _epoch
         self._epoch = 0  # +1 whenever the module that follows the current one changes
         self._executor = check_executor
-        self._jobs: queue.SimpleQueue[_CheckJob | None] = queue.SimpleQueue()
-        self._check_thread: threading.Thread | None = None
+        self._jobs: deque[_CheckJob] = deque()
+        self._trial: _Trial | None = None
         self._tick = 0
         self._stopping = False
         self._finished = False
@@ -239,8 +252,9 @@ class OnlineGenerator:
             number = float(value)
         except (TypeError, ValueError):
             raise ConfigError("command", name, value, "needs a number") from None
-        self._start_check_thread()
-        self._jobs.put(_CheckJob(name, TUNABLE[name], number, reply))
+        self._jobs.append(_CheckJob(name, TUNABLE[name], number, reply))
+        if self._trial is None:
+            self._launch_next()
         return reply
 
     def request(self, name: str, value: Any = None) -> str:
@@ -252,23 +266,54 @@ class OnlineGenerator:
             ConfigError: unknown command, bad value, or parameters that make the next
                 step impossible; nothing is queued then.
         """
-        return self.submit(name, value).result()
+        return self.await_reply(self.submit(name, value))
 
-    def prepare_checks(self) -> Future[str]:
+    def await_reply(self, reply: Future[str], timeout: float | None = None) -> str:
+        """Wait, without ticking, until ``reply`` (from :meth:`submit`) is settled.
+
+        For a caller that does not tick meanwhile: trials are settled here instead
+        of in :meth:`tick` (a verdict that comes late for its module is re-tried).
+
+        Returns:
+            The acknowledgement.
+
+        Raises:
+            ConfigError: the command was refused.
+            TimeoutError: not settled within ``timeout`` [s].
+        """
+        while not reply.done():
+            if self._trial is not None:
+                done, _ = wait([self._trial.verdict], timeout=timeout)
+                if not done:
+                    raise TimeoutError(f"no verdict within {timeout} s")
+            self._poll_trial()
+        return reply.result()
+
+    def prepare_checks(self) -> str:
         """Start the checking worker and try the current parameters (loads the checker).
 
         Call before a real-time stream so that the first command is not answered
-        late by the worker's start-up; the future fails if the gait's next module is
-        not feasible.
+        late by the worker's start-up.
+
+        Raises:
+            ConfigError: the gait's next module is not feasible.
         """
-        return self.submit("speed", self.gait.gait.speed)
+        return self.request("speed", self.gait.gait.speed)
 
     def close(self) -> None:
-        """Stop the checking thread (idempotent); the shared worker process stays."""
-        if self._check_thread is not None:
-            self._jobs.put(None)
-            self._check_thread.join()
-            self._check_thread = None
+        """Refuse the commands still waiting for a verdict (idempotent).
+
+        The shared worker process stays for the next generator.
+        """
+        if self._trial is not None:
+            self._trial.verdict.cancel()
+            self._jobs.appendleft(self._trial.job)
+            self._trial = None
+        while self._jobs:
+            job = self._jobs.popleft()
+            job.reply.set_exception(
+                ConfigError("command", job.name, job.number, "not applied: the walk ended")
+            )
 
     def __enter__(self) -> Self:
         return self
@@ -277,59 +322,65 @@ class OnlineGenerator:
         self.close()
 
     def _start_or_stop(self, name: str) -> str:
-        with self._lock:
-            if name == "stop":
-                self._pending.stop = True
-                return "stop at the next module boundary"
-            if self._finished:
-                raise ConfigError("command", "start", None, "the walk has ended")
-            self._pending.start = True
-            return "start queued"
+        if name == "stop":
+            self._pending.stop = True
+            return "stop at the next module boundary"
+        if self._finished:
+            raise ConfigError("command", "start", None, "the walk has ended")
+        self._pending.start = True
+        return "start queued"
 
-    def _start_check_thread(self) -> None:
-        if self._check_thread is None:
-            self._check_thread = threading.Thread(
-                target=self._serve_checks, name="hgait-command-check", daemon=True
-            )
-            self._check_thread.start()
-
-    def _serve_checks(self) -> None:
-        """The checking thread: one trial at a time, in the order the commands came."""
-        while (job := self._jobs.get()) is not None:
-            try:
-                job.reply.set_result(self._settle(job))
-            except HarmonicGaitError as exc:
-                job.reply.set_exception(exc)
-            except Exception as exc:  # a broken worker: the client gets an answer anyway
-                job.reply.set_exception(exc)
-
-    def _settle(self, job: _CheckJob) -> str:
-        """Try ``job`` until its verdict is for the module that is still next."""
+    def _launch_next(self, attempt: int = 1) -> None:
+        """Send the first waiting job to the worker, tried against the module next now."""
+        if not self._jobs:
+            self._trial = None
+            return
+        job = self._jobs[0]
+        overrides = {**self._pending.overrides, job.key: job.number}
+        state, kind = self._next_start()
         executor = self._executor or _shared_executor()
-        for _ in range(MAX_CHECK_ATTEMPTS):
-            with self._lock:
-                epoch = self._epoch
-                overrides = {**self._pending.overrides, job.key: job.number}
-                state, kind = self._next_start()
-                gait = self.gait
-            verdict = executor.submit(
-                trial_module, self.checker, gait, overrides, state, kind
-            ).result()
-            with self._lock:
-                if self._epoch != epoch:
-                    continue  # the boundary came first: try against the module now next
-                if verdict.gait is None:
-                    raise ConfigError("command", "next step", "refused", verdict.refusal)
-                self._pending.overrides = overrides
-                self._pending.gait = verdict.gait
-                return f"{job.name} = {job.number:g} from the next module"
-        raise ConfigError(
-            "command",
-            job.name,
-            job.number,
-            f"not applied: {MAX_CHECK_ATTEMPTS} module boundaries passed during its check; "
-            "send it again",
-        )
+        verdict = executor.submit(trial_module, self.checker, self.gait, overrides, state, kind)
+        self._trial = _Trial(job, self._epoch, attempt, overrides, verdict)
+
+    def _poll_trial(self) -> None:
+        """Settle the trial under way if its verdict has come (cheap when it has not)."""
+        trial = self._trial
+        if trial is None or not trial.verdict.done():
+            return
+        job = trial.job
+        if trial.epoch != self._epoch:  # the boundary came first: try the module now next
+            if trial.attempt < MAX_CHECK_ATTEMPTS:
+                self._launch_next(trial.attempt + 1)
+                return
+            self._jobs.popleft()
+            job.reply.set_exception(
+                ConfigError(
+                    "command",
+                    job.name,
+                    job.number,
+                    f"not applied: {MAX_CHECK_ATTEMPTS} module boundaries passed during "
+                    "its check; send it again",
+                )
+            )
+        else:
+            self._jobs.popleft()
+            self._settle(job, trial)
+        self._launch_next()
+
+    def _settle(self, job: _CheckJob, trial: _Trial) -> None:
+        """Accept (for the next boundary) or refuse ``job`` on its current verdict."""
+        try:
+            verdict = trial.verdict.result()
+        except Exception as exc:  # a broken worker: the client gets an answer anyway
+            job.reply.set_exception(exc)
+            return
+        if verdict.gait is None:
+            refusal = ConfigError("command", "next step", "refused", verdict.refusal)
+            job.reply.set_exception(refusal)
+            return
+        self._pending.overrides = trial.overrides
+        self._pending.gait = verdict.gait
+        job.reply.set_result(f"{job.name} = {job.number:g} from the next module")
 
     def _next_start(self) -> tuple[WalkState, ModuleKind]:
         """Where the next module starts and its kind (``start`` while standing)."""
@@ -353,14 +404,15 @@ class OnlineGenerator:
         """Advance one tick and return its frame (arrays reused between calls)."""
         t = self._tick / self.rate
         self._tick += 1
+        if self._trial is not None:
+            self._poll_trial()  # a verdict that has come takes effect at this boundary
         module = self.module
         if (module is not None and t >= module.t_end) or (module is None and self._pending.start):
-            with self._lock:
-                while module is not None and t >= module.t_end:
-                    module = self._next_module(module)
-                if module is None and self._pending.start and not self._finished:
-                    module = self._begin(t)
-                self._epoch += 1
+            while module is not None and t >= module.t_end:
+                module = self._next_module(module)
+            if module is None and self._pending.start and not self._finished:
+                module = self._begin(t)
+            self._epoch += 1
         frame = self._frame
         frame.t = t
         if module is None:
@@ -394,7 +446,7 @@ class OnlineGenerator:
         return self.submit(cmd.name, cmd.value)
 
     def _apply_pending(self) -> None:
-        """Switch to the checked parameters (caller holds the lock)."""
+        """Switch to the checked parameters."""
         if self._pending.gait is not None:
             self.gait = self._pending.gait
             self._pending.gait = None
@@ -438,7 +490,7 @@ class OnlineGenerator:
         return self._plan(kind, state)
 
     def _plan(self, kind: ModuleKind, state: WalkState) -> Module:
-        """Plan and enter the next module (caller holds the lock)."""
+        """Plan and enter the next module."""
         turn = self.gait.gait.turn_per_step if kind == "steady" else 0.0
         module = plan_module(self.gait, state, kind, turn)
         self.modules.append(module)
