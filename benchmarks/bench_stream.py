@@ -73,12 +73,17 @@ class SineSource:
 
 
 def _commander(port: int, interval: float, stop: threading.Event, replies: list) -> None:
-    """Send :data:`STEP_COMMANDS` in turn, one every ``interval`` s; keep reply and delay."""
+    """Send :data:`STEP_COMMANDS` in turn, one every ``interval`` s; keep reply and delay.
+
+    A benchmark may wait on the clock: this paces the commands, it checks nothing.
+    """
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.settimeout(5.0)
+        wake = time.monotonic() + interval / 2  # mid-interval: none at the stream's end
         for line in itertools.cycle(STEP_COMMANDS):
-            if stop.wait(interval):
+            if stop.wait(max(0.0, wake - time.monotonic())):
                 return
+            wake += interval
             t0 = time.monotonic()
             sock.sendto(line.encode(), (LOOPBACK, port))
             try:

@@ -176,18 +176,51 @@ def test_a_busy_port_is_a_one_line_error_naming_the_flag(capsys) -> None:
     assert err.startswith(f"hgait: error: --port: port = {port}: cannot bind 127.0.0.1:{port}")
 
 
-def test_every_option_has_a_help_text_with_its_default() -> None:
-    from harmonic_gait.cli import build_parser
-
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")  # argparse has no public walk
-    for name in ("stream", "listen", "command"):
-        command = sub.choices[name]
-        assert command.description, name
-        for action in command._actions:
-            if action.dest in ("help", "preset", "gait", "overrides", "robot"):
-                continue  # help, and the shared gait/robot options of commands/common.py
-            assert action.help and action.help.endswith(")"), (name, action.dest)
+@pytest.mark.parametrize(
+    ("command", "expected"),
+    [
+        (
+            "stream",
+            [
+                "walk online and stream one UDP frame per tick",
+                "--rate HZ tick rate (500)",
+                "--to HOST:PORT where frames go (required)",
+                "any free one (9871)",
+                "--joints add the 12 joint angles from the IK (off)",
+                "--duration S stop after S seconds (no limit)",
+                "--wait stand until a 'start' command (start at once)",
+                "--steps N stop after N steady steps (until 'stop')",
+                "warns and goes on without the privilege (off)",
+            ],
+        ),
+        (
+            "listen",
+            [
+                "receive, decode and check a frame stream",
+                "--port PORT UDP port to listen on (required)",
+                "--host HOST address to bind (127.0.0.1)",
+                "--duration S stop after S seconds (no limit)",
+                "--idle-timeout S stop after S s of silence (never)",
+                "--joints require joint angles in every frame (off)",
+            ],
+        ),
+        (
+            "command",
+            [
+                "send one command to a running 'hgait stream' and print its reply",
+                "e.g. 127.0.0.1:9871 (required)",
+                "--timeout S how long to wait for the reply, [s] (2)",
+            ],
+        ),
+    ],
+)
+def test_every_option_has_a_help_text_with_its_default(capsys, command, expected) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    for piece in expected:
+        assert piece in text, piece
 
 
 def test_hgait_command_sends_prints_the_reply_and_exits_2_on_an_error_reply(capsys) -> None:

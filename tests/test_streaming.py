@@ -382,6 +382,7 @@ def test_500hz_stream_with_joints_meets_the_targets():
         assert stats.achieved_rate_hz == pytest.approx(rate, rel=2e-3)
         assert heard.received == stats.ticks, heard.summary()
         assert (heard.lost, heard.reordered, heard.duplicates, heard.bad) == (0, 0, 0, 0)
+        assert (heard.restarts, heard.first_seq, heard.last_seq) == (0, 0, stats.ticks - 1)
         assert heard.joints_frames == heard.received
         assert heard.rate_hz == pytest.approx(rate, rel=1e-2)
         attempts.append(stats.summary())
@@ -695,3 +696,47 @@ def test_sockets_are_closed_by_the_context_manager():
     assert streamer.command_address is None
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(address)  # the port is free again
+
+
+_UNPRIVILEGED_STREAM = """
+import os, resource, warnings
+import numpy as np
+from harmonic_gait.realtime.streaming import Streamer
+
+class Three:
+    k = 0
+    def next_frame(self):
+        self.k += 1
+        return self.k / 500, 0, 1, np.zeros(11), None
+    def command(self, cmd):
+        return None
+    @property
+    def finished(self):
+        return self.k >= 3
+
+with Streamer(Three(), "127.0.0.1", 9, 500.0, realtime=True) as streamer:
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))  # no rtprio allowance
+    if os.geteuid() == 0:  # root may always use SCHED_FIFO: become nobody
+        os.setgid(65534)
+        os.setuid(65534)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        stats = streamer.run()
+print(stats.realtime, stats.ticks)
+for w in caught:
+    print(w.category.__name__, w.message)
+"""
+
+
+def test_realtime_without_the_privilege_warns_and_streams_at_normal_priority():
+    done = subprocess.run(
+        [sys.executable, "-c", _UNPRIVILEGED_STREAM], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0] == "False 3"  # streamed all its frames, without SCHED_FIFO
+    assert lines[1].startswith(
+        "RealtimeUnavailableWarning realtime: SCHED_FIFO refused (Operation not permitted); "
+        "streaming at normal priority"
+    )
+    assert len(lines) == 2
