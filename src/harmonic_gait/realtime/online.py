@@ -30,6 +30,7 @@ from __future__ import annotations
 import functools
 import math
 import multiprocessing
+import signal
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, wait
@@ -139,10 +140,19 @@ def trial_module(
     return TrialVerdict(candidate)
 
 
+def _ignore_interrupts() -> None:
+    """Ctrl-C is the parent's to handle: the worker ends when the parent closes it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @functools.cache
 def _shared_executor() -> ProcessPoolExecutor:
     """The worker process of every generator without its own ``check_executor``."""
-    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPoolExecutor(
+        max_workers=1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_ignore_interrupts,
+    )
 
 
 @dataclass(frozen=True)

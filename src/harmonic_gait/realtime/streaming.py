@@ -388,8 +388,9 @@ class Streamer(_Stoppable):
         progress_every: interval of ``progress`` calls in [s].
         realtime: try to run :meth:`run` under ``SCHED_FIFO`` (Linux, needs
             ``CAP_SYS_NICE`` or root; best effort: without the privilege the stream
-            runs at normal priority and :attr:`StreamStats.realtime` is ``False``).
-            On a loaded machine this is what keeps deadline misses rare.
+            runs at normal priority, :attr:`StreamStats.realtime` is ``False`` and a
+            :class:`RealtimeUnavailableWarning` says why). On a loaded machine this
+            is what keeps deadline misses rare.
         realtime_priority: ``SCHED_FIFO`` priority (1-99) used with ``realtime``.
         graceful_stop: on the first ``stop`` command, forward it to the source and
             stream on until the source is finished (it walks its stop module); a
