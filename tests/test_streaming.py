@@ -429,8 +429,10 @@ def test_commands_reach_the_source_bad_ones_are_answered_and_stop_ends_the_strea
             assert stats_reply.startswith("ok stats rate_hz=200.000 ticks=")
             assert "commands_malformed=4" in stats_reply and "commands_refused=1" in stats_reply
             n_before_stop = len(received)
-            time.sleep(0.1)  # the stream goes on after the bad commands
-            assert len(received) > n_before_stop
+            deadline = time.monotonic() + 30.0
+            while len(received) < n_before_stop + 20:  # the stream goes on after them
+                assert time.monotonic() < deadline, "the stream stopped after bad commands"
+                time.sleep(0.005)
             stop_reply = ask("stop")[0]
             assert stop_reply == "ok stop when the source finishes; send stop again to end now"
             s_thread.join(timeout=3.0)
