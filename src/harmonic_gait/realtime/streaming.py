@@ -722,7 +722,10 @@ class Streamer(_Stoppable):
         Replies are ``ok <what was done>`` or ``error <reason>``; nothing here
         raises for a bad line or a refused command. A deferred verdict is waited
         for. Exposed so that another transport (a TCP server, a GUI) can reuse the
-        same semantics; the streamer itself never waits.
+        same semantics; the streamer itself never waits. Sources need not be
+        thread-safe (the online generator is not): call this from the thread that
+        drives the source, and, for the online generator, while it ticks (its
+        verdicts are picked up by ``tick()``) or after ``await_reply``.
         """
         outcome = self._execute(line)
         if isinstance(outcome, str):
