@@ -1,24 +1,42 @@
-"""Online frame generator: one frame per tick while walking (SPEC section 10).
+"""Online frame generator: one frame per tick while walking (docs/method.md §10).
 
 The generator starts from a standing robot and yields frames at a fixed rate. Commands
-(start, stop, new speed / step length / lift height / turn) take effect at the next
-module boundary, never mid-step: the next module is planned with
+(start, stop, new speed / step length / lift height / turn / body tilt / CoM shift) take
+effect at a module boundary, never mid-step: the next module is planned with
 :func:`~harmonic_gait.gait.walk.plan_module` from the state the current one leaves, exactly
 as the batch planner does, so for the same command sequence the frames are identical to
 the batch generator's (:func:`~harmonic_gait.gait.walk.plan_walk`).
 
-A command that would make the next step impossible is refused when it arrives (before
-it takes effect): the new parameters are validated, the next module is planned on trial
-and, when an IK is attached, solved at a coarse rate. The robot keeps walking with the
-last good parameters.
+A command that would make the next step impossible is refused before it takes effect:
+the new parameters are validated, the next module is planned on trial and, with a
+``checker`` (e.g. :class:`IKCheck`), solved at a coarse rate. That trial costs tens of
+milliseconds of Python, so it never runs on the caller's thread: :meth:`OnlineGenerator.submit`
+hands it to a worker *process* (a thread would hold the GIL and delay the ticks) and
+returns a :class:`~concurrent.futures.Future` of the reply. Trials run one at a time, in
+the order the commands came, each on top of the ones accepted before it. The generator
+itself is single-threaded: :meth:`~OnlineGenerator.tick` (cheaply) picks up a finished
+trial, so the thread that ticks never waits for one and nothing is locked.
+
+The verdict takes effect at the next module boundary. If that boundary arrives while
+the trial still runs, the walk goes on with the last good parameters (as for a refused
+command), and the trial is run again against the module that is now next: the command
+then takes effect at the following boundary, and its reply comes once that check is
+done. Only after :data:`MAX_CHECK_ATTEMPTS` such misses is the command refused (send it
+again).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import multiprocessing
+import signal
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +47,7 @@ from harmonic_gait.gait.pose import N_COMPONENTS, mean_yaw, rotation_rpy
 from harmonic_gait.gait.walk import Module, ModuleKind, WalkState, plan_module
 
 if TYPE_CHECKING:
+    from harmonic_gait.robot.ik import WholeBodyIK
     from harmonic_gait.robot.robotfile import Robot
 
 #: Parameters a running walk may change, with the ``[gait]`` key each one sets.
@@ -63,11 +82,98 @@ class OnlineFrame:
     joints: NDArray[np.float64] | None = None
 
 
+MAX_CHECK_ATTEMPTS: Final[int] = 3
+"""Module boundaries a command's trial may miss before the command is refused."""
+
+ModuleChecker = Callable[[Module, Gait], None]
+"""``checker(module, gait)`` raises a HarmonicGaitError to refuse a planned module.
+
+It runs in the checking worker process, so it must be picklable (a module-level
+function or an object such as :class:`IKCheck`, not a lambda or a closure).
+"""
+
+
 @dataclass
 class _Pending:
+    """What takes effect at the next module boundary."""
+
     overrides: dict[str, Any] = field(default_factory=dict)
+    gait: Gait | None = None  # the gait with ``overrides``, checked
     start: bool = False
     stop: bool = False
+
+
+@dataclass(frozen=True)
+class TrialVerdict:
+    """Outcome of a trial of commanded parameters (:func:`trial_module`).
+
+    Attributes:
+        gait: the gait with the overrides applied, when the next module is feasible.
+        refusal: why it is not (one line), when ``gait`` is ``None``.
+    """
+
+    gait: Gait | None
+    refusal: str = ""
+
+
+def trial_module(
+    checker: ModuleChecker | None,
+    gait: Gait,
+    overrides: dict[str, Any],
+    state: WalkState,
+    kind: ModuleKind,
+) -> TrialVerdict:
+    """Apply ``overrides`` to ``gait``, plan the ``kind`` module from ``state`` and check it.
+
+    Pure (inputs in, verdict out) and picklable, so that it can run in a worker process.
+    A refusal is returned, not raised: the package's exceptions carry several
+    constructor arguments and do not survive pickling.
+    """
+    try:
+        candidate = gait.with_overrides(overrides, source="command")
+        turn = candidate.gait.turn_per_step if kind == "steady" else 0.0
+        module = plan_module(candidate, state, kind, turn)
+        if checker is not None:
+            checker(module, candidate)
+    except HarmonicGaitError as exc:
+        return TrialVerdict(None, str(exc))
+    return TrialVerdict(candidate)
+
+
+def _ignore_interrupts() -> None:
+    """Ctrl-C is the parent's to handle: the worker ends when the parent closes it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@functools.cache
+def _shared_executor() -> ProcessPoolExecutor:
+    """The worker process of every generator without its own ``check_executor``."""
+    return ProcessPoolExecutor(
+        max_workers=1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_ignore_interrupts,
+    )
+
+
+@dataclass(frozen=True)
+class _CheckJob:
+    """A commanded parameter waiting for its verdict."""
+
+    name: str
+    key: str
+    number: float
+    reply: Future[str]
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """A job's trial under way in the worker, against the module next at ``epoch``."""
+
+    job: _CheckJob
+    epoch: int
+    attempt: int
+    overrides: dict[str, Any]
+    verdict: Future[TrialVerdict]
 
 
 class OnlineGenerator:
@@ -78,10 +184,14 @@ class OnlineGenerator:
         rate: tick rate in [Hz] (default: the gait's ``rate``).
         solver: optional per-frame joint solver ``solver(frame, com_z) -> joints (12,)``
             (e.g. :class:`JointSolver`, a warm-started whole-body IK).
-        checker: optional ``checker(module, gait) -> None`` that raises to refuse a
-            module (e.g. IK of its frames at a coarse rate).
+        checker: optional :data:`ModuleChecker` that raises to refuse a module (e.g.
+            :class:`IKCheck`: IK of its frames at a coarse rate); picklable.
         steps: if given, stop by itself after this many steady modules (as the batch
             walk with ``steps`` does); otherwise walk until a ``stop`` command.
+        check_executor: where trials of commanded parameters run; default: one
+            worker process shared by all generators (started on first use). A
+            :class:`~concurrent.futures.ThreadPoolExecutor` accepts unpicklable
+            checkers but delays the ticks while it runs (the GIL).
 
     Example:
         >>> gen = OnlineGenerator(load_preset("paper"), rate=500)
@@ -95,8 +205,9 @@ class OnlineGenerator:
         *,
         rate: float | None = None,
         solver: Callable[[OnlineFrame, float], NDArray[np.float64]] | None = None,
-        checker: Callable[[Module, Gait], None] | None = None,
+        checker: ModuleChecker | None = None,
         steps: int | None = None,
+        check_executor: Executor | None = None,
     ) -> None:
         self.gait = gait
         self.rate = float(gait.gait.rate if rate is None else rate)
@@ -109,6 +220,10 @@ class OnlineGenerator:
         self.module: Module | None = None
         self.modules: list[Module] = []
         self._pending = _Pending()
+        self._epoch = 0  # +1 whenever the module that follows the current one changes
+        self._executor = check_executor
+        self._jobs: deque[_CheckJob] = deque()
+        self._trial: _Trial | None = None
         self._tick = 0
         self._stopping = False
         self._finished = False
@@ -124,23 +239,22 @@ class OnlineGenerator:
 
     # -- commands -------------------------------------------------------------------
 
-    def request(self, name: str, value: Any = None) -> str:
-        """Queue a command; returns a one-line acknowledgement.
+    def submit(self, name: str, value: Any = None) -> Future[str]:
+        """Queue a command without waiting for its check; returns its reply's future.
 
-        Commands: ``start``, ``stop``, or one of :data:`TUNABLE` with a value.
+        ``start`` and ``stop`` are settled at once; a :data:`TUNABLE` parameter is
+        tried (planned and checked, see the module docstring) off the caller's thread.
+        The future's result is a one-line acknowledgement; its exception a
+        :class:`~harmonic_gait.exceptions.ConfigError` when the command is refused (the
+        walk then goes on with the last good parameters).
 
         Raises:
-            ConfigError: unknown command, bad value, or parameters that make the next
-                step impossible; nothing is queued then.
+            ConfigError: unknown command or a value that is not a number.
         """
-        if name == "start":
-            if self._finished:
-                raise ConfigError("command", "start", None, "the walk has ended")
-            self._pending.start = True
-            return "start queued"
-        if name == "stop":
-            self._pending.stop = True
-            return "stop at the next module boundary"
+        reply: Future[str] = Future()
+        if name in ("start", "stop"):
+            reply.set_result(self._start_or_stop(name))
+            return reply
         if name not in TUNABLE:
             allowed = ", ".join(["start", "stop", *TUNABLE])
             raise ConfigError("command", name, value, f"unknown command; valid: {allowed}")
@@ -148,23 +262,141 @@ class OnlineGenerator:
             number = float(value)
         except (TypeError, ValueError):
             raise ConfigError("command", name, value, "needs a number") from None
-        overrides = {**self._pending.overrides, TUNABLE[name]: number}
-        candidate = self.gait.with_overrides(overrides, source="command")
-        self._trial(candidate)
-        self._pending.overrides = overrides
-        return f"{name} = {number:g} from the next module"
+        self._jobs.append(_CheckJob(name, TUNABLE[name], number, reply))
+        if self._trial is None:
+            self._launch_next()
+        return reply
 
-    def _trial(self, gait: Gait) -> None:
-        """Plan (and check) the module that would follow with ``gait``; raise to refuse."""
-        state = self.module.end_state() if self.module is not None else self.state
-        kind: ModuleKind = "steady" if self.module is not None else "start"
-        turn = gait.gait.turn_per_step if kind == "steady" else 0.0
+    def request(self, name: str, value: Any = None) -> str:
+        """Apply a command and wait for its verdict; returns a one-line acknowledgement.
+
+        Commands: ``start``, ``stop``, or one of :data:`TUNABLE` with a value.
+
+        Raises:
+            ConfigError: unknown command, bad value, or parameters that make the next
+                step impossible; nothing is queued then.
+        """
+        return self.await_reply(self.submit(name, value))
+
+    def await_reply(self, reply: Future[str], timeout: float | None = None) -> str:
+        """Wait, without ticking, until ``reply`` (from :meth:`submit`) is settled.
+
+        For a caller that does not tick meanwhile: trials are settled here instead
+        of in :meth:`tick` (a verdict that comes late for its module is re-tried).
+
+        Returns:
+            The acknowledgement.
+
+        Raises:
+            ConfigError: the command was refused.
+            TimeoutError: not settled within ``timeout`` [s].
+        """
+        while not reply.done():
+            if self._trial is not None:
+                done, _ = wait([self._trial.verdict], timeout=timeout)
+                if not done:
+                    raise TimeoutError(f"no verdict within {timeout} s")
+            self._poll_trial()
+        return reply.result()
+
+    def prepare_checks(self) -> str:
+        """Start the checking worker and try the current parameters (loads the checker).
+
+        Call before a real-time stream so that the first command is not answered
+        late by the worker's start-up.
+
+        Raises:
+            ConfigError: the gait's next module is not feasible.
+        """
+        return self.request("speed", self.gait.gait.speed)
+
+    def close(self) -> None:
+        """Refuse the commands still waiting for a verdict (idempotent).
+
+        The shared worker process stays for the next generator.
+        """
+        if self._trial is not None:
+            self._trial.verdict.cancel()
+            self._jobs.appendleft(self._trial.job)
+            self._trial = None
+        while self._jobs:
+            job = self._jobs.popleft()
+            job.reply.set_exception(
+                ConfigError("command", job.name, job.number, "not applied: the walk ended")
+            )
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _start_or_stop(self, name: str) -> str:
+        if name == "stop":
+            self._pending.stop = True
+            return "stop at the next module boundary"
+        if self._finished:
+            raise ConfigError("command", "start", None, "the walk has ended")
+        self._pending.start = True
+        return "start queued"
+
+    def _launch_next(self, attempt: int = 1) -> None:
+        """Send the first waiting job to the worker, tried against the module next now."""
+        if not self._jobs:
+            self._trial = None
+            return
+        job = self._jobs[0]
+        overrides = {**self._pending.overrides, job.key: job.number}
+        state, kind = self._next_start()
+        executor = self._executor or _shared_executor()
+        verdict = executor.submit(trial_module, self.checker, self.gait, overrides, state, kind)
+        self._trial = _Trial(job, self._epoch, attempt, overrides, verdict)
+
+    def _poll_trial(self) -> None:
+        """Settle the trial under way if its verdict has come (cheap when it has not)."""
+        trial = self._trial
+        if trial is None or not trial.verdict.done():
+            return
+        job = trial.job
+        if trial.epoch != self._epoch:  # the boundary came first: try the module now next
+            if trial.attempt < MAX_CHECK_ATTEMPTS:
+                self._launch_next(trial.attempt + 1)
+                return
+            self._jobs.popleft()
+            job.reply.set_exception(
+                ConfigError(
+                    "command",
+                    job.name,
+                    job.number,
+                    f"not applied: {MAX_CHECK_ATTEMPTS} module boundaries passed during "
+                    "its check; send it again",
+                )
+            )
+        else:
+            self._jobs.popleft()
+            self._settle(job, trial)
+        self._launch_next()
+
+    def _settle(self, job: _CheckJob, trial: _Trial) -> None:
+        """Accept (for the next boundary) or refuse ``job`` on its current verdict."""
         try:
-            module = plan_module(gait, state, kind, turn)
-            if self.checker is not None:
-                self.checker(module, gait)
-        except HarmonicGaitError as exc:
-            raise ConfigError("command", "next step", "refused", str(exc)) from None
+            verdict = trial.verdict.result()
+        except Exception as exc:  # a broken worker: the client gets an answer anyway
+            job.reply.set_exception(exc)
+            return
+        if verdict.gait is None:
+            refusal = ConfigError("command", "next step", "refused", verdict.refusal)
+            job.reply.set_exception(refusal)
+            return
+        self._pending.overrides = trial.overrides
+        self._pending.gait = verdict.gait
+        job.reply.set_result(f"{job.name} = {job.number:g} from the next module")
+
+    def _next_start(self) -> tuple[WalkState, ModuleKind]:
+        """Where the next module starts and its kind (``start`` while standing)."""
+        if self.module is not None:
+            return self.module.end_state(), "steady"
+        return self.state, "start"
 
     # -- ticking --------------------------------------------------------------------
 
@@ -182,11 +414,15 @@ class OnlineGenerator:
         """Advance one tick and return its frame (arrays reused between calls)."""
         t = self._tick / self.rate
         self._tick += 1
+        if self._trial is not None:
+            self._poll_trial()  # a verdict that has come takes effect at this boundary
         module = self.module
-        while module is not None and t >= module.t_end:
-            module = self._next_module(module)
-        if module is None and self._pending.start and not self._finished:
-            module = self._begin(t)
+        if (module is not None and t >= module.t_end) or (module is None and self._pending.start):
+            while module is not None and t >= module.t_end:
+                module = self._next_module(module)
+            if module is None and self._pending.start and not self._finished:
+                module = self._begin(t)
+            self._epoch += 1
         frame = self._frame
         frame.t = t
         if module is None:
@@ -211,13 +447,19 @@ class OnlineGenerator:
         f = self.tick()
         return f.t, f.module, f.swing_side, f.pose, f.joints
 
-    def command(self, cmd: Any) -> str:
-        """Apply a parsed streaming command (``cmd.name``, ``cmd.value``)."""
-        return self.request(cmd.name, cmd.value)
+    def command(self, cmd: Any) -> Future[str]:
+        """Submit a parsed streaming command (``cmd.name``, ``cmd.value``); see :meth:`submit`.
+
+        The streamer sends the reply when the future is done, so the trial never
+        holds up its pacing loop.
+        """
+        return self.submit(cmd.name, cmd.value)
 
     def _apply_pending(self) -> None:
-        if self._pending.overrides:
-            self.gait = self.gait.with_overrides(self._pending.overrides, source="command")
+        """Switch to the checked parameters."""
+        if self._pending.gait is not None:
+            self.gait = self._pending.gait
+            self._pending.gait = None
             self._pending.overrides = {}
 
     def _begin(self, t: float) -> Module | None:
@@ -258,6 +500,7 @@ class OnlineGenerator:
         return self._plan(kind, state)
 
     def _plan(self, kind: ModuleKind, state: WalkState) -> Module:
+        """Plan and enter the next module."""
         turn = self.gait.gait.turn_per_step if kind == "steady" else 0.0
         module = plan_module(self.gait, state, kind, turn)
         self.modules.append(module)
@@ -280,12 +523,12 @@ class OnlineGenerator:
 class JointSolver:
     """Warm-started whole-body IK per tick, and the IK check of a planned module.
 
-    Use as ``OnlineGenerator(gait, solver=js, checker=js.check)``.
+    Use as ``OnlineGenerator(gait, solver=js, checker=js.checker)``.
 
     Args:
         robot: the robot (:func:`~harmonic_gait.robot.robotfile.load_robot`).
-        k_h: under-rotation coefficient of SPEC section 5.
-        check_rate: frame rate in [Hz] at which :meth:`check` solves a planned module.
+        k_h: under-rotation coefficient of docs/method.md §5.
+        check_rate: frame rate in [Hz] at which :attr:`checker` solves a planned module.
     """
 
     def __init__(self, robot: Robot, k_h: float, *, check_rate: float = 10.0) -> None:
@@ -293,9 +536,9 @@ class JointSolver:
 
         self.robot = robot
         self.k_h = float(k_h)
-        self.check_rate = float(check_rate)
+        self.checker = IKCheck(robot.path, check_rate=check_rate)
+        """The IK check of a planned module, for ``OnlineGenerator(checker=...)``."""
         self.ik = WholeBodyIK(robot)
-        self._checker = WholeBodyIK(robot)
         self._joints = np.zeros(12)
         self._targets = FrameTargets(
             left_position=np.zeros(3),
@@ -335,11 +578,38 @@ class JointSolver:
         self._joints[:] = self.robot.joints_of(self.ik.qpos)
         return self._joints
 
-    def check(self, module: Module, gait: Gait) -> None:
+
+@functools.lru_cache(maxsize=4)
+def _checking_ik(robot_path: Path) -> WholeBodyIK:
+    """One whole-body IK per robot file, kept by the process that checks modules."""
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.robot.robotfile import load_robot
+
+    return WholeBodyIK(load_robot(robot_path))
+
+
+@dataclass(frozen=True)
+class IKCheck:
+    """The IK check of a planned module: solve its frames at ``check_rate``; picklable.
+
+    A :data:`ModuleChecker`: it raises
+    :class:`~harmonic_gait.exceptions.UnreachablePoseError` when a frame is out of reach.
+    It carries only the robot file's path, so it can be sent to the checking worker
+    process, which loads the robot once and keeps its IK.
+
+    Attributes:
+        robot_path: the robot file (:attr:`~harmonic_gait.robot.robotfile.Robot.path`).
+        check_rate: frame rate in [Hz] at which a module is solved.
+    """
+
+    robot_path: Path
+    check_rate: float = 10.0
+
+    def __call__(self, module: Module, gait: Gait) -> None:
         """Solve ``module`` at :attr:`check_rate`; raise if a frame is out of reach."""
         from harmonic_gait.gait.walk import Walk
 
         walk = Walk(modules=[module], com_z=gait.gait.com_height, gait=gait)
         n = max(2, int(module.duration * self.check_rate) + 1)
         frames = walk.evaluate(module.t_start + np.linspace(0.0, module.duration, n))
-        self._checker.solve_frames(frames, gait.gait.k_h)
+        _checking_ik(Path(self.robot_path)).solve_frames(frames, gait.gait.k_h)
