@@ -10,12 +10,14 @@ model (MJCF) or a URDF as a biped::
     package_dirs = []                # folders that resolve package://NAME/... mesh paths
 
     [nominal]                        # optional: bent-knee standing pose that starts IK
-    knee = 1.0                       # [rad]; legs default to [0, 0, -knee/2, knee, -knee/2, 0]
+    knee = 1.0                       # [rad]; knee = knee, hip and ankle pitch = -knee/2
     joints = {}                      # other joints (arms, torso...) held at these angles [rad]
 
     [legs.left]
     joints = ["left_hip_yaw", "left_hip_roll", "left_hip_pitch",
               "left_knee", "left_ankle_pitch", "left_ankle_roll"]
+    roles = ["hip_yaw", "hip_roll", "hip_pitch",     # optional: derived from the axes
+             "knee", "ankle_pitch", "ankle_roll"]
     foot_body = "left_foot"
     sole_position = [0.0, 0.0, -0.12]   # sole centre in the foot-body frame [m]
     sole_rotation = [0.0, 0.0, 0.0]     # optional roll, pitch, yaw of the sole frame [rad]
@@ -24,9 +26,14 @@ model (MJCF) or a URDF as a biped::
     [legs.right]
     ...
 
-Each leg has exactly six hinge joints, in the order hip yaw, hip roll, hip pitch, knee,
-ankle pitch, ankle roll, along the chain from the base body to the foot body. The loader
-adds a site ``hg_left_sole`` / ``hg_right_sole`` to each foot body at the sole centre
+Each leg has exactly six hinge joints, listed in chain order from the base body to the
+foot body, in any hip order (yaw-roll-pitch, pitch-roll-yaw, roll-yaw-pitch...). Each
+joint has a *role* (:data:`LEG_JOINT_ROLES`); without ``roles`` the loader derives them
+from the axes (:func:`leg_roles_from_axes`: the world axis closest to the joint axis in
+the zero pose, x roll, y pitch, z yaw; the knee is the pitch joint between the hip and
+the ankle joints). Joint vectors follow the file's order; ``Robot.joint_roles`` names the
+role of each entry, and the nominal pose puts ``-knee/2`` on the hip and ankle *pitch*
+joints wherever they are in the chain. The loader adds a site ``hg_left_sole`` / ``hg_right_sole`` to each foot body at the sole centre
 (origin on the contact plane, z along the sole normal, x toward the toes: SPEC
 Conventions), so that IK can use ``mj_jacSite`` on them.
 
@@ -73,7 +80,11 @@ LEG_JOINT_ROLES: Final[tuple[str, ...]] = (
     "ankle_pitch",
     "ankle_roll",
 )
-"""Order of the six joints of a leg in a robot file and in every joint vector."""
+"""The six roles of the joints of a leg (a leg lists its joints in chain order, each with
+one of these roles; joint vectors follow the chain order, not this one)."""
+
+AXIS_ROLE: Final[dict[str, str]] = {"x": "roll", "y": "pitch", "z": "yaw"}
+"""Rotation named by the world axis a hinge axis is closest to in the zero pose."""
 
 SOLE_SITE: Final[dict[str, str]] = {"left": "hg_left_sole", "right": "hg_right_sole"}
 """Names of the sole-centre sites the loader adds to the foot bodies."""
@@ -92,16 +103,18 @@ class LegConfig(_Strict):
     """One leg in a robot file.
 
     Attributes:
-        joints: the six joint names, hip yaw, hip roll, hip pitch, knee, ankle pitch,
-            ankle roll.
+        joints: the six joint names in chain order from the base body to the foot body.
+        roles: the role of each joint (:data:`LEG_JOINT_ROLES`), same order; default:
+            derived from the joint axes (:func:`leg_roles_from_axes`).
         foot_body: body the sole is fixed to.
         sole_position: sole centre in the foot-body frame in [m].
         sole_rotation: roll, pitch, yaw of the sole frame in the foot-body frame in [rad].
-        nominal: joint angles of the nominal standing pose in [rad] (default from
-            ``nominal.knee``).
+        nominal: joint angles of the nominal standing pose in [rad], in the order of
+            ``joints`` (default from ``nominal.knee``).
     """
 
     joints: list[str]
+    roles: list[str] | None = None
     foot_body: str
     sole_position: tuple[float, float, float]
     sole_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -117,7 +130,8 @@ class NominalConfig(_Strict):
     """Nominal standing pose: a bent-knee stance that starts IK (SPEC section 11).
 
     Attributes:
-        knee: knee angle in [rad]; the legs default to ``[0, 0, -knee/2, knee, -knee/2, 0]``.
+        knee: knee angle in [rad]; by default the knee joints take ``knee``, the hip and
+            ankle pitch joints ``-knee/2`` and the other leg joints 0.
         joints: angles in [rad] of the joints that are not leg joints (arms, torso, head).
     """
 
@@ -251,6 +265,53 @@ def _one_line(msg: object) -> str:
 
 
 # ---------------------------------------------------------------------------------------
+# joint roles
+# ---------------------------------------------------------------------------------------
+
+
+def closest_axis(axis: NDArray[np.float64]) -> str:
+    """``"x"``, ``"y"`` or ``"z"``: the world axis closest to a hinge ``axis`` (3,)."""
+    return "xyz"[int(np.argmax(np.abs(np.asarray(axis, dtype=float))))]
+
+
+def leg_roles_from_axes(axes: str) -> tuple[str, ...] | None:
+    """Roles of six leg joints in chain order from their closest world axes.
+
+    ``axes`` holds one letter per joint, hip to foot (:func:`closest_axis` in the zero
+    pose), e.g. ``"zxyyyx"`` (yaw-roll-pitch hip), ``"yxzyyx"`` (pitch-roll-yaw),
+    ``"xzyyyx"`` (roll-yaw-pitch). A leg is three hip joints with one axis each (x roll,
+    y pitch, z yaw), the knee (the middle one of the three pitch joints) and two ankle
+    joints, pitch and roll, in either order.
+
+    Returns:
+        The role of each joint (:data:`LEG_JOINT_ROLES` names), or ``None`` when the axes
+        do not make such a leg.
+    """
+    if len(axes) != 6 or sorted(axes[:3]) != ["x", "y", "z"] or axes[3] != "y":
+        return None
+    if sorted(axes[4:]) != ["x", "y"]:
+        return None
+    return (
+        *(f"hip_{AXIS_ROLE[a]}" for a in axes[:3]),
+        "knee",
+        *(f"ankle_{AXIS_ROLE[a]}" for a in axes[4:]),
+    )
+
+
+def check_leg_roles(roles: list[str] | tuple[str, ...]) -> str | None:
+    """Why ``roles`` (chain order) is not a leg, or ``None`` if it is one.
+
+    A leg has each of :data:`LEG_JOINT_ROLES` once: the three hip joints first, then the
+    knee, then the two ankle joints.
+    """
+    if sorted(roles) != sorted(LEG_JOINT_ROLES):
+        return f"each of {list(LEG_JOINT_ROLES)} once"
+    if [r.split("_")[0] for r in roles] != ["hip", "hip", "hip", "knee", "ankle", "ankle"]:
+        return "the three hip_* roles first, then knee, then the two ankle_* roles (chain order)"
+    return None
+
+
+# ---------------------------------------------------------------------------------------
 # the robot
 # ---------------------------------------------------------------------------------------
 
@@ -261,7 +322,8 @@ class Leg:
 
     Attributes:
         side: ``"left"`` or ``"right"``.
-        joints: the six joint names, hip yaw -> ankle roll.
+        joints: the six joint names, in chain order from the base body to the foot body.
+        roles: the role of each joint (:data:`LEG_JOINT_ROLES` names), same order.
         joint_ids: their MuJoCo joint ids, shape (6,).
         foot_body: name of the foot body.
         foot_body_id: its MuJoCo body id.
@@ -272,12 +334,17 @@ class Leg:
 
     side: str
     joints: tuple[str, ...]
+    roles: tuple[str, ...]
     joint_ids: NDArray[np.int64]
     foot_body: str
     foot_body_id: int
     sole_site_id: int
     sole_position: NDArray[np.float64]
     sole_rotation: NDArray[np.float64]
+
+    def index(self, role: str) -> int:
+        """Position (0-5) of the joint with ``role`` in :attr:`joints`."""
+        return self.roles.index(role)
 
 
 @dataclass(frozen=True)
@@ -319,7 +386,8 @@ class Robot:
         model: the compiled :class:`mujoco.MjModel` (free base, sole sites added).
         base_body: name of the floating-base body; ``base_body_id`` its id.
         legs: ``{"left": Leg, "right": Leg}``.
-        joint_names: the 12 leg joints, left hip yaw -> ankle roll, then right.
+        joint_names: the 12 leg joints, the left leg in chain order, then the right.
+        joint_roles: the role of each of them (:data:`LEG_JOINT_ROLES` names).
         qpos_adr, dof_adr: their ``qpos`` / ``qvel`` addresses, shape (12,).
         base_qpos_adr: first ``qpos`` address of the free joint (position, then wxyz quaternion).
         base_dof_adr: first ``qvel`` address of the free joint (linear, then angular velocity).
@@ -440,20 +508,21 @@ class Robot:
                     str(path),
                     field,
                     leg_cfg.joints,
-                    f"exactly 6 joints ({', '.join(LEG_JOINT_ROLES)}), got {len(leg_cfg.joints)}",
+                    "exactly 6 joints (hinges, in chain order from the hip to the foot), "
+                    f"got {len(leg_cfg.joints)}",
                 )
             ids = []
             for k, name in enumerate(leg_cfg.joints):
                 if name not in all_names:
                     raise RobotModelError(
-                        f"{path}: {field}[{k}] ({LEG_JOINT_ROLES[k]}) = {name!r}: no such joint "
+                        f"{path}: {field}[{k}] = {name!r}: no such joint "
                         f"in {self.model_path.name}; valid hinge joints: {hinges}"
                     )
                 j = all_names[name]
                 if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
                     kind = mujoco.mjtJoint(m.jnt_type[j]).name
                     raise RobotModelError(
-                        f"{path}: {field}[{k}] ({LEG_JOINT_ROLES[k]}) = {name!r}: is a {kind} "
+                        f"{path}: {field}[{k}] = {name!r}: is a {kind} "
                         f"joint; leg joints must be hinges; valid hinge joints: {hinges}"
                     )
                 if name in used:
@@ -467,6 +536,7 @@ class Robot:
             legs[side] = Leg(
                 side=side,
                 joints=tuple(leg_cfg.joints),
+                roles=self._roles(side, leg_cfg, ids),
                 joint_ids=np.array(ids, dtype=np.int64),
                 foot_body=leg_cfg.foot_body,
                 foot_body_id=foot_id,
@@ -478,6 +548,7 @@ class Robot:
         all_ids = np.concatenate([legs["left"].joint_ids, legs["right"].joint_ids])
         self.joint_ids = all_ids
         self.joint_names: tuple[str, ...] = legs["left"].joints + legs["right"].joints
+        self.joint_roles: tuple[str, ...] = legs["left"].roles + legs["right"].roles
         self.qpos_adr = m.jnt_qposadr[all_ids].astype(np.int64)
         self.dof_adr = m.jnt_dofadr[all_ids].astype(np.int64)
         rng = m.jnt_range[all_ids].astype(float).copy()
@@ -503,7 +574,6 @@ class Robot:
                 f"below base_body {self.base_body!r} in the kinematic tree"
             )
         depth = {body: len(chain) - i for i, body in enumerate(chain)}
-        last = -1
         for k, j in enumerate(ids):
             body = int(m.jnt_bodyid[j])
             name = m.joint(j).name
@@ -512,12 +582,41 @@ class Robot:
                     f"{self.path}: legs.{side}.joints[{k}] = {name!r}: is not on the chain "
                     f"from {self.base_body!r} to foot_body {m.body(foot_id).name!r}"
                 )
-            if depth[body] < last:
+        # joints of one body keep their model order (MuJoCo ids grow along the tree)
+        in_chain = sorted(ids, key=lambda j: (depth[int(m.jnt_bodyid[j])], j))
+        if in_chain != ids:
+            order = [m.joint(j).name for j in in_chain]
+            raise RobotModelError(
+                f"{self.path}: legs.{side}.joints = {[m.joint(j).name for j in ids]}: out of "
+                f"chain order; list them from the hip to the foot: {order}"
+            )
+
+    def _roles(self, side: str, leg_cfg: LegConfig, ids: list[int]) -> tuple[str, ...]:
+        """Roles of a leg's joints: from the file, or from the axes in the zero pose."""
+        field = f"{self.path}: legs.{side}.roles"
+        if leg_cfg.roles is not None:
+            why = check_leg_roles(leg_cfg.roles)
+            if len(leg_cfg.roles) != 6 or why is not None:
                 raise RobotModelError(
-                    f"{self.path}: legs.{side}.joints[{k}] = {name!r}: out of order; list the "
-                    f"joints from the hip to the foot ({', '.join(LEG_JOINT_ROLES)})"
+                    f"{field} = {leg_cfg.roles}: one role per joint of legs.{side}.joints; "
+                    f"{why or 'exactly 6'}"
                 )
-            last = depth[body]
+            return tuple(leg_cfg.roles)
+        d = mujoco.MjData(self.model)  # qpos0: every hinge at 0, base at its body pose
+        a = self.base_qpos_adr
+        d.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
+        mujoco.mj_kinematics(self.model, d)
+        axes = "".join(closest_axis(d.xaxis[j]) for j in ids)
+        roles = leg_roles_from_axes(axes)
+        if roles is None:
+            named = ", ".join(f"{leg_cfg.joints[k]}: {AXIS_ROLE[c]}" for k, c in enumerate(axes))
+            raise RobotModelError(
+                f"{field}: cannot derive the roles from the joint axes ({named}); a leg is "
+                "three hip joints (yaw, roll, pitch in any order), the knee (pitch) and the "
+                f"ankle (pitch, roll); give roles = [...], one of {list(LEG_JOINT_ROLES)} "
+                "per joint"
+            )
+        return roles
 
     def _nominal(self) -> NDArray[np.float64]:
         m, cfg = self.model, self.config
@@ -531,9 +630,10 @@ class Robot:
                 )
             q[m.jnt_qposadr[all_names[name]]] = value
         k = cfg.nominal.knee
-        default = [0.0, 0.0, -0.5 * k, k, -0.5 * k, 0.0]
+        by_role = {"hip_pitch": -0.5 * k, "knee": k, "ankle_pitch": -0.5 * k}
         for i, side in enumerate(SIDES):
             leg_cfg: LegConfig = getattr(cfg.legs, side)
+            default = [by_role.get(role, 0.0) for role in self.legs[side].roles]
             angles = default if leg_cfg.nominal is None else leg_cfg.nominal
             if len(angles) != 6:
                 raise ConfigError(
@@ -671,6 +771,7 @@ def mass_summary(robot: Robot) -> dict[str, float]:
 
 
 __all__ = [
+    "AXIS_ROLE",
     "LAB_BIPED",
     "LEG_JOINT_ROLES",
     "SOLE_SITE",
@@ -678,6 +779,9 @@ __all__ = [
     "Leg",
     "Robot",
     "RobotConfig",
+    "check_leg_roles",
+    "closest_axis",
+    "leg_roles_from_axes",
     "load_robot",
     "load_robot_config",
     "mass_summary",
