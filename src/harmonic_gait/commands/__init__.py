@@ -15,5 +15,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fit",
     "optimize",
     "stream",
+    "robot",
 )
 """Modules of :mod:`harmonic_gait.commands`, in the order of ``hgait --help``."""

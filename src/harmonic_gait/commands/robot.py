@@ -1,0 +1,73 @@
+"""``hgait robot init``: a robot file from a bare URDF or MJCF (docs/method.md sections 6, 7)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from harmonic_gait.robot.robotinit import init_robot
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("robot", help="robot files: write one from a URDF or MJCF model")
+    robot_sub = p.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
+    init = robot_sub.add_parser(
+        "init",
+        help="write a robot file from a URDF/MJCF: legs, joint roles, soles, drive gains",
+        description=(
+            "Find the free base, the two six-hinge legs (any hip order; roles from the "
+            "axes), the soles (lowest collision geometry), mass, leg length and limits, "
+            "and write a robot file with drive gains scaled from the laboratory biped "
+            "(method §7, §11). Meshes MuJoCo cannot read are converted and feet without "
+            "collision geometry get sole boxes, in <output stem>_model/ beside the file."
+        ),
+    )
+    init.add_argument(
+        "model", metavar="MODEL", help="the URDF or MJCF file, or package://PKG/path/model.urdf"
+    )
+    init.add_argument(
+        "--package-dir",
+        metavar="DIR",
+        action="append",
+        default=[],
+        dest="package_dirs",
+        help="a folder holding the package folders of package:// paths, or "
+        "python:<distribution> (e.g. python:example-robot-data); repeatable",
+    )
+    init.add_argument(
+        "-o", "--output", type=Path, required=True, help="robot file to write (.toml)"
+    )
+    init.add_argument("--name", help="robot name (default: the model file's name)")
+    init.add_argument(
+        "--feet",
+        nargs=2,
+        metavar=("LEFT", "RIGHT"),
+        help="the foot bodies, when the model has more than two candidates",
+    )
+    init.set_defaults(func=run_init)
+
+
+def run_init(args: argparse.Namespace) -> int:
+    draft, robot = init_robot(
+        args.model,
+        args.output,
+        package_dirs=args.package_dirs,
+        name=args.name,
+        feet=tuple(args.feet) if args.feet else None,
+    )
+    for action in draft.actions:
+        print(f"hgait: {action}", file=sys.stderr)
+    print(
+        f"wrote {args.output}: {robot.name}, {draft.total_mass:.2f} kg, base {draft.base_body!r}, "
+        f"legs {draft.leg_length:.3f} m, soles {draft.sole_spacing:.3f} m apart, "
+        f"com_height {draft.com_height:.3f} m, drive kp {draft.drive.kp:.4g} N m/rad"
+    )
+    for side in ("left", "right"):
+        leg = draft.legs[side]
+        chain = ", ".join(f"{j} ({r})" for j, r in zip(leg.joints, leg.roles, strict=True))
+        print(
+            f"  {side}: {chain} -> {leg.foot_body}, foot {leg.foot_size[0]:.3f} x "
+            f"{leg.foot_size[1]:.3f} m ({leg.sole_from} geometry)"
+        )
+    return 0
