@@ -8,6 +8,7 @@ from the numbers in this file, not from the generator.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import mujoco
@@ -315,6 +316,25 @@ def test_meshes_mujoco_cannot_decode_are_converted(tmp_path, capsys, kind):
         )
 
 
+def test_the_lab_biped_mjcf_gives_back_its_robot_file(tmp_path):
+    """From its MJCF alone, the laboratory biped's documented figures (README: soles 0.12 m
+    under the ankles, 0.35 m apart, feet 0.32 x 0.18 m, 1.12 m hip to sole, 220 kg) and so
+    its own drive gains and CoM height."""
+    draft = draft_robot(ROBOTS_DIR / "lab_biped.xml", tmp_path / "lab.toml")
+    lab = load_robot()
+    for side in ("left", "right"):
+        leg = draft.legs[side]
+        assert leg.joints == lab.legs[side].joints and leg.roles == lab.legs[side].roles
+        np.testing.assert_allclose(leg.sole_position, (0.0, 0.0, -0.12), atol=1e-9)
+        assert leg.foot_size == pytest.approx((0.32, 0.18), abs=1e-9)
+    assert draft.sole_spacing == pytest.approx(0.35, abs=1e-9)
+    assert draft.leg_length == pytest.approx(LAB_LEG, abs=1e-9)
+    assert draft.total_mass == pytest.approx(LAB_MASS, abs=1e-9)
+    assert (draft.drive.kp, draft.drive.kv) == pytest.approx((LAB_KP, LAB_KV), rel=1e-9)
+    assert draft.com_height == pytest.approx(lab.com_height, abs=5e-4)
+    assert draft.knee == 1.0
+
+
 # -- errors: one line, exit code 2 ---------------------------------------------------------
 
 
@@ -427,8 +447,7 @@ def test_loader_names_the_chain_order(tmp_path):
 def test_loader_derives_missing_roles_and_checks_given_ones(tmp_path):
     urdf = write_urdf(tmp_path, biped_urdf(ORDERS["roll-yaw-pitch"]))
     text = draft_robot(urdf, tmp_path / "robot.toml").to_toml()
-    lines = [line for line in text.splitlines() if not line.startswith("roles = ")]
-    (tmp_path / "robot.toml").write_text("\n".join(lines))
+    (tmp_path / "robot.toml").write_text(re.sub(r"roles = \[[^\]]*\]", "", text))
     robot = load_robot(tmp_path / "robot.toml")
     assert robot.legs["left"].roles == (
         "hip_roll",
@@ -455,7 +474,10 @@ def test_g1_pitch_roll_yaw_hips(tmp_path):
         f"{ERD}/g1_description/urdf/g1_29dof_rev_1_0.urdf",
         tmp_path / "g1.toml",
         package_dirs=["python:example-robot-data"],
+        name="g1",
     )
+    # the shipped robot file is exactly what the command writes
+    assert (tmp_path / "g1.toml").read_text() == (ROBOTS_DIR / "g1.toml").read_text()
     assert robot.legs["left"].roles[:3] == ("hip_pitch", "hip_roll", "hip_yaw")
     assert robot.legs["right"].joints[0] == "right_hip_pitch_joint"
     assert draft.base_body == "pelvis" and draft.actions == ()

@@ -234,13 +234,13 @@ class RobotDraft:
             )
             + " (left / right).",
         ]
-        if self.model.startswith("package://") or any(
-            p.startswith("python:") for p in self.package_dirs
-        ):
+        dists = [p.removeprefix("python:") for p in self.package_dirs if p.startswith("python:")]
+        if dists:
             lines.append(
-                "# The model and its meshes are found through package_dirs "
-                "(python:<distribution>: that installed Python distribution's files)."
+                "# The model and its meshes are files of the Python distribution(s) "
+                f"{', '.join(dists)} (pip install {' '.join(dists)}),"
             )
+            lines.append("# found through package_dirs = python:<distribution>.")
         lines += [f"# {a}" for a in self.actions]
         lines += [
             "# com_height: the CoM height of the nominal stance times the laboratory",
@@ -257,7 +257,7 @@ class RobotDraft:
             "",
             "[nominal]",
             "# bent-knee stance that starts IK: knee, hip and ankle pitch -knee/2 [rad]",
-            f"knee = {self.knee:g}",
+            f"knee = {_num(self.knee)}",
         ]
         for side in SIDES:
             leg = self.legs[side]
@@ -269,8 +269,8 @@ class RobotDraft:
                 leg.joints, leg.roles, leg.joint_range, leg.effort, leg.velocity, strict=True
             ):
                 lines.append(f"#   {name}: {role}, [{lo:.4g}, {hi:.4g}], {eff:.4g}, {vel:.4g}")
-            lines.append(f"joints = [{', '.join(_toml_str(j) for j in leg.joints)}]")
-            lines.append(f"roles = [{', '.join(_toml_str(r) for r in leg.roles)}]")
+            lines.append(_toml_list("joints", leg.joints))
+            lines.append(_toml_list("roles", leg.roles))
             lines.append(f"foot_body = {_toml_str(leg.foot_body)}")
             lines.append(
                 f"sole_position = [{', '.join(_num(v) for v in leg.sole_position)}]"
@@ -293,11 +293,11 @@ class RobotDraft:
             f"# kv / (2 sqrt(kp m l^2)) = {d.damping_ratio:.4f} for m = total mass, l = leg length;",
             "# torque limit: the largest leg-joint effort (each joint is also clamped at its",
             "# own); velocity limit: the smallest leg-joint speed limit (docs/method.md §7, §11).",
-            f"kp = {d.kp:.6g}",
-            f"kv = {d.kv:.6g}",
-            f"bandwidth = {d.bandwidth:g}",
-            f"torque_limit = {d.torque_limit:.6g}",
-            f"velocity_limit = {d.velocity_limit:.6g}",
+            f"kp = {_num(d.kp)}",
+            f"kv = {_num(d.kv)}",
+            f"bandwidth = {_num(d.bandwidth)}",
+            f"torque_limit = {_num(d.torque_limit)}",
+            f"velocity_limit = {_num(d.velocity_limit)}",
             "",
         ]
         return "\n".join(lines)
@@ -320,8 +320,20 @@ def _toml_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def _toml_list(key: str, items: Sequence[str]) -> str:
+    """``key = [a, b, c,\n d, e, f]``: three items a line, aligned under the first."""
+    quoted = [_toml_str(s) for s in items]
+    rows = [", ".join(quoted[i : i + 3]) for i in range(0, len(quoted), 3)]
+    pad = " " * (len(key) + 4)
+    return f"{key} = [" + f",\n{pad}".join(rows) + "]"
+
+
 def _num(v: float) -> str:
-    return f"{float(v):.6g}" if abs(v) > 1e-12 else "0.0"
+    """A TOML float with 6 significant digits (``1.0``, not ``1``)."""
+    if abs(v) < 1e-12:
+        return "0.0"
+    text = f"{float(v):.6g}"
+    return text if any(c in text for c in ".en") else text + ".0"
 
 
 # ---------------------------------------------------------------------------------------
@@ -784,7 +796,12 @@ def _resolve_model(model: str, package_dirs: list[str], where: Path) -> Path:
 
 
 def _relative(path: Path, start: Path) -> str:
+    """``path`` relative to ``start`` when they share a folder below the root, else absolute."""
     try:
+        if Path(os.path.commonpath([path, start])).parent == Path(
+            os.path.commonpath([path, start])
+        ):
+            return path.as_posix()
         return Path(os.path.relpath(path, start)).as_posix()
     except ValueError:  # another drive (Windows)
         return path.as_posix()
