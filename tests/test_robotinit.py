@@ -286,6 +286,26 @@ def test_feet_without_collision_get_sole_boxes(tmp_path, capsys):
     assert bottoms == pytest.approx([kin.left_sole_position[2]] * 2, abs=1e-9)
 
 
+def test_mjcf_feet_without_collision_get_sole_boxes(tmp_path):
+    """The laboratory biped's MJCF with its rubber pads made visual only."""
+    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
+    pads = 'contype="1" conaffinity="1" condim="3"'
+    assert xml.count(pads) == 1  # the "pad" default class
+    (tmp_path / "lab.xml").write_text(xml.replace(pads, 'contype="0" conaffinity="0" condim="3"'))
+    draft, robot = init_robot(tmp_path / "lab.xml", tmp_path / "lab.toml")
+    assert len(draft.actions) == 2 and all(
+        "added a sole box 0.320 x 0.180" in a for a in draft.actions
+    )
+    m = robot.model
+    boxes = [g for g in range(m.ngeom) if m.geom_contype[g] and m.geom_conaffinity[g]]
+    assert sorted(m.body(m.geom_bodyid[g]).name for g in boxes) == ["left_foot", "right_foot"]
+    d = robot.make_data()
+    for g in boxes:
+        np.testing.assert_allclose(2 * m.geom_size[g], (0.32, 0.18, SOLE_BOX_THICKNESS), atol=1e-9)
+        assert d.geom_xpos[g, 2] - m.geom_size[g, 2] == pytest.approx(0.0, abs=1e-9)
+    assert robot.total_mass == pytest.approx(LAB_MASS, abs=1e-9)
+
+
 @pytest.mark.parametrize("kind", ["dae", "ascii-stl"])
 def test_meshes_mujoco_cannot_decode_are_converted(tmp_path, capsys, kind):
     import trimesh

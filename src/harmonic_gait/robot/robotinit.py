@@ -88,6 +88,9 @@ MASSLESS_LINK_MASS: Final[float] = 0.01
 
 FREE_BASE_JOINT: Final[str] = "hg_floating_base"
 
+SOLE_BOX_CLASS: Final[str] = "hg_sole_box"
+"""MJCF default class of added sole boxes (MuJoCo's defaults: they collide)."""
+
 
 # ---------------------------------------------------------------------------------------
 # results
@@ -783,9 +786,7 @@ def _resolve_model(model: str, package_dirs: list[str], where: Path) -> Path:
                 f"holding the package folder '{m.group(1)}', or python:<distribution>)"
             )
         return found
-    path = Path(os.path.expandvars(os.path.expanduser(model)))
-    if not path.is_absolute():
-        path = where / path
+    path = Path(os.path.expandvars(os.path.expanduser(model))).absolute()  # from the cwd
     if not path.is_file():
         raise RobotModelError(f"MODEL = {model!r}: file not found ({path}); a URDF or MJCF file")
     if path.suffix.lower() not in (".urdf", ".xml", ".mjcf"):
@@ -969,7 +970,7 @@ class _Patcher:
                 mesh.file = _relative(path, self.folder)
             spec.meshdir = ""
             for leg in self.sole_boxes.values():
-                _mjcf_sole_box(spec.body(leg.foot_body), leg)
+                _mjcf_sole_box(spec, spec.body(leg.foot_body), leg)
             spec.compile()
             write_text_atomic(target, spec.to_xml())
         self.written.append(target)
@@ -1011,10 +1012,18 @@ def _urdf_sole_box(leg: LegDraft) -> ET.Element:
     return col
 
 
-def _mjcf_sole_box(body: Any, leg: LegDraft) -> None:
+def _mjcf_sole_box(spec: mujoco.MjSpec, body: Any, leg: LegDraft) -> None:
     centre, rpy = _sole_box_pose(leg)
     quat = Rotation.from_euler("ZYX", rpy[::-1]).as_quat(scalar_first=True)
+    # a class of its own, from MuJoCo's defaults: the body's childclass may not collide
+    sole_class = spec.find_default(SOLE_BOX_CLASS) or spec.add_default(
+        SOLE_BOX_CLASS, spec.default
+    )
     geom = body.add_geom()
+    geom.classname = sole_class
+    main = spec.default.geom  # add_geom starts from the body's childclass: undo that
+    geom.contype, geom.conaffinity, geom.group = main.contype, main.conaffinity, main.group
+    geom.material = ""
     geom.name = f"hg_{leg.side}_sole_box"
     geom.type = mujoco.mjtGeom.mjGEOM_BOX
     geom.size = [0.5 * leg.foot_size[0], 0.5 * leg.foot_size[1], 0.5 * SOLE_BOX_THICKNESS]
