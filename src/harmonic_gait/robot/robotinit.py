@@ -37,7 +37,7 @@ import math
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import Any, Final
@@ -50,7 +50,7 @@ from scipy.spatial.transform import Rotation
 from harmonic_gait.exceptions import ConfigError, RobotModelError
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import SIDES
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import atomic_path, write_text_atomic
 from harmonic_gait.robot.robotfile import _PACKAGE_RE as _PACKAGE
 from harmonic_gait.robot.robotfile import (
     AXIS_ROLE,
@@ -474,9 +474,8 @@ def convert_mesh(source: Path, target: Path) -> Path:
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise RobotModelError(f"{source}: cannot convert this mesh for MuJoCo: no triangles")
     target.parent.mkdir(parents=True, exist_ok=True)
-    data = mesh.export(file_type="stl")
-    write = target.write_bytes
-    write(data if isinstance(data, bytes) else str(data).encode())
+    with atomic_path(target) as tmp:
+        mesh.export(str(tmp), file_type="stl")  # trimesh writes binary STL
     return target
 
 
@@ -485,33 +484,24 @@ def convert_mesh(source: Path, target: Path) -> Path:
 # ---------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Source:
-    """A model file with its package dirs; a patched copy when it needed help."""
+def _load_spec(path: Path, original: Path, package_dirs: list[str], output: Path) -> mujoco.MjSpec:
+    """The MjSpec of ``path`` (the model or its patched copy), URDF or MJCF.
 
-    path: Path  # the model file to load (the original or the patched copy)
-    original: Path
-    is_urdf: bool
-    package_dirs: list[str]  # as given (relative to cwd)
-    where: Path  # folder package_dirs are relative to
-
-
-def _load_spec(src: _Source) -> mujoco.MjSpec:
+    ``package_dirs`` are relative to the robot file ``output``; errors name ``original``.
+    """
     try:
-        if src.is_urdf:
-            text = _urdf_text(src.path, src.package_dirs, src.where / "robot.toml")
+        if path.suffix.lower() == ".urdf":
+            text = _urdf_text(path, package_dirs, output)
             # keep the visual geoms too: a foot without collision geometry is measured on them
             text = text.replace("<compiler ", '<compiler discardvisual="false" ', 1)
             spec = mujoco.MjSpec.from_string(text)
-            spec.modelfiledir = str(src.path.parent)
+            spec.modelfiledir = str(path.parent)
         else:
-            spec = mujoco.MjSpec.from_file(str(src.path))
+            spec = mujoco.MjSpec.from_file(str(path))
     except RobotModelError:
         raise
-    except Exception as exc:
-        raise RobotModelError(
-            f"{src.original}: MuJoCo cannot parse it: {_one_line(exc)}"
-        ) from None
+    except Exception as exc:  # mujoco raises ValueError with a multi-line text
+        raise RobotModelError(f"{original}: MuJoCo cannot parse it: {_one_line(exc)}") from None
     return spec
 
 
@@ -1074,7 +1064,8 @@ def draft_robot(
     patcher.convert_meshes()
     patcher.fix_massless_links()
     loaded = patcher.write() if patcher.patched else source
-    analysis = _analyse_file(loaded, source, dirs, out_dir, patcher.urdf, feet)
+    limits = _urdf_limits(patcher.urdf)
+    analysis = _analyse(_load_spec(loaded, source, dirs, output), source, limits, feet)
     if any(leg.sole_from == "visual" for leg in analysis.legs.values()):
         for side, leg in analysis.legs.items():
             if leg.sole_from == "visual":
@@ -1085,9 +1076,9 @@ def draft_robot(
                     "under its visual geometry"
                 )
         loaded = patcher.write()
-        analysis = _analyse_file(loaded, source, dirs, out_dir, patcher.urdf, feet)
+        analysis = _analyse(_load_spec(loaded, source, dirs, output), source, limits, feet)
         analysis.legs = {
-            side: _with_sole_from(leg, "visual" if side in patcher.sole_boxes else leg.sole_from)
+            side: replace(leg, sole_from="visual" if side in patcher.sole_boxes else leg.sole_from)
             for side, leg in analysis.legs.items()
         }
     legs = analysis.legs
@@ -1135,31 +1126,6 @@ def _check_writable(output: Path) -> None:
     if output.is_dir() or not os.access(output.parent, os.W_OK):
         why = "is a folder" if output.is_dir() else "folder not writable"
         raise ConfigError("-o", "output", str(output), f"a writable robot file (.toml): {why}")
-
-
-def _with_sole_from(leg: LegDraft, kind: str) -> LegDraft:
-    from dataclasses import replace
-
-    return replace(leg, sole_from=kind)
-
-
-def _analyse_file(
-    path: Path,
-    original: Path,
-    dirs: list[str],
-    out_dir: Path,
-    urdf: ET.Element | None,
-    feet: tuple[str, str] | None,
-) -> _Analysis:
-    src = _Source(
-        path=path,
-        original=original,
-        is_urdf=path.suffix.lower() == ".urdf",
-        package_dirs=dirs,
-        where=out_dir,
-    )
-    spec = _load_spec(src)
-    return _analyse(spec, original, _urdf_limits(urdf), feet)
 
 
 def _nominal_knee(legs: dict[str, LegDraft], source: Path) -> float:
