@@ -660,6 +660,12 @@ def _analyse(
     limits: dict[str, tuple[float, float]],
     feet: tuple[str, str] | None,
 ) -> _Analysis:
+    """Compile ``spec`` with a free base and find its legs (the zero pose, base upright).
+
+    Raises:
+        RobotModelError: no base, not two legs, axes that make no leg, a foot without
+            geometry, or MuJoCo cannot compile the model.
+    """
     base_spec = _base_body(spec, source)
     base_name = base_spec.name
     try:
@@ -672,6 +678,27 @@ def _analyse(
     a = int(m.jnt_qposadr[free])
     d.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
     mujoco.mj_kinematics(m, d)
+    candidates = _leg_chains(m, d, base, source, feet)
+    legs = {
+        side: _leg_draft(m, d, side, foot, ids, source, limits)
+        for side, (foot, ids) in zip(SIDES, candidates, strict=True)
+    }
+    return _Analysis(model=m, base=base_name, legs=legs)
+
+
+def _leg_chains(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    base: int,
+    source: Path,
+    feet: tuple[str, str] | None,
+) -> list[tuple[int, list[int]]]:
+    """``(foot body, six hinge ids)`` of the left and the right leg (zero pose in ``d``).
+
+    Raises:
+        RobotModelError: not exactly two candidates (or ``feet`` names none), listing them.
+    """
+    base_name = m.body(base).name
     has_hinge_below = np.zeros(m.nbody, dtype=bool)
     for j in range(m.njnt):
         if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
@@ -704,61 +731,74 @@ def _analyse(
             f"of six hinge joints below the base {base_name!r}, no hinge below them); "
             "name them with --feet LEFT RIGHT"
         )
-    candidates.sort(key=lambda c: -float(d.xpos[c[0], 1]))
-    legs: dict[str, LegDraft] = {}
-    for side, (foot, ids) in zip(SIDES, candidates, strict=True):
-        joints = tuple(m.joint(j).name for j in ids)
-        axes = "".join(closest_axis(d.xaxis[j]) for j in ids)
-        roles = leg_roles_from_axes(axes)
-        if roles is None:
-            named = ", ".join(f"{n}: {AXIS_ROLE[c]}" for n, c in zip(joints, axes, strict=True))
-            raise RobotModelError(
-                f"{source}: {side} leg ({m.body(foot).name}): the joint axes ({named}) do not "
-                "make a hip (yaw, roll, pitch in any order), a knee (pitch) and an ankle "
-                f"(pitch, roll); write the robot file by hand with roles from {list(LEG_JOINT_ROLES)}"
-            )
-        signs = tuple(
-            float(np.sign(d.xaxis[j]["xyz".index(c)])) for j, c in zip(ids, axes, strict=True)
+    return sorted(candidates, key=lambda c: -float(d.xpos[c[0], 1]))  # left first
+
+
+def _leg_draft(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    side: str,
+    foot: int,
+    ids: list[int],
+    source: Path,
+    limits: dict[str, tuple[float, float]],
+) -> LegDraft:
+    """One leg: roles from the axes, the sole, ranges and limits (zero pose in ``d``).
+
+    Raises:
+        RobotModelError: the axes make no leg, or the foot has no geometry.
+    """
+    joints = tuple(m.joint(j).name for j in ids)
+    axes = "".join(closest_axis(d.xaxis[j]) for j in ids)
+    roles = leg_roles_from_axes(axes)
+    if roles is None:
+        named = ", ".join(f"{n}: {AXIS_ROLE[c]}" for n, c in zip(joints, axes, strict=True))
+        raise RobotModelError(
+            f"{source}: {side} leg ({m.body(foot).name}): the joint axes ({named}) do not "
+            "make a hip (yaw, roll, pitch in any order), a knee (pitch) and an ankle "
+            f"(pitch, roll); write the robot file by hand with roles from {list(LEG_JOINT_ROLES)}"
         )
-        geoms, kind = _foot_geoms(m, foot)
-        patch = _sole_patch(m, d, geoms)
-        if patch is None:
-            raise RobotModelError(
-                f"{source}: {side} foot {m.body(foot).name!r} has no geometry; the sole "
-                "cannot be placed"
-            )
-        centre, size = patch
-        R_foot = d.xmat[foot].reshape(3, 3)
-        sole_local = R_foot.T @ (centre - d.xpos[foot])
-        yaw, pitch, roll = Rotation.from_matrix(R_foot.T).as_euler("ZYX")
-        hip = max(float(d.xanchor[j, 2]) for j in ids[:3])
-        rng = m.jnt_range[ids].astype(float).copy()
-        rng[~m.jnt_limited[ids].astype(bool)] = (-math.inf, math.inf)
-        effort = []
-        velocity = []
-        for j, n in zip(ids, joints, strict=True):
-            eff, vel = limits.get(n, (math.inf, math.inf))
-            if m.jnt_actfrclimited[j]:
-                eff = min(eff, float(np.max(np.abs(m.jnt_actfrcrange[j]))))
-            effort.append(eff)
-            velocity.append(vel)
-        legs[side] = LegDraft(
-            side=side,
-            joints=joints,
-            roles=roles,
-            axis_signs=signs,
-            foot_body=m.body(foot).name,
-            sole_position=sole_local,
-            sole_rotation=(float(roll), float(pitch), float(yaw)),
-            foot_size=size,
-            sole_world=centre,
-            hip_height=hip - float(centre[2]),
-            joint_range=rng,
-            effort=np.array(effort),
-            velocity=np.array(velocity),
-            sole_from=kind,
+    signs = tuple(
+        float(np.sign(d.xaxis[j]["xyz".index(c)])) for j, c in zip(ids, axes, strict=True)
+    )
+    geoms, kind = _foot_geoms(m, foot)
+    patch = _sole_patch(m, d, geoms)
+    if patch is None:
+        raise RobotModelError(
+            f"{source}: {side} foot {m.body(foot).name!r} has no geometry; the sole "
+            "cannot be placed"
         )
-    return _Analysis(model=m, base=base_name, legs=legs)
+    centre, size = patch
+    R_foot = d.xmat[foot].reshape(3, 3)
+    sole_local = R_foot.T @ (centre - d.xpos[foot])
+    yaw, pitch, roll = Rotation.from_matrix(R_foot.T).as_euler("ZYX")
+    hip = max(float(d.xanchor[j, 2]) for j in ids[:3])
+    rng = m.jnt_range[ids].astype(float).copy()
+    rng[~m.jnt_limited[ids].astype(bool)] = (-math.inf, math.inf)
+    effort = []
+    velocity = []
+    for j, n in zip(ids, joints, strict=True):
+        eff, vel = limits.get(n, (math.inf, math.inf))
+        if m.jnt_actfrclimited[j]:
+            eff = min(eff, float(np.max(np.abs(m.jnt_actfrcrange[j]))))
+        effort.append(eff)
+        velocity.append(vel)
+    return LegDraft(
+        side=side,
+        joints=joints,
+        roles=roles,
+        axis_signs=signs,
+        foot_body=m.body(foot).name,
+        sole_position=sole_local,
+        sole_rotation=(float(roll), float(pitch), float(yaw)),
+        foot_size=size,
+        sole_world=centre,
+        hip_height=hip - float(centre[2]),
+        joint_range=rng,
+        effort=np.array(effort),
+        velocity=np.array(velocity),
+        sole_from=kind,
+    )
 
 
 # ---------------------------------------------------------------------------------------
