@@ -82,7 +82,7 @@ def biped_urdf(
 ) -> str:
     """A 12-DOF biped: hip joints in ``hip_order`` (all at the hip point), knee, ankle
     pitch, ankle roll. ``foot``: ``"collision"`` (a collision box), ``"visual"`` (the box
-    only as visual geometry), ``"mesh"`` (collision mesh file ``foot_mesh``)."""
+    only as visual geometry), ``"mesh"`` (collision mesh file ``foot_mesh``), ``"none"``."""
     links = [f'<link name="pelvis">{inertial(MASS["pelvis"])}</link>']
     joints = []
     for side, sy in (("left", 1.0), ("right", -1.0)):
@@ -105,7 +105,7 @@ def biped_urdf(
                     geom = f"<collision>{box(FOOT_BOX, FOOT_BOX_AT)}</collision>"
                 elif foot == "visual":
                     geom = f"<visual>{box(FOOT_BOX, FOOT_BOX_AT)}</visual>"
-                else:
+                elif foot == "mesh":
                     geom = (
                         f'<collision><origin xyz="{FOOT_BOX_AT[0]} {FOOT_BOX_AT[1]} '
                         f'{FOOT_BOX_AT[2]}"/><geometry><mesh filename="{foot_mesh}"/>'
@@ -425,6 +425,12 @@ def test_axes_that_make_no_leg(tmp_path, capsys):
     urdf = write_urdf(tmp_path, biped_urdf(ankle_roll_axis=AXIS["yaw"]))
     err = run_error(capsys, ["robot", "init", str(urdf), "-o", str(tmp_path / "r.toml")])
     assert "left_ankle_roll: yaw" in err and "do not make a hip" in err
+
+
+def test_feet_without_any_geometry(tmp_path, capsys):
+    urdf = write_urdf(tmp_path, biped_urdf(foot="none"))
+    err = run_error(capsys, ["robot", "init", str(urdf), "-o", str(tmp_path / "r.toml")])
+    assert "left foot 'left_foot' has no geometry" in err and "<collision> box" in err
 
 
 def test_two_root_bodies(tmp_path, capsys):

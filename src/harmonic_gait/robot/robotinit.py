@@ -765,8 +765,8 @@ def _leg_draft(
     patch = _sole_patch(m, d, geoms)
     if patch is None:
         raise RobotModelError(
-            f"{source}: {side} foot {m.body(foot).name!r} has no geometry; the sole "
-            "cannot be placed"
+            f"{source}: {side} foot {m.body(foot).name!r} has no geometry (collision "
+            "or visual), so the sole cannot be placed; give it a <collision> box of the foot's size"
         )
     centre, size = patch
     R_foot = d.xmat[foot].reshape(3, 3)
