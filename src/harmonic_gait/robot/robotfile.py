@@ -33,9 +33,10 @@ from the axes (:func:`leg_roles_from_axes`: the world axis closest to the joint 
 the zero pose, x roll, y pitch, z yaw; the knee is the pitch joint between the hip and
 the ankle joints). Joint vectors follow the file's order; ``Robot.joint_roles`` names the
 role of each entry, and the nominal pose puts ``-knee/2`` on the hip and ankle *pitch*
-joints wherever they are in the chain. The loader adds a site ``hg_left_sole`` / ``hg_right_sole`` to each foot body at the sole centre
-(origin on the contact plane, z along the sole normal, x toward the toes: SPEC
-Conventions), so that IK can use ``mj_jacSite`` on them.
+joints wherever they are in the chain. The loader adds a site ``hg_left_sole`` /
+``hg_right_sole`` to each foot body at the sole centre (origin on the contact plane, z
+along the sole normal, x toward the toes: SPEC Conventions), so that IK can use
+``mj_jacSite`` on them.
 
 A ``package_dirs`` entry is a folder (relative to the robot file, absolute, ``~`` and
 ``$VARS`` expanded) that contains the package folders, or ``python:<distribution>``: the
