@@ -65,7 +65,9 @@ def box(size: tuple[float, ...], at: tuple[float, ...]) -> str:
 
 
 def joint(name: str, parent: str, child: str, axis: str, z: float, kind: str) -> str:
-    lo, hi = (0.0, 2.5) if kind == "knee" else (-1.5, 1.5)
+    lo, hi = (-1.5, 1.5)
+    if kind == "knee":  # bends with the foot going backwards
+        lo, hi = (0.0, 2.5) if axis == AXIS["pitch"] else (-2.5, 0.0)
     return (
         f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>'
         f'<origin xyz="0 0 {z}"/><axis xyz="{axis}"/><limit lower="{lo}" upper="{hi}" '
@@ -79,6 +81,7 @@ def biped_urdf(
     foot: str = "collision",
     foot_mesh: str = "",
     ankle_roll_axis: str = AXIS["roll"],
+    knee_axis: str = AXIS["pitch"],
 ) -> str:
     """A 12-DOF biped: hip joints in ``hip_order`` (all at the hip point), knee, ankle
     pitch, ankle roll. ``foot``: ``"collision"`` (a collision box), ``"visual"`` (the box
@@ -90,7 +93,7 @@ def biped_urdf(
         chain += [f"{side}_knee", f"{side}_ankle_pitch", f"{side}_ankle_roll"]
         bodies = [f"{side}_{b}" for b in ("hip1", "hip2", "hip3", "thigh", "shank", "foot")]
         kinds = ["hip"] * 3 + ["knee", "ankle", "ankle"]
-        axes = [AXIS[r] for r in hip_order] + [AXIS["pitch"], AXIS["pitch"], ankle_roll_axis]
+        axes = [AXIS[r] for r in hip_order] + [knee_axis, AXIS["pitch"], ankle_roll_axis]
         offsets = [0.0, 0.0, 0.0, -THIGH, -SHANK, 0.0]
         parent = "pelvis"
         for k, (jname, body, kind, axis, z) in enumerate(
@@ -216,6 +219,19 @@ def scaled_gait(draft, robot, steps: int = 1, rate: float = 20.0):
         ),
         robot,
     )
+
+
+def test_a_knee_axis_along_minus_y_bends_the_right_way(tmp_path):
+    urdf = write_urdf(tmp_path, biped_urdf(knee_axis="0 -1 0"))
+    draft, robot = init_robot(urdf, tmp_path / "robot.toml")
+    k = draft.knee
+    knee = robot.legs["left"].index("knee")
+    q = robot.joints_of(robot.nominal_qpos)
+    assert q[knee] == pytest.approx(-k) and q[6 + knee] == pytest.approx(-k)
+    kin = robot.forward(robot.nominal_qpos)
+    np.testing.assert_allclose(kin.left_sole_rotation, np.eye(3), atol=1e-12)
+    hip_height = (THIGH + SHANK) * math.cos(k / 2) + SOLE_DEPTH
+    assert kin.base_position[2] == pytest.approx(hip_height, abs=1e-9)
 
 
 def test_pitch_roll_yaw_hip_walks_through_ik(tmp_path):
