@@ -41,9 +41,13 @@ from harmonic_gait.commands.common import (
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.io import check_output_file, check_output_folder
+from harmonic_gait.robot.robotfile import ROBOTS_DIR
 
 UNWRITABLE = "/proc/forbidden"
 """Nothing can be created under ``/proc``, not even by root."""
+
+LAB_XML = ROBOTS_DIR / "lab_biped.xml"
+"""A model every robot case can start from (the shipped laboratory biped)."""
 
 NETWORK_COMMANDS = frozenset({"stream", "listen", "command"})
 """Commands that would run until stopped if a bad value got through: run them in a
@@ -62,7 +66,8 @@ class Case:
 
 def case(name: str, names: str, command_line: str) -> Case:
     """A case from its command line (shell words; ``{unwritable}`` is :data:`UNWRITABLE`)."""
-    return Case(name, tuple(shlex.split(command_line.replace("{unwritable}", UNWRITABLE))), names)
+    line = command_line.replace("{unwritable}", UNWRITABLE).replace("{lab_xml}", str(LAB_XML))
+    return Case(name, tuple(shlex.split(line)), names)
 
 
 CASES: list[Case] = [
@@ -191,7 +196,31 @@ CASES: list[Case] = [
     case(
         "listen-idle-timeout", "--idle-timeout", "listen --port 9 --duration 0.5 --idle-timeout -1"
     ),
-    # command (on the realtime branch)
+    # robot init
+    case("robot-missing-model", "MODEL", "robot init {missing} -o r.toml"),
+    case("robot-suffix", "-o", "robot init src/harmonic_gait/robots/lab_biped.xml -o r.txt"),
+    case(
+        "robot-unwritable",
+        "-o",
+        "robot init src/harmonic_gait/robots/lab_biped.xml -o {unwritable}/r.toml",
+    ),
+    case(
+        "robot-package-dir",
+        "--package-dir",
+        "robot init src/harmonic_gait/robots/lab_biped.xml --package-dir /nonexistent -o r.toml",
+    ),
+    case(
+        "robot-package-dist",
+        "--package-dir",
+        "robot init src/harmonic_gait/robots/lab_biped.xml --package-dir python:no-such-dist "
+        "-o r.toml",
+    ),
+    case(
+        "robot-feet",
+        "--feet",
+        "robot init {lab_xml} --feet a b -o r.toml",
+    ),
+    # command
     case("command-unresolvable", "nohost", "command nohost:9871 stop"),
     case("command-port", "99999", "command 127.0.0.1:99999 stop"),
     case("command-timeout", "--timeout", "command 127.0.0.1:9 stop --timeout 0"),

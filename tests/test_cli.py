@@ -272,3 +272,35 @@ def test_output_flags_follow_one_rule(monkeypatch: pytest.MonkeyPatch) -> None:
                     assert metavar == ("DIR" if flag == "--out" else "FILE"), (command, part)
                     seen.add(flag)
     assert seen == {"-o", "--output", "--out"}
+
+
+def test_a_robot_files_com_height_is_used_unless_the_user_sets_one(tmp_path) -> None:
+    """``--robot`` brings its ``com_height`` to the gait; ``--set`` or a gait file wins."""
+    import argparse
+
+    from harmonic_gait.commands.common import gait_on_robot
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
+
+    text = (ROBOTS_DIR / "lab_biped.toml").read_text()
+    assert "com_height = 1.20" in text
+    robot_file = tmp_path / "lower.toml"
+    robot_file.write_text(
+        text.replace("com_height = 1.20", "com_height = 1.15").replace(
+            'model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"'
+        )
+    )
+    robot = load_robot(robot_file)
+    paper = load_preset("paper")
+    assert paper.gait.com_height == 1.20 and robot.com_height == 1.15
+
+    def args(overrides: list[str], gait: str | None = None) -> argparse.Namespace:
+        return argparse.Namespace(overrides=overrides, gait=gait)
+
+    assert gait_on_robot(args([]), paper, robot).gait.com_height == 1.15
+    kept = load_preset("paper", {"com_height": 1.1})
+    assert gait_on_robot(args(["com_height=1.1"]), kept, robot).gait.com_height == 1.1
+    assert gait_on_robot(args(["gait.com_height=1.1"]), kept, robot).gait.com_height == 1.1
+    assert gait_on_robot(args([], gait="mine.toml"), paper, robot).gait.com_height == 1.20
+    # other overrides do not keep the gait's height
+    assert gait_on_robot(args(["speed=0.1"]), paper, robot).gait.com_height == 1.15

@@ -362,3 +362,30 @@ def test_convergence_figure_keeps_infeasible_trials_off_the_values() -> None:
     assert drawn.isdisjoint({1, 3})
     assert legend_texts(rug) == ["infeasible (no value)"]
     assert_legends_clear_of_data(fig)
+
+
+def test_joint_panels_follow_the_roles_in_any_hip_order() -> None:
+    """A pitch-roll-yaw hip (as on Unitree G1): the hip_pitch panel shows column 0."""
+    from harmonic_gait.robot.ik import JointTrajectory
+    from harmonic_gait.viz.plotting import JOINT_KINDS, joints_figure
+
+    roles = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
+    n = 5
+    traj = JointTrajectory(
+        t=np.linspace(0.0, 1.0, n),
+        base_position=np.zeros((n, 3)),
+        base_quaternion=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        joints=np.tile(np.arange(12, dtype=float), (n, 1)),  # column k holds the value k
+        joint_velocities=np.zeros((n, 12)),
+        joint_names=tuple(f"{s}_{r}" for s in ("l", "r") for r in roles),
+        iterations=np.zeros(n, dtype=np.int64),
+        residual=np.zeros(n),
+        joint_roles=roles + roles,
+    )
+    fig = joints_figure(traj)
+    for ax, kind in zip(fig.axes, JOINT_KINDS, strict=False):
+        assert ax.get_ylabel() == f"{kind} [rad]"
+        left, right = ax.get_lines()[:2]
+        column = roles.index(kind)
+        assert np.all(left.get_ydata() == column) and left.get_label() == f"l_{kind}"
+        assert np.all(right.get_ydata() == 6 + column) and right.get_label() == f"r_{kind}"

@@ -304,6 +304,11 @@ def test_save_and_load_round_trip_field_by_field(lab, frames, tmp_path, suffix):
     if suffix == ".npz":  # NPZ keeps everything; CSV keeps the per-frame fields only
         assert back.robot == traj.robot == "lab_biped"
         assert back.meta == traj.meta and back.meta["k_h"] == K_H
+        assert back.joint_roles == traj.joint_roles == lab.joint_roles
+        assert lab.joint_roles[:6] == ("hip_yaw", "hip_roll", "hip_pitch", "knee") + (
+            "ankle_pitch",
+            "ankle_roll",
+        )
     else:
         header = path.read_text().splitlines()[0].split(",")
         base = ["base_x", "base_y", "base_z", "base_qw", "base_qx", "base_qy", "base_qz"]
@@ -365,7 +370,11 @@ def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path):
     xml = xml.replace(old, '<joint name="right_knee" axis="0 0.6 0.8"')
     (tmp_path / "skew.xml").write_text(xml)
     toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
-    (tmp_path / "skew.toml").write_text(toml.replace('"lab_biped.xml"', '"skew.xml"'))
+    # the skewed knee axis is nearest to z: its role is given, not derived from the axis
+    roles = '["hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"]'
+    toml = toml.replace('"lab_biped.xml"', '"skew.xml"')
+    toml = toml.replace("[legs.right]\n", f"[legs.right]\nroles = {roles}\n")
+    (tmp_path / "skew.toml").write_text(toml)
     robot = load_robot(tmp_path / "skew.toml")
     legs, reason = AnalyticLegs.build(robot)
     assert legs is None and reason.startswith("right leg: joint axes")

@@ -16,5 +16,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "optimize",
     "stream",
     "command",
+    "robot",
 )
 """Modules of :mod:`harmonic_gait.commands`, in the order of ``hgait --help``."""

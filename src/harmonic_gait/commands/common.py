@@ -30,6 +30,8 @@ from harmonic_gait.gait.gaitfile import (
     preset_text,
 )
 from harmonic_gait.io import check_input_file, check_output_file, check_output_folder
+from harmonic_gait.robot.robotfile import Robot
+from harmonic_gait.robot.robotinit import gait_for_robot
 
 T = TypeVar("T")
 
@@ -285,6 +287,15 @@ def gait_from_args(args: argparse.Namespace) -> Gait:
     if args.gait is not None:
         return load_gait(args.gait, overrides)
     return load_preset(args.preset or "paper", overrides)
+
+
+def gait_on_robot(args: argparse.Namespace, gait: Gait, robot: Robot) -> Gait:
+    """``gait`` on ``robot``: the robot file's ``com_height`` unless the user set one
+    (``--set com_height=...``, or a gait file of their own)."""
+    keep = [parse_override(text)[0] for text in args.overrides]
+    if args.gait is not None:
+        keep.append("com_height")
+    return gait_for_robot(gait, robot, keep=keep)
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:

@@ -9,6 +9,7 @@ from harmonic_gait.commands.common import (
     add_output_file,
     add_robot_argument,
     gait_from_args,
+    gait_on_robot,
 )
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import FIGURE_SUFFIXES, TABLE_SUFFIXES
@@ -30,8 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_ik(args: argparse.Namespace) -> int:
-    gait = gait_from_args(args)
     robot = load_robot(args.robot)
+    gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)
     frames = walk.frames()
     traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)

@@ -14,6 +14,7 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     gait_from_args,
+    gait_on_robot,
     positive_int,
 )
 from harmonic_gait.gait.walk import plan_walk
@@ -54,9 +55,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    gait = gait_from_args(args)
     out = check_output_folder(args.out, source="--out")
     robot = load_robot(args.robot)
+    gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)
     sim = Simulator(robot)
     bar = progress_bar(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)

@@ -13,7 +13,12 @@ import sys
 import warnings
 from collections.abc import Iterator, Mapping
 
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_robot_argument,
+    gait_from_args,
+    gait_on_robot,
+)
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
 from harmonic_gait.realtime.streaming import (
@@ -134,8 +139,8 @@ def run_stream(args: argparse.Namespace) -> int:
     check_seconds("duration", args.duration, source="--duration")
     if args.steps is not None and args.steps < 0:
         raise ConfigError("--steps", "steps", args.steps, ">= 0")
-    gait = gait_from_args(args)
     robot = load_robot(args.robot)
+    gait = gait_on_robot(args, gait_from_args(args), robot)
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with (

@@ -140,7 +140,8 @@ class JointTrajectory:
         t: time of each frame in [s], shape (n,).
         base_position: origin of the base body (world) in [m], shape (n, 3).
         base_quaternion: base orientation, quaternion (w, x, y, z), shape (n, 4).
-        joints: leg joint angles in [rad], shape (n, 12), left hip yaw -> ankle roll, then right.
+        joints: leg joint angles in [rad], shape (n, 12): the left leg's six joints in chain
+            order (base to foot), then the right leg's.
         joint_velocities: their time derivatives in [rad/s] (second-order finite
             differences), shape (n, 12).
         joint_names: the 12 joint names, in column order.
@@ -148,6 +149,8 @@ class JointTrajectory:
         residual: max-norm task error per frame ([m], [rad]), shape (n,).
         method: IK method per frame (``"newton"`` / ``"analytic"``).
         robot: robot name.
+        joint_roles: the role of each column (``hip_yaw`` ... ``ankle_roll``, see
+            :data:`~harmonic_gait.robot.robotfile.LEG_JOINT_ROLES`); empty when unknown.
     """
 
     t: NDArray[np.float64]
@@ -161,6 +164,7 @@ class JointTrajectory:
     method: tuple[str, ...] = ()
     robot: str = ""
     meta: dict[str, object] = field(default_factory=dict)
+    joint_roles: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -212,6 +216,7 @@ class JointTrajectory:
                 method=np.array(methods, dtype=str),
                 robot=np.array(self.robot),
                 meta=np.array(json.dumps(self.meta, default=str)),
+                joint_roles=np.array(self.joint_roles, dtype=str),
             )
         columns = [
             self.t,
@@ -244,6 +249,9 @@ class JointTrajectory:
                     method=methods if any(methods) else (),
                     robot=str(z["robot"]),
                     meta=json.loads(str(z["meta"])),
+                    joint_roles=tuple(str(s) for s in z["joint_roles"])
+                    if "joint_roles" in z
+                    else (),
                 )
         with open(path, encoding="utf-8", newline="") as fh:
             rows = list(csv.reader(fh))
@@ -951,6 +959,7 @@ class WholeBodyIK:
             method=tuple(methods),
             robot=self.robot.name,
             meta={"k_h": float(k_h), "solve_seconds": elapsed},
+            joint_roles=self.robot.joint_roles,
         )
 
 

@@ -282,8 +282,11 @@ def joints_figure(traj: JointTrajectory, walk: Walk | None = None) -> Figure:
     fig.suptitle(f"Joint angles from whole-body IK ({traj.robot or 'robot'}; method §6)")
     bounds = [m.t_start for m in walk.modules[1:]] if walk is not None else []
     for k, (ax, kind) in enumerate(zip(axes, JOINT_KINDS, strict=True)):
-        ax.plot(traj.t, traj.joints[:, k], color=LEFT_COLOR, label=traj.joint_names[k])
-        ax.plot(traj.t, traj.joints[:, 6 + k], color=RIGHT_COLOR, label=traj.joint_names[6 + k])
+        # a panel per role: the column of that role in each leg (any hip order)
+        left = traj.joint_roles[:6].index(kind) if traj.joint_roles else k
+        right = 6 + (traj.joint_roles[6:].index(kind) if traj.joint_roles else k)
+        ax.plot(traj.t, traj.joints[:, left], color=LEFT_COLOR, label=traj.joint_names[left])
+        ax.plot(traj.t, traj.joints[:, right], color=RIGHT_COLOR, label=traj.joint_names[right])
         ax.set_ylabel(f"{kind} [rad]")
         mark_modules(ax, bounds, label=k == 0)
         ax.grid(alpha=0.3)
