@@ -305,10 +305,8 @@ def test_save_and_load_round_trip_field_by_field(lab, frames, tmp_path, suffix):
         assert back.robot == traj.robot == "lab_biped"
         assert back.meta == traj.meta and back.meta["k_h"] == K_H
         assert back.joint_roles == traj.joint_roles == lab.joint_roles
-        assert lab.joint_roles[:6] == ("hip_yaw", "hip_roll", "hip_pitch", "knee") + (
-            "ankle_pitch",
-            "ankle_roll",
-        )
+        chain = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+        assert lab.joint_roles == chain + chain
     else:
         header = path.read_text().splitlines()[0].split(",")
         base = ["base_x", "base_y", "base_z", "base_qw", "base_qx", "base_qy", "base_qz"]
