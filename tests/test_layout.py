@@ -27,6 +27,7 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("viz",),
     ("simplified", "tune", "realtime"),
     ("pipeline",),
+    ("design",),
     ("commands",),
     ("cli",),
 )

@@ -15,5 +15,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fit",
     "optimize",
     "stream",
+    "design",
 )
 """Modules of :mod:`harmonic_gait.commands`, in the order of ``hgait --help``."""

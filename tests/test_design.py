@@ -1,0 +1,414 @@
+"""The gait designer: the session without a browser, then the page in headless chromium.
+
+Expected values come from elsewhere than the designer: the gait file's validation
+bounds as written in ``GaitParams``, the MJCF's geom sizes, the CLI run as a subprocess
+(``hgait info``, the one-line errors), forward kinematics of the replayed ``qpos``
+against the planned soles, and the walk's geometry written here (footholds ``L`` apart).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from playwright.sync_api import Locator, Page, sync_playwright
+
+from harmonic_gait.commands.design import check_host
+from harmonic_gait.design.session import (
+    DesignSession,
+    gait_file_text,
+    gait_parameters,
+    planned_zmp,
+    timing_parameters,
+    window_components,
+)
+from harmonic_gait.design.shapes import robot_shapes
+from harmonic_gait.exceptions import ConfigError, GaitError, HarmonicGaitError
+from harmonic_gait.gait.gaitfile import load_gait, load_preset, preset_text
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.robotfile import load_robot
+
+HGAIT = [sys.executable, "-m", "harmonic_gait.cli"]
+
+
+def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*HGAIT, *args], capture_output=True, text=True, timeout=120, cwd=cwd, check=False
+    )
+
+
+@pytest.fixture(scope="module")
+def robot():  # type: ignore[no-untyped-def]
+    return load_robot(None)
+
+
+@pytest.fixture
+def session(robot) -> DesignSession:  # type: ignore[no-untyped-def]
+    return DesignSession(load_preset("paper", {"steps": 2}), robot)
+
+
+# -- controls ------------------------------------------------------------------------------
+
+
+def test_gait_controls_carry_the_gait_files_units_and_bounds() -> None:
+    specs = {s.key: s for s in gait_parameters()}
+    # GaitParams: step_length gt 0, le 3; lift_height ge 0, le 1; steps ge 0, le 100000
+    assert specs["gait.step_length"].allowed == "(0, 3] m"
+    assert specs["gait.lift_height"].allowed == "[0, 1] m"
+    assert specs["gait.speed"].label == "speed [m/s]"
+    assert specs["gait.steps"].integer and specs["gait.steps"].step == 1.0
+    assert specs["gait.body_tilt"].unit == "rad"
+    assert "gait.name" not in specs and "gait.first_swing" not in specs
+    timing = {s.key for s in timing_parameters()}
+    assert {"timing.lift.t_b", "timing.lift.T", "timing.com_return.T"} <= timing
+
+
+def test_windows_are_grouped_by_the_component_they_move(session: DesignSession) -> None:
+    groups = window_components(session.view.walk)
+    assert groups["lift"] == ("swing_z",)
+    assert groups["lower_slow"] == ("swing_z",)
+    assert groups["tilt"] == ("body_roll",)
+    assert groups["com_forward"] == ("com_x",)
+    # only the stop module, sideways: the CoM is level with the last feet (com_lead = 0)
+    assert groups["com_return"] == ("com_y",)
+    assert groups["turn"] == ()  # a straight walk never turns the swing foot
+
+
+# -- edits -----------------------------------------------------------------------------------
+
+
+def test_step_length_edit_moves_the_footholds_and_the_figures(session: DesignSession) -> None:
+    view = session.apply({"step_length": 0.3})
+    assert view.gait.gait.step_length == 0.3
+    left = view.footholds[view.footholds[:, 0] > 0]
+    # start module: left foot 0.3 ahead; each steady left step 2 * 0.3 further
+    np.testing.assert_allclose(np.diff(left[:, 1])[:2], [0.3, 0.6], atol=1e-12)
+    assert view.figures.step_length == pytest.approx(0.3, abs=1e-12)
+    # the plotted swing_x is the walk's, sampled at the plot times
+    expected = plan_walk(load_preset("paper", {"steps": 2, "step_length": 0.3})).evaluate(
+        view.frames.t
+    )
+    np.testing.assert_allclose(view.series("swing_x"), expected["swing_x"], atol=1e-12)
+    assert "step_length            0.3         0.3" in view.table
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "error"),
+    [
+        ("timing.lift.T", 0.0, ConfigError),  # pydantic bound
+        ("timing.lift.t_b", 4.9, ConfigError),  # window outside the module
+        ("foot_spacing", 0.1, GaitError),  # feet crossing
+        ("com_height", 2.0, HarmonicGaitError),  # IK unreachable
+    ],
+)
+def test_invalid_edit_keeps_the_good_gait_and_says_what_the_cli_says(
+    session: DesignSession, key: str, value: float, error: type[Exception], tmp_path: Path
+) -> None:
+    before = session.view
+    with pytest.raises(error) as caught:
+        session.apply({key: value})
+    assert session.view is before
+    assert session.gait.gait.foot_spacing == 0.35
+    if key == "com_height":  # the CLI's IK command on the same gait
+        rate = f"rate={session.replay_rate}"
+        args = ("--set", "steps=2", "--set", f"{key}={value}", "--set", rate)
+        cli = _cli("ik", "--preset", "paper", *args, "-o", str(tmp_path / "joints.csv"))
+    else:
+        cli = _cli("info", "--preset", "paper", "--set", "steps=2", "--set", f"{key}={value}")
+    assert cli.returncode == 2
+    assert cli.stderr.strip() == f"hgait: error: {caught.value}"
+
+
+def test_elements_can_be_added_and_removed(session: DesignSession) -> None:
+    view = session.add_element("body_pitch", H=0.02)
+    assert [e.component for e in view.gait.element] == ["body_pitch"]
+    pitch = view.series("body_pitch")
+    assert pitch.max() == pytest.approx(0.02 * 2, abs=1e-9)  # two steady modules hold 0.02 each
+    view = session.apply({"element.0.H": 0.01})
+    assert view.series("body_pitch").max() == pytest.approx(0.02, abs=1e-9)
+    view = session.remove_element(0)
+    assert view.gait.element == []
+    assert np.all(view.series("body_pitch") == 0.0)
+    with pytest.raises(ConfigError, match="no element 3"):
+        session.remove_element(3)
+
+
+# -- the 3-D view ------------------------------------------------------------------------------
+
+
+def test_replay_puts_the_soles_where_the_walk_plans_them(session: DesignSession, robot) -> None:  # type: ignore[no-untyped-def]
+    view = session.apply({"step_length": 0.35})
+    planned = view.walk.evaluate(view.replay.t)
+    assert view.replay.t[1] - view.replay.t[0] == pytest.approx(1.0 / session.replay_rate)
+    for i in range(0, len(view.replay.t), 7):
+        kin = robot.forward(view.replay.qpos[i])
+        np.testing.assert_allclose(kin.left_sole_position, planned.left_foot[i, :3], atol=1e-6)
+        np.testing.assert_allclose(kin.right_sole_position, planned.right_foot[i, :3], atol=1e-6)
+        np.testing.assert_allclose(kin.com[:2], planned.com[i, :2], atol=1e-6)
+
+
+def test_planned_zmp_is_the_cart_table_point(session: DesignSession) -> None:
+    frames, walk = session.view.frames, session.view.walk
+    # com_y moves only by the harmonic com_sideways elements on a straight walk:
+    # acceleration (H/2)(pi/T)^2 cos(pi tau/T) inside each window, 0 outside
+    acc_y = np.zeros(len(frames))
+    for module in walk.modules:
+        for e in module.elements:
+            if e.component == "com_y":
+                tau = frames.t - module.t_start - e.t_b
+                inside = (tau > 0) & (tau < e.T)
+                acc_y[inside] += 0.5 * e.H * (np.pi / e.T) ** 2 * np.cos(np.pi * tau[inside] / e.T)
+    zmp = planned_zmp(frames, 9.81)
+    np.testing.assert_allclose(
+        zmp[:, 1], frames["com_y"] - frames.com_z / 9.81 * acc_y, atol=1e-12
+    )
+    assert np.ptp(acc_y) > 0.1  # the check has something to check
+    assert session.gravity == pytest.approx(9.81)
+
+
+def test_robot_shapes_have_the_mjcf_sizes(robot) -> None:  # type: ignore[no-untyped-def]
+    shapes = {s.name: s for s in robot_shapes(robot.model)}
+    extent = {n: np.ptp(s.vertices, axis=0) for n, s in shapes.items()}
+    # lab_biped.xml: thigh capsule radius 0.07 over 0.5 m, foot box 0.32 x 0.18 x 0.06
+    np.testing.assert_allclose(extent["left_thigh_geom"], [0.14, 0.14, 0.64], atol=2e-3)
+    np.testing.assert_allclose(extent["right_foot_geom"], [0.32, 0.18, 0.06], atol=1e-9)
+    np.testing.assert_allclose(shapes["left_foot_geom"].position, [0, 0, -0.08], atol=1e-9)
+    assert shapes["left_foot_geom"].body == robot.model.body("left_foot").id
+
+
+# -- files ---------------------------------------------------------------------------------------
+
+
+def test_unedited_paper_gait_is_written_as_the_preset() -> None:
+    text = gait_file_text(load_preset("paper"))
+    preset = preset_text("paper")
+    assert text[text.index("[gait]") :] == preset[preset.index("[gait]") :]
+
+
+def test_saved_gait_reads_back_and_hgait_info_gives_the_pages_figures(
+    session: DesignSession, tmp_path: Path
+) -> None:
+    session.add_element("com_x", H=0.01)
+    view = session.apply({"step_length": 0.33, "timing.lift.t_b": 2.1})
+    path = session.save(tmp_path / "mine.toml")
+    assert load_gait(path).to_dict() == view.gait.to_dict()
+    cli = _cli("info", "--gait", str(path))
+    assert cli.returncode == 0, cli.stderr
+    assert cli.stdout.splitlines()[1:] == view.table.splitlines()
+    other = DesignSession(load_preset("paper", {"steps": 1}), session.robot)
+    assert other.load(path).table == view.table
+
+
+def test_save_to_an_unwritable_place_is_one_line(session: DesignSession, tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ConfigError, match=r"cannot write gait file"):
+        session.save(blocker / "gait.toml")
+    with pytest.raises(ConfigError, match=r"missing\.toml.*cannot read gait file"):
+        session.load(tmp_path / "missing.toml")
+
+
+# -- simulation ---------------------------------------------------------------------------------
+
+
+def test_simulation_runs_in_the_background_and_reports_no_fall(robot) -> None:  # type: ignore[no-untyped-def]
+    session = DesignSession(load_preset("paper", {"steps": 1}), robot)
+    seen: list[float] = []
+    job = session.start_simulation()
+    deadline = time.monotonic() + 120
+    while not job.wait(0.05) and time.monotonic() < deadline:
+        seen.append(job.progress)  # the page's progress bar reads this
+    assert job.finished.is_set() and job.error is None
+    assert job.result is not None and not job.result.fell
+    assert job.progress == 1.0 and seen == sorted(seen)
+    assert job.status.startswith("no fall; ")
+    assert job.result.criteria.steps_completed == len(plan_walk(job.gait).modules)
+
+
+# -- the command ----------------------------------------------------------------------------------
+
+
+def test_host_check() -> None:
+    assert check_host("127.0.0.1") and check_host("localhost") and check_host("::1")
+    assert not check_host("0.0.0.0")
+    with pytest.raises(ConfigError, match="--host"):
+        check_host("my machine")
+
+
+def test_design_refuses_a_bad_host_in_one_line() -> None:
+    cli = _cli("design", "--host", "not an address", "--port", "1")
+    assert cli.returncode == 2
+    assert cli.stderr.strip().startswith("hgait: error: --host: host = 'not an address'")
+    assert len(cli.stderr.strip().splitlines()) == 1
+
+
+# -- the page in a headless browser -----------------------------------------------------------------
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_http(url: str, proc: subprocess.Popen[str], timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(
+                f"hgait design exited: {proc.stderr.read() if proc.stderr else ''}"
+            )
+        with contextlib.suppress(OSError), urllib.request.urlopen(url, timeout=2) as response:
+            if response.status == 200:
+                return
+        time.sleep(0.2)  # polling the port with a deadline
+    raise AssertionError(f"{url} did not answer within {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("design")
+
+
+@pytest.fixture(scope="module")
+def page(work: Path) -> Iterator[Page]:
+    assert Path(CHROMIUM).exists(), "Debian's chromium is needed: apt-get install -y chromium"
+    port = _free_port()
+    proc = subprocess.Popen(
+        [*HGAIT, "design", "--port", str(port), "--steps", "1"],
+        cwd=work,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_http(f"http://127.0.0.1:{port}/", proc, timeout=60)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(
+                executable_path=CHROMIUM,
+                args=["--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
+            )
+            pg = browser.new_page(viewport={"width": 1600, "height": 1000})
+            pg.set_default_timeout(30_000)
+            pg.goto(f"http://127.0.0.1:{port}/")
+            pg.get_by_text("Table 1 (measured").wait_for()
+            yield pg
+            browser.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def _input(page: Page, label: str) -> Locator:
+    """The number or text field of the control labelled ``label``."""
+    return page.locator(
+        f"xpath=//label[normalize-space(.)={label!r}]/ancestor::div"
+        "[contains(@class, 'mantine-Flex-root')][1]//input[not(@type='hidden')]"
+    )
+
+
+def _set(page: Page, label: str, value: str) -> None:
+    field = _input(page, label)
+    field.fill(value)
+    field.press("Enter")
+
+
+def _table(page: Page) -> str:
+    return str(page.locator("pre").first.inner_text())
+
+
+def _wait_table(page: Page, row: str) -> None:
+    """Wait until the Table-1 text has a line matching the regular expression ``row``."""
+    page.locator("pre").first.filter(has_text=re.compile(row)).wait_for()
+
+
+def _legend(page: Page, title: str, fraction: float) -> dict[str, float]:
+    """Hover a plot at ``fraction`` of its width; the legend's values by series label."""
+    plot = page.locator(".uplot").filter(has_text=title)
+    over = plot.locator(".u-over")
+    box = over.bounding_box()
+    over.hover(position={"x": box["width"] * fraction, "y": box["height"] / 2})
+    cells = plot.locator(".u-legend .u-series")
+    values = {}
+    for k in range(cells.count()):
+        label = cells.nth(k).locator(".u-label").inner_text().strip()
+        values[label] = float(cells.nth(k).locator(".u-value").inner_text())
+    return values
+
+
+def test_page_loads_with_its_controls(page: Page) -> None:
+    for label in (
+        "step_length [m]",
+        "speed [m/s]",
+        "lift_height [m]",
+        "steps",
+        "time [s]",
+        "gait file",
+        "timing.module_duration [s]",
+        "timing.lift.t_b [s]",
+    ):
+        assert _input(page, label).count() >= 1, label
+    for text in (
+        "Simulate",
+        "Save",
+        "Load",
+        "Add element",
+        "[timing] windows by component",
+        "Pose components (cf. paper Fig. 9)",
+        "Timing (cf. paper Fig. 7)",
+    ):
+        assert page.get_by_text(text, exact=True).count() >= 1, text
+    assert "step_length            0.4         0.4" in _table(page)
+
+
+def test_step_length_changes_the_plot_and_the_table(page: Page) -> None:
+    _set(page, "step_length [m]", "0.3")
+    _wait_table(page, r"step_length\s+0.3\s+0.3\s")
+    shown = _legend(page, "forward [m]", 0.5)
+    t = shown["t [s]"]
+    new = plan_walk(load_preset("paper", {"steps": 1, "step_length": 0.3})).evaluate([t])
+    old = plan_walk(load_preset("paper", {"steps": 1})).evaluate([t])
+    assert shown["swing_x"] == pytest.approx(float(new["swing_x"][0]), abs=1.5e-3)
+    assert abs(float(new["swing_x"][0]) - float(old["swing_x"][0])) > 0.01
+
+
+def test_save_writes_what_hgait_info_reads(page: Page, work: Path) -> None:
+    path = work / "saved.toml"
+    _set(page, "gait file", str(path))
+    page.get_by_text("Save", exact=True).click()
+    page.get_by_text(f"wrote {path}").wait_for()
+    cli = _cli("info", "--gait", str(path))
+    assert cli.returncode == 0, cli.stderr
+    assert cli.stdout.splitlines()[1:] == _table(page).strip().splitlines()
+
+
+def test_invalid_value_shows_the_cli_error_and_the_page_stays_usable(page: Page) -> None:
+    before = _table(page)
+    _set(page, "foot_spacing [m]", "0.1")
+    message = page.get_by_text(re.compile(r"^error: .*feet cross"))
+    message.wait_for()
+    edits = ("steps=1", "step_length=0.3", "foot_spacing=0.1")  # the page's edits so far
+    cli = _cli("info", "--preset", "paper", *(a for e in edits for a in ("--set", e)))
+    assert cli.returncode == 2
+    assert message.inner_text().strip() == cli.stderr.strip().removeprefix("hgait: ")
+    assert _table(page) == before  # the previous good gait stays shown
+    _set(page, "lift_height [m]", "0.05")
+    _wait_table(page, r"lift_height\s+0.05\s+0.05\s")
+
+
+def test_simulate_completes_without_a_fall(page: Page) -> None:
+    page.get_by_text("Simulate", exact=True).click()
+    page.get_by_text(re.compile(r"^simulation: no fall; ")).wait_for(timeout=120_000)
+    moments = _legend(page, "foot moments (simulated)", 0.6)
+    assert moments["t [s]"] > 0.0
