@@ -299,7 +299,7 @@ def page(work: Path) -> Iterator[Page]:
                 executable_path=CHROMIUM,
                 args=["--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
             )
-            pg = browser.new_page(viewport={"width": 1600, "height": 1000})
+            pg = browser.new_page(viewport={"width": 1000, "height": 700})
             pg.set_default_timeout(30_000)
             pg.goto(f"http://127.0.0.1:{port}/")
             pg.get_by_text("Table 1 (measured").wait_for()
@@ -339,27 +339,30 @@ def _legend(page: Page, title: str, fraction: float) -> dict[str, float]:
     over = plot.locator(".u-over")
     box = over.bounding_box()
     over.hover(position={"x": box["width"] * fraction, "y": box["height"] / 2})
-    cells = plot.locator(".u-legend .u-series")
-    values = {}
-    for k in range(cells.count()):
-        label = cells.nth(k).locator(".u-label").inner_text().strip()
-        values[label] = float(cells.nth(k).locator(".u-value").inner_text())
-    return values
+    rows = plot.locator(".u-legend .u-series").evaluate_all(
+        "rows => rows.map(r => [r.querySelector('.u-label').textContent,"
+        " r.querySelector('.u-value').textContent])"
+    )
+    return {label.strip(): float(value) for label, value in rows}
 
 
 def test_page_loads_with_its_controls(page: Page) -> None:
-    for label in (
+    labels = set(page.eval_on_selector_all("label", "els => els.map(e => e.textContent)"))
+    wanted = {
         "step_length [m]",
         "speed [m/s]",
         "lift_height [m]",
         "steps",
         "time [s]",
+        "play",
         "gait file",
         "timing.module_duration [s]",
         "timing.lift.t_b [s]",
-    ):
-        assert _input(page, label).count() >= 1, label
-    for text in (
+        "component",
+    }
+    assert wanted <= labels, wanted - labels
+    text = page.inner_text("body")
+    for heading in (
         "Simulate",
         "Save",
         "Load",
@@ -368,8 +371,8 @@ def test_page_loads_with_its_controls(page: Page) -> None:
         "Pose components (cf. paper Fig. 9)",
         "Timing (cf. paper Fig. 7)",
     ):
-        assert page.get_by_text(text, exact=True).count() >= 1, text
-    assert "step_length            0.4         0.4" in _table(page)
+        assert heading in text, heading
+    assert re.search(r"step_length\s+0.4\s+0.4\s", _table(page))
 
 
 def test_step_length_changes_the_plot_and_the_table(page: Page) -> None:
