@@ -23,6 +23,7 @@ import pytest
 from playwright.sync_api import Locator, Page, sync_playwright
 
 from harmonic_gait.commands.design import check_host
+from harmonic_gait.design.replay import solve_replay
 from harmonic_gait.design.session import (
     DesignSession,
     gait_file_text,
@@ -35,6 +36,7 @@ from harmonic_gait.design.shapes import robot_shapes
 from harmonic_gait.exceptions import ConfigError, GaitError, HarmonicGaitError
 from harmonic_gait.gait.gaitfile import load_gait, load_preset, preset_text
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
 
 HGAIT = [sys.executable, "-m", "harmonic_gait.cli"]
@@ -154,6 +156,29 @@ def test_replay_puts_the_soles_where_the_walk_plans_them(session: DesignSession,
         np.testing.assert_allclose(kin.left_sole_position, planned.left_foot[i, :3], atol=1e-6)
         np.testing.assert_allclose(kin.right_sole_position, planned.right_foot[i, :3], atol=1e-6)
         np.testing.assert_allclose(kin.com[:2], planned.com[i, :2], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "solved"),
+    [
+        # start, one right and one left step, stop; the other steady steps reused
+        ({}, (0, 1, 2, 5)),
+        # turning: the first steady step's swing foot starts unturned, so the first
+        # repeating pair is modules 2 and 3
+        ({"turn_per_step": 0.15, "speed": 0.07}, (0, 1, 2, 3, 5)),
+    ],
+)
+def test_replay_reuse_matches_plain_ik_of_every_frame(robot, overrides, solved) -> None:  # type: ignore[no-untyped-def]
+    walk = plan_walk(load_preset("paper", {"steps": 4, **overrides}))
+    replay = solve_replay(WholeBodyIK(robot), walk, 10.0, 1.0)
+    assert replay.solved_modules == solved
+    plain = WholeBodyIK(robot).solve_frames(walk.evaluate(replay.t), 1.0)
+    np.testing.assert_allclose(replay.joints, plain.joints, atol=1e-8)
+    np.testing.assert_allclose(replay.base_position, plain.base_position, atol=1e-8)
+    dots = np.abs(np.sum(replay.base_quaternion * plain.base_quaternion, axis=1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-12)
+    assert replay.t[-1] == walk.duration
+    np.testing.assert_allclose(np.diff(replay.t[: int(10 * walk.modules[0].duration)]), 0.1)
 
 
 def test_planned_zmp_is_the_cart_table_point(session: DesignSession) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ import numpy as np
 import tomlkit
 from numpy.typing import NDArray
 
+from harmonic_gait.design.replay import solve_replay
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.characteristics import Characteristics, format_table, measure, requested
 from harmonic_gait.gait.frames import Frames
@@ -53,7 +55,6 @@ from harmonic_gait.io import write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.simulation import SimOptions, SimulationResult, Simulator, simulate_walk
-from harmonic_gait.viz.render import trajectory_qpos
 
 GAIT_UNITS: dict[str, str] = {
     "step_length": "m",
@@ -75,7 +76,8 @@ GAIT_UNITS: dict[str, str] = {
 """Unit of every numeric ``[gait]`` key the page offers (the keys of :class:`GaitParams`)."""
 
 REPLAY_RATE = 10.0
-"""Frame rate of the 3-D replay (IK'd frames) in [Hz]; the plots use the gait's rate."""
+"""Frame rate of the 3-D replay (IK'd frames, module-aligned) in [Hz]; the plots use the
+gait's rate."""
 
 PLOT_POINTS = 2000
 """Largest number of samples per plotted curve (the plot rate is lowered to fit)."""
@@ -250,6 +252,8 @@ class DesignView:
         footholds: rows ``[side, x, y, yaw]`` of every foothold, shape (k, 4).
         com_path: planned CoM ground path ``(x, y)`` in [m], shape (n, 2).
         zmp_path: planned cart-table ZMP ``(x, y)`` in [m], shape (n, 2).
+        seconds: wall time of the update in [s]: ``kinematics`` (plan, frames, IK, plot
+            data) and ``figures`` (the Table-1 measurement at 1 kHz).
     """
 
     gait: Gait
@@ -264,6 +268,7 @@ class DesignView:
     footholds: NDArray[np.float64]
     com_path: NDArray[np.float64]
     zmp_path: NDArray[np.float64]
+    seconds: dict[str, float] = field(default_factory=dict)
 
     def series(self, name: str) -> NDArray[np.float64]:
         """A plotted curve: a pose component (``swing_x``) or ``t``."""
@@ -403,14 +408,25 @@ class DesignSession:
 
     def _build(self, gait: Gait) -> DesignView:
         """Plan, evaluate, solve and measure ``gait`` (raises on an invalid gait)."""
+        t0 = time.perf_counter()
         walk = plan_walk(gait)
-        figures = measure(walk)
-        wanted = requested(walk)
         rate = min(gait.gait.rate, PLOT_POINTS / walk.duration) if walk.duration > 0 else 1.0
         frames = walk.frames(rate)
-        replay_frames = walk.frames(self.replay_rate)
-        trajectory = self._ik.solve_frames(replay_frames, gait.gait.k_h)
+        replay = solve_replay(self._ik, walk, self.replay_rate, gait.gait.k_h)
+        qpos = np.array(
+            [
+                self.robot.qpos(p, q, j)
+                for p, q, j in zip(
+                    replay.base_position, replay.base_quaternion, replay.joints, strict=True
+                )
+            ]
+        )
         module = walk.steady[0] if walk.steady else walk.modules[0]
+        com_path, zmp_path = frames.com[:, :2].copy(), planned_zmp(frames, self.gravity)
+        t1 = time.perf_counter()
+        figures = measure(walk)
+        wanted = requested(walk)
+        t2 = time.perf_counter()
         return DesignView(
             gait=gait,
             walk=walk,
@@ -420,14 +436,11 @@ class DesignSession:
             table=format_table(figures, wanted),
             timing=tuple(TimingBar(e.name, e.component, e.t_b, e.T, e.H) for e in module.elements),
             timing_module=module,
-            replay=Replay(
-                t=trajectory.t,
-                qpos=trajectory_qpos(self.robot, trajectory),
-                max_residual=float(trajectory.residual.max()),
-            ),
+            replay=Replay(t=replay.t, qpos=qpos, max_residual=float(replay.residual.max())),
             footholds=walk.footholds(),
-            com_path=frames.com[:, :2].copy(),
-            zmp_path=planned_zmp(frames, self.gravity),
+            com_path=com_path,
+            zmp_path=zmp_path,
+            seconds={"kinematics": t1 - t0, "figures": t2 - t1},
         )
 
     # -- files ---------------------------------------------------------------------------
