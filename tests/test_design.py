@@ -23,7 +23,7 @@ import pytest
 from playwright.sync_api import Locator, Page, sync_playwright
 
 from harmonic_gait.commands.design import check_host
-from harmonic_gait.design.replay import solve_replay
+from harmonic_gait.design.replay import replay_times, solve_replay
 from harmonic_gait.design.session import (
     DesignSession,
     gait_file_text,
@@ -171,7 +171,10 @@ def test_replay_puts_the_soles_where_the_walk_plans_them(session: DesignSession,
 def test_replay_reuse_matches_plain_ik_of_every_frame(robot, overrides, solved) -> None:  # type: ignore[no-untyped-def]
     walk = plan_walk(load_preset("paper", {"steps": 4, **overrides}))
     replay = solve_replay(WholeBodyIK(robot), walk, 10.0, 1.0)
-    assert replay.solved_modules == solved
+    assert replay.meta["solved_modules"] == solved
+    assert replay.method.count("reused") == len(replay) - sum(
+        len(t) for m, t in enumerate(replay_times(walk, 10.0)) if m in solved
+    )
     plain = WholeBodyIK(robot).solve_frames(walk.evaluate(replay.t), 1.0)
     np.testing.assert_allclose(replay.joints, plain.joints, atol=1e-8)
     np.testing.assert_allclose(replay.base_position, plain.base_position, atol=1e-8)

@@ -25,8 +25,8 @@ test suite checks the result against plain IK of every frame.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -34,32 +34,10 @@ from numpy.typing import NDArray
 
 from harmonic_gait.gait.frames import Frames
 from harmonic_gait.gait.walk import Module, Walk
-from harmonic_gait.robot.ik import WholeBodyIK
+from harmonic_gait.robot.ik import JointTrajectory, WholeBodyIK
 
 _KEY_DECIMALS = 9
 """Relative targets are compared rounded to 1e-9 m / 1e-9 rad."""
-
-
-@dataclass(frozen=True)
-class ReplayTrajectory:
-    """IK of a walk on module-aligned local times.
-
-    Attributes:
-        t: frame times in [s], shape (n,): every module from its start at ``1/rate``
-            steps, then the end of the walk.
-        base_position: base-body origin (world) [m], shape (n, 3).
-        base_quaternion: base orientation (w, x, y, z), shape (n, 4).
-        joints: the 12 leg joints [rad], shape (n, 12).
-        residual: IK task error per frame ([m], [rad]), shape (n,).
-        solved_modules: modules IK actually ran on (the others were reused).
-    """
-
-    t: NDArray[np.float64]
-    base_position: NDArray[np.float64]
-    base_quaternion: NDArray[np.float64]
-    joints: NDArray[np.float64]
-    residual: NDArray[np.float64]
-    solved_modules: tuple[int, ...]
 
 
 def replay_times(walk: Walk, rate: float) -> list[NDArray[np.float64]]:
@@ -119,15 +97,19 @@ def _rotate_base(
     return moved, turned
 
 
-def solve_replay(ik: WholeBodyIK, walk: Walk, rate: float, k_h: float) -> ReplayTrajectory:
+def solve_replay(ik: WholeBodyIK, walk: Walk, rate: float, k_h: float) -> JointTrajectory:
     """IK of ``walk`` on :func:`replay_times`, each distinct module solved once.
+
+    Returns:
+        The joint trajectory; frames of a reused module have ``method`` ``"reused"``
+        and 0 iterations; ``meta["solved_modules"]`` lists the modules IK ran on.
 
     Raises:
         UnreachablePoseError: the first frame of a solved module that IK cannot reach.
     """
     ik.reset()
-    seen: dict[bytes, tuple[NDArray[np.float64], ...]] = {}
-    parts: list[tuple[NDArray[np.float64], ...]] = []
+    seen: dict[bytes, JointTrajectory] = {}
+    parts: list[JointTrajectory] = []
     solved: list[int] = []
     warm = True  # the solver's warm start is the previous module's last frame
     for module, t in zip(walk.modules, replay_times(walk, rate), strict=True):
@@ -136,26 +118,44 @@ def solve_replay(ik: WholeBodyIK, walk: Walk, rate: float, k_h: float) -> Replay
         origin = (module.support.x, module.support.y)
         yaw = module.support.yaw
         if key in seen:
-            joints, rel_p, rel_q, residual = seen[key]
-            p, q = _rotate_base(rel_p, rel_q, origin, yaw)
-            parts.append((t, p, q, joints, residual))
+            rel = seen[key]
+            p, q = _rotate_base(rel.base_position, rel.base_quaternion, origin, yaw)
+            parts.append(
+                dataclasses.replace(
+                    rel,
+                    t=t,
+                    base_position=p,
+                    base_quaternion=q,
+                    iterations=np.zeros_like(rel.iterations),
+                    method=("reused",) * len(t),
+                )
+            )
             warm = False
             continue
-        if not warm and parts:
-            _, p, q, joints, _ = parts[-1]
-            ik.reset(ik.robot.qpos(p[-1], q[-1], joints[-1]))
+        if not warm:
+            last = parts[-1]
+            ik.reset(
+                ik.robot.qpos(last.base_position[-1], last.base_quaternion[-1], last.joints[-1])
+            )
         traj = ik.solve_frames(frames, k_h, reset=False)
         offset = traj.base_position - np.array([origin[0], origin[1], 0.0])
         rel_p, rel_q = _rotate_base(offset, traj.base_quaternion, (0.0, 0.0), -yaw)
-        seen[key] = (traj.joints, rel_p, rel_q, traj.residual)
-        parts.append((t, traj.base_position, traj.base_quaternion, traj.joints, traj.residual))
+        seen[key] = dataclasses.replace(traj, base_position=rel_p, base_quaternion=rel_q)
+        parts.append(traj)
         solved.append(module.index)
         warm = True
-    return ReplayTrajectory(
-        t=np.concatenate([p[0] for p in parts]),
-        base_position=np.concatenate([p[1] for p in parts]),
-        base_quaternion=np.concatenate([p[2] for p in parts]),
-        joints=np.concatenate([p[3] for p in parts]),
-        residual=np.concatenate([p[4] for p in parts]),
-        solved_modules=tuple(solved),
+    t_all = np.concatenate([p.t for p in parts])
+    joints = np.concatenate([p.joints for p in parts])
+    return JointTrajectory(
+        t=t_all,
+        base_position=np.concatenate([p.base_position for p in parts]),
+        base_quaternion=np.concatenate([p.base_quaternion for p in parts]),
+        joints=joints,
+        joint_velocities=np.gradient(joints, t_all, axis=0) if len(t_all) > 1 else 0 * joints,
+        joint_names=ik.robot.joint_names,
+        iterations=np.concatenate([p.iterations for p in parts]),
+        residual=np.concatenate([p.residual for p in parts]),
+        method=tuple(m for p in parts for m in p.method),
+        robot=ik.robot.name,
+        meta={"k_h": float(k_h), "solved_modules": tuple(solved)},
     )

@@ -55,6 +55,7 @@ from harmonic_gait.io import write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.simulation import SimOptions, SimulationResult, Simulator, simulate_walk
+from harmonic_gait.viz.render import trajectory_qpos
 
 GAIT_UNITS: dict[str, str] = {
     "step_length": "m",
@@ -413,14 +414,7 @@ class DesignSession:
         rate = min(gait.gait.rate, PLOT_POINTS / walk.duration) if walk.duration > 0 else 1.0
         frames = walk.frames(rate)
         replay = solve_replay(self._ik, walk, self.replay_rate, gait.gait.k_h)
-        qpos = np.array(
-            [
-                self.robot.qpos(p, q, j)
-                for p, q, j in zip(
-                    replay.base_position, replay.base_quaternion, replay.joints, strict=True
-                )
-            ]
-        )
+        qpos = trajectory_qpos(self.robot, replay)
         module = walk.steady[0] if walk.steady else walk.modules[0]
         com_path, zmp_path = frames.com[:, :2].copy(), planned_zmp(frames, self.gravity)
         t1 = time.perf_counter()
