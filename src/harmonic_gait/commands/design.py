@@ -72,7 +72,8 @@ def run_design(args: argparse.Namespace) -> int:
 
     session = DesignSession(gait_from_args(args), load_robot(args.robot))
     app = DesignApp(session, host=args.host, port=args.port, gait_path=args.file)
-    print(f"hgait design: serving on http://{args.host}:{args.port} (Ctrl-C stops)", flush=True)
+    url = f"http://{args.host}:{app.server.get_port()}"
+    print(f"hgait design: serving the designer on {url} (Ctrl-C stops)", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
         app.serve_forever()
     return 0

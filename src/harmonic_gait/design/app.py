@@ -222,7 +222,7 @@ class DesignApp:
         self.time.on_update(lambda _: self._show_time())
 
         scene = self.server.scene
-        scene.add_grid("/floor", width=20.0, height=20.0, cell_size=0.5, position=(5.0, 0.0, 0.0))
+        scene.add_grid("/grid", width=20.0, height=20.0, cell_size=0.5, position=(5.0, 0.0, 0.0))
         self.planned = RobotDrawing(self.server, session, "/planned")
         self.server.initial_camera.position = (2.0, -4.5, 2.2)
         self.server.initial_camera.look_at = (1.0, 0.0, 0.8)
