@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from playwright.sync_api import Locator, Page, sync_playwright
+from playwright.sync_api import Locator, Page, expect, sync_playwright
 
 from harmonic_gait.commands.design import check_host
 from harmonic_gait.design.replay import replay_times, solve_replay
@@ -280,6 +280,8 @@ def test_design_refuses_a_bad_host_in_one_line() -> None:
 
 
 # -- the page in a headless browser -----------------------------------------------------------------
+# One server and one page for the module; the tests below run in order and each starts
+# from the state the one before left (the edited, saved, reloaded gait).
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -367,6 +369,8 @@ def _legend(page: Page, title: str, fraction: float) -> dict[str, float]:
     over = plot.locator(".u-over")
     box = over.bounding_box()
     over.hover(position={"x": box["width"] * fraction, "y": box["height"] / 2})
+    first_value = plot.locator(".u-legend .u-series .u-value").first
+    expect(first_value).to_have_text(re.compile(r"^-?[0-9]"))  # the legend follows the cursor
     rows = plot.locator(".u-legend .u-series").evaluate_all(
         "rows => rows.map(r => [r.querySelector('.u-label').textContent,"
         " r.querySelector('.u-value').textContent])"
@@ -414,23 +418,34 @@ def test_step_length_changes_the_plot_and_the_table(page: Page) -> None:
     assert abs(float(new["swing_x"][0]) - float(old["swing_x"][0])) > 0.01
 
 
-def test_save_writes_what_hgait_info_reads(page: Page, work: Path) -> None:
+def test_save_writes_what_hgait_info_reads_and_load_reads_it_back(page: Page, work: Path) -> None:
     path = work / "saved.toml"
     _set(page, "gait file", str(path))
     page.get_by_text("Save", exact=True).click()
     page.get_by_text(f"wrote {path}").wait_for()
     cli = _cli("info", "--gait", str(path))
     assert cli.returncode == 0, cli.stderr
-    assert cli.stdout.splitlines()[1:] == _table(page).strip().splitlines()
+    saved = _table(page).strip()
+    assert cli.stdout.splitlines()[1:] == saved.splitlines()
+    # Load brings the saved gait back after another edit, controls included
+    _set(page, "step_length [m]", "0.35")
+    _wait_table(page, r"step_length\s+0.35\s+0.35\s")
+    page.get_by_text("Load", exact=True).click()
+    page.get_by_text(f"loaded {path}").wait_for()
+    _wait_table(page, r"step_length\s+0.3\s+0.3\s")
+    assert _table(page).strip() == saved
+    expect(_input(page, "step_length [m]")).to_have_value("0.3")
 
 
-def test_invalid_value_shows_the_cli_error_and_the_page_stays_usable(page: Page) -> None:
+def test_invalid_value_shows_the_cli_error_and_the_page_stays_usable(
+    page: Page, work: Path
+) -> None:
     before = _table(page)
     _set(page, "foot_spacing [m]", "0.1")
     message = page.get_by_text(re.compile(r"^error: .*feet cross"))
     message.wait_for()
-    edits = ("steps=1", "step_length=0.3", "foot_spacing=0.1")  # the page's edits so far
-    cli = _cli("info", "--preset", "paper", *(a for e in edits for a in ("--set", e)))
+    # the page holds the gait loaded from saved.toml by the test before
+    cli = _cli("info", "--gait", str(work / "saved.toml"), "--set", "foot_spacing=0.1")
     assert cli.returncode == 2
     assert message.inner_text().strip() == cli.stderr.strip().removeprefix("hgait: ")
     assert _table(page) == before  # the previous good gait stays shown
