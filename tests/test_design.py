@@ -453,6 +453,17 @@ def test_invalid_value_shows_the_cli_error_and_the_page_stays_usable(
     _wait_table(page, r"lift_height\s+0.05\s+0.05\s")
 
 
+def test_an_element_is_added_edited_and_removed(page: Page) -> None:
+    page.get_by_text("Add element", exact=True).click()
+    page.get_by_text("element 0: body_pitch_0 (body_pitch)").wait_for()
+    _set(page, "element.0.H [rad]", "0.02")
+    # the timing table of the first steady module lists it with its new change
+    row = page.locator("tr").filter(has_text="body_pitch_0").filter(has_text="+0.02 rad")
+    row.wait_for()
+    page.get_by_text("remove element 0", exact=True).click()
+    expect(page.get_by_text("element 0: body_pitch_0 (body_pitch)")).to_have_count(0)
+
+
 def test_simulate_completes_without_a_fall(page: Page) -> None:
     page.get_by_text("Simulate", exact=True).click()
     page.get_by_text(re.compile(r"^simulation: no fall; ")).wait_for(timeout=120_000)

@@ -166,6 +166,7 @@ class DesignApp:
         self._pending: dict[str, Any] = {}
         self._pending_lock = threading.Lock()
         self._wake = threading.Event()
+        self._edit_lock = threading.Lock()
         self._closing = threading.Event()
         self._syncing = False
         self._controls: dict[str, Any] = {}
@@ -347,16 +348,21 @@ class DesignApp:
         self._guarded(lambda: self.session.apply(changes))
 
     def _guarded(self, action: Callable[[], DesignView]) -> None:
-        """Run an edit; show the new view, or the CLI's message and the old view."""
-        count = len(self.session.gait.element)
-        try:
-            view = action()
-        except HarmonicGaitError as exc:
-            self.status.content = f"**error:** {exc}"
-            self._sync_controls(self.session.view)
-            return
-        self.status.content = f"ok: gait '{view.gait.gait.name}', {len(view.walk.modules)} modules"
-        self._show(view, rebuild_elements=len(view.gait.element) != count)
+        """Run an edit; show the new view, or the CLI's message and the old view.
+
+        Edits from the worker and from buttons (add, remove) run one at a time.
+        """
+        with self._edit_lock:
+            count = len(self.session.gait.element)
+            try:
+                view = action()
+            except HarmonicGaitError as exc:
+                self.status.content = f"**error:** {exc}"
+                self._sync_controls(self.session.view)
+                return
+            modules = len(view.walk.modules)
+            self.status.content = f"ok: gait '{view.gait.gait.name}', {modules} modules"
+            self._show(view, rebuild_elements=len(view.gait.element) != count)
 
     # -- showing a view ------------------------------------------------------------------
 
@@ -501,14 +507,15 @@ class DesignApp:
 
     def _load(self) -> None:
         path = Path(self.path.value)
-        try:
-            view = self.session.load(path)
-        except HarmonicGaitError as exc:
-            self.file_status.content = f"**error:** {exc}"
-            return
-        self.file_status.content = f"loaded {path}"
-        self.status.content = f"ok: gait '{view.gait.gait.name}' from {path}"
-        self._show(view, rebuild_elements=True)
+        with self._edit_lock:
+            try:
+                view = self.session.load(path)
+            except HarmonicGaitError as exc:
+                self.file_status.content = f"**error:** {exc}"
+                return
+            self.file_status.content = f"loaded {path}"
+            self.status.content = f"ok: gait '{view.gait.gait.name}' from {path}"
+            self._show(view, rebuild_elements=True)
 
     # -- lifetime ------------------------------------------------------------------------
 
