@@ -49,7 +49,7 @@ UNWRITABLE = "/proc/forbidden"
 LAB_XML = ROBOTS_DIR / "lab_biped.xml"
 """A model every robot case can start from (the shipped laboratory biped)."""
 
-NETWORK_COMMANDS = frozenset({"stream", "listen", "command"})
+NETWORK_COMMANDS = frozenset({"stream", "listen", "command", "design"})
 """Commands that would run until stopped if a bad value got through: run them in a
 subprocess with a timeout instead of in the test process."""
 
@@ -220,6 +220,13 @@ CASES: list[Case] = [
         "--feet",
         "robot init {lab_xml} --feet a b -o r.toml",
     ),
+    # design (refused before the server starts)
+    case("design-port", "--port", "design --port 99999"),
+    case("design-host", "--host", "design --host nohost"),
+    case("design-missing-gait", "--gait", "design --gait {missing}"),
+    case("design-file-suffix", "--file", "design --file x.txt"),
+    case("design-file-unwritable", "--file", "design --file {unwritable}/x.toml"),
+    case("design-steps", "--steps", "design --steps -1"),
     # command
     case("command-unresolvable", "nohost", "command nohost:9871 stop"),
     case("command-port", "99999", "command 127.0.0.1:99999 stop"),

@@ -17,5 +17,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "stream",
     "command",
     "robot",
+    "design",
 )
 """Modules of :mod:`harmonic_gait.commands`, in the order of ``hgait --help``."""
