@@ -1,8 +1,11 @@
-"""Gait optimisation (SPEC section 8): study files, objectives, and a storage that loses nothing.
+"""Gait optimisation (docs/method.md §8): study files, objectives, and a storage that loses nothing.
 
 The machinery (budget, resume after ``kill -9``, parallel workers, PostgreSQL) is tested
-with the cheap cart-table objective (``zmp``), slowed down where a trial must be caught
-running; the best-gait round trip uses the real simulation.
+with the cheap cart-table objective (``zmp``). Where a test needs processes in a given
+state (a trial caught running by a kill, every worker having run a trial), the objective
+waits on files in a folder (a gate, a barrier) with a generous deadline: no fixed sleep
+and no race with the machine's load. Feasibility (a fall, a ZMP leaving the sole) and the
+best-gait round trip use the real simulation.
 """
 
 from __future__ import annotations
@@ -27,10 +30,13 @@ from optuna.trial import TrialState
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_gait, load_preset
 from harmonic_gait.tune.optimize import (
+    CriterionError,
     Evaluation,
+    convergence_data,
     count_trials,
     criterion_value,
     evaluate,
+    fail_dead_trials,
     make_storage,
     open_study,
     optimise,
@@ -46,10 +52,68 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 # -- objectives used by spawned workers (imported by name: ``test_optimize:...``) ---------
 
 
-def slow_zmp_objective(gait, study: StudySpec) -> Evaluation:
-    """The cart-table objective, slowed so that a kill catches trials running."""
-    time.sleep(0.3)
+GATE_DIR = "HGAIT_TEST_GATE_DIR"
+"""Environment variable: the folder the gated objectives coordinate through."""
+
+DEADLINE_S = 300.0
+"""Longest wait for a condition [s]: it only bounds a hang, a busy machine never reaches it."""
+
+
+def _wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
+    """Poll ``predicate`` until it holds; fail naming ``what`` after ``timeout`` seconds."""
+    t_end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(poll)
+
+
+def _claim_call_number(folder: Path) -> int:
+    """The rank of this call among the calls of every process: the first free ``call-<n>``."""
+    n = 0
+    while True:
+        try:
+            os.close(os.open(folder / f"call-{n}", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            n += 1
+        else:
+            return n
+
+
+def gated_zmp_objective(gait, study: StudySpec) -> Evaluation:
+    """The cart-table objective; the calls after the first ``free_calls`` (a number in a
+    file of the gate folder) block until the file ``open`` appears, so that a kill
+    catches them running."""
+    folder = Path(os.environ[GATE_DIR])
+    free = int((folder / "free_calls").read_text())
+    if _claim_call_number(folder) >= free:
+        _wait_for((folder / "open").exists, DEADLINE_S, f"{folder / 'open'}")
     return zmp_objective(gait, study)
+
+
+def barrier_zmp_objective(gait, study: StudySpec) -> Evaluation:
+    """The cart-table objective; the first call of each process waits until ``parties``
+    processes (a number in a file of the gate folder) have made theirs, so that every
+    worker runs a trial however the machine schedules them."""
+    folder = Path(os.environ[GATE_DIR])
+    parties = int((folder / "parties").read_text())
+    mine = folder / f"arrived-{os.getpid()}"
+    if not mine.exists():
+        mine.touch()
+        _wait_for(
+            lambda: len(list(folder.glob("arrived-*"))) >= parties,
+            DEADLINE_S,
+            f"{parties} processes at the barrier in {folder}",
+        )
+    return zmp_objective(gait, study)
+
+
+def make_gate(folder: Path, **numbers: int) -> Path:
+    """A gate folder with ``free_calls`` / ``parties`` files for the objectives above."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, value in numbers.items():
+        (folder / name).write_text(str(value))
+    return folder
 
 
 def half_infeasible_objective(gait, study: StudySpec) -> Evaluation:
@@ -240,12 +304,67 @@ def test_cli_prints_one_error_line(tmp_path: Path) -> None:
         ],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=DEADLINE_S,
     )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hgait: error: "), proc.stderr
     assert "empty bounds" in lines[0]
+
+
+def test_cli_refuses_a_zero_budget_before_creating_anything(tmp_path: Path) -> None:
+    """``hgait optimize paper --trials 0 --out o0``: one error line, no folder, no database."""
+    out = tmp_path / "o0"
+    proc = subprocess.run(
+        _cli(Path("paper"), out, "--trials", "0"),
+        capture_output=True,
+        text=True,
+        timeout=DEADLINE_S,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines == ["hgait: error: --trials: trials = 0: a budget of at least 1 trial"]
+    assert proc.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("trials", "jobs", "out", "storage", "field", "needle"),
+    [
+        (0, 1, "out", None, "trials", "at least 1 trial"),
+        (-3, 1, "out", None, "trials", "at least 1 trial"),
+        (4, 0, "out", None, "jobs", "at least 1 worker"),
+        (4, 1, "out", "redis://localhost/0", "storage", "an RDB URL"),
+        (4, 1, "a_file/out", None, "out", "is a file, not a folder"),
+        (4, 1, "out", "sqlite:///{tmp}/a_file/db/study.db", "storage", "is a file, not a folder"),
+    ],
+)
+def test_bad_run_arguments_create_nothing(
+    tmp_path: Path,
+    trials: int,
+    jobs: int,
+    out: str,
+    storage: str | None,
+    field: str,
+    needle: str,
+) -> None:
+    s = load_study(write_study(tmp_path, VARY))
+    (tmp_path / "a_file").write_text("not a folder")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(ConfigError) as info:
+        optimise(
+            s,
+            out=tmp_path / out,
+            storage=None if storage is None else storage.format(tmp=tmp_path),
+            trials=trials,
+            jobs=jobs,
+            objective=zmp_objective,
+            progress=False,
+        )
+    assert info.value.field == field and needle in str(info.value)
+    assert "\n" not in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
 # -- objectives and the criterion --------------------------------------------------------
@@ -296,19 +415,166 @@ def test_refused_gait_is_infeasible_not_an_error(tmp_path: Path) -> None:
     assert math.isnan(ev.value)
 
 
+def test_a_criterion_the_objective_cannot_measure_is_refused_before_the_study(
+    tmp_path: Path,
+) -> None:
+    """The cart-table objective has no drive torques: one error before anything runs."""
+    path = write_study(
+        tmp_path,
+        VARY + "[criterion]\nweights = { drive_torque_peak = 0.1 }\n",
+        extra_study='objective = "zmp"',
+    )
+    s = load_study(path)
+    with pytest.raises(CriterionError) as info:
+        optimise(s, out=tmp_path / "out", trials=4, progress=False, report=False)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: criterion.weights.drive_torque_peak = 0.1: ")
+    assert "objective 'zmp' does not measure drive_torque_peak" in msg and "\n" not in msg
+    assert not (tmp_path / "out").exists()
+    # an objective that cannot be checked beforehand stops at its first evaluation, not
+    # with every trial pruned as "gait refused"
+    with pytest.raises(CriterionError, match="drive_torque_peak"):
+        evaluate(s.start, s, half_infeasible_objective)
+
+
+def _real_trial(tmp_path: Path, com_shift: float):
+    """One trial of a study whose starting gait is the paper's with ``com_shift`` [m],
+    run by a worker with the real ``simulation`` objective; and the same walk simulated
+    directly."""
+    from harmonic_gait.sim.simulation import simulate_walk
+
+    gait = load_preset("paper").with_overrides({"gait.com_shift": com_shift})
+    gait.save(tmp_path / "start.toml")
+    path = write_study(tmp_path, VARY)
+    path.write_text(path.read_text().replace('gait = "paper"', 'gait = "start.toml"'))
+    s = load_study(path)
+    assert s.objective == "simulation"
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    open_study(s, url)
+    assert run_worker(s, url, 1, seed=0) == 1
+    (trial,) = stored(url, s.name)
+    return trial, simulate_walk(s.start, steps=s.steps)
+
+
+def test_a_real_fall_prunes_the_trial_with_the_fall_as_its_cause(tmp_path: Path) -> None:
+    """Issue 14: the paper's gait without the CoM shift tips over the support foot."""
+    trial, direct = _real_trial(tmp_path, 0.0)
+    assert direct.fall is not None and direct.fall.time < direct.duration
+    assert trial.state == TrialState.PRUNED and trial.value is None
+    assert trial.user_attrs["infeasible"] == "fall"
+    assert trial.user_attrs["cause"] == str(direct.fall)
+    assert trial.user_attrs["cause"].startswith("fell at t = ")
+    assert trial.user_attrs["metrics"]["fall_time"] == pytest.approx(direct.fall.time)
+
+
+def test_a_zmp_outside_the_sole_prunes_the_trial(tmp_path: Path) -> None:
+    """Issue 10 §3: a walk that ends on its feet but tips its support foot is infeasible.
+
+    The margin is recomputed here from the measured centre of pressure of the support
+    foot in single support: ``min(L/2 - |x|, W/2 - |y|)`` over the steady modules.
+    """
+    import numpy as np
+
+    trial, direct = _real_trial(tmp_path, 0.30)
+    assert direct.fall is None
+    se = direct.series
+    g = load_preset("paper").gait
+    steady_modules = [m.index for m in direct.walk.modules if m.kind == "steady"]
+    rows = np.arange(len(se))
+    support = np.where(se.swing_side > 0, 1, 0)
+    mask = se.single_support & np.isin(se.module, steady_modules) & se.contact[rows, support]
+    cop = se.cop[rows, support][mask]
+    margin = np.minimum(
+        0.5 * g.foot_length - np.abs(cop[:, 0]), 0.5 * g.foot_width - np.abs(cop[:, 1])
+    )
+    assert margin.size > 0 and margin.min() < 0.0
+    assert trial.state == TrialState.PRUNED and trial.value is None
+    assert trial.user_attrs["infeasible"] == "zmp"
+    assert trial.user_attrs["metrics"]["zmp_margin_min"] == pytest.approx(margin.min(), rel=1e-9)
+    assert trial.user_attrs["cause"].startswith(
+        f"ZMP left the sole: minimum margin {margin.min():.2g} m in single support"
+    )
+
+
+def test_convergence_data_gives_infeasible_trials_no_value() -> None:
+    """Hand-made study: feasible 5 (start), 3, 4, 1 and two infeasible trials between."""
+    opt = optuna.create_study(direction="minimize")
+    states = [
+        (TrialState.COMPLETE, 5.0, {"role": "start"}),
+        (TrialState.PRUNED, None, {}),
+        (TrialState.COMPLETE, 3.0, {}),
+        (TrialState.PRUNED, None, {}),
+        (TrialState.COMPLETE, 4.0, {}),
+        (TrialState.COMPLETE, 1.0, {}),
+    ]
+    dist = {"x": optuna.distributions.FloatDistribution(0.0, 1.0)}
+    for i, (state, value, attrs) in enumerate(states):
+        opt.add_trial(
+            optuna.trial.create_trial(
+                state=state,
+                value=value,
+                params={"x": i / 10},
+                distributions=dist,
+                user_attrs=attrs,
+            )
+        )
+    data = convergence_data(opt)
+    assert data.number.tolist() == [0, 2, 4, 5]
+    assert data.value.tolist() == [5.0, 3.0, 4.0, 1.0]
+    assert data.best_so_far.tolist() == [5.0, 3.0, 3.0, 1.0]
+    assert data.infeasible.tolist() == [1, 3]
+    assert data.start_value == 5.0
+
+
+def test_dead_workers_trials_fail_through_the_public_storage_api(tmp_path: Path) -> None:
+    from harmonic_gait.tune.optimize import _host_id
+
+    s = load_study(write_study(tmp_path, VARY))
+    # no heartbeat: the trials are made by hand (ask), not by Study.optimize
+    storage = optuna.storages.RDBStorage(f"sqlite:///{tmp_path / 'db.sqlite'}")
+    opt = open_study(s, storage)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        timeout=DEADLINE_S,
+        check=True,
+    )
+    dead_pid = int(dead.stdout)
+    for pid in (dead_pid, os.getpid()):
+        t = opt.ask()
+        t.set_user_attr("worker", {"host": _host_id(), "pid": pid})
+    opt.ask()  # a process that died before naming itself: no worker, no heartbeat
+    assert fail_dead_trials(opt, storage) == [0]  # the unnamed trial is young
+    by_number = {t.number: t for t in opt.get_trials(deepcopy=False)}
+    assert by_number[0].state == TrialState.FAIL
+    assert by_number[0].user_attrs["cause"] == "worker process died"
+    assert by_number[1].state == TrialState.RUNNING  # this process is alive
+    assert by_number[2].state == TrialState.RUNNING
+    assert fail_dead_trials(opt, storage, unnamed_after=0.0) == [2]
+    by_number = {t.number: t for t in opt.get_trials(deepcopy=False)}
+    assert by_number[2].state == TrialState.FAIL
+    assert by_number[2].user_attrs["cause"] == "worker process died before naming itself"
+    assert by_number[1].state == TrialState.RUNNING
+
+
 # -- the machinery -----------------------------------------------------------------------
 
 
-def test_two_workers_fill_the_budget_without_duplicates(tmp_path: Path) -> None:
+def test_two_workers_fill_the_budget_without_duplicates(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     s = load_study(write_study(tmp_path, VARY))
     url = f"sqlite:///{tmp_path / 'study.db'}"
+    # the spawned workers inherit the environment: each waits at its first trial for both
+    monkeypatch.setenv(GATE_DIR, str(make_gate(tmp_path / "gate", parties=2)))
     result = optimise(
         s,
         out=tmp_path / "out",
         storage=url,
         trials=24,
         jobs=2,
-        objective=zmp_objective,
+        objective=barrier_zmp_objective,
         progress=False,
         report=False,
     )
@@ -373,14 +639,23 @@ def test_every_sampler_runs(tmp_path: Path, sampler: str) -> None:
 
 
 def test_gp_sampler_needs_torch_or_runs(tmp_path: Path) -> None:
+    """Without PyTorch: one line naming what to install, before anything is created;
+    with it: the trials complete."""
+    import importlib.util
+
     s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "gp"'))
-    try:
-        import torch  # noqa: F401
-    except ImportError:
-        with pytest.raises(ConfigError, match="PyTorch"):
-            open_study(s, f"sqlite:///{tmp_path / 'db.sqlite'}")
-    else:  # pragma: no cover - torch is optional
-        open_study(s, f"sqlite:///{tmp_path / 'db.sqlite'}")
+    url = f"sqlite:///{tmp_path / 'db' / 'study.db'}"
+    if importlib.util.find_spec("torch") is None:
+        with pytest.raises(ConfigError) as info:
+            optimise(s, out=tmp_path / "out", storage=url, trials=3, progress=False)
+        msg = str(info.value)
+        assert info.value.field == "study.sampler" and "\n" not in msg
+        assert "needs PyTorch (pip install torch)" in msg
+        assert not (tmp_path / "out").exists() and not (tmp_path / "db").exists()
+    else:  # torch is optional: where it is installed, GP sampling runs
+        open_study(s, url)
+        assert run_worker(s, url, 3, seed=1, objective=zmp_objective) == 3
+        assert count_trials(stored(url, s.name)).complete == 3
 
 
 def test_a_changed_study_file_is_refused_on_the_same_storage(tmp_path: Path) -> None:
@@ -389,15 +664,6 @@ def test_a_changed_study_file_is_refused_on_the_same_storage(tmp_path: Path) -> 
     changed = load_study(write_study(tmp_path, VARY.replace("[0.4, 1.0]", "[0.5, 1.0]")))
     with pytest.raises(ConfigError, match=r"differs in: parameters"):
         open_study(changed, url)
-
-
-def _wait_for(predicate, timeout: float, what: str) -> None:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if predicate():
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def _cli(study: Path, out: Path, *args: str) -> list[str]:
@@ -414,9 +680,11 @@ def _cli(study: Path, out: Path, *args: str) -> list[str]:
     ]
 
 
-def _env() -> dict[str, str]:
+def _env(gate: Path) -> dict[str, str]:
+    """The environment of a CLI run: this folder importable, the gate folder named."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(TESTS), env.get("PYTHONPATH", "")])
+    env[GATE_DIR] = str(gate)
     return env
 
 
@@ -425,17 +693,20 @@ def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
         tmp_path,
         VARY,
         name="killed",
-        extra_study='objective = "test_optimize:slow_zmp_objective"\nheartbeat = 2',
+        extra_study='objective = "test_optimize:gated_zmp_objective"\nheartbeat = 2',
     )
     out = tmp_path / "out"
     url = f"sqlite:///{(out / 'study.db').resolve()}"
     cmd = _cli(study, out, "--trials", "24", "--jobs", "2", "--no-report")
-    proc = subprocess.Popen(
-        cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
+    # six evaluations run; the next ones (one per worker) block until the gate opens
+    gate = make_gate(tmp_path / "gate", free_calls=6)
+    log = tmp_path / "killed.log"
+    with log.open("w") as sink:
+        proc = subprocess.Popen(cmd, env=_env(gate), stdout=sink, stderr=subprocess.STDOUT)
 
     def progress() -> bool:
-        if not (out / "study.db").exists():
+        # both workers blocked inside a trial (calls 6 and 7), none between two trials
+        if not (gate / "call-7").exists():
             return False
         try:
             trials = stored(url, "killed")
@@ -445,10 +716,16 @@ def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
         return c.finished >= 6 and c.running >= 1
 
     try:
-        _wait_for(progress, 120, "6 finished trials and one running")
+        _wait_for(
+            lambda: progress() or proc.poll() is not None,
+            DEADLINE_S,
+            "6 finished trials and both workers blocked in a trial",
+            poll=0.2,
+        )
+        assert proc.poll() is None, log.read_text()
     finally:
         proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
+        proc.wait(timeout=DEADLINE_S)
     before = {
         t.number: (t.params, t.value)
         for t in stored(url, "killed")
@@ -466,17 +743,18 @@ def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
 
         return not any(_pid_alive(p) for p in pids)
 
-    _wait_for(workers_gone, 30, "the worker processes to die with the killed parent")
-    # the same command again continues the study
-    done = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    _wait_for(workers_gone, DEADLINE_S, "the worker processes to die with the killed parent")
+    # the same command again continues the study, the gate open
+    (gate / "open").touch()
+    done = subprocess.run(cmd, env=_env(gate), capture_output=True, text=True, timeout=DEADLINE_S)
     assert done.returncode == 0, done.stdout + done.stderr
     after = stored(url, "killed")
     assert {t.number: (t.params, t.value) for t in after if t.number in before} == before
     assert count_trials(after).finished == 24
-    # the trials that were running are lost, marked FAIL: at once when they name their dead
-    # process (almost always), else by the heartbeat (killed between creation and naming)
+    # the trials that were running are lost, marked FAIL at once: they name their dead process
     lost = [t for t in after if t.number in {r.number for r in running}]
-    assert lost and all(t.state == TrialState.FAIL for t in lost)
+    assert len(lost) == 2 and all(t.state == TrialState.FAIL for t in lost)
+    assert all(t.user_attrs["cause"] == "worker process died" for t in lost)
     assert all("metrics" not in t.user_attrs for t in lost)
     assert_no_duplicates(after, 24)
     assert (out / "best_gait.toml").is_file() and (out / "trials.csv").is_file()
@@ -599,9 +877,14 @@ def _group_exists(name: str) -> bool:
 def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgres: str) -> None:
     """Two ``hgait optimize`` processes (two "machines") on one PostgreSQL study."""
     study = write_study(
-        tmp_path, VARY, name="shared", extra_study='objective = "test_optimize:slow_zmp_objective"'
+        tmp_path,
+        VARY,
+        name="shared",
+        extra_study='objective = "test_optimize:barrier_zmp_objective"',
     )
     budget = 16
+    # each machine's first trial waits until the other has started one: both run trials
+    gate = make_gate(tmp_path / "gate", parties=2)
     procs = [
         subprocess.Popen(
             _cli(
@@ -613,14 +896,14 @@ def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgre
                 str(budget),
                 "--no-report",
             ),
-            env=_env(),
+            env=_env(gate),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
         for i in range(2)
     ]
-    logs = [p.communicate(timeout=300)[0] for p in procs]
+    logs = [p.communicate(timeout=DEADLINE_S)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], "\n".join(logs)
     trials = stored(postgres, "shared")
     assert_no_duplicates(trials, budget)

@@ -1,4 +1,4 @@
-"""``hgait optimize``: tune a gait against the foot moments (SPEC section 8)."""
+"""``hgait optimize``: tune a gait against the foot moments (docs/method.md §8)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.tune.optimize import _redact, default_storage, optimise
+from harmonic_gait.tune.optimize import check_run, default_storage, optimise, redact_url
 from harmonic_gait.tune.study import StudySpec, load_study, load_study_preset
 
 
@@ -74,10 +74,12 @@ def run_optimize(args: argparse.Namespace) -> int:
     study = study_from_args(args)
     url = args.storage or default_storage(args.out)
     budget = study.trials if args.trials is None else args.trials
+    # every argument is checked before anything (folder, database) is created
+    check_run(study, out=args.out, storage=url, trials=budget, jobs=args.jobs)
     print(
         f"study '{study.name}' ({study.source}): {len(study.parameters)} parameters, "
         f"{study.sampler}, objective {study.objective}, {study.steps} steady steps per trial, "
-        f"budget {budget} trials, {args.jobs} job(s); storage {_redact(url)}",
+        f"budget {budget} trials, {args.jobs} job(s); storage {redact_url(url)}",
         flush=True,
     )
     result = optimise(

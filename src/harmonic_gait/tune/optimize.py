@@ -10,8 +10,10 @@ the criterion. :func:`optimise` minimises the criterion with Optuna:
   (:mod:`harmonic_gait.sim.simulation`) and measures the horizontal foot moment
   :math:`|M_h| = \\sqrt{M_x^2 + M_y^2}` of each foot in contact; :func:`zmp_objective`
   is a cheap cart-table estimate of the same quantity on the planned walk.
-- **Infeasible trials.** A fall, a frame IK cannot reach, or a gait the generator refuses
-  is not a number: the trial is *pruned*, with the cause in its ``cause`` user attribute.
+- **Infeasible trials.** A fall, a ZMP that leaves the support sole (a negative minimum
+  ZMP margin: the foot was tipping), a frame IK cannot reach, or a gait the generator
+  refuses is not a number: the trial is *pruned*, with the cause in its ``cause`` user
+  attribute (docs/method.md §8).
   CMA-ES ignores pruned trials (it resamples, the classic resampling constraint
   handling); TPE ranks them below every feasible trial.
 - **Before and after in one study.** The starting gait is enqueued as the first trial
@@ -36,6 +38,7 @@ import contextlib
 import csv
 import ctypes
 import dataclasses
+import datetime
 import functools
 import hashlib
 import importlib
@@ -57,6 +60,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import optuna
+import sqlalchemy.exc
 from optuna.trial import FrozenTrial, TrialState
 
 from harmonic_gait.exceptions import (
@@ -68,13 +72,14 @@ from harmonic_gait.exceptions import (
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.io import write_text_atomic
+from harmonic_gait.simplified.lipm import GRAVITY
 from harmonic_gait.tune.study import Criterion, StudySpec
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-GRAVITY = 9.81
-"""Gravitational acceleration in [m/s^2] (used by the cart-table estimate)."""
+    from harmonic_gait.robot.robotfile import Robot
+    from harmonic_gait.sim.simulation import SimulationResult, Simulator
 
 FINISHED_STATES: tuple[TrialState, ...] = (TrialState.COMPLETE, TrialState.PRUNED)
 """Trial states the budget counts: evaluated, feasible or not."""
@@ -105,11 +110,13 @@ class Evaluation:
     """The outcome of evaluating one gait.
 
     Attributes:
-        feasible: the walk was evaluated to the end (no fall, every frame reachable).
+        feasible: the walk was evaluated to the end (no fall, every frame reachable, the
+            ZMP never left the support sole).
         value: the criterion in [N·m] (``nan`` when infeasible).
         cause: why the gait is infeasible (``""`` when feasible), one line.
-        kind: class of the cause: ``"fall"``, ``"ik"`` (unreachable frame), ``"gait"``
-            (refused by the generator) or ``"other"`` (``""`` when feasible).
+        kind: class of the cause: ``"fall"``, ``"zmp"`` (the ZMP left the support sole),
+            ``"ik"`` (unreachable frame), ``"gait"`` (refused by the generator) or
+            ``"other"`` (``""`` when feasible).
         metrics: numbers of :data:`METRIC_KEYS` the objective measured (see there for
             units); stored with the trial.
         series: optional time series for the report, not stored: ``t`` [s] and
@@ -145,42 +152,54 @@ class Objective(Protocol):
     def __call__(self, gait: Gait, study: StudySpec, /) -> Evaluation: ...
 
 
+class CriterionError(ConfigError):
+    """The criterion weights a term the objective does not measure (a study mistake)."""
+
+
+def criterion_metrics(criterion: Criterion) -> dict[str, str]:
+    """The metric key of :data:`METRIC_KEYS` behind each term the criterion uses.
+
+    ``"main"`` is ``measure_window`` (e.g. ``peak_single_support``); the other keys are
+    the weighted terms of :data:`~harmonic_gait.tune.study.WEIGHT_TERMS` with a non-zero
+    weight.
+    """
+    other_window = "steady" if criterion.window == "single_support" else "single_support"
+    other_measure = "rms" if criterion.measure == "peak" else "peak"
+    names = {
+        "other_window": f"{criterion.measure}_{other_window}",
+        "other_measure": f"{other_measure}_{criterion.window}",
+        "drive_torque_peak": "drive_torque_peak",
+        "drive_torque_rms": "drive_torque_rms",
+    }
+    used = {term: names[term] for term, w in criterion.weights.items() if w}
+    return {"main": f"{criterion.measure}_{criterion.window}", **used}
+
+
+def _criterion_field(term: str) -> str:
+    return "criterion" if term == "main" else f"criterion.weights.{term}"
+
+
 def criterion_value(metrics: dict[str, float], criterion: Criterion) -> float:
-    """The criterion of SPEC section 8 from an objective's metrics, in [N·m].
+    """The criterion of docs/method.md §8 from an objective's metrics, in [N·m].
 
     .. math::
 
         J = \\operatorname{measure}_{window} |M_h| + \\sum_k w_k\\, term_k
 
     Raises:
-        ConfigError: the objective did not measure a term the criterion needs.
+        CriterionError: the objective did not measure a term the criterion needs.
     """
-    other_window = "steady" if criterion.window == "single_support" else "single_support"
-    other_measure = "rms" if criterion.measure == "peak" else "peak"
-    names = {
-        "main": f"{criterion.measure}_{criterion.window}",
-        "other_window": f"{criterion.measure}_{other_window}",
-        "other_measure": f"{other_measure}_{criterion.window}",
-        "drive_torque_peak": "drive_torque_peak",
-        "drive_torque_rms": "drive_torque_rms",
-    }
-
-    def get(term: str) -> float:
-        key = names[term]
+    value = 0.0
+    for term, key in criterion_metrics(criterion).items():
         v = metrics.get(key)
         if v is None or not math.isfinite(v):
-            raise ConfigError(
+            raise CriterionError(
                 "<study>",
-                f"criterion.weights.{term}" if term != "main" else "criterion",
+                _criterion_field(term),
                 key,
                 f"the objective does not measure it; it measures: {', '.join(sorted(metrics))}",
             )
-        return float(v)
-
-    value = get("main")
-    for term, w in criterion.weights.items():
-        if w:
-            value += w * get(term)
+        value += float(v) if term == "main" else criterion.weights[term] * float(v)
     return value
 
 
@@ -196,7 +215,7 @@ def _window_stats(
 
 
 @functools.lru_cache(maxsize=4)
-def _robot(path: str | None) -> Any:
+def _robot(path: str | None) -> Robot:
     from harmonic_gait.robot.robotfile import load_robot
 
     return load_robot(path)
@@ -205,7 +224,7 @@ def _robot(path: str | None) -> Any:
 def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
     """Cheap estimate of the foot moments from the planned walk (cart-table model).
 
-    The zero-moment point of the cart-table model (SPEC section 9),
+    The zero-moment point of the cart-table model (docs/method.md §9),
 
     .. math::
 
@@ -259,33 +278,51 @@ def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
 
 
 @functools.lru_cache(maxsize=4)
-def _simulator(path: str | None) -> Any:
+def _simulator(path: str | None) -> Simulator:
     from harmonic_gait.sim.simulation import Simulator
 
     return Simulator(_robot(path))
 
 
 def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
-    """Simulate the walk on the detailed model and measure the foot moments (SPEC 7, 8).
+    """Simulate the walk on the detailed model and measure the foot moments (method §7, §8).
 
     Runs :func:`harmonic_gait.sim.simulation.simulate_walk` for ``study.steps`` steady steps
     on the study's robot (physics from its ``[simulation]`` table), with a simulator
-    built once per process. A fall makes the gait infeasible (cause: time and kind).
+    built once per process, and judges the run with :func:`simulation_evaluation`.
     """
     from harmonic_gait.sim.simulation import simulate_walk
 
     sim = _simulator(str(study.robot) if study.robot else None)
     result = simulate_walk(gait, steps=study.steps, simulator=sim)
+    return simulation_evaluation(result, study.criterion)
+
+
+def simulation_evaluation(result: SimulationResult, criterion: Criterion) -> Evaluation:
+    """The :class:`Evaluation` of a simulated walk (docs/method.md §8).
+
+    Infeasible, in this order: a fall (cause: its time and kind), then a ZMP that left the
+    support sole, i.e. a minimum ZMP margin below zero in single support (the foot was
+    tipping about a sole edge; cause: the margin in [m]). Otherwise the criterion.
+    """
     metrics = simulation_metrics(result)
     if result.fall is not None:
         return Evaluation.infeasible(str(result.fall), "fall", **metrics)
-    value = criterion_value(metrics, study.criterion)
+    margin = metrics["zmp_margin_min"]
+    if margin < 0.0:
+        return Evaluation.infeasible(
+            f"ZMP left the sole: minimum margin {margin:.2g} m in single support "
+            "(the support foot was tipping)",
+            "zmp",
+            **metrics,
+        )
+    value = criterion_value(metrics, criterion)
     return Evaluation(
         feasible=True, value=value, metrics=metrics, series=simulation_series(result)
     )
 
 
-def simulation_metrics(result: Any) -> dict[str, float]:
+def simulation_metrics(result: SimulationResult) -> dict[str, float]:
     """Metrics of :data:`METRIC_KEYS` from a :class:`~harmonic_gait.sim.simulation.SimulationResult`."""
     c = result.criteria
     tau = np.asarray(result.series.torque)
@@ -305,7 +342,9 @@ def simulation_metrics(result: Any) -> dict[str, float]:
     return {k: float(v) for k, v in out.items()}
 
 
-def simulation_series(result: Any, decimation: int = 10) -> dict[str, NDArray[np.float64]]:
+def simulation_series(
+    result: SimulationResult, decimation: int = 10
+) -> dict[str, NDArray[np.float64]]:
     """Horizontal foot moments over time (``nan`` out of contact), every n-th step."""
     s = result.series
     m = np.where(s.contact, s.horizontal_moment, np.nan)[::decimation]
@@ -313,6 +352,39 @@ def simulation_series(result: Any, decimation: int = 10) -> dict[str, NDArray[np
 
 
 BUILTIN: dict[str, Objective] = {"simulation": simulation_objective, "zmp": zmp_objective}
+
+MEASURED: dict[str, frozenset[str]] = {
+    "simulation": frozenset(METRIC_KEYS),
+    "zmp": frozenset(
+        {"peak_single_support", "rms_single_support", "peak_steady", "rms_steady", "mean_speed"}
+    ),
+}
+"""Metrics of :data:`METRIC_KEYS` each built-in objective measures (finite for a feasible
+walk; ``fall_time`` only when it falls)."""
+
+
+def check_criterion(study: StudySpec, objective: Objective) -> None:
+    """Refuse, before any trial, a criterion that needs a metric the objective lacks.
+
+    Only the built-in objectives declare what they measure (:data:`MEASURED`); a
+    user's objective that lacks a term stops the run at its first trial instead.
+
+    Raises:
+        CriterionError: naming the study file, the criterion field and the measured metrics.
+    """
+    name = next((k for k, fn in BUILTIN.items() if fn is objective), None)
+    if name is None:
+        return
+    measured = MEASURED[name]
+    for term, key in criterion_metrics(study.criterion).items():
+        if key not in measured:
+            raise CriterionError(
+                study.source,
+                _criterion_field(term),
+                study.criterion.weights.get(term, key),
+                f"objective '{name}' does not measure {key} (it measures: "
+                f"{', '.join(sorted(measured))}); drop the term or use objective 'simulation'",
+            )
 
 
 def resolve_objective(name: str, source: str = "<study>") -> Objective:
@@ -349,6 +421,8 @@ def evaluate(
             study.gait_of(gait_or_params) if isinstance(gait_or_params, dict) else gait_or_params
         )
         return fn(gait, study)
+    except CriterionError:
+        raise  # the study's mistake, not the gait's: stop rather than prune every trial
     except UnreachablePoseError as exc:
         return Evaluation.infeasible(f"IK: {exc}", "ik")
     except (GaitError, ConfigError) as exc:
@@ -377,6 +451,36 @@ def make_storage(url: str, *, heartbeat: int = 10) -> optuna.storages.RDBStorage
     Raises:
         ConfigError: the URL is not an RDB URL or the database cannot be reached.
     """
+    check_storage_url(url)
+    if url.startswith("sqlite:"):
+        db = sqlite_path(url)
+        if db is not None:
+            db.parent.mkdir(parents=True, exist_ok=True)
+        engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": 120}}
+    else:
+        engine_kwargs = {"pool_pre_ping": True}
+    try:
+        return _open_rdb_storage(url, engine_kwargs, heartbeat)
+    except ImportError as exc:
+        raise ConfigError(
+            "--storage",
+            "storage",
+            redact_url(url),
+            f"database driver missing: {exc} (pip install 'harmonic-gait[postgres]')",
+        ) from None
+    except sqlalchemy.exc.SQLAlchemyError as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            "--storage", "storage", redact_url(url), f"cannot open the storage: {msg}"
+        ) from None
+
+
+def check_storage_url(url: str) -> None:
+    """Refuse a storage URL that is not an RDB URL (before anything is created).
+
+    Raises:
+        ConfigError: on ``--storage``, naming the accepted forms.
+    """
     if not url.startswith(("sqlite:", "postgresql", "mysql")):
         raise ConfigError(
             "--storage",
@@ -384,48 +488,45 @@ def make_storage(url: str, *, heartbeat: int = 10) -> optuna.storages.RDBStorage
             url,
             "an RDB URL: sqlite:///study.db or postgresql+psycopg2://...",
         )
-    if url.startswith("sqlite:"):
-        db = url.split(":///", 1)[-1]
-        if db and db != ":memory:":
-            Path(db).parent.mkdir(parents=True, exist_ok=True)
-        engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": 120}}
-    else:
-        engine_kwargs = {"pool_pre_ping": True}
-    try:
-        for attempt in range(5):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                    return optuna.storages.RDBStorage(
-                        url,
-                        engine_kwargs=engine_kwargs,
-                        heartbeat_interval=heartbeat,
-                        grace_period=3 * heartbeat,
-                    )
-            except Exception as exc:
-                # two processes creating the tables of a new database at once: the loser
-                # gets an IntegrityError (version row) or a lock; the tables exist now
-                if attempt == 4 or (
-                    "Integrity" not in type(exc).__name__ and "locked" not in str(exc)
-                ):
-                    raise
-                time.sleep(0.2 * (attempt + 1))
-        raise AssertionError("unreachable")  # pragma: no cover
-    except ImportError as exc:
-        raise ConfigError(
-            "--storage",
-            "storage",
-            _redact(url),
-            f"database driver missing: {exc} (pip install 'harmonic-gait[postgres]')",
-        ) from None
-    except Exception as exc:  # sqlalchemy.exc.OperationalError and friends
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(
-            "--storage", "storage", _redact(url), f"cannot open the storage: {msg}"
-        ) from None
 
 
-def _redact(url: str) -> str:
+def sqlite_path(url: str) -> Path | None:
+    """The database file of a ``sqlite:///`` URL (``None`` for another URL or in memory)."""
+    if not url.startswith("sqlite:"):
+        return None
+    db = url.split(":///", 1)[-1]
+    return Path(db) if db and db != ":memory:" else None
+
+
+def _open_rdb_storage(
+    url: str, engine_kwargs: dict[str, Any], heartbeat: int, *, attempts: int = 5
+) -> optuna.storages.RDBStorage:
+    """``RDBStorage(url)``, retried while another process is creating the same tables.
+
+    Two processes creating the tables of a new database at once: the loser gets an
+    ``IntegrityError`` (the version row) or, on SQLite, an ``OperationalError`` (database
+    locked); the tables exist once the winner commits. The last attempt's error propagates.
+    """
+
+    def attempt() -> optuna.storages.RDBStorage:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(
+                url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=heartbeat,
+                grace_period=3 * heartbeat,
+            )
+
+    for n in range(attempts - 1):
+        try:
+            return attempt()
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError):
+            time.sleep(0.2 * (n + 1))
+    return attempt()
+
+
+def redact_url(url: str) -> str:
     """The URL with its password hidden."""
     if "@" in url and "://" in url:
         scheme, rest = url.split("://", 1)
@@ -602,23 +703,46 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def fail_dead_trials(opt: optuna.Study) -> list[int]:
+def fail_dead_trials(
+    opt: optuna.Study, storage: optuna.storages.BaseStorage, *, unnamed_after: float = 30.0
+) -> list[int]:
     """Mark ``FAIL`` the running trials of processes that died (``kill -9``, crash).
 
     Trials started on this host whose process no longer exists fail at once; trials of
     other hosts fail through Optuna's heartbeat once stale (``3 * heartbeat`` seconds).
-    Returns the numbers of the trials failed here.
+    A trial whose process died between creating it and its first heartbeat has no
+    heartbeat to go stale and would stay running forever; a live worker names itself
+    (user attribute ``worker``) at once, so a running trial still unnamed
+    ``unnamed_after`` seconds after its start is failed too. Returns the numbers of the
+    trials failed here.
+
+    Args:
+        opt: the study, loaded from ``storage``.
+        storage: the storage ``opt`` was created or loaded with (written through its
+            public :class:`optuna.storages.BaseStorage` methods).
+        unnamed_after: seconds after its start an unnamed running trial is given up.
     """
     me = _host_id()
-    storage = opt._storage
+    study_id = storage.get_study_id_from_name(opt.study_name)
+    now = datetime.datetime.now()  # Optuna stores naive local start times
     failed: list[int] = []
     for t in opt.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        w = t.user_attrs.get("worker") or {}
-        if w.get("host") == me and isinstance(w.get("pid"), int) and not _pid_alive(w["pid"]):
-            with contextlib.suppress(Exception):
-                storage.set_trial_user_attr(t._trial_id, "cause", "worker process died")
-                if storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL):
-                    failed.append(t.number)
+        w = t.user_attrs.get("worker")
+        if w is None:
+            age = (now - t.datetime_start).total_seconds() if t.datetime_start else 0.0
+            cause = "worker process died before naming itself" if age > unnamed_after else ""
+        elif w.get("host") == me and isinstance(w.get("pid"), int) and not _pid_alive(w["pid"]):
+            cause = "worker process died"
+        else:
+            cause = ""
+        if not cause:
+            continue
+        trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, t.number)
+        # another process may fail it (or the trial finish) first: then leave it
+        with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
+            storage.set_trial_user_attr(trial_id, "cause", cause)
+            if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
+                failed.append(t.number)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(opt)
@@ -738,7 +862,7 @@ def run_worker(
     while True:
         if parent_pid is not None and os.getppid() != parent_pid:
             return done[0]
-        fail_dead_trials(opt)
+        fail_dead_trials(opt, storage, unnamed_after=3 * study.heartbeat)
         c = stored_counts(opt)
         if c.finished >= budget:
             return done[0]
@@ -840,23 +964,20 @@ def optimise(
         command: the command line, recorded in ``best_gait.toml``.
 
     Raises:
-        ConfigError: bad storage, sampler, objective, or a stored study that differs.
+        ConfigError: bad budget, jobs, output folder, storage, sampler, objective or
+            criterion (checked before anything is created), or a stored study that differs.
         HarmonicGaitError: a worker stopped on an error.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     url = storage or default_storage(out)
     budget = study.trials if trials is None else int(trials)
-    if budget < 1:
-        raise ConfigError("--trials", "trials", budget, ">= 1")
-    if jobs < 1:
-        raise ConfigError("--jobs", "jobs", jobs, ">= 1")
-    fn = objective or resolve_objective(study.objective, study.source)
+    fn = check_run(study, out=out, storage=url, trials=budget, jobs=jobs, objective=objective)
+    out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     t0 = time.perf_counter()
     store = make_storage(url, heartbeat=study.heartbeat)
     opt = open_study(study, store)
-    fail_dead_trials(opt)
+    fail_dead_trials(opt, store, unnamed_after=3 * study.heartbeat)
     nonce = len(opt.get_trials(deepcopy=False))
     ctx = multiprocessing.get_context("spawn")
     procs = [
@@ -894,6 +1015,46 @@ def optimise(
         report=report,
         command=command,
     )
+
+
+def check_run(
+    study: StudySpec,
+    *,
+    out: Path,
+    storage: str,
+    trials: int,
+    jobs: int,
+    objective: Objective | None = None,
+) -> Objective:
+    """Check every argument of a run before any folder or database exists.
+
+    Returns the objective (the study's unless ``objective`` is given).
+
+    Raises:
+        ConfigError: ``trials`` or ``jobs`` below 1, an ``out`` (or SQLite folder) that is
+            a file, a storage URL that is not an RDB URL, a sampler whose package is
+            missing, an objective that cannot be imported, or a criterion it cannot
+            compute (:func:`check_criterion`).
+    """
+    if trials < 1:
+        raise ConfigError("--trials", "trials", trials, "a budget of at least 1 trial")
+    if jobs < 1:
+        raise ConfigError("--jobs", "jobs", jobs, "at least 1 worker process")
+    for folder, flag in ((out, "--out"), (_parent(sqlite_path(storage)), "--storage")):
+        existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+        if existing is not None and not existing.is_dir():
+            raise ConfigError(
+                flag, flag.lstrip("-"), str(folder), f"{existing} is a file, not a folder"
+            )
+    check_storage_url(storage)
+    make_sampler(study)
+    fn = objective or resolve_objective(study.objective, study.source)
+    check_criterion(study, fn)
+    return fn
+
+
+def _parent(path: Path | None) -> Path:
+    return Path(".") if path is None else path.parent
 
 
 def stored_counts(opt: optuna.Study) -> TrialCounts:
@@ -1023,7 +1184,7 @@ def write_results(
     files.append(write_text_atomic(out / "best_gait.toml", text))
     result = OptimisationResult(
         study_name=study.name,
-        storage=_redact(storage_url),
+        storage=redact_url(storage_url),
         out=out,
         budget=budget,
         counts=counts,
@@ -1039,10 +1200,55 @@ def write_results(
     return result
 
 
-def _fmt(v: Any, digits: int = 4) -> str:
+def _fmt(v: float | int | str | None, digits: int = 4) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
+@dataclass(frozen=True)
+class ConvergenceData:
+    """What ``convergence.png`` shows: the finished trials of a study by number.
+
+    Infeasible (pruned) trials have no criterion: they are listed by number only and
+    never enter ``value`` or ``best_so_far``.
+
+    Attributes:
+        number: numbers of the feasible (complete) trials, ascending.
+        value: their criterion in [N·m], same order.
+        best_so_far: running minimum of ``value`` in [N·m] (feasible trials only).
+        infeasible: numbers of the infeasible (pruned) trials, ascending.
+        start_value: criterion of the starting gait in [N·m] (``nan`` when it is
+            infeasible or not finished).
+    """
+
+    number: NDArray[np.int64]
+    value: NDArray[np.float64]
+    best_so_far: NDArray[np.float64]
+    infeasible: NDArray[np.int64]
+    start_value: float
+
+
+def convergence_data(opt: optuna.Study) -> ConvergenceData:
+    """The :class:`ConvergenceData` of a stored study."""
+    ok = sorted(
+        opt.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number
+    )
+    pruned = opt.get_trials(deepcopy=False, states=(TrialState.PRUNED,))
+    value = np.array([float(t.value) for t in ok if t.value is not None], dtype=float)
+    start = start_trial(opt)
+    start_value = (
+        float(start.value)
+        if start is not None and start.state == TrialState.COMPLETE and start.value is not None
+        else math.nan
+    )
+    return ConvergenceData(
+        number=np.array([t.number for t in ok], dtype=np.int64),
+        value=value,
+        best_so_far=np.minimum.accumulate(value) if value.size else value,
+        infeasible=np.array(sorted(t.number for t in pruned), dtype=np.int64),
+        start_value=start_value,
+    )
 
 
 def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
@@ -1051,27 +1257,17 @@ def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
 
     from harmonic_gait.viz.plotting import save_figure
 
-    trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
+    data = convergence_data(opt)
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    ok = [t for t in trials if t.state == TrialState.COMPLETE]
-    x = np.array([t.number for t in ok])
-    y = np.array([t.value for t in ok], dtype=float)
+    x = data.number
+    y = data.value
     ax.plot(x, y, ".", color="tab:gray", label="trial")
-    if len(ok):
-        order = np.argsort(x)
-        ax.step(
-            x[order],
-            np.minimum.accumulate(y[order]),
-            where="post",
-            color="tab:blue",
-            label="best so far",
-        )
-        start = [t for t in ok if t.user_attrs.get("role") == "start"]
-        start_value = start[0].value if start else None  # complete trials have a value
-        if start_value is not None:
-            ax.axhline(start_value, color="tab:red", ls="--", lw=1, label="starting gait")
-    bad = [t.number for t in trials if t.state == TrialState.PRUNED]
-    if bad:
+    if len(x):
+        ax.step(x, data.best_so_far, where="post", color="tab:blue", label="best so far")
+        if math.isfinite(data.start_value):
+            ax.axhline(data.start_value, color="tab:red", ls="--", lw=1, label="starting gait")
+    bad = data.infeasible
+    if len(bad):
         ymin = float(np.min(y)) if len(y) else 0.0
         ax.plot(bad, np.full(len(bad), ymin), "x", color="tab:orange", ms=4, label="infeasible")
     ax.set_xlabel("trial")
@@ -1129,7 +1325,10 @@ def write_report(
     objective: Objective,
     result: OptimisationResult,
 ) -> list[Path]:
-    """``report.md``: before/after table, convergence, foot moments, importances."""
+    """``report.md``: summary, before/after table, parameters and figures.
+
+    Evaluates the starting and the best gait once more for their foot-moment series.
+    """
     out = Path(out)
     files: list[Path] = []
     label = study.criterion.label
@@ -1146,33 +1345,71 @@ def write_report(
     )
     if fm is not None:
         files.append(fm)
-    imp = param_importances(opt)
-    c = result.counts
+    lines = [
+        f"# Optimisation report: {study.name}",
+        "",
+        *_report_summary(study, opt, result),
+        "",
+        *_report_before_after(start, best, ev_before),
+        "",
+        *_report_parameters(study, best, param_importances(opt)),
+        "",
+        *_report_figures(foot_moments=fm is not None),
+    ]
+    files.append(write_text_atomic(out / "report.md", "\n".join(lines)))
+    return files
+
+
+def infeasible_causes(opt: optuna.Study) -> dict[str, int]:
+    """Infeasible (pruned) trials counted by kind (``fall``, ``zmp``, ``ik``, ``gait``, ...)."""
     causes: dict[str, int] = {}
     for t in opt.get_trials(deepcopy=False, states=(TrialState.PRUNED,)):
         key = str(t.user_attrs.get("infeasible", "other"))
         causes[key] = causes.get(key, 0) + 1
+    return causes
+
+
+def _report_summary(study: StudySpec, opt: optuna.Study, result: OptimisationResult) -> list[str]:
+    """The bullet list: study, objective, sampler, trial counts, feasibility, causes."""
+    c = result.counts
     lines = [
-        f"# Optimisation report: {study.name}",
-        "",
         f"- study file: `{study.source}`; starting gait `{study.gait_ref}`; robot "
         f"`{study.robot or 'lab_biped (shipped)'}`",
-        f"- objective `{study.objective}`, criterion: {label}, {study.steps} steady steps per trial",
+        f"- objective `{study.objective}`, criterion: {study.criterion.label}, "
+        f"{study.steps} steady steps per trial",
         f"- sampler `{study.sampler}` (seed {study.seed}); storage `{result.storage}`",
         f"- trials: {c.finished} finished of a budget of {result.budget} ({c.complete} feasible, "
         f"{c.pruned} infeasible, {c.failed} failed/lost, {c.running} running)",
+        "- feasible: the walk ran to the end without a fall, every frame reachable, and "
+        "(objective `simulation`) the ZMP never left the support sole (minimum ZMP margin "
+        ">= 0 m; below zero the foot was tipping); docs/method.md §8",
         f"- wall time of this run: {result.wall_time:.1f} s",
     ]
+    causes = infeasible_causes(opt)
     if causes:
         lines.append(
             "- infeasible trials by cause: "
             + ", ".join(f"{k}: {v}" for k, v in sorted(causes.items()))
         )
-    lines += [
-        "",
+    return lines
+
+
+def _ratio(after: float | None, before: float | None) -> float | None:
+    """``after / before`` when both are finite numbers and ``before`` is not zero."""
+    if not (isinstance(after, float) and isinstance(before, float)):
+        return None
+    return after / before if math.isfinite(before) and before != 0.0 else None
+
+
+def _report_before_after(
+    start: FrozenTrial | None, best: FrozenTrial, ev_before: Evaluation
+) -> list[str]:
+    """The before/after table: criterion and every stored metric, with their ratio."""
+    lines = [
         "## Before and after",
         "",
-        f"| metric | starting gait (trial {start.number if start else '-'}) | best (trial {best.number}) | after / before |",
+        f"| metric | starting gait (trial {start.number if start else '-'}) "
+        f"| best (trial {best.number}) | after / before |",
         "|---|---|---|---|",
     ]
     mb = dict(start.user_attrs.get("metrics", {})) if start else dict(ev_before.metrics)
@@ -1182,61 +1419,75 @@ def write_report(
         (k, mb.get(k), ma.get(k)) for k in METRIC_KEYS if k in mb or k in ma
     ]
     for name, b, a in rows:
-        ratio = (
-            a / b
-            if isinstance(a, float)
-            and isinstance(b, float)
-            and b not in (0.0,)
-            and math.isfinite(b)
-            else None
-        )
-        lines.append(f"| {name} | {_fmt(b)} | {_fmt(a)} | {_fmt(ratio, 3)} |")
+        lines.append(f"| {name} | {_fmt(b)} | {_fmt(a)} | {_fmt(_ratio(a, b), 3)} |")
     if start is not None and start.state == TrialState.PRUNED:
         lines.append(f"\nThe starting gait is infeasible: {start.user_attrs.get('cause', '')}")
-    lines += [
-        "",
+    return lines
+
+
+def _report_parameters(
+    study: StudySpec, best: FrozenTrial, importances: dict[str, float]
+) -> list[str]:
+    """The parameter table: bounds, start, best and fANOVA importance."""
+    lines = [
         "## Parameters",
         "",
         "| parameter | low | high | start | best | importance |",
         "|---|---|---|---|---|---|",
     ]
     for p in study.parameters:
+        importance = _fmt(importances.get(p.path), 2) if importances else "-"
         lines.append(
             f"| `{p.path}` | {_fmt(p.low)} | {_fmt(p.high)} | {_fmt(p.start, 5)} | "
-            f"{_fmt(best.params.get(p.path), 5)} | {_fmt(imp.get(p.path), 2) if imp else '-'} |"
+            f"{_fmt(best.params.get(p.path), 5)} | {importance} |"
         )
-    lines += ["", "## Figures", "", "![convergence](convergence.png)", ""]
-    if fm is not None:
+    return lines
+
+
+def _report_figures(*, foot_moments: bool) -> list[str]:
+    """The figure links and the list of files."""
+    lines = ["## Figures", "", "![convergence](convergence.png)", ""]
+    if foot_moments:
         lines += ["![foot moments before and after](foot_moments.png)", ""]
     lines += [
         "Files: `best_gait.toml` (a gait file for every command), `trials.csv` (every trial), "
         "this report.",
         "",
     ]
-    files.append(write_text_atomic(out / "report.md", "\n".join(lines)))
-    return files
+    return lines
 
 
 __all__ = [
     "BUILTIN",
     "FINISHED_STATES",
+    "MEASURED",
     "METRIC_KEYS",
+    "ConvergenceData",
+    "CriterionError",
     "Evaluation",
     "Objective",
     "OptimisationResult",
     "TrialCounts",
     "best_gait",
+    "check_criterion",
+    "check_run",
+    "check_storage_url",
+    "convergence_data",
     "count_trials",
+    "criterion_metrics",
     "criterion_value",
     "default_storage",
     "evaluate",
     "fail_dead_trials",
+    "infeasible_causes",
     "make_sampler",
     "make_storage",
     "open_study",
     "optimise",
+    "redact_url",
     "resolve_objective",
     "run_worker",
+    "simulation_evaluation",
     "simulation_objective",
     "start_trial",
     "stored_counts",
