@@ -437,13 +437,12 @@ def test_a_criterion_the_objective_cannot_measure_is_refused_before_the_study(
         evaluate(s.start, s, half_infeasible_objective)
 
 
-def _real_trial(tmp_path: Path, com_shift: float):
-    """One trial of a study whose starting gait is the paper's with ``com_shift`` [m],
-    run by a worker with the real ``simulation`` objective; and the same walk simulated
-    directly."""
+def _real_trial(tmp_path: Path, overrides: dict[str, float]):
+    """One trial of a study whose starting gait is the paper's with ``overrides``, run by
+    a worker with the real ``simulation`` objective; and the same walk simulated directly."""
     from harmonic_gait.sim.simulation import simulate_walk
 
-    gait = load_preset("paper").with_overrides({"gait.com_shift": com_shift})
+    gait = load_preset("paper").with_overrides(overrides)
     gait.save(tmp_path / "start.toml")
     path = write_study(tmp_path, VARY)
     path.write_text(path.read_text().replace('gait = "paper"', 'gait = "start.toml"'))
@@ -457,9 +456,11 @@ def _real_trial(tmp_path: Path, com_shift: float):
 
 
 def test_a_real_fall_prunes_the_trial_with_the_fall_as_its_cause(tmp_path: Path) -> None:
-    """Issue 14: the paper's gait without the CoM shift tips over the support foot."""
-    trial, direct = _real_trial(tmp_path, 0.0)
+    """Issue 14: the paper's gait at 0.12 m/s falls (by tilt, at 7.85 s) after a finite
+    single-support peak: without the fall check it would be scored, not pruned."""
+    trial, direct = _real_trial(tmp_path, {"gait.speed": 0.12})
     assert direct.fall is not None and direct.fall.time < direct.duration
+    assert math.isfinite(direct.criteria.single_support.peak)
     assert trial.state == TrialState.PRUNED and trial.value is None
     assert trial.user_attrs["infeasible"] == "fall"
     assert trial.user_attrs["cause"] == str(direct.fall)
@@ -475,7 +476,7 @@ def test_a_zmp_outside_the_sole_prunes_the_trial(tmp_path: Path) -> None:
     """
     import numpy as np
 
-    trial, direct = _real_trial(tmp_path, 0.30)
+    trial, direct = _real_trial(tmp_path, {"gait.com_shift": 0.30})
     assert direct.fall is None
     se = direct.series
     g = load_preset("paper").gait
