@@ -1,4 +1,4 @@
-"""Gait optimisation against the foot moments (SPEC section 8).
+"""Gait optimisation against the foot moments (docs/method.md §8).
 
 A study (:mod:`harmonic_gait.tune.study`) names a starting gait, the parameters that vary and
 the criterion. :func:`optimise` minimises the criterion with Optuna:
@@ -414,6 +414,10 @@ def evaluate(
 
     A gait the generator refuses, an unreachable frame or a fall gives an infeasible
     :class:`Evaluation` naming the cause; other exceptions propagate.
+
+    Raises:
+        CriterionError: the objective does not measure a term of the study's criterion
+            (the study's mistake, the same for every gait).
     """
     fn = objective or resolve_objective(study.objective, study.source)
     try:
