@@ -1108,6 +1108,51 @@ def start_trial(opt: optuna.Study) -> FrozenTrial | None:
     return None
 
 
+@dataclass(frozen=True)
+class ConvergenceData:
+    """What ``convergence.png`` shows: the finished trials of a study by number.
+
+    Infeasible (pruned) trials have no criterion: they are listed by number only and
+    never enter ``value`` or ``best_so_far``.
+
+    Attributes:
+        number: numbers of the feasible (complete) trials, ascending.
+        value: their criterion in [N·m], same order.
+        best_so_far: running minimum of ``value`` in [N·m] (feasible trials only).
+        infeasible: numbers of the infeasible (pruned) trials, ascending.
+        start_value: criterion of the starting gait in [N·m] (``nan`` when it is
+            infeasible or not finished).
+    """
+
+    number: NDArray[np.int64]
+    value: NDArray[np.float64]
+    best_so_far: NDArray[np.float64]
+    infeasible: NDArray[np.int64]
+    start_value: float
+
+
+def convergence_data(opt: optuna.Study) -> ConvergenceData:
+    """The :class:`ConvergenceData` of a stored study."""
+    ok = sorted(
+        opt.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number
+    )
+    pruned = opt.get_trials(deepcopy=False, states=(TrialState.PRUNED,))
+    value = np.array([float(t.value) for t in ok if t.value is not None], dtype=float)
+    start = start_trial(opt)
+    start_value = (
+        float(start.value)
+        if start is not None and start.state == TrialState.COMPLETE and start.value is not None
+        else math.nan
+    )
+    return ConvergenceData(
+        number=np.array([t.number for t in ok], dtype=np.int64),
+        value=value,
+        best_so_far=np.minimum.accumulate(value) if value.size else value,
+        infeasible=np.array(sorted(t.number for t in pruned), dtype=np.int64),
+        start_value=start_value,
+    )
+
+
 def best_gait(study: StudySpec, trial: FrozenTrial) -> Gait:
     """The gait of ``trial``, named ``<start name>-optimised``, with the start's steps."""
     gait = study.gait_of(trial.params, name=f"{study.start.gait.name}-optimised")
@@ -1210,68 +1255,33 @@ def _fmt(v: float | int | str | None, digits: int = 4) -> str:
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
-@dataclass(frozen=True)
-class ConvergenceData:
-    """What ``convergence.png`` shows: the finished trials of a study by number.
-
-    Infeasible (pruned) trials have no criterion: they are listed by number only and
-    never enter ``value`` or ``best_so_far``.
-
-    Attributes:
-        number: numbers of the feasible (complete) trials, ascending.
-        value: their criterion in [N·m], same order.
-        best_so_far: running minimum of ``value`` in [N·m] (feasible trials only).
-        infeasible: numbers of the infeasible (pruned) trials, ascending.
-        start_value: criterion of the starting gait in [N·m] (``nan`` when it is
-            infeasible or not finished).
-    """
-
-    number: NDArray[np.int64]
-    value: NDArray[np.float64]
-    best_so_far: NDArray[np.float64]
-    infeasible: NDArray[np.int64]
-    start_value: float
-
-
-def convergence_data(opt: optuna.Study) -> ConvergenceData:
-    """The :class:`ConvergenceData` of a stored study."""
-    ok = sorted(
-        opt.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number
-    )
-    pruned = opt.get_trials(deepcopy=False, states=(TrialState.PRUNED,))
-    value = np.array([float(t.value) for t in ok if t.value is not None], dtype=float)
-    start = start_trial(opt)
-    start_value = (
-        float(start.value)
-        if start is not None and start.state == TrialState.COMPLETE and start.value is not None
-        else math.nan
-    )
-    return ConvergenceData(
-        number=np.array([t.number for t in ok], dtype=np.int64),
-        value=value,
-        best_so_far=np.minimum.accumulate(value) if value.size else value,
-        infeasible=np.array(sorted(t.number for t in pruned), dtype=np.int64),
-        start_value=start_value,
-    )
-
-
 def plot_convergence(opt: optuna.Study, path: str | Path, label: str) -> Path:
     """Criterion of every trial and the best so far, against the trial number."""
     import matplotlib.pyplot as plt
 
     from harmonic_gait.viz.plotting import save_figure
 
-    data = convergence_data(opt)
+    trials = [t for t in opt.get_trials(deepcopy=False) if t.state in FINISHED_STATES]
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    x = data.number
-    y = data.value
+    ok = [t for t in trials if t.state == TrialState.COMPLETE]
+    x = np.array([t.number for t in ok])
+    y = np.array([t.value for t in ok], dtype=float)
     ax.plot(x, y, ".", color="tab:gray", label="trial")
-    if len(x):
-        ax.step(x, data.best_so_far, where="post", color="tab:blue", label="best so far")
-        if math.isfinite(data.start_value):
-            ax.axhline(data.start_value, color="tab:red", ls="--", lw=1, label="starting gait")
-    bad = data.infeasible
-    if len(bad):
+    if len(ok):
+        order = np.argsort(x)
+        ax.step(
+            x[order],
+            np.minimum.accumulate(y[order]),
+            where="post",
+            color="tab:blue",
+            label="best so far",
+        )
+        start = [t for t in ok if t.user_attrs.get("role") == "start"]
+        start_value = start[0].value if start else None  # complete trials have a value
+        if start_value is not None:
+            ax.axhline(start_value, color="tab:red", ls="--", lw=1, label="starting gait")
+    bad = [t.number for t in trials if t.state == TrialState.PRUNED]
+    if bad:
         ymin = float(np.min(y)) if len(y) else 0.0
         ax.plot(bad, np.full(len(bad), ymin), "x", color="tab:orange", ms=4, label="infeasible")
     ax.set_xlabel("trial")
