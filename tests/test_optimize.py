@@ -886,26 +886,43 @@ def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgre
     budget = 16
     # each machine's first trial waits until the other has started one: both run trials
     gate = make_gate(tmp_path / "gate", parties=2)
-    procs = [
-        subprocess.Popen(
-            _cli(
-                study,
-                tmp_path / f"machine{i}",
-                "--storage",
-                postgres,
-                "--trials",
-                str(budget),
-                "--no-report",
+    logs = [tmp_path / f"machine{i}.log" for i in range(2)]
+    procs = []
+    for i, log in enumerate(logs):
+        with log.open("w") as sink:
+            cmd = _cli(
+                study, tmp_path / f"machine{i}", "--storage", postgres, "--trials", str(budget)
+            )
+            procs.append(
+                subprocess.Popen(
+                    [*cmd, "--no-report"], env=_env(gate), stdout=sink, stderr=subprocess.STDOUT
+                )
+            )
+
+    def report() -> str:
+        states = [(t.number, t.state.name, t.user_attrs) for t in stored(postgres, "shared")]
+        texts = [f"--- {log.name} ---\n{log.read_text()}" for log in logs]
+        return "\n".join([*texts, f"trials: {states}"])
+
+    try:
+        # both done, or one failed (the other would wait at the barrier: stop it)
+        _wait_for(
+            lambda: (
+                all(p.poll() is not None for p in procs)
+                or any(p.poll() not in (None, 0) for p in procs)
             ),
-            env=_env(gate),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+            DEADLINE_S,
+            "both machines to finish",
+            poll=0.2,
         )
-        for i in range(2)
-    ]
-    logs = [p.communicate(timeout=DEADLINE_S)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], "\n".join(logs)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n{report()}") from None
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=DEADLINE_S)
+    assert [p.returncode for p in procs] == [0, 0], report()
     trials = stored(postgres, "shared")
     assert_no_duplicates(trials, budget)
     pids = {t.user_attrs["worker"]["pid"] for t in trials if t.state == TrialState.COMPLETE}
