@@ -508,8 +508,10 @@ def _open_rdb_storage(
     """``RDBStorage(url)``, retried while another process is creating the same tables.
 
     Two processes creating the tables of a new database at once: the loser gets an
-    ``IntegrityError`` (the version row) or, on SQLite, an ``OperationalError`` (database
-    locked); the tables exist once the winner commits. The last attempt's error propagates.
+    ``IntegrityError`` (the version row, or PostgreSQL's catalogue entry of a table
+    type), on PostgreSQL a ``ProgrammingError`` (``DuplicateTable``: relation already
+    exists) or on SQLite an ``OperationalError`` (database locked); the tables exist once
+    the winner commits. The last attempt's error propagates.
     """
 
     def attempt() -> optuna.storages.RDBStorage:
@@ -525,7 +527,11 @@ def _open_rdb_storage(
     for n in range(attempts - 1):
         try:
             return attempt()
-        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError):
+        except (
+            sqlalchemy.exc.IntegrityError,
+            sqlalchemy.exc.OperationalError,
+            sqlalchemy.exc.ProgrammingError,
+        ):
             time.sleep(0.2 * (n + 1))
     return attempt()
 
