@@ -6,10 +6,6 @@ message must contain (the flag the user typed, or the value for a positional arg
 A case passes when ``hgait`` exits with code 2, prints exactly one line on stderr and
 nothing on stdout (it was refused before any work started), prints no traceback, and
 leaves its working folder empty (no output folder created before refusing).
-
-Cases of commands whose checks belong to a colleague's branch are in :data:`PENDING`
-(strict xfail: once fixed they fail as XPASS, so the entry is then removed), and
-commands not yet on this branch in :data:`AWAITING_MERGE`.
 """
 
 from __future__ import annotations
@@ -233,29 +229,9 @@ CASES: list[Case] = [
     case("command-timeout", "--timeout", "command 127.0.0.1:9 stop --timeout 0"),
 ]
 
-PENDING: dict[str, str] = {
-    # tune (commands/optimize.py)
-    "optimize-trials-zero": "tune: --trials 0 prints the study line, creates o0/ first",
-    "optimize-jobs-zero": "tune: --jobs 0 prints the study line, creates o0/ first",
-}
-"""Cases failing because of a colleague's command-specific checks (who, what fails)."""
-
-AWAITING_MERGE: frozenset[str] = frozenset()
-"""Subcommands that another branch adds (``hgait command``: realtime); their cases fail
-until it is merged, then this set is emptied."""
-
-
-def _marks(name: str, command: str) -> list[pytest.MarkDecorator]:
-    """Strict xfail for a case of :data:`PENDING` or of a command in :data:`AWAITING_MERGE`."""
-    if command in AWAITING_MERGE:
-        return [pytest.mark.xfail(strict=True, reason=f"hgait {command}: not merged yet")]
-    if name in PENDING:
-        return [pytest.mark.xfail(strict=True, reason=PENDING[name])]
-    return []
-
 
 def _params() -> list[object]:
-    return [pytest.param(c, id=c.name, marks=_marks(c.name, c.argv[0])) for c in CASES]
+    return [pytest.param(c, id=c.name) for c in CASES]
 
 
 @functools.cache
@@ -305,7 +281,7 @@ def _names(message: str, text: str) -> bool:
 
 def test_table_covers_every_subcommand() -> None:
     in_table = {c.argv[0] for c in CASES}
-    assert _subcommands() | AWAITING_MERGE == in_table
+    assert _subcommands() == in_table
 
 
 @pytest.mark.parametrize("bad", _params())
@@ -346,7 +322,7 @@ ISSUE_CASES = [
 
 @pytest.mark.parametrize(
     "bad",
-    [pytest.param(c, id=c.name, marks=_marks(c.name, c.argv[0])) for c in ISSUE_CASES],
+    [pytest.param(c, id=c.name) for c in ISSUE_CASES],
 )
 def test_issue_cases_in_a_real_process(bad: Case, tmp_path: Path) -> None:
     """The measured cases of issue 10, run as a user runs them: stderr of the process."""
@@ -449,9 +425,3 @@ def test_output_folder_checks_create_nothing(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=re.escape(reason)):
             check_output_folder(path, source="--out")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
-
-
-def test_pending_and_awaiting_entries_name_real_cases() -> None:
-    names = {c.name for c in CASES + ISSUE_CASES}
-    assert set(PENDING) <= names
-    assert {c.argv[0] for c in CASES} >= AWAITING_MERGE

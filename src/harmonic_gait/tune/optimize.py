@@ -71,7 +71,7 @@ from harmonic_gait.exceptions import (
 )
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import INDEX
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.simplified.lipm import GRAVITY
 from harmonic_gait.tune.study import Criterion, StudySpec
 
@@ -1051,11 +1051,7 @@ def check_run(
     if jobs < 1:
         raise ConfigError("--jobs", "jobs", jobs, "at least 1 worker process")
     for folder, flag in ((out, "--out"), (_parent(sqlite_path(storage)), "--storage")):
-        existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
-        if existing is not None and not existing.is_dir():
-            raise ConfigError(
-                flag, flag.lstrip("-"), str(folder), f"{existing} is a file, not a folder"
-            )
+        check_output_folder(folder, source=flag)
     check_storage_url(storage)
     make_sampler(study)
     fn = objective or resolve_objective(study.objective, study.source)

@@ -255,7 +255,8 @@ class StudySpec:
         gait = self.start.with_overrides(dict(params), source=f"study {self.name}")
         if name is not None:
             gait = gait.with_overrides({"gait.name": name})
-        return gait
+        # evaluated exactly as best_gait.toml will read back (rounded to the file's precision)
+        return gait.as_written()
 
 
 # ---------------------------------------------------------------------------------------
