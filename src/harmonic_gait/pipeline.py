@@ -20,7 +20,7 @@ import numpy as np
 from harmonic_gait.gait.characteristics import measure, requested
 from harmonic_gait.gait.gaitfile import Gait, load_preset
 from harmonic_gait.gait.walk import plan_walk
-from harmonic_gait.io import write_text_atomic
+from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import Simulator
@@ -51,8 +51,16 @@ def run_paper_job(
     steps: int | None = None,
     log: Callable[[str], None] = print,
 ) -> JobResult:
-    """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``."""
-    out = Path(out)
+    """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``.
+
+    The simulation's figures in ``summary.json`` (``simulation``) and on the console are
+    :meth:`~harmonic_gait.sim.simulation.SimulationResult.summary`'s: the whole walk and
+    its single support (docs/method.md §8).
+
+    Raises:
+        ConfigError: ``out`` cannot be created or written (checked first).
+    """
+    out = check_output_folder(out)
     gait = gait or load_preset("paper")
     result = JobResult(out=out)
     t0 = time.perf_counter()
@@ -114,13 +122,11 @@ def run_paper_job(
         plot_fig9_comparison(sim_result, out / "fig9_comparison.png"),
     ]
     result.summary["simulation"] = sim_result.summary()
-    crit = sim_result.criteria
-    status = str(sim_result.fall) if sim_result.fall else "no fall"
-    log(
-        f"simulation: {status}, mean speed {crit.mean_speed:.4f} m/s, single-support foot "
-        f"moment peak {crit.single_support.peak:.0f} N m / RMS {crit.single_support.rms:.0f} N m, "
-        f"{sim_result.realtime_factor:.0f}x real time"
-    )
+    first, *rest = sim_result.headline()
+    log(f"simulation: {first}")
+    for line in rest:
+        log(f"simulation: {line}")
+    log(f"simulation: {sim_result.realtime_factor:.0f}x real time")
     result.summary["elapsed_s"] = time.perf_counter() - t0
     summary_path = out / "summary.json"
     write_text_atomic(summary_path, json.dumps(result.summary, indent=2) + "\n")

@@ -8,14 +8,19 @@ if "DISPLAY" not in os.environ:  # headless offscreen rendering for --video
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
-from pathlib import Path
 
-from tqdm import tqdm
-
-from harmonic_gait.commands.common import add_gait_arguments, add_robot_argument, gait_from_args
+from harmonic_gait.commands.common import (
+    add_gait_arguments,
+    add_output_folder,
+    add_robot_argument,
+    gait_from_args,
+    positive_int,
+)
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.io import check_output_folder
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
+from harmonic_gait.viz.progress import progress_bar
 from harmonic_gait.viz.sim_plots import (
     plot_fig9_comparison,
     plot_foot_loads,
@@ -28,28 +33,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate",
         help="simulate a walk on the detailed model: foot moments, ZMP, falls, criteria",
+        description="Simulate a walk on the detailed model: foot moments, ZMP, falls, criteria.",
     )
     add_gait_arguments(p)
     add_robot_argument(p)
-    p.add_argument("-o", "--out", type=Path, default=Path("simulation"), help="output folder")
+    add_output_folder(p, default="simulation")
     p.add_argument("--video", action="store_true", help="also write walk.mp4 (needs imageio)")
     p.add_argument(
         "--decimation",
-        type=int,
+        type=positive_int,
         default=5,
         metavar="N",
-        help="write every N-th simulation step to series.npz/.csv (default 5; criteria use all)",
+        help="write every N-th simulation step to series.npz/.csv; the criteria use every "
+        "step (default: 5)",
     )
-    p.add_argument("--format", choices=("png", "svg"), default="png", help="figure format")
+    p.add_argument(
+        "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     gait = gait_from_args(args)
+    out = check_output_folder(args.out, source="--out")
     robot = load_robot(args.robot)
     walk = plan_walk(gait)
     sim = Simulator(robot)
-    bar = tqdm(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)
+    bar = progress_bar(total=round(walk.duration, 3), unit="s sim", desc="simulate", leave=False)
 
     def progress(done: float, total: float) -> None:
         bar.n = round(min(done, total), 3)
@@ -59,7 +69,6 @@ def run(args: argparse.Namespace) -> int:
         result = simulate_walk(walk, simulator=sim, options=SimOptions(progress=progress))
     finally:
         bar.close()
-    out: Path = args.out
     ext = args.format
     written = result.save(out, decimation=args.decimation)
     written += [
@@ -68,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         plot_fig9_comparison(result, out / f"fig9_comparison.{ext}"),
     ]
     if args.video:
-        vbar = tqdm(unit="frame", desc="video", leave=False)
+        vbar = progress_bar(unit="frame", desc="video", leave=False)
 
         def vprogress(k: int, n: int) -> None:
             vbar.total = n
@@ -86,17 +95,10 @@ def run(args: argparse.Namespace) -> int:
             )
         finally:
             vbar.close()
-    c = result.criteria
-    status = str(result.fall) if result.fall else "no fall"
-    print(
-        f"{robot.name}, gait '{gait.gait.name}': {status}; {c.steps_completed} steps, "
-        f"{c.distance:.2f} m, mean speed {c.mean_speed:.4f} m/s"
-    )
-    print(
-        f"foot moment (steady, feet in contact): peak {c.peak_foot_moment:.1f} N m, "
-        f"RMS {c.rms_foot_moment:.1f} N m; single support: peak {c.single_support.peak:.1f} "
-        f"N m, RMS {c.single_support.rms:.1f} N m"
-    )
+    first, *rest = result.headline()
+    print(f"{robot.name}, gait '{gait.gait.name}': {first}")
+    for line in rest:
+        print(line)
     print(
         f"simulated {result.simulated_time:.1f} s at {result.realtime_factor:.1f}x real time "
         f"(IK {result.wall_time['ik']:.2f} s)"

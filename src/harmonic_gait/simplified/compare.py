@@ -28,7 +28,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -221,7 +221,13 @@ class ComparedGait:
     fit_residuals: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def row(self) -> dict[str, Any]:
-        """The table row: criteria of SPEC section 8 (NaN when unknown)."""
+        """The table row: criteria of docs/method.md §8 (NaN when unknown).
+
+        ``peak_foot_moment_Nm`` and ``rms_foot_moment_Nm`` cover the whole walk (first
+        lift-off to last touch-down, double support included), as the simulation's
+        summary does; the single-support figures, the ZMP margin and the mean speed are
+        those of the steady part.
+        """
         r = self.result
         nan = math.nan
         out: dict[str, Any] = {"gait": self.label, "kind": self.kind, "name": self.gait.gait.name}
@@ -283,8 +289,8 @@ class ComparisonTable:
             ("status", "status", "{}"),
             ("fall at [s]", "fall_time_s", "{:.2f}"),
             ("steps completed", "steps_completed", "{}"),
-            ("peak foot moment [N m]", "peak_foot_moment_Nm", "{:.1f}"),
-            ("RMS foot moment [N m]", "rms_foot_moment_Nm", "{:.1f}"),
+            ("whole-walk peak [N m]", "peak_foot_moment_Nm", "{:.1f}"),
+            ("whole-walk RMS [N m]", "rms_foot_moment_Nm", "{:.1f}"),
             ("single support peak [N m]", "single_support_peak_Nm", "{:.1f}"),
             ("single support RMS [N m]", "single_support_rms_Nm", "{:.1f}"),
             ("min ZMP margin [mm]", "zmp_margin_min_m", "{:.1f}"),
@@ -349,15 +355,23 @@ class ComparisonTable:
         return written
 
 
-def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
+if TYPE_CHECKING:  # the figure's type, beside the figure (matplotlib loads on use)
+    from matplotlib.figure import Figure
+
+
+def comparison_figure(table: ComparisonTable) -> Figure:
     """Horizontal foot moments of every gait on one figure: left foot, right foot panels.
 
-    The moment ``sqrt(M_x^2 + M_y^2)`` of a foot in contact (SPEC sections 7, 8), against
-    walk time; gaps where the foot is in the air. A fall is marked with a cross.
+    The moment ``sqrt(M_x^2 + M_y^2)`` of a foot in contact (docs/method.md §§7, 8),
+    against walk time; gaps where the foot is in the air. A fall is a dashed line in the
+    gait's colour.
     """
-    from harmonic_gait.viz.plotting import plt, save_figure
+    from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    from harmonic_gait.viz.plotting import LEGEND_FONTSIZE, new_figure
+
+    fig, axes = new_figure(2, 1, figsize=(12, 7.5), sharex=True)
+    handles: list[Any] = []
     for k, g in enumerate(table.gaits):
         r = g.result
         if r is None or not len(r.series):
@@ -365,19 +379,41 @@ def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
         s = r.series
         m = s.horizontal_moment
         color = f"C{k}"
+        name = f"{g.label} ({g.gait.gait.name})"
+        handles.append(Line2D([], [], color=color, lw=0.7, label=name))
         for i, ax in enumerate(axes):
             y = np.where(s.contact[:, i], m[:, i], np.nan)
-            ax.plot(s.t, y, color=color, lw=0.7, label=f"{g.label} ({g.gait.gait.name})")
+            ax.plot(s.t, y, color=color, lw=0.7)
             if r.fall is not None:
                 ax.axvline(r.fall.time, color=color, ls="--", lw=0.8)
+        if r.fall is not None:
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    color=color,
+                    ls="--",
+                    lw=0.8,
+                    label=f"{g.label} fell, {r.fall.time:.2f} s",
+                )
+            )
     for ax, side in zip(axes, ("left", "right"), strict=True):
         ax.set_ylabel(f"{side} foot |M_xy| [N m]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize="small")
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Foot moments on {table.robot}, {table.steps} steady steps (SPEC section 8)")
-    fig.tight_layout()
-    return save_figure(fig, path)
+    fig.suptitle(
+        f"Foot moments on {table.robot}, {table.steps} steady steps; gaps: the foot is in the "
+        "air (method §8)"
+    )
+    fig.legend(handles=handles, loc="outside right upper", fontsize=LEGEND_FONTSIZE, title="gait")
+    return fig
+
+
+def plot_comparison(table: ComparisonTable, path: str | Path) -> Path:
+    """Write :func:`comparison_figure` to ``path`` (``.png`` or ``.svg``)."""
+    from harmonic_gait.viz.plotting import save_figure
+
+    return save_figure(comparison_figure(table), path)
 
 
 # -- the comparison --------------------------------------------------------------------
@@ -387,8 +423,9 @@ def resolve_gait(spec: str | Path | Gait, base: Gait | None = None) -> tuple[str
     """A gait argument: a :class:`Gait`, a preset name, or a gait file.
 
     Raises:
-        ConfigError: neither a preset nor a readable gait file (the special names
-            ``fitted`` and ``zmp`` are handled by :func:`compare_gaits`).
+        ConfigError: neither a preset nor an existing gait file (the special names
+            ``fitted`` and ``zmp`` are handled by :func:`resolve_gaits`), or a gait file
+            that does not parse or validate (naming the file and the field).
     """
     if isinstance(spec, Gait):
         return spec.gait.name, spec
@@ -402,9 +439,52 @@ def resolve_gait(spec: str | Path | Gait, base: Gait | None = None) -> tuple[str
         "compare",
         "gait",
         text,
-        f"expected a gait file, a preset ({', '.join(preset_names())}) or one of "
-        f"{', '.join(SPECIAL_NAMES)}",
+        f"no such preset or gait file; expected a gait file, a preset "
+        f"({', '.join(preset_names())}) or one of {', '.join(SPECIAL_NAMES)}",
     )
+
+
+@dataclass(frozen=True)
+class GaitArgument:
+    """One gait of a comparison, checked before any simulation runs.
+
+    Attributes:
+        label: the name on the command line (``paper``, ``fitted``, a file name, ...).
+        kind: ``"gait"`` (a preset, a gait file or a :class:`Gait`), ``"fitted"`` or
+            ``"zmp"`` (the special names, built from the base gait when they run).
+        gait: the loaded gait for ``"gait"``, else ``None``.
+    """
+
+    label: str
+    kind: Literal["gait", "fitted", "zmp"]
+    gait: Gait | None = None
+
+
+def resolve_gaits(specs: Sequence[str | Path | Gait]) -> list[GaitArgument]:
+    """Check every gait argument of a comparison: presets exist, files exist and parse.
+
+    Args:
+        specs: as for :func:`compare_gaits`.
+
+    Returns:
+        One :class:`GaitArgument` per spec, in order.
+
+    Raises:
+        ConfigError: no gait, or the first argument that is neither a preset, a special
+            name nor a valid gait file (one line listing the allowed names).
+    """
+    if not specs:
+        raise ConfigError("<library call>", "specs", list(specs), "expected at least one gait")
+    resolved = []
+    for spec in specs:
+        if not isinstance(spec, Gait) and str(spec) == "fitted":
+            resolved.append(GaitArgument("fitted", "fitted"))
+        elif not isinstance(spec, Gait) and str(spec) == "zmp":
+            resolved.append(GaitArgument("zmp", "zmp"))
+        else:
+            label, gait = resolve_gait(spec)
+            resolved.append(GaitArgument(label, "gait", gait))
+    return resolved
 
 
 def compare_gaits(
@@ -437,27 +517,28 @@ def compare_gaits(
         (infeasible, SPEC section 8) instead of stopping the comparison.
 
     Raises:
-        ConfigError: an unknown gait argument, fewer than one gait, negative steps.
+        ConfigError: an unknown gait argument or a gait file that does not load (every
+            argument is checked, :func:`resolve_gaits`, before the first simulation),
+            fewer than one gait, negative steps.
     """
     from harmonic_gait.robot.ik import WholeBodyIK
     from harmonic_gait.sim.simulation import SimOptions, simulate_trajectory, simulate_walk
     from harmonic_gait.simplified.fit import fit_gait
 
-    if not specs:
-        raise ConfigError("<library call>", "specs", list(specs), "expected at least one gait")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
         raise ConfigError("<library call>", "steps", steps, "expected an integer >= 0")
+    arguments = resolve_gaits(specs)
     rob = robot if isinstance(robot, Robot) else load_robot(robot)
     opts = options or SimOptions()
     base = base if base is not None else load_preset("paper")
     say = log or (lambda _msg: None)
     entries: list[ComparedGait] = []
-    for spec in specs:
-        label = spec.gait.name if isinstance(spec, Gait) else str(spec)
+    for argument in arguments:
+        label = argument.label
         say(f"{label}: ...")
         entry: ComparedGait
         try:
-            if label == "zmp" and not isinstance(spec, Gait):
+            if argument.kind == "zmp":
                 gait = base.with_overrides(
                     {
                         "com_height": rob.com_height,
@@ -480,18 +561,16 @@ def compare_gaits(
                 entry.result.gait = "zmp (pendulum)"
             else:
                 fit_res: dict[str, tuple[float, float]] = {}
-                if label == "fitted" and not isinstance(spec, Gait):
+                if argument.gait is None:  # fitted
                     fit = fit_gait(base, robot=rob, **(fit_options or {}))
                     gait = fit.gait
                     fit_res = {k: (r.rms, r.max) for k, r in fit.residuals.items()}
                 else:
-                    label, gait = resolve_gait(spec)
+                    gait = argument.gait
                 entry = ComparedGait(label, "gait", gait, fit_residuals=fit_res)
                 entry.result = simulate_walk(gait, rob, steps=steps, options=opts)
         except HarmonicGaitError as exc:
-            if isinstance(exc, ConfigError) and exc.field == "gait" and exc.source == "compare":
-                raise
-            kind = "zmp" if label == "zmp" else "gait"
+            kind = "zmp" if argument.kind == "zmp" else "gait"
             entry = ComparedGait(label, kind, base, error=str(exc))
         entries.append(entry)
         r = entry.result
@@ -509,6 +588,7 @@ __all__ = [
     "SPECIAL_NAMES",
     "ComparedGait",
     "ComparisonTable",
+    "GaitArgument",
     "ModuleSchedule",
     "ModuleSpan",
     "compare_gaits",
@@ -517,4 +597,5 @@ __all__ = [
     "lipm_walk_for",
     "plot_comparison",
     "resolve_gait",
+    "resolve_gaits",
 ]
