@@ -104,7 +104,8 @@ def test_csv_file_has_the_documented_columns_and_values(tmp_path: Path) -> None:
     assert tuple(header) == CSV_COLUMNS
     assert header[:3] == ["t", "module", "swing_side"]
     assert header[3:14] == list(COMPONENTS)
-    assert header[-11:] == [f"d_{c}" for c in COMPONENTS]
+    assert header[-22:-11] == [f"d_{c}" for c in COMPONENTS]
+    assert header[-11:] == [f"dd_{c}" for c in COMPONENTS]
     assert len(body) == N
     col = {name: i for i, name in enumerate(header)}
     assert [r[col["swing_side"]] for r in body] == ["left", "left", "right", "right"]
@@ -114,10 +115,11 @@ def test_csv_file_has_the_documented_columns_and_values(tmp_path: Path) -> None:
         assert float(r[col["com_z"]]) == 1.2
         assert float(r[col["support_pitch"]]) == f.support[i, 4]
         assert float(r[col["d_com_y"]]) == pytest.approx(f.velocity[i, 7], rel=1e-9)
+        assert float(r[col["dd_swing_x"]]) == pytest.approx(f.acceleration[i, 0], rel=1e-9)
         assert float(r[col["body_yaw"]]) == pytest.approx(f.pose[i, 10], rel=1e-9)
 
 
-def test_csv_round_trip_keeps_pose_support_velocity_not_acceleration(tmp_path: Path) -> None:
+def test_csv_round_trip_keeps_every_array(tmp_path: Path) -> None:
     f = hand_made()
     g = Frames.load(f.save(tmp_path / "frames.csv"))
     # values are written with 10 significant digits: relative error below 5e-10
@@ -128,8 +130,7 @@ def test_csv_round_trip_keeps_pose_support_velocity_not_acceleration(tmp_path: P
     np.testing.assert_allclose(g.support, f.support, rtol=5e-10)
     np.testing.assert_allclose(g.velocity, f.velocity, rtol=5e-10)
     assert g.com_z == pytest.approx(1.2, rel=5e-10)
-    # the CSV has no acceleration columns: documented as zeros
-    np.testing.assert_array_equal(g.acceleration, np.zeros((N, 11)))
+    np.testing.assert_allclose(g.acceleration, f.acceleration, rtol=5e-10)
     assert g.module.dtype == np.int64 and g.swing_side.dtype == np.int64
 
 
