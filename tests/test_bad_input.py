@@ -201,22 +201,10 @@ PENDING: dict[str, str] = {
     # tune (commands/optimize.py)
     "optimize-trials-zero": "tune: --trials 0 prints the study line, creates o0/ first",
     "optimize-jobs-zero": "tune: --jobs 0 prints the study line, creates o0/ first",
-    # realtime (commands/stream.py)
-    "stream-unresolvable": "realtime: --to is resolved only when streaming starts",
-    "stream-rate-zero": "realtime: stream's own --rate is reported as '(--set): gait.rate'",
-    "stream-rate-negative": "realtime: stream's own --rate is reported as '(--set): gait.rate'",
-    "stream-command-port": "realtime: --command-port 70000 refused after 'streaming ...'",
-    "stream-duration-zero": "realtime: --duration 0 refused after 'streaming ...'",
-    "stream-steps-negative": "realtime: stream's own --steps is reported as '(--set)'",
-    "listen-port": "realtime: listen --port 99999 is reported as '<library call>: port'",
-    "listen-unresolvable": "realtime: listen --host nohost ends in a bare gaierror line",
-    "listen-duration-zero": "realtime: reported as '<library call>: duration'",
-    "listen-idle-timeout": "realtime: reported as '<library call>: idle_timeout'",
-    "issue-stream-nohost": "realtime: --to is resolved only when streaming starts",
 }
 """Cases failing because of a colleague's command-specific checks (who, what fails)."""
 
-AWAITING_MERGE: frozenset[str] = frozenset({"command"})
+AWAITING_MERGE: frozenset[str] = frozenset()
 """Subcommands that another branch adds (``hgait command``: realtime); their cases fail
 until it is merged, then this set is emptied."""
 
