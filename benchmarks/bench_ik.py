@@ -1,4 +1,4 @@
-"""Benchmark of the whole-body IK (SPEC sections 6, 10).
+"""Benchmark of the whole-body IK (docs/method.md §6, 10).
 
 Run ``python benchmarks/bench_ik.py``: times warm-started IK frame by frame along a
 walk on the laboratory biped (the paper's walk when the gait generator is available,
@@ -22,7 +22,7 @@ from harmonic_gait.robot.robotfile import load_robot
 
 
 def paper_frames(rate: float, steps: int) -> tuple[Frames, str]:
-    """The paper's walk (SPEC section 4)."""
+    """The paper's walk (docs/method.md §4)."""
     return plan_walk(load_preset("paper"), steps=steps).frames(rate=rate), "paper walk"
 
 

@@ -1,4 +1,4 @@
-"""Benchmark of the detailed model (SPEC sections 7, 11).
+"""Benchmark of the detailed model (docs/method.md §7, 11).
 
 Measures, for the paper's walk on the laboratory biped (10 steady steps by default):
 

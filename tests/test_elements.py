@@ -1,4 +1,4 @@
-"""Elements (SPEC section 1): endpoints, continuity, derivatives, superposition."""
+"""Elements (docs/method.md §1): endpoints, continuity, derivatives, superposition."""
 
 from __future__ import annotations
 

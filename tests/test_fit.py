@@ -1,4 +1,4 @@
-"""Tests of the harmonic fit and the gait comparison (SPEC sections 7-9)."""
+"""Tests of the harmonic fit and the gait comparison (docs/method.md §7–9)."""
 
 from __future__ import annotations
 

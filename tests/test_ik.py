@@ -1,4 +1,4 @@
-"""Whole-body inverse kinematics (SPEC section 6)."""
+"""Whole-body inverse kinematics (docs/method.md §6)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ K_H = 0.5
 
 
 def ramp(t: np.ndarray, t_b: float, T: float, H: float) -> np.ndarray:
-    """A ``1 - cos`` element (SPEC section 1)."""
+    """A ``1 - cos`` element (docs/method.md §1)."""
     tau = np.clip((t - t_b) / T, 0.0, 1.0)
     return 0.5 * H * (1.0 - np.cos(np.pi * tau))
 
@@ -173,7 +173,7 @@ def test_round_trip_synthetic(lab, frames, method):
     assert traj.iterations.max() <= 6
     assert traj.residual.max() < 1e-9
     assert set(traj.method) == {method}
-    # knees stay bent (SPEC section 11)
+    # knees stay bent (docs/method.md §11)
     assert traj.joints[:, 3].min() > 0.3 and traj.joints[:, 9].min() > 0.3
 
 

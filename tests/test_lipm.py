@@ -1,4 +1,4 @@
-"""Tests of the simplified model (SPEC §9): pendulum, ZMP plan, periodic BVP, preview."""
+"""Tests of the simplified model (docs/method.md §9): pendulum, ZMP plan, periodic BVP, preview."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.pose import LEFT, RIGHT
 from harmonic_gait.simplified import lipm
 
-# The paper's walk (SPEC §4): v = 0.08 m/s, L = 0.4 m, feet 0.35 m apart, z_c = 1.2 m.
+# The paper's walk (docs/method.md §4): v = 0.08 m/s, L = 0.4 m, feet 0.35 m apart, z_c = 1.2 m.
 PAPER = {"speed": 0.08, "step_length": 0.4, "foot_spacing": 0.35, "com_height": 1.2}
 STEPS = 10
 G = lipm.GRAVITY

@@ -386,7 +386,7 @@ def test_criterion_value_adds_weighted_terms() -> None:
 
 
 def test_zmp_estimate_is_the_static_offset_when_the_com_stands_still(tmp_path: Path) -> None:
-    """CoM still over the support foot: |M_h| = m g (w - com_shift) / 2 (SPEC section 11: ~65 N·m)."""
+    """CoM still over the support foot: |M_h| = m g (w - com_shift) / 2 (docs/method.md §11: ~65 N·m)."""
     from harmonic_gait.robot.robotfile import load_robot
 
     path = write_study(tmp_path, VARY)

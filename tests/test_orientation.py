@@ -1,4 +1,4 @@
-"""Direction-of-motion frame and body orientation (SPEC section 5)."""
+"""Direction-of-motion frame and body orientation (docs/method.md §5)."""
 
 from __future__ import annotations
 

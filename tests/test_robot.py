@@ -1,4 +1,4 @@
-"""Robot files and the laboratory biped model (SPEC sections 6, 7, 11)."""
+"""Robot files and the laboratory biped model (docs/method.md §6, 7, 11)."""
 
 from __future__ import annotations
 

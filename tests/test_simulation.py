@@ -1,4 +1,4 @@
-"""Tests of the detailed model (SPEC sections 7, 8, 11): simulation, measurements, criteria."""
+"""Tests of the detailed model (docs/method.md §7, 8, 11): simulation, measurements, criteria."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Modules and walks (SPEC sections 2-4): the paper's tables, periodicity, mirroring,
+"""Modules and walks (docs/method.md §2–4): the paper's tables, periodicity, mirroring,
 start and stop, turning, and the per-frame path against the batch path."""
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def test_table1_figures_within_one_percent(paper_walk: Walk) -> None:
 
 
 def test_steady_modules_periodic_with_period_two_modules(paper_walk: Walk) -> None:
-    """Module k+2 equals module k shifted by 2L forward (SPEC section 3)."""
+    """Module k+2 equals module k shifted by 2L forward (docs/method.md §3)."""
     L = 0.4
     for k in (1, 2, 5):
         a, b = paper_walk.modules[k], paper_walk.modules[k + 2]

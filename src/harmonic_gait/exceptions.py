@@ -42,7 +42,7 @@ class RobotModelError(HarmonicGaitError):
 
 
 class UnreachablePoseError(HarmonicGaitError):
-    """Inverse kinematics cannot reach a frame (SPEC section 6).
+    """Inverse kinematics cannot reach a frame (docs/method.md §6).
 
     Args:
         time: time of the frame in [s].

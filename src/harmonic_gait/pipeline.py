@@ -1,6 +1,6 @@
 """The main job: the paper's gait end to end on the shipped robot (README, first command).
 
-:func:`run_paper_job` plans the walk (SPEC sections 1-4), writes its frames, figures and
+:func:`run_paper_job` plans the walk (docs/method.md §1–4), writes its frames, figures and
 measured Table-1 figures, solves the whole-body IK (sections 5, 6), replays the joint
 trajectory on the detailed model (section 7) and reports the foot-moment criteria
 (section 8), writing everything into one folder with a ``summary.json``.

@@ -1,4 +1,4 @@
-"""``hgait fit`` and ``hgait compare``: gaits from the simplified model (SPEC sections 7-9)."""
+"""``hgait fit`` and ``hgait compare``: gaits from the simplified model (docs/method.md §7–9)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="fit harmonic elements to the simplified model (LIP) at a speed and step",
         description=(
             "Least-squares fit of the element parameters of a steady module to the periodic "
-            "linear-inverted-pendulum module at the gait's speed and step (SPEC section 9). "
+            "linear-inverted-pendulum module at the gait's speed and step (docs/method.md §9). "
             "Set the speed and step with --set speed=V --set step_length=L; the CoM height "
             "comes from --robot's file if given (unless --set com_height=...), else from the "
             "base gait."

@@ -1,4 +1,4 @@
-"""``hgait simulate``: replay a walk on the detailed model and measure it (SPEC sections 7, 8)."""
+"""``hgait simulate``: replay a walk on the detailed model and measure it (docs/method.md §7, 8)."""
 
 from __future__ import annotations
 

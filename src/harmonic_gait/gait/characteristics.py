@@ -1,4 +1,4 @@
-"""Measured characteristics of a walk: the figures of the paper's Table 1 (SPEC section 4).
+"""Measured characteristics of a walk: the figures of the paper's Table 1 (docs/method.md §4).
 
 Every figure is *measured from the frames* (not read back from the parameters), over the
 steady modules of the walk, so that ``hgait info`` checks the generator end to end.
@@ -16,7 +16,7 @@ from harmonic_gait.gait.walk import Module, Walk
 
 @dataclass(frozen=True)
 class Characteristics:
-    """Table-1 figures of a walk (SPEC section 4).
+    """Table-1 figures of a walk (docs/method.md §4).
 
     Attributes:
         mean_speed: CoM advance along the walk over the steady modules divided by their

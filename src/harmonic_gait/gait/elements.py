@@ -1,8 +1,8 @@
-"""Elements: the building blocks of every pose component (SPEC section 1, paper eq. 2).
+"""Elements: the building blocks of every pose component (docs/method.md §1, paper eq. 2).
 
 An element acts on one component of S, starts ``t_b`` seconds after the start of its
 module, lasts ``T > 0`` and changes the component by ``H``. After its window it
-*holds* ``H`` (SPEC section 1, decision). Two kinds exist:
+*holds* ``H`` (docs/method.md §1, decision). Two kinds exist:
 
 ``harmonic`` (the paper's ``1 - cos`` ramp, amplitude ``A = H/2``)
 
@@ -37,7 +37,7 @@ ELEMENT_KINDS: tuple[str, ...] = ("harmonic", "linear")
 
 @dataclass(frozen=True, slots=True)
 class Element:
-    """One element on one component (SPEC section 1).
+    """One element on one component (docs/method.md §1).
 
     Attributes:
         component: name of the pose component it changes (see :data:`~harmonic_gait.gait.pose.COMPONENTS`).
@@ -99,7 +99,7 @@ class Element:
 def evaluate_element(
     kind: str, t_b: float, T: float, H: float, tau: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Vectorised element evaluation (SPEC section 1); see the module docstring."""
+    """Vectorised element evaluation (docs/method.md §1); see the module docstring."""
     x = tau - t_b
     # the window ends at t_b + T as Element.t_end computes it (tau - t_b can fall an
     # ulp short of T at tau = t_b + T)
@@ -120,7 +120,7 @@ def evaluate_element(
 
 
 def element_value(linear: bool, t_b: float, T: float, H: float, tau: float) -> float:
-    """Scalar element change at module time ``tau`` (SPEC section 1)."""
+    """Scalar element change at module time ``tau`` (docs/method.md §1)."""
     x = tau - t_b
     if x <= 0.0:
         return 0.0

@@ -1,6 +1,6 @@
-"""A batch of pose frames: the output of a walk, the input of IK (SPEC sections 2, 3, 5).
+"""A batch of pose frames: the output of a walk, the input of IK (docs/method.md §2, 3, 5).
 
-A :class:`Frames` holds, for ``n`` instants, the pose vector S (SPEC section 2),
+A :class:`Frames` holds, for ``n`` instants, the pose vector S (docs/method.md §2),
 its analytic time derivatives, the support-foot pose of the module each frame
 falls in, and the gait constant ``com_z``. Everything is an array over time so
 that IK, simulation and plotting vectorise over frames.
@@ -107,7 +107,7 @@ class Frames:
 
     @property
     def heading(self) -> NDArray[np.float64]:
-        """Walking direction: yaw of the direction-of-motion frame in [rad] (SPEC section 5).
+        """Walking direction: yaw of the direction-of-motion frame in [rad] (docs/method.md §5).
 
         The mean of the two foot yaws (a circular mean), so that it turns smoothly with
         the swing-foot yaw element; equal to the gait heading when walking straight.
@@ -117,7 +117,7 @@ class Frames:
     @property
     def nd_origin(self) -> NDArray[np.float64]:
         """Origin of the direction-of-motion frame: midpoint of the sole centres projected
-        on the ground, shape (n, 3), z = 0 (SPEC section 5)."""
+        on the ground, shape (n, 3), z = 0 (docs/method.md §5)."""
         out = 0.5 * (self.left_foot[:, 0:3] + self.right_foot[:, 0:3])
         out[:, 2] = 0.0
         return out

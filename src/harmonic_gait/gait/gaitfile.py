@@ -1,4 +1,4 @@
-"""Gait files (TOML): the few dozen parameters of a walk (SPEC sections 3, 4).
+"""Gait files (TOML): the few dozen parameters of a walk (docs/method.md §3, 4).
 
 A gait file has three parts:
 
@@ -41,11 +41,11 @@ if TYPE_CHECKING:
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
 
 Component = Literal[COMPONENTS]  # type: ignore[valid-type]
-"""A pose component name (SPEC section 2)."""
+"""A pose component name (docs/method.md §2)."""
 
 
 class GaitParams(BaseModel):
-    """The ``[gait]`` table: high-level gait parameters (SPEC sections 3, 4, 5).
+    """The ``[gait]`` table: high-level gait parameters (docs/method.md §3, 4, 5).
 
     Attributes:
         name: label of the gait.
@@ -58,10 +58,10 @@ class GaitParams(BaseModel):
         com_height: whole-robot CoM height ``com_z`` in [m] (a gait constant).
         com_lead: how far ahead of the support sole centre, along the walk, the CoM
             stands in single support, in [m] (0: over it, the paper's gait; the linear
-            inverted pendulum leads by a few cm, SPEC section 9).
+            inverted pendulum leads by a few cm, docs/method.md §9).
         body_tilt: extra frontal-plane body tilt in [rad]; positive leans the top of the
-            body toward the support foot (the paper's sign, SPEC section 11).
-        k_h: under-rotation coefficient K_H of SPEC section 5, in [0, 1].
+            body toward the support foot (the paper's sign, docs/method.md §11).
+        k_h: under-rotation coefficient K_H of docs/method.md §5, in [0, 1].
         turn_per_step: heading change per steady step in [rad], positive to the left.
         turns: optional heading change of every steady step in [rad] (a path of
             headings); overrides ``turn_per_step`` and must have ``steps`` entries.
@@ -105,7 +105,7 @@ class GaitParams(BaseModel):
 
     @property
     def module_duration(self) -> float:
-        """``T_m = step_length / speed`` in [s] (SPEC section 4)."""
+        """``T_m = step_length / speed`` in [s] (docs/method.md §4)."""
         return self.step_length / self.speed
 
 
@@ -119,7 +119,7 @@ class Window(BaseModel):
 
 
 class Timing(BaseModel):
-    """The ``[timing]`` table: windows of the generated elements (SPEC section 4, Table 2).
+    """The ``[timing]`` table: windows of the generated elements (docs/method.md §4, Table 2).
 
     Times are in [s] for a module of ``module_duration``; the walk scales them by
     ``T_m / module_duration``.

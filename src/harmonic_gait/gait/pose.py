@@ -1,4 +1,4 @@
-"""The pose vector S and foot poses (SPEC section 2, Conventions).
+"""The pose vector S and foot poses (docs/method.md §2, Conventions).
 
 S has 11 components, in this order::
 
@@ -7,7 +7,7 @@ S has 11 components, in this order::
 
 ``swing_*`` is the swing-foot sole centre and orientation in the world frame,
 ``com_x, com_y`` the ground projection of the whole-robot centre of mass, and
-``body_*`` the extra body rotation on top of the orientation of SPEC section 5.
+``body_*`` the extra body rotation on top of the orientation of docs/method.md §5.
 Angles are in [rad], positions in [m]. A rotation built from roll, pitch, yaw is
 ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 """
@@ -34,7 +34,7 @@ COMPONENTS: Final[tuple[str, ...]] = (
     "body_pitch",
     "body_yaw",
 )
-"""Names of the pose-vector components, in the order of S (SPEC section 2)."""
+"""Names of the pose-vector components, in the order of S (docs/method.md §2)."""
 
 INDEX: Final[dict[str, int]] = {name: i for i, name in enumerate(COMPONENTS)}
 """Component name -> column of S."""
@@ -44,7 +44,7 @@ N_COMPONENTS: Final[int] = len(COMPONENTS)
 LATERAL: Final[frozenset[str]] = frozenset(
     {"swing_y", "swing_roll", "swing_yaw", "com_y", "body_roll", "body_yaw"}
 )
-"""Components whose element changes flip sign with the swing side (SPEC section 3)."""
+"""Components whose element changes flip sign with the swing side (docs/method.md §3)."""
 
 SIDES: Final[tuple[str, str]] = ("left", "right")
 LEFT: Final[int] = 1
@@ -59,7 +59,7 @@ def side_name(side: int) -> str:
 
 def mean_yaw(yaw_a: ArrayLike, yaw_b: ArrayLike) -> Any:
     """Circular mean of two yaws [rad] (scalars or arrays): the walking direction of the
-    direction-of-motion frame from the two foot yaws (SPEC section 5).
+    direction-of-motion frame from the two foot yaws (docs/method.md §5).
 
     .. math:: \bar\\gamma = \\gamma_b + \tfrac12\\,\\operatorname{atan2}(\\sin(\\gamma_a -
         \\gamma_b), \\cos(\\gamma_a - \\gamma_b))
@@ -69,7 +69,7 @@ def mean_yaw(yaw_a: ArrayLike, yaw_b: ArrayLike) -> Any:
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    """Rotation matrix ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (SPEC Conventions)."""
+    """Rotation matrix ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (docs/method.md, Conventions)."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -113,7 +113,7 @@ def rpy_from_rotation(R: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, slots=True)
 class FootPose:
-    """Pose of a sole centre in the world frame (SPEC Conventions).
+    """Pose of a sole centre in the world frame (docs/method.md, Conventions).
 
     Attributes:
         x, y, z: sole-centre position in [m].

@@ -1,10 +1,10 @@
-"""Motion modules and walks: from gait parameters to the pose vector over time (SPEC section 3).
+"""Motion modules and walks: from gait parameters to the pose vector over time (docs/method.md §3).
 
 A *module* is one step: its duration, swing side, heading, support-foot pose, the value
 of S at its start and its elements. A *walk* is a start module (from a parallel stance),
 ``steps`` steady modules and a stop module that ends standing with the feet side by side.
 
-Module geometry (module frame: yaw ``psi`` = the module heading, SPEC section 3). With
+Module geometry (module frame: yaw ``psi`` = the module heading, docs/method.md §3). With
 ``sigma = +1`` when the left foot swings and ``-1`` when the right one does, ``w`` the
 foot spacing and ``L`` the step length, the swing foot lands at
 
@@ -121,7 +121,7 @@ class WalkState:
 
 @dataclass(frozen=True)
 class Module:
-    """One motion module (SPEC section 3).
+    """One motion module (docs/method.md §3).
 
     Attributes:
         index: position in the walk (0 = start module).
@@ -250,7 +250,7 @@ class Module:
 
 
 def plan_module(gait: Gait, state: WalkState, kind: ModuleKind, turn: float = 0.0) -> Module:
-    """Build the next module of a walk from the state the previous one left (SPEC section 3).
+    """Build the next module of a walk from the state the previous one left (docs/method.md §3).
 
     The steps: the extra ``[[element]]`` entries of this module, the foothold they move,
     the generated elements (swing foot, body tilt, CoM), the module's duration, and S at
@@ -501,7 +501,7 @@ def _check_ground(gait: Gait, module: Module) -> None:
 
 @dataclass
 class Walk:
-    """A whole walk: modules back to back (SPEC section 3).
+    """A whole walk: modules back to back (docs/method.md §3).
 
     Attributes:
         modules: the modules in time order (start, steady..., stop).
@@ -612,7 +612,7 @@ def plan_walk(
     turns: Sequence[float] | None = None,
     start: WalkState | None = None,
 ) -> Walk:
-    """Build a walk: start module, ``steps`` steady modules, stop module (SPEC section 3).
+    """Build a walk: start module, ``steps`` steady modules, stop module (docs/method.md §3).
 
     Args:
         gait: the validated gait.

@@ -1,4 +1,4 @@
-"""Wire formats of the real-time stream (SPEC section 10): frame datagrams and commands.
+"""Wire formats of the real-time stream (docs/method.md §10): frame datagrams and commands.
 
 Two formats live here, both documented byte for byte in ``docs/streaming.md``:
 
@@ -54,7 +54,7 @@ KNOWN_FLAGS: Final[int] = FLAG_JOINTS
 """Every flag bit defined by :data:`VERSION`; a datagram with another bit set is rejected."""
 
 N_JOINTS: Final[int] = 12
-"""Number of leg joints carried by a frame (6 per leg, SPEC section 7 order)."""
+"""Number of leg joints carried by a frame (6 per leg, docs/method.md §7 order)."""
 
 HEADER: Final[struct.Struct] = struct.Struct("<4sHHQQdib3x")
 """Header layout: magic, version, flags, seq, send_ns, t, module, swing_side, padding."""

@@ -1,4 +1,4 @@
-"""Whole-body inverse kinematics (SPEC section 6).
+"""Whole-body inverse kinematics (docs/method.md §6).
 
 Unknowns: the floating-base pose (6) and the 12 leg joints, :math:`q \\in \\mathbb{R}^{18}`
 (velocity coordinates: base linear velocity in the world frame, base angular velocity
@@ -14,7 +14,7 @@ in the base frame, then the leg joints). Equations, all in the world frame:
     \\qquad \\operatorname{vex}(E) = \\tfrac12 (E_{32}-E_{23},\\; E_{13}-E_{31},\\; E_{21}-E_{12})
 
 with :math:`p, R` the sole-centre sites (support and swing foot), :math:`c` the
-whole-robot CoM and :math:`R_b^*` the body orientation of SPEC section 5. Eighteen
+whole-robot CoM and :math:`R_b^*` the body orientation of docs/method.md §5. Eighteen
 equations, eighteen unknowns: an exact solve. Newton's iteration
 
 .. math::
@@ -93,13 +93,13 @@ def rotation_angle(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> NDArray[
 
 @dataclass(slots=True)
 class FrameTargets:
-    """Targets of one IK frame (SPEC section 6), world frame.
+    """Targets of one IK frame (docs/method.md §6), world frame.
 
     Attributes:
         left_position, right_position: sole-centre positions in [m], shape (3,).
         left_rotation, right_rotation: sole frames, shape (3, 3).
         com: whole-robot CoM in [m], shape (3,).
-        body_rotation: body orientation R_b (SPEC section 5), shape (3, 3).
+        body_rotation: body orientation R_b (docs/method.md §5), shape (3, 3).
     """
 
     left_position: NDArray[np.float64]
@@ -134,7 +134,7 @@ class FrameSolution:
 
 @dataclass
 class JointTrajectory:
-    """Joint trajectory of a walk: the output of IK (SPEC section 6).
+    """Joint trajectory of a walk: the output of IK (docs/method.md §6).
 
     Attributes:
         t: time of each frame in [s], shape (n,).
@@ -546,7 +546,7 @@ class AnalyticLegs:
 
 
 class WholeBodyIK:
-    """Whole-body IK of one robot (SPEC section 6): build once, then solve frames.
+    """Whole-body IK of one robot (docs/method.md §6): build once, then solve frames.
 
     Args:
         robot: the loaded robot.
@@ -888,7 +888,7 @@ class WholeBodyIK:
     # -- a batch of frames ---------------------------------------------------------------
 
     def targets_of(self, frames: Frames, k_h: float) -> list[FrameTargets]:
-        """Per-frame IK targets of ``frames`` (sole poses, CoM, R_b of SPEC section 5)."""
+        """Per-frame IK targets of ``frames`` (sole poses, CoM, R_b of docs/method.md §5)."""
         lf, rf = frames.left_foot, frames.right_foot
         Rl = rotation_rpy_batch(lf[:, 3], lf[:, 4], lf[:, 5])
         Rr = rotation_rpy_batch(rf[:, 3], rf[:, 4], rf[:, 5])
@@ -912,8 +912,8 @@ class WholeBodyIK:
         """Joint trajectory of a whole batch of frames, each warm-started from the previous.
 
         Args:
-            frames: pose frames (SPEC sections 2, 3).
-            k_h: under-rotation coefficient of SPEC section 5, ``0 <= k_h <= 1``.
+            frames: pose frames (docs/method.md §2, 3).
+            k_h: under-rotation coefficient of docs/method.md §5, ``0 <= k_h <= 1``.
             method: override of the solver's method for this call.
             reset: start from the nominal stance (default) rather than the last solution.
 

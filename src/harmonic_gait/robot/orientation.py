@@ -1,4 +1,4 @@
-"""Direction-of-motion frame and body orientation (SPEC section 5).
+"""Direction-of-motion frame and body orientation (docs/method.md §5).
 
 The direction-of-motion frame ND has its origin at the midpoint of the ground
 projection of the two sole centres, z vertical, x along the walking direction:
@@ -51,7 +51,7 @@ def _rz_batch(yaw: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def check_k_h(k_h: float, source: str = "<library call>", field: str = "k_h") -> float:
-    """Validate the under-rotation coefficient: ``0 <= k_h <= 1`` (SPEC section 5)."""
+    """Validate the under-rotation coefficient: ``0 <= k_h <= 1`` (docs/method.md §5)."""
     k = float(k_h)
     if not 0.0 <= k <= 1.0:
         raise ConfigError(source, field, k_h, "0 <= k_h <= 1 (under-rotation coefficient)")
@@ -69,7 +69,7 @@ def initial_body_rotation(
     com: NDArray[np.float64],
     k_h: float,
 ) -> NDArray[np.float64]:
-    """Initial body orientation :math:`R'_b` expressed in ND (SPEC section 5), shape (n, 3, 3).
+    """Initial body orientation :math:`R'_b` expressed in ND (docs/method.md §5), shape (n, 3, 3).
 
     Args:
         heading: yaw of ND in [rad], shape (n,).
@@ -108,7 +108,7 @@ def body_rotation_from(
     body_angles: NDArray[np.float64],
     k_h: float,
 ) -> NDArray[np.float64]:
-    """Body orientation :math:`R_b` in the world frame from arrays (SPEC section 5).
+    """Body orientation :math:`R_b` in the world frame from arrays (docs/method.md §5).
 
     Args:
         heading: yaw of ND in [rad], shape (n,).
@@ -127,7 +127,7 @@ def body_rotation_from(
 
 
 def body_rotation(frames: Frames, k_h: float) -> NDArray[np.float64]:
-    """Body orientation :math:`R_b` of every frame, world frame, shape (n, 3, 3) (SPEC section 5).
+    """Body orientation :math:`R_b` of every frame, world frame, shape (n, 3, 3) (docs/method.md §5).
 
     ND's yaw is ``frames.heading``, its origin ``frames.nd_origin``; the CoM is
     ``frames.com`` and the extra angles ``frames.body_angles``.

@@ -1,4 +1,4 @@
-"""Robot files: which model, which joints make the legs, where the soles are (SPEC sections 6, 7).
+"""Robot files: which model, which joints make the legs, where the soles are (docs/method.md §6, 7).
 
 A *robot file* is a small TOML file that tells harmonic-gait how to use a MuJoCo
 model (MJCF) or a URDF as a biped::
@@ -35,7 +35,7 @@ the ankle joints). Joint vectors follow the file's order; ``Robot.joint_roles`` 
 role of each entry, and the nominal pose puts ``-knee/2`` on the hip and ankle *pitch*
 joints wherever they are in the chain. The loader adds a site ``hg_left_sole`` /
 ``hg_right_sole`` to each foot body at the sole centre (origin on the contact plane, z
-along the sole normal, x toward the toes: SPEC Conventions), so that IK can use
+along the sole normal, x toward the toes: docs/method.md, Conventions), so that IK can use
 ``mj_jacSite`` on them.
 
 A ``package_dirs`` entry is a folder (relative to the robot file, absolute, ``~`` and
@@ -71,7 +71,7 @@ from harmonic_gait.io import read_toml
 
 ROBOTS_DIR: Final[Path] = Path(__file__).resolve().parent.parent / "robots"
 LAB_BIPED: Final[Path] = ROBOTS_DIR / "lab_biped.toml"
-"""The robot file of the paper's laboratory biped (SPEC sections 7, 11)."""
+"""The robot file of the paper's laboratory biped (docs/method.md §7, 11)."""
 
 LEG_JOINT_ROLES: Final[tuple[str, ...]] = (
     "hip_yaw",
@@ -128,7 +128,7 @@ class LegsConfig(_Strict):
 
 
 class NominalConfig(_Strict):
-    """Nominal standing pose: a bent-knee stance that starts IK (SPEC section 11).
+    """Nominal standing pose: a bent-knee stance that starts IK (docs/method.md §11).
 
     Attributes:
         knee: knee angle in [rad]; by default the knee joints take ``knee``, the hip and
@@ -766,7 +766,7 @@ def load_robot_config(path: str | Path) -> RobotConfig:
 
 
 def load_robot(path: str | Path | None = None) -> Robot:
-    """Load a robot file (``None``: the shipped laboratory biped, SPEC section 7).
+    """Load a robot file (``None``: the shipped laboratory biped, docs/method.md §7).
 
     Raises:
         ConfigError: the robot file is malformed (unknown key, wrong type, wrong count).

@@ -1,12 +1,12 @@
 <!--
   harmonic-gait: the laboratory biped of Kovalchuk, Kulakov, Semenov (2011),
-  as far as the paper tells (SPEC sections 7 and 11), the rest assumed here.
+  as far as the paper tells (docs/method.md §7 and §11), the rest assumed here.
 
   Paper:   12 DOF, 2.2 m tall, 220 kg, feet 0.35 m apart, heavy body carrying
            the pump station and the computers, electro-hydraulic servo drives,
            force-torque sensors in the feet, rubber pads under the soles.
 
-  Assumed dimensions (all in m; SPEC section 7 / 11 defaults):
+  Assumed dimensions (all in m; docs/method.md §7 / 11 defaults):
     sole centre -> ankle axes      0.12  (ankle pitch and ankle roll axes intersect)
     ankle -> knee (shank)          0.50
     knee  -> hip (thigh)           0.50  (hip yaw, roll, pitch axes intersect)
@@ -30,17 +30,17 @@
   ankle roll move the foot toward +y.
 
   Sites "left_sole" / "right_sole": sole centre on the contact plane, z along the
-  sole normal (into the foot), x toward the toes (SPEC Conventions). They are in
+  sole normal (into the foot), x toward the toes (docs/method.md, Conventions). They are in
   the pad bodies, so the force / torque sensors on them read the force and moment
   that the pad (hence the ground, minus 0.6 kg of pad) exerts on the foot, about
   the sole centre, in the sole frame (sign: see "sensor" below).
 
   Rubber pads: class "pad" is the only colliding geom class of the robot. Contact
-  solref 0.008 s time constant, damping ratio 1 (critically damped, SPEC section 11),
+  solref 0.008 s time constant, damping ratio 1 (critically damped, docs/method.md §11),
   solimp (0.9, 0.95, 0.001 m): about 1-2 mm of compression under the robot weight.
   The pads have priority 1, so their solref / solimp / friction win over the floor's.
 
-  Drives: stiff position servos (SPEC section 11): kp = 3e4 N m/rad, kv = 600 N m s/rad,
+  Drives: stiff position servos (docs/method.md §11): kp = 3e4 N m/rad, kv = 600 N m s/rad,
   torque limited to +-3000 N m, named after their joints. A servo-drive model (lag,
   limits) is built on top by the simulation. Joint armature 0.1 kg m^2 stands for the
   reflected inertia of the hydraulic drives and keeps the stiff loop well conditioned;

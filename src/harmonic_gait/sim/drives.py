@@ -1,7 +1,7 @@
-"""The ``[simulation]`` table of a robot file: servo drives, soles, falls (SPEC sections 7, 11).
+"""The ``[simulation]`` table of a robot file: servo drives, soles, falls (docs/method.md §7, 11).
 
 Every assumption of the detailed model is a parameter here, with defaults for the
-laboratory biped (SPEC section 11). A robot file may carry (all keys optional)::
+laboratory biped (docs/method.md §11). A robot file may carry (all keys optional)::
 
     [simulation]
     timestep = 0.001          # [s]
@@ -24,7 +24,7 @@ laboratory biped (SPEC section 11). A robot file may carry (all keys optional)::
     tilt = 0.50               # [rad] between measured and planned base up-axes
     other_contact = true      # any body but a foot touching the ground is a fall
 
-The drive (SPEC section 7: a first-order lag on the command plus a stiff position
+The drive (docs/method.md §7: a first-order lag on the command plus a stiff position
 loop) is compiled into MuJoCo as a ``general`` actuator per joint:
 
 .. math::
@@ -57,10 +57,10 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class DriveConfig(BaseModel):
-    """Electro-hydraulic servo drive, the same on every hinge joint (SPEC sections 7, 11).
+    """Electro-hydraulic servo drive, the same on every hinge joint (docs/method.md §7, 11).
 
     Attributes:
-        kp: position-loop gain in [N m/rad]. SPEC section 11: the paper's walk stands
+        kp: position-loop gain in [N m/rad]. docs/method.md §11: the paper's walk stands
             only with stiff drives (3e4 walked; 2e4 fell at 6 s, 1e4 at 10 s).
         kv: velocity-loop gain (damping) in [N m s/rad].
         bandwidth: -3 dB bandwidth of the first-order lag on the command in [Hz]
@@ -88,13 +88,13 @@ class DriveConfig(BaseModel):
 
 
 class ContactConfig(BaseModel):
-    """Rubber pads: MuJoCo contact parameters of the sole geoms (SPEC sections 7, 11).
+    """Rubber pads: MuJoCo contact parameters of the sole geoms (docs/method.md §7, 11).
 
     They are set on every colliding geom of the feet with priority over the floor.
 
     Attributes:
         solref: ``(time constant [s], damping ratio)`` of the contact spring-damper.
-            0.008 s, critically damped (SPEC section 11): a pad that sinks 1-2 mm under
+            0.008 s, critically damped (docs/method.md §11): a pad that sinks 1-2 mm under
             the robot weight and does not bounce.
         solimp: MuJoCo impedance ``(d0, dwidth, width [m], midpoint, power)``; the
             penetration over which the impedance rises from 0.9 to 0.95 is 1 mm.
@@ -248,7 +248,7 @@ def hermite(
     """Cubic Hermite interpolation of frames ``y`` (n, k) with slopes ``dy`` at times ``t``.
 
     The drives get their command at the simulation rate, interpolated between the
-    frames (SPEC section 10) with continuous value and slope; times outside the frames
+    frames (docs/method.md §10) with continuous value and slope; times outside the frames
     clamp to the first / last frame.
     """
     n = t_frames.shape[0]

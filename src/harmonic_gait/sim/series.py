@@ -17,7 +17,7 @@ from harmonic_gait.gait.pose import SIDES
 
 @dataclass
 class SimSeries:
-    """Measurements of a run, one row per logged step (SPEC section 7). World frame unless
+    """Measurements of a run, one row per logged step (docs/method.md §7). World frame unless
     stated; feet index 0 = left, 1 = right.
 
     Attributes:
@@ -105,7 +105,7 @@ class SimSeries:
 
     @property
     def horizontal_moment(self) -> NDArray[np.float64]:
-        """:math:`\\sqrt{M_x^2 + M_y^2}` of each foot in [N m], shape (n, 2) (SPEC section 8)."""
+        """:math:`\\sqrt{M_x^2 + M_y^2}` of each foot in [N m], shape (n, 2) (docs/method.md §8)."""
         return np.hypot(self.foot_moment[..., 0], self.foot_moment[..., 1])
 
     @classmethod

@@ -1,19 +1,19 @@
-"""The detailed model ("imitation model"): a walk replayed by a simulated robot (SPEC section 7).
+"""The detailed model ("imitation model"): a walk replayed by a simulated robot (docs/method.md §7).
 
 The floating-base robot stands on a flat floor (z = 0, gravity, time step of the robot
 file's ``[simulation]`` table, see :mod:`harmonic_gait.sim.drives`) in a scene built with
 :class:`mujoco.MjSpec` around the robot model. Every hinge joint gets an
 electro-hydraulic servo drive (first-order lag on the command, stiff position loop,
 torque limit, flow limit); the soles get compliant "rubber pad" contact. The leg drives
-track the joint trajectory of IK (SPEC section 6), interpolated from the frame rate to
+track the joint trajectory of IK (docs/method.md §6), interpolated from the frame rate to
 the simulation rate; every other joint is held at its nominal angle.
 
-Speed (SPEC section 11): the control array of the whole walk is built before the run,
+Speed (docs/method.md §11): the control array of the whole walk is built before the run,
 the run is :func:`mujoco.rollout.rollout` (a C loop) in chunks, and every measurement is
 a MuJoCo sensor recorded by the rollout; falls are looked for between chunks, on every
 step of the chunk. Nothing loops over contacts in Python.
 
-Measurements (SPEC section 7), per foot, from a ``contact`` sensor (``reduce=netforce``:
+Measurements (docs/method.md §7), per foot, from a ``contact`` sensor (``reduce=netforce``:
 net force :math:`F` and torque :math:`T` of all contacts between the foot subtree and the
 floor, about their force-weighted centroid :math:`p`, world frame). The ground reaction
 on the foot is minus the reported wrench (checked by the standing test: the reported
@@ -167,7 +167,7 @@ class SimulationResult:
         status: ``"completed"`` (the whole trajectory ran) or ``"fell"``.
         fall: the fall, or ``None``.
         series: the measured time series, up to the fall.
-        criteria: the SPEC section 8 criteria.
+        criteria: the docs/method.md §8 criteria.
         config: the physics parameters used.
         duration: planned duration of the trajectory in [s].
         wall_time: wall-clock seconds of the simulation proper (build, controls, rollout,
@@ -1027,7 +1027,7 @@ def simulate_walk(
     options: SimOptions | None = None,
     simulator: Simulator | None = None,
 ) -> SimulationResult:
-    """Plan (if given a gait), solve IK and simulate a walk: the one call of SPEC section 7.
+    """Plan (if given a gait), solve IK and simulate a walk: the one call of docs/method.md §7.
 
     Args:
         gait_or_walk: a validated gait (planned with ``steps`` steady steps) or a walk.

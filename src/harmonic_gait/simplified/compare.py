@@ -1,11 +1,10 @@
-"""Gaits side by side on one robot: harmonic, fitted and the simplified model (SPEC 7-9).
+"""Gaits side by side on one robot: harmonic, fitted and the simplified model (docs/method.md §7–9).
 
-Three kinds of gait go through the same IK (SPEC section 6) and detailed model (SPEC
-section 7) and are judged by the same criteria (SPEC section 8):
+Three kinds of gait go through the same IK (docs/method.md §6) and detailed model (docs/method.md §7) and are judged by the same criteria (docs/method.md §8):
 
 - a gait file or a shipped preset (``paper``): planned by :func:`~harmonic_gait.gait.walk.plan_walk`;
 - ``fitted``: the harmonic fit of the simplified model at the base gait's speed and step
-  on the robot (:func:`harmonic_gait.simplified.fit.fit_gait`, SPEC section 9);
+  on the robot (:func:`harmonic_gait.simplified.fit.fit_gait`, docs/method.md §9);
 - ``zmp``: the simplified model's trajectories used directly, not fitted -- the whole
   pendulum walk of :func:`harmonic_gait.simplified.lipm.solve_walk` (start, steady, stop modules;
   CoM from the pendulum, swing foot from its swing curve, body angles zero) turned into
@@ -102,7 +101,7 @@ def lipm_walk_for(
     double_support: float | None = None,
     zmp_inset: float = 0.0,
 ) -> LipmWalk:
-    """The pendulum walk with a gait's speed, step, spacing, lift and first swing (SPEC 9).
+    """The pendulum walk with a gait's speed, step, spacing, lift and first swing (docs/method.md §9).
 
     Args:
         gait: supplies ``speed``, ``step_length``, ``foot_spacing``, ``lift_height``,
@@ -130,7 +129,7 @@ def lipm_walk_for(
 
 
 def lipm_frames(lip: LipmWalk, rate: float = 100.0, *, settle: float = 1.0) -> Frames:
-    """The pendulum walk's trajectories as pose frames (SPEC sections 2, 9).
+    """The pendulum walk's trajectories as pose frames (docs/method.md §2, 9).
 
     Frames run from ``t = 0`` (start of module 0) to the end of the final double support
     of the stop module plus ``settle`` seconds. ``com_x, com_y`` and their derivatives
@@ -318,7 +317,7 @@ class ComparisonTable:
             )
             for line in [header, *body]
         ]
-        title = f"robot {self.robot}, {self.steps} steady steps (steady-part criteria, SPEC 8)"
+        title = f"robot {self.robot}, {self.steps} steady steps (steady-part criteria, docs/method.md §8)"
         notes = [f"{g.label}: {g.error}" for g in self.gaits if g.error]
         return "\n".join([title, *text, *notes])
 
@@ -497,7 +496,7 @@ def compare_gaits(
     fit_options: dict[str, Any] | None = None,
     log: Any = None,
 ) -> ComparisonTable:
-    """Simulate several gaits on one robot and tabulate their criteria (SPEC 7-9).
+    """Simulate several gaits on one robot and tabulate their criteria (docs/method.md §7–9).
 
     Args:
         specs: each a :class:`Gait`, a gait file, a preset name, ``"fitted"`` (the
@@ -514,7 +513,7 @@ def compare_gaits(
 
     Returns:
         The :class:`ComparisonTable`; a gait that IK cannot follow is kept with its error
-        (infeasible, SPEC section 8) instead of stopping the comparison.
+        (infeasible, docs/method.md §8) instead of stopping the comparison.
 
     Raises:
         ConfigError: an unknown gait argument or a gait file that does not load (every

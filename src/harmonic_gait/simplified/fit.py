@@ -1,4 +1,4 @@
-"""The harmonic fit: gait elements identified from the simplified model (SPEC section 9).
+"""The harmonic fit: gait elements identified from the simplified model (docs/method.md §9).
 
 The paper starts from the CoM and swing-foot curves of a simplified model walking at a
 constant mean speed (its Figs. 3 and 4) and approximates them piecewise by harmonic
@@ -10,7 +10,7 @@ identification of the element parameters of one steady module of
 Target (module time :math:`\\tau \\in [0, T_m]`, positions relative to the support
 sole centre, left-swing module, ``n`` samples): the pendulum's ``com_x``, ``com_y`` and
 the swing foot's ``swing_x``, ``swing_z``. Model: the same four columns of the generated
-module, a sum of elements (SPEC section 1),
+module, a sum of elements (docs/method.md §1),
 
 .. math::
 
@@ -22,7 +22,7 @@ module, a sum of elements (SPEC section 1),
 solved by :func:`scipy.optimize.least_squares` (trust-region reflective) per component,
 from two starts (the base gait's timing and the pendulum's phases), keeping the better.
 
-Parameters, per component (SPEC section 9; gait-file names in brackets):
+Parameters, per component (docs/method.md §9; gait-file names in brackets):
 
 - ``com_x``: the ``com_forward`` window (its change is fixed to ``L`` by the walk's
   geometry) and ``com_lead``, how far ahead of the support sole centre the CoM stands
@@ -93,7 +93,7 @@ from harmonic_gait.simplified.lipm import PeriodicGait, solve_periodic
 FloatArray = NDArray[np.float64]
 
 FIT_COMPONENTS: Final[tuple[str, ...]] = ("com_x", "com_y", "swing_x", "swing_z")
-"""The components the fit reproduces (SPEC section 9)."""
+"""The components the fit reproduces (docs/method.md §9)."""
 
 _MIN_FRACTION: Final[float] = 1e-3
 """Smallest duration fraction of a chain (keeps every ``T > 0``)."""
@@ -104,7 +104,7 @@ _MIN_FRACTION: Final[float] = 1e-3
 
 @dataclass(frozen=True)
 class FitTarget:
-    """The simplified model's curves of one steady left-swing module (SPEC section 9).
+    """The simplified model's curves of one steady left-swing module (docs/method.md §9).
 
     Positions are relative to the support sole centre (x forward, y left); ``tau`` is
     the time since the start of the module.
@@ -529,7 +529,7 @@ def _evaluate_group(
 
 @dataclass(frozen=True)
 class ComponentResidual:
-    """Fit residual of one component over the module (SPEC section 9).
+    """Fit residual of one component over the module (docs/method.md §9).
 
     Attributes:
         component: ``com_x``, ``com_y``, ``swing_x`` or ``swing_z``.
@@ -748,7 +748,7 @@ def fit_gait(
     seed: int = 0,
     name: str | None = None,
 ) -> HarmonicFit:
-    """Identify a gait's element parameters from the simplified model (SPEC section 9).
+    """Identify a gait's element parameters from the simplified model (docs/method.md §9).
 
     Solves the periodic pendulum module (:func:`~harmonic_gait.simplified.lipm.solve_periodic`) at
     ``speed`` and ``step_length`` with the base gait's foot spacing and lift, fits the

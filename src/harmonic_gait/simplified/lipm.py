@@ -1,7 +1,7 @@
-"""The simplified model: linear inverted pendulum, ZMP plan, CoM and swing foot (SPEC §9).
+"""The simplified model: linear inverted pendulum, ZMP plan, CoM and swing foot (docs/method.md §9).
 
 The paper builds its gaits from the CoM and swing-foot trajectories of a simplified
-analytical model walking at constant mean speed (its Figs. 3 and 4, ref. [3]). SPEC §9
+analytical model walking at constant mean speed (its Figs. 3 and 4, ref. [3]). docs/method.md §9
 replaces the unavailable ref. [3] by the linear inverted pendulum (the cart-table model)
 with the CoM at constant height ``z_c``:
 
@@ -12,7 +12,7 @@ with the CoM at constant height ``z_c``:
 
 ``(p_x, p_y)`` the zero-moment point (ZMP). The pieces, in pipeline order:
 
-1. :func:`plan_footholds` -- the SPEC §3 foothold pattern: parallel stance, a start
+1. :func:`plan_footholds` -- the docs/method.md §3 foothold pattern: parallel stance, a start
    module (the first swing foot travels ``L``), ``steps`` steady modules (``2L``), a stop
    module (the last swing foot lands beside the support foot).
 2. :func:`zmp_plan` -- the ZMP on those footholds: in each module a double-support phase
@@ -190,7 +190,7 @@ def pendulum_frequency(com_height: float, gravity: float = GRAVITY) -> float:
 
 @dataclass(frozen=True)
 class Footholds:
-    """Footholds of a straight walk, module by module (SPEC §3).
+    """Footholds of a straight walk, module by module (docs/method.md §3).
 
     Module ``0`` is the start module (from the parallel stance the first swing foot
     travels ``L``), modules ``1 .. steps`` are steady (the swing foot travels ``2L``), the
@@ -245,7 +245,7 @@ def plan_footholds(
     *,
     first_side: int | str = LEFT,
 ) -> Footholds:
-    """Footholds of a straight walk with start, ``steps`` steady modules and stop (SPEC §3).
+    """Footholds of a straight walk with start, ``steps`` steady modules and stop (docs/method.md §3).
 
     The feet start side by side at ``x = 0``, ``y = +-foot_spacing / 2``. Every module
     except the stop module puts the swing foot ``step_length`` ahead of the support foot;
@@ -307,7 +307,7 @@ def plan_footholds(
 
 @dataclass(frozen=True)
 class ZmpPlan:
-    """A piecewise ZMP reference ``p(t) = (p_x, p_y)`` (SPEC §9).
+    """A piecewise ZMP reference ``p(t) = (p_x, p_y)`` (docs/method.md §9).
 
     On segment ``k``, ``[times[k], times[k + 1]]``, the ZMP goes from ``start[k]`` to
     ``end[k]`` (equal on a constant segment) along ``shape``:
@@ -320,7 +320,7 @@ class ZmpPlan:
 
     ``tau = t - times[k]``, ``T = times[k+1] - times[k]``. The plan is continuous; the
     linear shape has a kink at each breakpoint, the cosine shape a continuous velocity
-    (it is the SPEC §1 element). Outside ``[times[0], times[-1]]`` the ZMP holds its end
+    (it is the docs/method.md §1 element). Outside ``[times[0], times[-1]]`` the ZMP holds its end
     values.
 
     Attributes:
@@ -404,7 +404,7 @@ def zmp_plan(
     t_pre: float = 2.0,
     t_post: float = 2.0,
 ) -> ZmpPlan:
-    """ZMP reference of a whole walk on its footholds (SPEC §9, timing of SPEC §4).
+    """ZMP reference of a whole walk on its footholds (docs/method.md §9, timing of docs/method.md §4).
 
     Time 0 is the start of module 0; module ``m`` starts at ``m * T_m``. Each module
     begins with double support, ``T_ds = double_support * T_m`` (the paper: 2.25 s of
@@ -599,7 +599,7 @@ def _evaluate_closed_form(
 
 @dataclass
 class LipmSolution:
-    """CoM and ZMP of the pendulum sampled at times ``t`` (SPEC §9).
+    """CoM and ZMP of the pendulum sampled at times ``t`` (docs/method.md §9).
 
     Attributes:
         t: times in [s], shape (n,).
@@ -679,7 +679,7 @@ def swing_trajectory(
     *,
     shape: SwingShape = "quintic",
 ) -> SwingSample:
-    """Swing-foot lift / transfer / lower from ``start`` to ``end`` (SPEC §9).
+    """Swing-foot lift / transfer / lower from ``start`` to ``end`` (docs/method.md §9).
 
     With ``s = (t - t_start) / (t_end - t_start)`` clipped to ``[0, 1]``:
 
@@ -755,7 +755,7 @@ def swing_trajectory(
 class _PendulumModules:
     """Timing and closed-form output shared by :class:`PeriodicGait` and :class:`LipmWalk`.
 
-    SPEC §9: ``omega = sqrt(g / z_c)``, ``T_m = L / v`` and the ZMP of the closed form,
+    docs/method.md §9: ``omega = sqrt(g / z_c)``, ``T_m = L / v`` and the ZMP of the closed form,
     ``p = x - a / omega^2``.
     """
 
@@ -777,7 +777,7 @@ class _PendulumModules:
     def _solution(
         self, t: FloatArray, x: FloatArray, v: FloatArray, a: FloatArray, zmp_ref: FloatArray
     ) -> LipmSolution:
-        """The closed form's CoM as a :class:`LipmSolution` (SPEC §9).
+        """The closed form's CoM as a :class:`LipmSolution` (docs/method.md §9).
 
         Args:
             t: times in [s], shape (n,).
@@ -803,7 +803,7 @@ class _PendulumModules:
 
 @dataclass
 class PeriodicGait(_PendulumModules):
-    """One steady module of the pendulum gait, periodic (SPEC §9, timing of SPEC §4).
+    """One steady module of the pendulum gait, periodic (docs/method.md §9, timing of docs/method.md §4).
 
     Module frame: time 0 is the start of the module (double support begins), the
     swing foot starts at the rear foothold ``rear = (0, side * s / 2)``, the support foot
@@ -954,7 +954,7 @@ def solve_periodic(
     swing_shape: SwingShape = "quintic",
     gravity: float = GRAVITY,
 ) -> PeriodicGait:
-    """Solve the periodic boundary-value problem of one steady module (SPEC §9).
+    """Solve the periodic boundary-value problem of one steady module (docs/method.md §9).
 
     The module lasts ``T_m = L / v``. Its ZMP moves from the rear foot onto the support
     foot during double support (``T_ds = double_support * T_m``, along ``shape``) and
@@ -1031,7 +1031,7 @@ def solve_periodic(
 
 @dataclass
 class LipmWalk(_PendulumModules):
-    """A whole pendulum walk: footholds, ZMP plan, CoM and swing foot (SPEC §3, §9).
+    """A whole pendulum walk: footholds, ZMP plan, CoM and swing foot (docs/method.md §3, §9).
 
     The CoM is the closed form of the module docstring with the ``"bounded"`` boundary
     conditions: with the ZMP held in the middle of the stance before and after the plan,
@@ -1188,7 +1188,7 @@ def solve_walk(
     t_post: float = 2.0,
     gravity: float = GRAVITY,
 ) -> LipmWalk:
-    """Footholds, ZMP plan and closed-form CoM of a whole walk (SPEC §3, §9).
+    """Footholds, ZMP plan and closed-form CoM of a whole walk (docs/method.md §3, §9).
 
     Args:
         speed: mean speed ``v`` in [m/s], > 0; ``T_m = L / v``.
@@ -1364,7 +1364,7 @@ def preview_control(
     gravity: float = GRAVITY,
     gains: PreviewGains | None = None,
 ) -> LipmSolution:
-    """CoM of a whole walk by Kajita's ZMP preview control (2003) (SPEC §9).
+    """CoM of a whole walk by Kajita's ZMP preview control (2003) (docs/method.md §9).
 
     The cart-table model starts at rest with the CoM on the first reference sample. The
     reference is extended past its end by its last value for the preview. Both axes use

@@ -1,4 +1,4 @@
-"""Study files (TOML): what an optimisation of a gait varies, keeps and minimises (SPEC section 8).
+"""Study files (TOML): what an optimisation of a gait varies, keeps and minimises (docs/method.md §8).
 
 A study file names the starting gait, the robot, the parameters that vary (any numeric
 dotted path into the gait document, with bounds), the ones that must stay fixed, the
@@ -78,7 +78,7 @@ WEIGHT_TERMS: dict[str, str] = {
 """Extra criterion terms a study may weight, with what they measure."""
 
 BUILTIN_OBJECTIVES: tuple[str, ...] = ("simulation", "zmp")
-"""``simulation``: the detailed model (SPEC section 7); ``zmp``: the cart-table estimate."""
+"""``simulation``: the detailed model (docs/method.md §7); ``zmp``: the cart-table estimate."""
 
 _NOT_VARIABLE: frozenset[str] = frozenset({"gait.steps", "gait.rate", "timing.module_duration"})
 """Numeric keys that are not gait shape: the study sets steps; rate and the timing base scale."""
@@ -176,7 +176,7 @@ class ParameterSpec:
 
 @dataclass(frozen=True)
 class Criterion:
-    """What a trial minimises (SPEC section 8).
+    """What a trial minimises (docs/method.md §8).
 
     ``value = measure(|M_h|, window) + sum_k weights[k] * term_k`` with
     ``|M_h| = sqrt(M_x^2 + M_y^2)`` the horizontal moment of each foot in contact [N·m].

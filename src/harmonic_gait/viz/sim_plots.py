@@ -1,4 +1,4 @@
-"""Figures and video of a simulated walk (SPEC sections 7, 8).
+"""Figures and video of a simulated walk (docs/method.md §7, 8).
 
 * :func:`plot_foot_loads`: foot forces and moments against time, planned single-support
   phases shaded by support foot.
