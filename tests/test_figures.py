@@ -23,10 +23,9 @@ from matplotlib.patches import Polygon
 
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.walk import Walk, plan_walk
-from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.simplified import lipm
 from harmonic_gait.simplified.compare import ComparisonTable, compare_gaits, comparison_figure
-from harmonic_gait.simplified.fit import fit_figure, fit_gait
+from harmonic_gait.simplified.fit import fit_figure
 from harmonic_gait.tune.optimize import convergence_figure
 from harmonic_gait.viz.plotting import (
     MODULE_BOUNDARY,
@@ -329,8 +328,8 @@ def test_lipm_figure_top_view_is_cropped() -> None:
     assert_legends_clear_of_data(fig)
 
 
-def test_fit_figure_explains_the_dotted_line() -> None:
-    fit = fit_gait(load_preset("paper"), robot=load_robot())
+def test_fit_figure_explains_the_dotted_line(paper_fit) -> None:
+    fit = paper_fit
     fig = fit_figure(fit)
     ds = fit.lipm["double_support"] * fit.target.module_duration
     texts = [t.get_text() for t in fig.legends[0].get_texts()]

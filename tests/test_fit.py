@@ -33,12 +33,6 @@ from harmonic_gait.simplified.fit import (
 
 
 @pytest.fixture(scope="module")
-def paper_fit():
-    """The fit at the paper's speed and step on the laboratory biped's CoM height."""
-    return fit_gait(load_preset("paper"), robot=load_robot())
-
-
-@pytest.fixture(scope="module")
 def robot():
     return load_robot()
 
