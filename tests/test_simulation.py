@@ -377,12 +377,12 @@ def test_unwritable_output_folder_is_a_one_line_error_before_any_work(
 ):
     from harmonic_gait import pipeline
     from harmonic_gait.cli import main
-    from harmonic_gait.commands import simulate
+    from harmonic_gait.gait import walk
 
     def no_work(*args, **kwargs):
         raise AssertionError("planned or simulated before checking --out")
 
-    monkeypatch.setattr(simulate, "plan_walk", no_work)
+    monkeypatch.setattr(walk, "plan_walk", no_work)  # read by the commands when they run
     monkeypatch.setattr(pipeline, "plan_walk", no_work)
     (tmp_path / "file").write_text("a file, not a folder")
     target = out if out.startswith("/") else str(tmp_path / out)

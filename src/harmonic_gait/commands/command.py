@@ -11,7 +11,6 @@ import argparse
 from harmonic_gait.commands.stream import parse_host_port
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.realtime.protocol import COMMANDS, CommandError, parse_command
-from harmonic_gait.realtime.streaming import check_seconds, send_command
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,6 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from harmonic_gait.realtime.streaming import check_seconds, send_command
+
     host, port = parse_host_port(args.address, "HOST:PORT")
     try:
         parse_command(args.line)  # the stream would refuse it too; no datagram needed

@@ -15,7 +15,7 @@ import contextlib
 import socket
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 from pydantic import Field, TypeAdapter, ValidationError
 
@@ -30,8 +30,9 @@ from harmonic_gait.gait.gaitfile import (
     preset_text,
 )
 from harmonic_gait.io import check_input_file, check_output_file, check_output_folder
-from harmonic_gait.robot.robotfile import Robot
-from harmonic_gait.robot.robotinit import gait_for_robot
+
+if TYPE_CHECKING:
+    from harmonic_gait.robot.robotfile import Robot
 
 T = TypeVar("T")
 
@@ -292,6 +293,8 @@ def gait_from_args(args: argparse.Namespace) -> Gait:
 def gait_on_robot(args: argparse.Namespace, gait: Gait, robot: Robot) -> Gait:
     """``gait`` on ``robot``: the robot file's ``com_height`` unless the user set one
     (``--set com_height=...``, or a gait file of their own)."""
+    from harmonic_gait.robot.robotinit import gait_for_robot
+
     keep = [parse_override(text)[0] for text in args.overrides]
     if args.gait is not None:
         keep.append("com_height")

@@ -20,9 +20,6 @@ from harmonic_gait.commands.common import (
 )
 from harmonic_gait.gait.gaitfile import parse_override, preset_names
 from harmonic_gait.io import FIGURE_SUFFIXES, GAIT_SUFFIXES, JSON_SUFFIXES, write_text_atomic
-from harmonic_gait.simplified.compare import SPECIAL_NAMES, compare_gaits, lipm_walk_for
-from harmonic_gait.simplified.fit import fit_gait, plot_fit
-from harmonic_gait.simplified.lipm import plot_lipm
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -98,6 +95,9 @@ def add_lipm_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_lipm(args: argparse.Namespace) -> int:
+    from harmonic_gait.simplified.compare import lipm_walk_for
+    from harmonic_gait.simplified.lipm import plot_lipm
+
     gait = gait_from_args(args)
     walk = lipm_walk_for(gait)
     preview = walk.preview(0.005) if args.preview else None
@@ -110,6 +110,8 @@ def run_lipm(args: argparse.Namespace) -> int:
 
 
 def run_fit(args: argparse.Namespace) -> int:
+    from harmonic_gait.simplified.fit import fit_gait, plot_fit
+
     base = gait_from_args(args)
     overrides = dict(parse_override(text) for text in args.overrides)
     com_height = base.gait.com_height if "com_height" in overrides else None
@@ -142,6 +144,8 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_compare(args: argparse.Namespace) -> int:
+    from harmonic_gait.simplified.compare import compare_gaits
+
     base = gait_from_args(args)
     specs = [g for g in args.gaits]
     table = compare_gaits(
@@ -158,4 +162,4 @@ def run_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["SPECIAL_NAMES", "add_parser"]
+__all__ = ["add_parser"]

@@ -16,13 +16,8 @@ from harmonic_gait.commands.common import (
     preset_name,
 )
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gait.characteristics import format_table, measure, requested
 from harmonic_gait.gait.gaitfile import preset_names, preset_text
-from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import GAIT_SUFFIXES, TABLE_SUFFIXES, write_text_atomic
-from harmonic_gait.robot.ik import WholeBodyIK
-from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -81,6 +76,8 @@ def run_preset(args: argparse.Namespace) -> int:
 
 
 def run_frames(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.walk import plan_walk
+
     gait = gait_from_args(args)
     walk = plan_walk(gait)
     frames = walk.frames()
@@ -93,6 +90,11 @@ def run_frames(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.robot.robotfile import load_robot
+    from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
+
     gait = gait_from_args(args)
     walk = plan_walk(gait)
     if args.module is not None and args.module >= len(walk.modules):
@@ -116,6 +118,9 @@ def run_plot(args: argparse.Namespace) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.characteristics import format_table, measure, requested
+    from harmonic_gait.gait.walk import plan_walk
+
     gait = gait_from_args(args)
     walk = plan_walk(gait)
     p = gait.gait

@@ -11,11 +11,7 @@ from harmonic_gait.commands.common import (
     gait_from_args,
     gait_on_robot,
 )
-from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import FIGURE_SUFFIXES, TABLE_SUFFIXES
-from harmonic_gait.robot.ik import WholeBodyIK
-from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.viz.plotting import plot_joints
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +27,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_ik(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.robot.robotfile import load_robot
+    from harmonic_gait.viz.plotting import plot_joints
+
     robot = load_robot(args.robot)
     gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)

@@ -6,11 +6,13 @@ import argparse
 import shlex
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from harmonic_gait.commands.common import add_output_folder
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.tune.optimize import check_run, default_storage, optimise, redact_url
-from harmonic_gait.tune.study import StudySpec, load_study, load_study_preset
+
+if TYPE_CHECKING:
+    from harmonic_gait.tune.study import StudySpec
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -56,6 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def study_from_args(args: argparse.Namespace) -> StudySpec:
     """The study a command line names: a file, a shipped name, or ``--preset-study``."""
+    from harmonic_gait.tune.study import load_study, load_study_preset
+
     if args.preset_study and args.study:
         raise ConfigError(
             "hgait optimize", "study", args.study, "give a study file or --preset-study, not both"
@@ -83,6 +87,8 @@ def _command_line() -> str | None:
 
 
 def run_optimize(args: argparse.Namespace) -> int:
+    from harmonic_gait.tune.optimize import check_run, default_storage, optimise, redact_url
+
     study = study_from_args(args)
     url = args.storage or default_storage(args.out)
     budget = study.trials if args.trials is None else args.trials

@@ -23,9 +23,7 @@ from harmonic_gait.commands.common import (
     positive_int,
 )
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_file
-from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.viz.render import (
     CAMERA_PRESETS,
     VIDEO_SUFFIXES,
@@ -125,6 +123,9 @@ def run_render(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.robotfile import load_robot
+
     width, height = args.size
     camera = CameraSpec.parse(args.camera)
     output: Path | None = args.output

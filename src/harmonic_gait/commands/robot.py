@@ -10,7 +10,6 @@ from pathlib import Path
 
 from harmonic_gait.commands.common import add_output_file
 from harmonic_gait.io import GAIT_SUFFIXES
-from harmonic_gait.robot.robotinit import init_robot
 
 
 def package_dir(text: str) -> str:
@@ -75,6 +74,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_init(args: argparse.Namespace) -> int:
+    from harmonic_gait.robot.robotinit import init_robot
+
     draft, robot = init_robot(
         args.model,
         args.output,

@@ -10,7 +10,6 @@ from harmonic_gait.commands.common import (
     add_robot_argument,
     gait_from_args,
 )
-from harmonic_gait.pipeline import run_paper_job
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,6 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harmonic_gait.pipeline import run_paper_job
+
     gait = gait_from_args(args)
     result = run_paper_job(args.out, gait=gait, robot=args.robot)
     for path in result.files:

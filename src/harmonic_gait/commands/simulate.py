@@ -17,17 +17,7 @@ from harmonic_gait.commands.common import (
     gait_on_robot,
     positive_int,
 )
-from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_folder
-from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
-from harmonic_gait.viz.progress import progress_bar
-from harmonic_gait.viz.sim_plots import (
-    plot_fig9_comparison,
-    plot_foot_loads,
-    plot_zmp_paths,
-    render_video,
-)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -55,6 +45,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.robotfile import load_robot
+    from harmonic_gait.sim.simulation import SimOptions, Simulator, simulate_walk
+    from harmonic_gait.viz.progress import progress_bar
+    from harmonic_gait.viz.sim_plots import (
+        plot_fig9_comparison,
+        plot_foot_loads,
+        plot_zmp_paths,
+        render_video,
+    )
+
     out = check_output_folder(args.out, source="--out")
     robot = load_robot(args.robot)
     gait = gait_on_robot(args, gait_from_args(args), robot)

@@ -20,17 +20,6 @@ from harmonic_gait.commands.common import (
     gait_on_robot,
 )
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
-from harmonic_gait.realtime.streaming import (
-    RealtimeUnavailableWarning,
-    check_port,
-    check_rate,
-    check_seconds,
-    listen,
-    resolve_host,
-    stream,
-)
-from harmonic_gait.robot.robotfile import load_robot
 
 LIBRARY_CALL = "<library call>"
 
@@ -41,6 +30,8 @@ def parse_host_port(text: str, flag: str) -> tuple[str, int]:
     Raises:
         ConfigError: not ``HOST:PORT``, a port outside 1-65535 or an unknown host.
     """
+    from harmonic_gait.realtime.streaming import check_port, resolve_host
+
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit():
         raise ConfigError(flag, "HOST:PORT", text, "expected e.g. 127.0.0.1:9870")
@@ -62,6 +53,7 @@ def flags_named(flags: Mapping[str, str]) -> Iterator[None]:
 @contextlib.contextmanager
 def realtime_warnings_to_stderr() -> Iterator[None]:
     """Print a :class:`RealtimeUnavailableWarning` as one ``hgait: warning:`` line."""
+    from harmonic_gait.realtime.streaming import RealtimeUnavailableWarning
 
     def show(message: Warning | str, category: type[Warning], *args: object) -> None:
         print(f"hgait: warning: --realtime: {message}", file=sys.stderr, flush=True)
@@ -133,6 +125,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_stream(args: argparse.Namespace) -> int:
+    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+    from harmonic_gait.realtime.streaming import check_port, check_rate, check_seconds, stream
+    from harmonic_gait.robot.robotfile import load_robot
+
     host, port = parse_host_port(args.to, "--to")
     check_rate(args.rate, source="--rate")
     check_port(args.command_port, field="command_port", allow_zero=True, source="--command-port")
@@ -176,6 +172,8 @@ def run_stream(args: argparse.Namespace) -> int:
 
 
 def run_listen(args: argparse.Namespace) -> int:
+    from harmonic_gait.realtime.streaming import check_port, check_seconds, listen, resolve_host
+
     check_port(args.port, field="port", allow_zero=True, source="--port")
     resolve_host(args.host, source="--host")
     check_seconds("duration", args.duration, source="--duration")
