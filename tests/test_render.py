@@ -143,7 +143,9 @@ def test_still_png_at_a_time(
     q, t = replay
     out = tmp_path / "still.png"
     markers = Markers(
-        footprints=np.array([[1, 0.0, 0.175, 0.0], [-1, 0.4, -0.175, 0.0]]), com=True
+        footprints=np.array([[1, 0.0, 0.175, 0.0], [-1, 0.4, -0.175, 0.0]]),
+        footprint_size=(0.32, 0.18),
+        com=True,
     )
     assert render_stills(robot, q, t, 0.55, out, width=W, height=H, markers=markers) == [out]
     image = matplotlib.image.imread(out)
@@ -279,3 +281,13 @@ def test_cli_renders_a_walk_and_stills(tmp_path: Path, capsys: pytest.CaptureFix
     ]
     assert _hgait(["render", "--steps", "0", "--still", "999", "--quiet"]) == 2
     assert _hgait(["render", "--steps", "0", "--size", "96by64"]) == 2
+
+
+def test_footprints_need_the_gaits_sole_size() -> None:
+    from harmonic_gait.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match=r"markers\.footprint_size = None: the sole length"):
+        Markers(footprints=np.array([[1, 0.0, 0.175, 0.0]]))
+    with pytest.raises(ConfigError, match=r"markers\.footprint_size = \(0\.32, 0\.0\)"):
+        Markers(footprints=np.array([[1, 0.0, 0.175, 0.0]]), footprint_size=(0.32, 0.0))
+    assert Markers().footprint_size is None  # nothing to draw, nothing needed

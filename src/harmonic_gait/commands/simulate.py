@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
                     result,
                     out / "walk.mp4",
                     footprints=walk.footholds(),
+                    footprint_size=(gait.gait.foot_length, gait.gait.foot_width),
                     progress=vprogress,
                 )
             )

@@ -244,13 +244,14 @@ class Markers:
         footprints: footholds, rows ``[side, x, y, yaw]`` (side +1 left, -1 right; world
             frame, [m], [rad]), shape (k, 4), e.g. :meth:`Walk.footholds`; drawn as flat
             translucent rectangles on the floor (left blue, right red).
-        footprint_size: sole length and width in [m].
+        footprint_size: sole length and width in [m] (the gait's ``foot_length``,
+            ``foot_width``); needed with ``footprints``.
         com: draw the whole-robot CoM (a green ball), its ground projection (a disc) and
             the plumb line between them.
     """
 
     footprints: NDArray[np.float64] | None = None
-    footprint_size: tuple[float, float] = (0.32, 0.18)
+    footprint_size: tuple[float, float] | None = None
     com: bool = False
 
     def __post_init__(self) -> None:
@@ -264,6 +265,15 @@ class Markers:
                     "finite rows [side, x, y, yaw], shape (k, 4)",
                 )
             object.__setattr__(self, "footprints", fp)
+        if self.footprint_size is None:
+            if self.footprints is not None:
+                raise ConfigError(
+                    _SOURCE,
+                    "markers.footprint_size",
+                    None,
+                    "the sole length and width in [m] to draw the footprints with",
+                )
+            return
         length, width = self.footprint_size
         if not (length > 0 and width > 0):
             raise ConfigError(
@@ -728,7 +738,7 @@ class SceneRenderer:
         if self.scene.light_in_scene:
             self._add_sun(scn)
         mk = self.markers
-        if mk.footprints is not None:
+        if mk.footprints is not None and mk.footprint_size is not None:
             half = (0.5 * mk.footprint_size[0], 0.5 * mk.footprint_size[1], 0.0015)
             for side, x, y, yaw in mk.footprints:
                 c, s = math.cos(yaw), math.sin(yaw)

@@ -300,10 +300,12 @@ def render_video(
     width: int = 640,
     height: int = 480,
     footprints: NDArray[np.float64] | None = None,
+    footprint_size: tuple[float, float] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """MP4 of the simulated walk from ``result.series.qpos`` (offscreen rendering, see
-    :func:`harmonic_gait.viz.render.render_video`), with the planned footprints if given.
+    :func:`harmonic_gait.viz.render.render_video`), with the planned footprints if given
+    (``footprint_size``: the gait's sole length and width in [m]).
 
     Raises:
         HarmonicGaitError: nothing to render, imageio-ffmpeg missing, or no GL backend.
@@ -314,7 +316,11 @@ def render_video(
     s = result.series
     if not len(s):
         raise HarmonicGaitError("nothing to render: the run has no samples")
-    markers = Markers(footprints=footprints) if footprints is not None else None
+    markers = (
+        Markers(footprints=footprints, footprint_size=footprint_size)
+        if footprints is not None
+        else None
+    )
     return render_qpos_video(
         robot,
         s.qpos,
