@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from harmonic_gait.gait.gaitfile import Gait, load_preset
-from harmonic_gait.sim.criteria import MomentStats, compute_criteria, zmp_margin
+from harmonic_gait.sim.criteria import (
+    SATURATION_FRACTION,
+    MomentStats,
+    compute_criteria,
+    zmp_margin,
+)
 from harmonic_gait.sim.drives import SimulationConfig
 from harmonic_gait.sim.series import SimSeries
 from harmonic_gait.sim.simulation import SimulationResult
@@ -324,3 +330,206 @@ def test_standing_without_a_plan_gives_reasons_not_nan() -> None:
     assert "single support n/a (the plan has no single support)" in lines
     assert "steady part n/a (no steady step was completed)" in lines
     assert f"whole walk {AIRBORNE:.0f}/{c.rms_foot_moment:.0f} N·m" in lines
+
+
+def moments(series: SimSeries) -> np.ndarray:
+    """Horizontal moment of each foot, sqrt(M_x^2 + M_y^2) written out, shape (n, 2)."""
+    return np.sqrt(series.foot_moment[..., 0] ** 2 + series.foot_moment[..., 1] ** 2)
+
+
+def quiet_criteria(series: SimSeries, walk: Plan | None, end_time: float, **limits: float):
+    """``compute_criteria`` with every warning an error (a run never prints numpy noise)."""
+    kwargs = {"torque_limit": 3000.0, "velocity_limit": 2.0} | limits
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return compute_criteria(series, walk=walk, end_time=end_time, **kwargs)
+
+
+def test_single_support_per_foot_of_a_synthetic_walk() -> None:
+    """Steady single support: the left foot supports in module 1 (the right swings), the
+    right foot in module 2; each foot's figures are its own step's 11 samples."""
+    series = synthetic_series()
+    c = criteria_of(series, end_time=len(KINDS) * MODULE_T)
+    m = moments(series)
+    for module, foot, side in ((1, 0, "left"), (2, 1, "right")):
+        rows = [
+            i
+            for i in range(len(series))
+            if series.module[i] == module and series.single_support[i]
+        ]
+        stats = c.single_support_per_foot[side]
+        assert stats.samples == len(rows) == 11
+        assert stats.peak == pytest.approx(max(m[i, foot] for i in rows), rel=1e-12)
+        rms = math.sqrt(sum(m[i, foot] ** 2 for i in rows) / len(rows))
+        assert stats.rms == pytest.approx(rms, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [57, 77])
+def test_a_run_cut_short_in_double_support_ends_the_walk_at_its_last_sample(n: int) -> None:
+    """Falls at 5.6 s and 7.6 s, both in double support after a touch-down (local time
+    1.6 s): the whole walk still runs to the last sample, not to the last touch-down."""
+    series = synthetic_series(n)
+    end_time = float(series.t[-1])
+    c = criteria_of(series, end_time=end_time)
+    ref = reference(series, end_time=end_time)
+    assert (c.walk_start, c.walk_end) == pytest.approx((0.5, end_time), abs=1e-12)
+    assert c.walk_end == pytest.approx(ref["walk_end"], abs=1e-12)
+    assert c.whole_walk.samples == ref["whole_samples"]
+    assert c.distance == pytest.approx(ref["distance"], rel=1e-12)
+
+
+def test_end_times_within_a_nanosecond_of_a_module_end_complete_it() -> None:
+    """The run's end time is compared with module ends to 1e-9 s: ending exactly at the
+    end of the second steady step, or a float rounding (1 ns) before it, completes it."""
+    series = synthetic_series()
+    by_hand = math.hypot(0.05 * (36 - 4), 0.02 * 4)  # CoM over 2 s to 6 s
+    for end_time in (6.0, 6.0 - 1e-9):
+        c = criteria_of(series.head(61), end_time=end_time)
+        assert c.steps_completed == 3
+        assert c.steady_distance == pytest.approx(by_hand, rel=1e-12)
+    # a run that ends a nanosecond before the plan's end is not cut short
+    c = criteria_of(series, end_time=len(KINDS) * MODULE_T - 1e-9)
+    assert c.steps_completed == 4
+    assert c.walk_end == pytest.approx(7.5, abs=1e-12)
+
+
+def test_module_indices_outside_the_plan_clamp_to_its_first_and_last_module() -> None:
+    """A plan of two modules (start 0-2 s, steady 2-8 s) under the four-module series:
+    indices 2 and 3 count as the last (steady) module, index -1 as the first (start)."""
+    series = synthetic_series()
+    series.module[:5] = -1
+    plan = Plan([Mod("start", 0.0, 2.0), Mod("steady", 2.0, 8.0)], GAIT)
+    m = moments(series)
+    steady = [
+        m[i, f]
+        for i in range(len(series))
+        for f in (0, 1)
+        if series.t[i] >= 2.0 - 1e-9 and series.contact[i, f]
+    ]
+    c = compute_criteria(series, walk=plan, end_time=8.0, torque_limit=3000.0, velocity_limit=2.0)
+    assert c.steady.samples == len(steady)
+    assert c.steady.rms == pytest.approx(math.sqrt(sum(v * v for v in steady) / len(steady)))
+
+
+def test_without_a_plan_the_walk_runs_from_first_lift_off_to_last_touch_down() -> None:
+    """No plan cannot end a run early: the whole walk is 0.5 s to 7.5 s as planned."""
+    series = synthetic_series()
+    c = quiet_criteria(series, None, end_time=float(series.t[-1]))
+    assert (c.walk_start, c.walk_end) == pytest.approx((0.5, 7.5), abs=1e-12)
+    assert c.steady.samples == int(series.contact.sum())  # every sample steady
+    assert c.steps_completed == 0
+
+
+def test_reasons_when_the_support_foot_never_touches_in_single_support() -> None:
+    """Single support planned but the support foot never in contact: the single-support
+    figures and ZMP margins are NaN, each with the reason spelled out."""
+    series = synthetic_series()
+    rows = np.flatnonzero(series.single_support)
+    support = np.where(series.swing_side[rows] > 0, 1, 0)
+    series.contact[rows, support] = False
+    c = quiet_criteria(series, PLAN, end_time=8.0)
+    never = "the support foot was never in contact in planned single support"
+    assert c.null_reasons == {
+        "whole_walk_single_support": never,
+        "whole_walk_zmp_margin_min": never,
+        "single_support": never + " (steady modules)",
+        "zmp_margin_min": never + " (steady modules)",
+        "zmp_margin_mean": never + " (steady modules)",
+    }
+    assert math.isnan(c.zmp_margin_min) and math.isnan(c.zmp_margin_mean)
+    assert c.single_support.samples == 0
+
+
+def test_reasons_with_a_plan_but_no_single_support_and_no_contact() -> None:
+    """A planned walk whose series has no single support and no foot ever in contact:
+    the sole size is known, so the margin's reason is the missing single support."""
+    series = synthetic_series()
+    series.single_support[:] = False
+    series.contact[:] = False
+    c = quiet_criteria(series, PLAN, end_time=8.0)
+    none = "the plan has no single support"
+    no_contact = "no foot in contact during the whole walk"
+    assert c.null_reasons == {
+        "peak_foot_moment": no_contact,
+        "rms_foot_moment": no_contact,
+        "whole_walk": no_contact,
+        "whole_walk_single_support": none,
+        "whole_walk_zmp_margin_min": none,
+        "steady": "no foot in contact in the steady modules",
+        "single_support": none + " (steady modules)",
+        "zmp_margin_min": none + " (steady modules)",
+        "zmp_margin_mean": none + " (steady modules)",
+    }
+    assert math.isnan(c.peak_foot_moment) and math.isnan(c.rms_foot_moment)
+
+
+def test_reasons_without_a_plan_name_the_missing_sole_size() -> None:
+    series = synthetic_series()
+    c = quiet_criteria(series, None, end_time=8.0)
+    no_gait = "no gait given, so no sole size"
+    assert c.null_reasons == {
+        "whole_walk_zmp_margin_min": no_gait,
+        "zmp_margin_min": no_gait + " (steady modules)",
+        "zmp_margin_mean": no_gait + " (steady modules)",
+        "steady_distance": "no steady step was completed",
+        "mean_speed": "no steady step was completed",
+    }
+
+
+def test_an_empty_run_has_reasons_and_no_drive_activity() -> None:
+    """No sample at all: every moment figure and time is NaN with its reason; no drive
+    ever saturated, and the torque and speed peaks over nothing are 0."""
+    series = synthetic_series(0)
+    c = quiet_criteria(series, PLAN, end_time=0.0)
+    assert math.isnan(c.walk_start) and math.isnan(c.walk_end)
+    assert math.isnan(c.distance) and math.isnan(c.walk_speed)
+    assert c.steps_completed == 0
+    assert c.torque_saturation == 0.0
+    assert c.torque_peak == {"knee": 0.0, "ankle": 0.0}
+    assert c.joint_speed_peak == 0.0 and not c.velocity_limit_exceeded
+    assert c.null_reasons["walk_start"] == "no sample was measured"
+    assert c.null_reasons["walk_end"] == "no sample was measured"
+    assert c.null_reasons["steady_distance"] == "no steady step was completed"
+    assert c.null_reasons["whole_walk"] == "no foot in contact during the whole walk"
+
+
+def test_a_run_of_one_sample_lasted_no_time() -> None:
+    """One sample in single support: the whole walk is that sample, so no distance."""
+    series = synthetic_series().rows(np.array([10]))  # t = 1.0 s, single support
+    c = quiet_criteria(series, PLAN, end_time=1.0)
+    assert c.walk_start == c.walk_end == pytest.approx(1.0)
+    assert c.whole_walk.samples == 1
+    no_time = "the whole walk lasted no time (no sample after its first)"
+    assert c.null_reasons["distance"] == no_time
+    assert c.null_reasons["walk_speed"] == no_time
+    assert math.isnan(c.distance) and math.isnan(c.walk_speed)
+
+
+def test_drive_figures_at_their_limits() -> None:
+    """Small torques and speeds (below 1) are their own peaks; a drive exactly at the
+    saturation fraction counts as saturated; a joint exactly at the flow limit does
+    not exceed it."""
+    series = synthetic_series(5)
+    series.torque[:] = [[0.1, -0.2], [0.3, 0.05], [-0.4, 0.0], [0.0, 0.0], [0.0, 0.0]]
+    series.joint_velocities[:] = [[0.1, -0.6], [0.2, 0.0], [0.0, 0.3], [0.0, 0.0], [0.0, 0.0]]
+    c = quiet_criteria(series, PLAN, end_time=0.4, torque_limit=1000.0, velocity_limit=0.6)
+    assert c.torque_peak == pytest.approx({"knee": 0.4, "ankle": 0.2})
+    assert c.torque_peak_max == pytest.approx(0.4)
+    assert c.joint_speed_peak == pytest.approx(0.6)
+    assert not c.velocity_limit_exceeded  # 0.6 rad/s is not faster than 0.6 rad/s
+    assert c.torque_saturation == 0.0
+    series.torque[3, 1] = -1000.0 * SATURATION_FRACTION
+    c = quiet_criteria(series, PLAN, end_time=0.4, torque_limit=1000.0, velocity_limit=0.5)
+    assert c.torque_saturation == pytest.approx(1 / 5)
+    assert c.velocity_limit_exceeded
+
+
+def test_a_series_without_joint_names_has_no_torque_peaks() -> None:
+    """Torques logged without joint names: no per-joint peak, and the peak is NaN with
+    its reason."""
+    series = synthetic_series()
+    series.joint_names = ()
+    c = quiet_criteria(series, PLAN, end_time=8.0)
+    assert c.torque_peak == {}
+    assert math.isnan(c.torque_peak_max)
+    assert c.null_reasons == {"torque_peak_max": "no leg joint was measured"}

@@ -273,8 +273,8 @@ def _steady_rows(
     """First and last rows of the steady modules completed by ``end_time`` [s]
     (``(0, -1)`` when none was)."""
     done = [mod for mod in steady_modules if mod.t_end <= end_time + _TIME_TOL]
-    if not done or not len(series) or done[-1].t_end <= done[0].t_start:
-        return 0, -1
+    if not done:
+        return 0, -1  # an empty series or a zero-length span also gives ib <= ia
     ia = int(np.searchsorted(series.t, done[0].t_start - _TIME_TOL))
     ib = int(np.searchsorted(series.t, done[-1].t_end + _TIME_TOL)) - 1
     return ia, ib
