@@ -209,8 +209,9 @@ def zmp_paths_figure(result: SimulationResult) -> Figure:
     )
     axes = axes[:, 0]
     fig.suptitle(
-        f"ZMP and CoP over the footprints (top view); min ZMP margin in single support "
-        f"{result.criteria.zmp_margin_min * 1e3:.0f} mm (method §8)"
+        "ZMP and CoP over the footprints (top view); min ZMP margin in single support: "
+        f"whole walk {result.criteria.whole_walk_zmp_margin_min * 1e3:.1f} mm, "
+        f"steady part {result.criteria.zmp_margin_min * 1e3:.1f} mm (method §8)"
     )
     handles = _draw_top_view(axes[0], result)
     axes[0].set_title("whole walk", fontsize=9)
