@@ -25,7 +25,8 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("robot",),
     ("sim",),
     ("viz",),
-    ("simplified", "tune", "realtime"),
+    ("simplified",),
+    ("tune", "realtime"),  # tuning starts from the simplified model's fit (method §8, §9)
     ("pipeline",),
     ("design",),
     ("commands",),

@@ -336,8 +336,8 @@ def test_cli_refuses_a_zero_budget_before_creating_anything(tmp_path: Path) -> N
         (-3, 1, "out", None, "trials", "at least 1 trial"),
         (4, 0, "out", None, "jobs", "at least 1 worker"),
         (4, 1, "out", "redis://localhost/0", "storage", "an RDB URL"),
-        (4, 1, "a_file/out", None, "out", "is a file, not a folder"),
-        (4, 1, "out", "sqlite:///{tmp}/a_file/db/study.db", "storage", "is a file, not a folder"),
+        (4, 1, "a_file/out", None, "out", "is inside the file"),
+        (4, 1, "out", "sqlite:///{tmp}/a_file/db/study.db", "storage", "is inside the file"),
     ],
 )
 def test_bad_run_arguments_create_nothing(
@@ -362,7 +362,8 @@ def test_bad_run_arguments_create_nothing(
             objective=zmp_objective,
             progress=False,
         )
-    assert info.value.field == field and needle in str(info.value)
+    # the field, or for a folder the flag that named it (io.check_output_folder)
+    assert field in (info.value.field, info.value.source.lstrip("-")) and needle in str(info.value)
     assert "\n" not in str(info.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == before
 
