@@ -198,9 +198,9 @@ def test_extra_elements_move_the_foothold_and_the_module_ends_where_it_lands() -
     extras[0]["modules"] = "stop"
     extras.append({"name": "only2", "component": "body_yaw", "t_b": 1, "T": 1, "H": 0.01})
     extras[-1]["modules"] = [2]
-    gait = _gait(extras, step_length=1.0, speed=0.2, heading=0.4, turn_per_step=0.1)
+    gait = _gait(extras, step_length=1.0, speed=0.1, heading=0.4, turn_per_step=0.1)
     walk = plan_walk(gait, steps=3, start=WalkState.standing(gait, x=0.5, y=0.3))
-    scale = (1.0 / 0.2) / 5.0  # module duration over the one the timings are written for
+    scale = (1.0 / 0.1) / 5.0  # module duration over the one the timings are written for
     for m in walk.modules:
         end = _end_of(m)
         np.testing.assert_allclose(end[SWING], m.landing.as_array(), rtol=0, atol=1e-12)
