@@ -5,7 +5,8 @@ the criterion. :func:`optimise` minimises the criterion with Optuna:
 
 - **Sampler.** CMA-ES (``optuna.samplers.CmaEsSampler``) started at the starting gait
   (``x0``), or TPE, random, quasi-Monte-Carlo or GP.
-- **Objective.** A pluggable function ``(gait, study) -> Evaluation``. The default,
+- **Objective.** A pluggable function ``(gait, study) -> Evaluation``
+  (:mod:`harmonic_gait.tune.objective`, re-exported here). The default,
   :func:`simulation_objective`, simulates the walk on the detailed model
   (:mod:`harmonic_gait.sim.simulation`) and measures the horizontal foot moment
   :math:`|M_h| = \\sqrt{M_x^2 + M_y^2}` of each foot in contact; :func:`zmp_objective`
@@ -39,7 +40,6 @@ import csv
 import ctypes
 import dataclasses
 import datetime
-import functools
 import hashlib
 import importlib
 import io
@@ -56,382 +56,42 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import optuna
 import sqlalchemy.exc
 from optuna.trial import FrozenTrial, TrialState
 
-from harmonic_gait.exceptions import (
-    ConfigError,
-    GaitError,
-    HarmonicGaitError,
-    UnreachablePoseError,
-)
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.gaitfile import Gait
-from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.io import check_output_folder, write_text_atomic
-from harmonic_gait.simplified.lipm import GRAVITY
-from harmonic_gait.tune.study import Criterion, StudySpec
+from harmonic_gait.tune.objective import (
+    BUILTIN,
+    MEASURED,
+    METRIC_KEYS,
+    CriterionError,
+    Evaluation,
+    Objective,
+    check_criterion,
+    criterion_metrics,
+    criterion_value,
+    evaluate,
+    resolve_objective,
+    simulation_evaluation,
+    simulation_metrics,
+    simulation_objective,
+    simulation_series,
+    zmp_objective,
+)
+from harmonic_gait.tune.study import StudySpec
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from harmonic_gait.robot.robotfile import Robot
-    from harmonic_gait.sim.simulation import SimulationResult, Simulator
 
 FINISHED_STATES: tuple[TrialState, ...] = (TrialState.COMPLETE, TrialState.PRUNED)
 """Trial states the budget counts: evaluated, feasible or not."""
-
-METRIC_KEYS: tuple[str, ...] = (
-    "peak_single_support",
-    "rms_single_support",
-    "peak_steady",
-    "rms_steady",
-    "drive_torque_peak",
-    "drive_torque_rms",
-    "mean_speed",
-    "zmp_margin_min",
-    "steps_completed",
-    "fall_time",
-)
-"""Metrics an objective may report: moments and torques [N·m], speed [m/s], ZMP margin [m],
-steps, fall time [s]."""
-
-
-# ---------------------------------------------------------------------------------------
-# objectives
-# ---------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    """The outcome of evaluating one gait.
-
-    Attributes:
-        feasible: the walk was evaluated to the end (no fall, every frame reachable, the
-            ZMP never left the support sole).
-        value: the criterion in [N·m] (``nan`` when infeasible).
-        cause: why the gait is infeasible (``""`` when feasible), one line.
-        kind: class of the cause: ``"fall"``, ``"zmp"`` (the ZMP left the support sole),
-            ``"ik"`` (unreachable frame), ``"gait"`` (refused by the generator) or
-            ``"other"`` (``""`` when feasible).
-        metrics: numbers of :data:`METRIC_KEYS` the objective measured (see there for
-            units); stored with the trial.
-        series: optional time series for the report, not stored: ``t`` [s] and
-            ``moment_left``, ``moment_right`` (horizontal foot moments [N·m], ``nan``
-            when the foot is not in contact).
-    """
-
-    feasible: bool
-    value: float
-    cause: str = ""
-    kind: str = ""
-    metrics: dict[str, float] = field(default_factory=dict)
-    series: dict[str, NDArray[np.float64]] | None = field(default=None, repr=False)
-
-    @classmethod
-    def infeasible(cls, cause: str, kind: str = "other", **metrics: float) -> Evaluation:
-        """An infeasible evaluation with its ``cause`` (first line kept) and ``kind``."""
-        line = cause.splitlines()[0] if cause else kind
-        return cls(feasible=False, value=math.nan, cause=line, kind=kind, metrics=metrics)
-
-
-class Objective(Protocol):
-    """What :func:`optimise` minimises: ``(gait, study) -> Evaluation``.
-
-    It must be a module-level function (workers are spawned processes that import it) and
-    deterministic (the best gait file reproduces the best trial). It may raise
-    :class:`~harmonic_gait.exceptions.UnreachablePoseError`,
-    :class:`~harmonic_gait.exceptions.GaitError` or
-    :class:`~harmonic_gait.exceptions.ConfigError` for an infeasible gait; any other
-    exception is a bug and stops the run.
-    """
-
-    def __call__(self, gait: Gait, study: StudySpec, /) -> Evaluation: ...
-
-
-class CriterionError(ConfigError):
-    """The criterion weights a term the objective does not measure (a study mistake)."""
-
-
-def criterion_metrics(criterion: Criterion) -> dict[str, str]:
-    """The metric key of :data:`METRIC_KEYS` behind each term the criterion uses.
-
-    ``"main"`` is ``measure_window`` (e.g. ``peak_single_support``); the other keys are
-    the weighted terms of :data:`~harmonic_gait.tune.study.WEIGHT_TERMS` with a non-zero
-    weight.
-    """
-    other_window = "steady" if criterion.window == "single_support" else "single_support"
-    other_measure = "rms" if criterion.measure == "peak" else "peak"
-    names = {
-        "other_window": f"{criterion.measure}_{other_window}",
-        "other_measure": f"{other_measure}_{criterion.window}",
-        "drive_torque_peak": "drive_torque_peak",
-        "drive_torque_rms": "drive_torque_rms",
-    }
-    used = {term: names[term] for term, w in criterion.weights.items() if w}
-    return {"main": f"{criterion.measure}_{criterion.window}", **used}
-
-
-def _criterion_field(term: str) -> str:
-    return "criterion" if term == "main" else f"criterion.weights.{term}"
-
-
-def criterion_value(metrics: dict[str, float], criterion: Criterion) -> float:
-    """The criterion of docs/method.md §8 from an objective's metrics, in [N·m].
-
-    .. math::
-
-        J = \\operatorname{measure}_{window} |M_h| + \\sum_k w_k\\, term_k
-
-    Raises:
-        CriterionError: the objective did not measure a term the criterion needs.
-    """
-    value = 0.0
-    for term, key in criterion_metrics(criterion).items():
-        v = metrics.get(key)
-        if v is None or not math.isfinite(v):
-            raise CriterionError(
-                "<study>",
-                _criterion_field(term),
-                key,
-                f"the objective does not measure it; it measures: {', '.join(sorted(metrics))}",
-            )
-        value += float(v) if term == "main" else criterion.weights[term] * float(v)
-    return value
-
-
-def _window_stats(
-    moment: NDArray[np.float64], mask: NDArray[np.bool_], name: str
-) -> dict[str, float]:
-    """Peak and RMS of ``moment`` [N·m] over ``mask`` (``nan`` if the window is empty)."""
-    m = moment[mask]
-    m = m[np.isfinite(m)]
-    if m.size == 0:
-        return {f"peak_{name}": math.nan, f"rms_{name}": math.nan}
-    return {f"peak_{name}": float(np.max(m)), f"rms_{name}": float(np.sqrt(np.mean(m * m)))}
-
-
-@functools.lru_cache(maxsize=4)
-def _robot(path: str | None) -> Robot:
-    from harmonic_gait.robot.robotfile import load_robot
-
-    return load_robot(path)
-
-
-def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
-    """Cheap estimate of the foot moments from the planned walk (cart-table model).
-
-    The zero-moment point of the cart-table model (docs/method.md §9),
-
-    .. math::
-
-        p = c_{xy} - \\frac{z_c}{g}\\, \\ddot c_{xy},
-
-    with the whole robot's weight :math:`m g` on the feet gives the horizontal moment
-    about a support sole centre :math:`s`: :math:`|M_h| = m g\\, |p - s|` in single
-    support. In double support the load is shared so as to make the moments smallest:
-    :math:`m g` times the distance from :math:`p` to the segment joining the two sole
-    centres. No dynamics of the legs, no drives, no falls: a lower bound useful for a
-    quick pre-tuning of the CoM timing and for testing the optimisation machinery.
-    """
-    from harmonic_gait.gait.walk import plan_walk
-
-    walk = plan_walk(gait, study.steps)
-    frames = walk.frames()
-    mass = float(_robot(str(study.robot) if study.robot else None).total_mass)
-    com = frames.com[:, :2]
-    acc = frames.acceleration[:, [INDEX["com_x"], INDEX["com_y"]]]
-    zmp = com - (frames.com_z / GRAVITY) * acc
-    support = frames.support[:, :2]
-    swing = frames.swing_foot[:, :2]
-    airborne = frames["swing_z"] - frames.support[:, 2] > 1e-6
-    # distance from the ZMP to the support centre, or to the segment between the feet
-    d = swing - support
-    s = np.clip(
-        np.einsum("ij,ij->i", zmp - support, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12),
-        0.0,
-        1.0,
-    )
-    closest = np.where(airborne[:, None], support, support + s[:, None] * d)
-    moment = mass * GRAVITY * np.linalg.norm(zmp - closest, axis=1)
-    steady_modules = {m.index for m in walk.steady}
-    steady = np.isin(frames.module, list(steady_modules))
-    metrics = {
-        **_window_stats(moment, steady & airborne, "single_support"),
-        **_window_stats(moment, steady, "steady"),
-        "mean_speed": float(
-            (walk.modules[-1].com_end[0] - walk.modules[0].start[INDEX["com_x"]]) / walk.duration
-        ),
-    }
-    left = np.where(airborne & (frames.swing_side > 0), np.nan, moment)
-    right = np.where(airborne & (frames.swing_side < 0), np.nan, moment)
-    value = criterion_value(metrics, study.criterion)
-    return Evaluation(
-        feasible=True,
-        value=value,
-        metrics=metrics,
-        series={"t": frames.t, "moment_left": left, "moment_right": right},
-    )
-
-
-@functools.lru_cache(maxsize=4)
-def _simulator(path: str | None) -> Simulator:
-    from harmonic_gait.sim.simulation import Simulator
-
-    return Simulator(_robot(path))
-
-
-def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
-    """Simulate the walk on the detailed model and measure the foot moments (method §7, §8).
-
-    Runs :func:`harmonic_gait.sim.simulation.simulate_walk` for ``study.steps`` steady steps
-    on the study's robot (physics from its ``[simulation]`` table), with a simulator
-    built once per process, and judges the run with :func:`simulation_evaluation`.
-    """
-    from harmonic_gait.sim.simulation import simulate_walk
-
-    sim = _simulator(str(study.robot) if study.robot else None)
-    result = simulate_walk(gait, steps=study.steps, simulator=sim)
-    return simulation_evaluation(result, study.criterion)
-
-
-def simulation_evaluation(result: SimulationResult, criterion: Criterion) -> Evaluation:
-    """The :class:`Evaluation` of a simulated walk (docs/method.md §8).
-
-    Infeasible, in this order: a fall (cause: its time and kind), then a ZMP that left the
-    support sole, i.e. a minimum ZMP margin below zero in single support (the foot was
-    tipping about a sole edge; cause: the margin in [m]). Otherwise the criterion.
-    """
-    metrics = simulation_metrics(result)
-    if result.fall is not None:
-        return Evaluation.infeasible(str(result.fall), "fall", **metrics)
-    margin = metrics["zmp_margin_min"]
-    if margin < 0.0:
-        return Evaluation.infeasible(
-            f"ZMP left the sole: minimum margin {margin:.2g} m in single support "
-            "(the support foot was tipping)",
-            "zmp",
-            **metrics,
-        )
-    value = criterion_value(metrics, criterion)
-    return Evaluation(
-        feasible=True, value=value, metrics=metrics, series=simulation_series(result)
-    )
-
-
-def simulation_metrics(result: SimulationResult) -> dict[str, float]:
-    """Metrics of :data:`METRIC_KEYS` from a :class:`~harmonic_gait.sim.simulation.SimulationResult`."""
-    c = result.criteria
-    tau = np.asarray(result.series.torque)
-    out = {
-        "peak_single_support": c.single_support.peak,
-        "rms_single_support": c.single_support.rms,
-        "peak_steady": c.steady.peak,
-        "rms_steady": c.steady.rms,
-        "drive_torque_peak": c.torque_peak_max,
-        "drive_torque_rms": float(np.sqrt(np.mean(tau**2))) if tau.size else math.nan,
-        "mean_speed": c.mean_speed,
-        "zmp_margin_min": c.zmp_margin_min,
-        "steps_completed": float(c.steps_completed),
-    }
-    if result.fall is not None:
-        out["fall_time"] = float(result.fall.time)
-    return {k: float(v) for k, v in out.items()}
-
-
-def simulation_series(
-    result: SimulationResult, decimation: int = 10
-) -> dict[str, NDArray[np.float64]]:
-    """Horizontal foot moments over time (``nan`` out of contact), every n-th step."""
-    s = result.series
-    m = np.where(s.contact, s.horizontal_moment, np.nan)[::decimation]
-    return {"t": np.asarray(s.t)[::decimation], "moment_left": m[:, 0], "moment_right": m[:, 1]}
-
-
-BUILTIN: dict[str, Objective] = {"simulation": simulation_objective, "zmp": zmp_objective}
-
-MEASURED: dict[str, frozenset[str]] = {
-    "simulation": frozenset(METRIC_KEYS),
-    "zmp": frozenset(
-        {"peak_single_support", "rms_single_support", "peak_steady", "rms_steady", "mean_speed"}
-    ),
-}
-"""Metrics of :data:`METRIC_KEYS` each built-in objective measures (finite for a feasible
-walk; ``fall_time`` only when it falls)."""
-
-
-def check_criterion(study: StudySpec, objective: Objective) -> None:
-    """Refuse, before any trial, a criterion that needs a metric the objective lacks.
-
-    Only the built-in objectives declare what they measure (:data:`MEASURED`); a
-    user's objective that lacks a term stops the run at its first trial instead.
-
-    Raises:
-        CriterionError: naming the study file, the criterion field and the measured metrics.
-    """
-    name = next((k for k, fn in BUILTIN.items() if fn is objective), None)
-    if name is None:
-        return
-    measured = MEASURED[name]
-    for term, key in criterion_metrics(study.criterion).items():
-        if key not in measured:
-            raise CriterionError(
-                study.source,
-                _criterion_field(term),
-                study.criterion.weights.get(term, key),
-                f"objective '{name}' does not measure {key} (it measures: "
-                f"{', '.join(sorted(measured))}); drop the term or use objective 'simulation'",
-            )
-
-
-def resolve_objective(name: str, source: str = "<study>") -> Objective:
-    """The objective a study names: ``simulation``, ``zmp`` or ``package.module:function``.
-
-    Raises:
-        ConfigError: the module or function cannot be imported.
-    """
-    if name in BUILTIN:
-        return BUILTIN[name]
-    module_name, _, attr = name.partition(":")
-    try:
-        fn = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(source, "study.objective", name, f"cannot import it: {exc}") from None
-    if not callable(fn):
-        raise ConfigError(
-            source, "study.objective", name, "not a callable (gait, study) -> Evaluation"
-        )
-    return fn
-
-
-def evaluate(
-    gait_or_params: Gait | dict[str, float], study: StudySpec, objective: Objective | None = None
-) -> Evaluation:
-    """Evaluate one gait (or a parameter set of the study) with the study's objective.
-
-    A gait the generator refuses, an unreachable frame or a fall gives an infeasible
-    :class:`Evaluation` naming the cause; other exceptions propagate.
-
-    Raises:
-        CriterionError: the objective does not measure a term of the study's criterion
-            (the study's mistake, the same for every gait).
-    """
-    fn = objective or resolve_objective(study.objective, study.source)
-    try:
-        gait = (
-            study.gait_of(gait_or_params) if isinstance(gait_or_params, dict) else gait_or_params
-        )
-        return fn(gait, study)
-    except CriterionError:
-        raise  # the study's mistake, not the gait's: stop rather than prune every trial
-    except UnreachablePoseError as exc:
-        return Evaluation.infeasible(f"IK: {exc}", "ik")
-    except (GaitError, ConfigError) as exc:
-        return Evaluation.infeasible(f"gait refused: {exc}", "gait")
-
 
 # ---------------------------------------------------------------------------------------
 # storage, sampler, study
@@ -1534,7 +1194,9 @@ __all__ = [
     "resolve_objective",
     "run_worker",
     "simulation_evaluation",
+    "simulation_metrics",
     "simulation_objective",
+    "simulation_series",
     "start_trial",
     "stored_counts",
     "write_results",
