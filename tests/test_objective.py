@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -25,6 +27,7 @@ from harmonic_gait.tune.objective import (
     METRIC_KEYS,
     CriterionError,
     Evaluation,
+    _window_stats,
     check_criterion,
     criterion_metrics,
     criterion_value,
@@ -40,6 +43,10 @@ from harmonic_gait.tune.study import Criterion, StudySpec, load_study_preset
 
 G = 9.81
 """Standard gravity [m/s²], as the cart-table model uses it."""
+
+TALOS = Path(objective_module.__file__).parents[1] / "robots" / "talos.toml"
+"""A shipped robot other than the default laboratory biped (lighter, and the paper's gait
+asks it for a CoM height it cannot reach)."""
 
 METRICS = {
     "peak_single_support": 100.0,
@@ -196,6 +203,24 @@ def test_simulation_metrics_are_the_criteria_and_the_rms_torque() -> None:
     assert fell["fall_time"] == 4.5 and set(fell) == set(METRIC_KEYS)
 
 
+def test_no_torque_samples_give_no_rms_and_no_warning() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns on the mean of an empty array
+        m = simulation_metrics(_result(torque=np.zeros((0, 2))))  # type: ignore[arg-type]
+    assert math.isnan(m["drive_torque_rms"])
+
+
+def test_window_stats_over_one_sample_several_or_none() -> None:
+    moment = np.array([3.0, math.nan, 4.0, 12.0])
+    one = _window_stats(moment, np.array([False, False, True, False]), "w")
+    assert one == {"peak_w": 4.0, "rms_w": 4.0}
+    # nan samples are dropped: sqrt((9 + 16 + 144) / 3)
+    every = _window_stats(moment, np.ones(4, dtype=bool), "w")
+    assert every == {"peak_w": 12.0, "rms_w": pytest.approx(math.sqrt(169.0 / 3.0), rel=1e-12)}
+    only_nan = _window_stats(moment, np.array([False, True, False, False]), "w")
+    assert math.isnan(only_nan["peak_w"]) and math.isnan(only_nan["rms_w"])
+
+
 def test_simulation_series_keeps_every_tenth_sample_and_blanks_the_foot_in_the_air() -> None:
     r = _result(torque=TORQUE)
     s = simulation_series(r)  # type: ignore[arg-type]
@@ -264,8 +289,12 @@ def test_zmp_objective_matches_a_frame_by_frame_cart_table(study: StudySpec) -> 
     """|M_h| = m g |p - s| in single support, m g dist(p, [s, swing]) in double support."""
     from harmonic_gait.gait.walk import plan_walk
 
+    # fewer steady steps than the gait file's own: the study's count is the one walked
+    study = _with(study, steps=2)
+    assert study.start.gait.steps != 2
     ev = zmp_objective(study.start, study)
-    walk = plan_walk(study.start, study.steps)
+    walk = plan_walk(study.start, 2)
+    assert len(walk.steady) == 2
     f = walk.frames()
     mg = load_robot().total_mass * G
     steady = {m.index for m in walk.steady}
@@ -307,8 +336,44 @@ def test_zmp_objective_matches_a_frame_by_frame_cart_table(study: StudySpec) -> 
     np.testing.assert_array_equal(ev.series["t"], f.t)
     np.testing.assert_allclose(ev.series["moment_left"], left, rtol=1e-9)
     np.testing.assert_allclose(ev.series["moment_right"], right, rtol=1e-9)
+    assert ev.series["t"][-1] == pytest.approx(walk.duration, rel=1e-12)
     # each foot swings in turn: both series have frames in the air
     assert np.isnan(ev.series["moment_left"]).any() and np.isnan(ev.series["moment_right"]).any()
+
+
+def test_zmp_moments_scale_with_the_studys_robot_mass(study: StudySpec) -> None:
+    """|M_h| = m g |p - s| with the same planned walk: in proportion to the mass."""
+    light = zmp_objective(study.start, _with(study, robot=TALOS))
+    default = zmp_objective(study.start, study)
+    ratio = load_robot(TALOS).total_mass / load_robot().total_mass
+    assert ratio < 0.9
+    for key in ("peak_single_support", "rms_single_support", "peak_steady", "rms_steady"):
+        assert light.metrics[key] == pytest.approx(ratio * default.metrics[key], rel=1e-9), key
+    assert light.metrics["mean_speed"] == default.metrics["mean_speed"]
+
+
+def test_simulation_objective_is_the_evaluation_of_the_simulated_walk(study: StudySpec) -> None:
+    """A short real walk: the objective equals simulating it directly and judging that."""
+    from harmonic_gait.sim.simulation import simulate_walk
+
+    short = _with(study, steps=1, criterion=Criterion("rms", "steady", {"drive_torque_rms": 0.1}))
+    ev = simulation_objective(short.start, short)
+    direct = simulate_walk(short.start, steps=1)
+    expected = simulation_metrics(direct)
+    assert ev.feasible and ev.metrics == pytest.approx(expected, rel=1e-9)
+    assert ev.value == pytest.approx(
+        expected["rms_steady"] + 0.1 * expected["drive_torque_rms"], rel=1e-9
+    )
+    assert ev.series is not None
+    np.testing.assert_array_equal(ev.series["t"], np.asarray(direct.series.t)[::10])
+
+
+def test_an_unreachable_robot_frame_is_an_ik_infeasible_trial(study: StudySpec) -> None:
+    """The paper's CoM height (1.2 m) is out of reach of the TALOS model: IK fails."""
+    ev = evaluate(study.start, _with(study, steps=1, robot=TALOS), simulation_objective)
+    assert (ev.feasible, ev.kind) == (False, "ik")
+    assert ev.cause.startswith("IK: t = 0.0000 s: cannot reach left sole")
+    assert "CoM (0.000, 0.000, 1.200) m" in ev.cause and "\n" not in ev.cause
 
 
 # -- what a study may ask of an objective --------------------------------------------------
@@ -349,6 +414,12 @@ def test_resolve_objective_by_builtin_name_or_import_path() -> None:
         ("no_such_module_xyz:f", "cannot import it: No module named 'no_such_module_xyz'"),
         ("harmonic_gait.tune.objective:nothing", "cannot import it: module "),
         ("harmonic_gait.tune.objective:METRIC_KEYS", "not a callable (gait, study) -> Evaluation"),
+        # the module is what comes before the first colon
+        (
+            "harmonic_gait.tune.objective:zmp_objective:x",
+            "cannot import it: module 'harmonic_gait.tune.objective' has no attribute "
+            "'zmp_objective:x'",
+        ),
     ],
 )
 def test_an_objective_that_cannot_be_imported_is_a_config_error(name: str, reason: str) -> None:
@@ -361,6 +432,9 @@ def test_an_objective_that_cannot_be_imported_is_a_config_error(name: str, reaso
     )
     assert info.value.allowed.startswith(reason)
     assert "\n" not in str(info.value)
+    with pytest.raises(ConfigError) as info:
+        resolve_objective(name)
+    assert info.value.source == "<study>"
 
 
 # -- evaluate: what an objective raises ----------------------------------------------------
@@ -387,8 +461,8 @@ def raises_other(gait: Gait, study: StudySpec) -> Evaluation:
 
 
 def speed_objective(gait: Gait, study: StudySpec) -> Evaluation:
-    """The gait's speed as the value: shows which gait the objective was given."""
-    return Evaluation(feasible=True, value=gait.gait.speed)
+    """The gait's speed [m/s] plus 1000 times the study's steps: shows what it was given."""
+    return Evaluation(feasible=True, value=gait.gait.speed + 1000.0 * study.steps)
 
 
 @pytest.mark.parametrize(
@@ -423,11 +497,15 @@ def test_evaluate_applies_a_parameter_set_and_uses_the_studys_objective(
 ) -> None:
     speed = round(study.start.gait.speed * 0.9, 3)
     assert speed != study.start.gait.speed
-    assert evaluate({"gait.speed": speed}, study, speed_objective).value == speed
-    assert evaluate(study.start, study, speed_objective).value == study.start.gait.speed
-    # no objective given: the one the study names
+    steps = 1000.0 * study.steps
+    assert evaluate({"gait.speed": speed}, study, speed_objective).value == speed + steps
+    assert evaluate(study.start, study, speed_objective).value == study.start.gait.speed + steps
+    # no objective given: the one the study names, resolved in the study file's name
     named = _with(study, objective="test_objective:speed_objective")
-    assert evaluate(study.start, named).value == study.start.gait.speed
+    assert evaluate(study.start, named).value == study.start.gait.speed + steps
+    with pytest.raises(ConfigError) as info:
+        evaluate(study.start, _with(study, objective="no_such_module_xyz:f"))
+    assert (info.value.source, info.value.field) == (study.source, "study.objective")
     # a parameter the gait model refuses is a refused gait, not an error
     refused = evaluate({"gait.speed": -1.0}, study, speed_objective)
     assert (refused.feasible, refused.kind) == (False, "gait")
