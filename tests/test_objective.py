@@ -285,16 +285,37 @@ def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(math.dist(p, a + t * ab))
 
 
-def test_zmp_objective_matches_a_frame_by_frame_cart_table(study: StudySpec) -> None:
+START_LEAN = """
+[[element]]
+name = "start_lean"
+component = "com_x"
+t_b = 1.0
+T = 1.5
+H = 0.05
+kind = "harmonic"
+modules = "start"
+"""
+"""An extra element moving the CoM 5 cm forward in the start module [m]."""
+
+
+def test_zmp_objective_matches_a_frame_by_frame_cart_table(
+    study: StudySpec, tmp_path: Path
+) -> None:
     """|M_h| = m g |p - s| in single support, m g dist(p, [s, swing]) in double support."""
+    from harmonic_gait.gait.gaitfile import load_gait
     from harmonic_gait.gait.walk import plan_walk
 
-    # fewer steady steps than the gait file's own: the study's count is the one walked
-    study = _with(study, steps=2)
+    path = tmp_path / "lean.toml"
+    study.start.save(path)
+    path.write_text(path.read_text() + START_LEAN)
+    # fewer steady steps than the gait file's own: the study's count is the one walked;
+    # the start module moves the CoM forward too: the mean speed counts it
+    study = _with(study, steps=2, start=load_gait(path))
     assert study.start.gait.steps != 2
     ev = zmp_objective(study.start, study)
     walk = plan_walk(study.start, 2)
     assert len(walk.steady) == 2
+    assert walk.modules[1].start[INDEX["com_x"]] == pytest.approx(0.05, rel=1e-9)
     f = walk.frames()
     mg = load_robot().total_mass * G
     steady = {m.index for m in walk.steady}
