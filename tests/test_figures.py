@@ -179,7 +179,8 @@ def test_timing_figure_ends_with_the_module(walk: Walk) -> None:
     assert f"end of module ({module.duration:g} s)" in texts
     bars = [(p.get_x(), p.get_width()) for p in ax.patches]
     expected = [(e.t_b, e.T) for e in module.elements]
-    assert bars == pytest.approx(expected)
+    assert len(bars) == len(expected)
+    np.testing.assert_allclose(np.array(bars), np.array(expected), rtol=1e-6)
     assert ax.get_xlabel() == "time in module [s]"
     assert_legends_clear_of_data(fig)
 
