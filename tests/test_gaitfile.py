@@ -173,3 +173,21 @@ def test_written_gait_file_has_no_float_noise_or_denormals(tmp_path: Path) -> No
     # written again, the file is the same (rounding is idempotent)
     assert back.to_toml() == text
     assert gait.as_written().to_dict() == back.to_dict()
+
+
+def test_heading_is_an_angle_wrapped_into_plus_minus_pi(tmp_path) -> None:
+    """A heading a hair past pi (as the file's 1e-6 rounding writes 3.1415926535897927)
+    reads back as the same direction, not as an error."""
+    import math
+
+    gait = load_preset("paper", {"heading": math.pi - 1e-16})
+    path = tmp_path / "g.toml"
+    path.write_text(gait.to_toml(), encoding="utf-8")
+    back = load_gait(path).gait.heading
+    assert abs(back) <= math.pi
+    assert math.cos(back) == pytest.approx(-1.0) and abs(math.sin(back)) < 1e-6
+    assert load_preset("paper", {"heading": 3 * math.pi / 2}).gait.heading == pytest.approx(
+        -math.pi / 2
+    )
+    with pytest.raises(ConfigError, match=r"gait\.heading"):
+        load_preset("paper", {"heading": math.inf})

@@ -65,7 +65,8 @@ class GaitParams(BaseModel):
         turn_per_step: heading change per steady step in [rad], positive to the left.
         turns: optional heading change of every steady step in [rad] (a path of
             headings); overrides ``turn_per_step`` and must have ``steps`` entries.
-        heading: initial walking direction (yaw) in [rad].
+        heading: initial walking direction (yaw) in [rad]; any finite angle, wrapped into
+            [-pi, pi] (so a value rounded to the file's 1e-6 just past pi reads back).
         steps: number of steady modules between the start and the stop module.
         first_swing: the side that swings in the start module.
         rate: frame rate in [Hz].
@@ -87,12 +88,17 @@ class GaitParams(BaseModel):
     k_h: float = Field(default=1.0, ge=0.0, le=1.0)
     turn_per_step: float = Field(default=0.0, ge=-1.0, le=1.0)
     turns: list[float] | None = None
-    heading: float = Field(default=0.0, ge=-math.pi, le=math.pi)
+    heading: float = Field(default=0.0, allow_inf_nan=False)
     steps: int = Field(default=10, ge=0, le=100_000)
     first_swing: Literal["left", "right"] = "left"
     rate: float = Field(default=100.0, gt=0.0, le=100_000.0)
     foot_length: float = Field(default=0.32, gt=0.0, le=1.0)
     foot_width: float = Field(default=0.18, gt=0.0, le=1.0)
+
+    @field_validator("heading")
+    @classmethod
+    def _wrap_heading(cls, value: float) -> float:
+        return math.remainder(value, 2.0 * math.pi)
 
     @field_validator("turns")
     @classmethod
