@@ -189,7 +189,10 @@ def test_a_gait_written_and_read_back_gives_the_same_frames(
     speed = np.abs(a.velocity).max()
     bound = 2.0 * (speed * drift + 2e-6)
     for foot_a, foot_b in zip(feet_of(a), feet_of(b), strict=True):
-        np.testing.assert_allclose(foot_b, foot_a, rtol=0, atol=bound)
+        np.testing.assert_allclose(foot_b[:, :5], foot_a[:, :5], rtol=0, atol=bound)
+        # a yaw is an angle: a heading just past pi reads back wrapped to just past -pi
+        yaw_error = np.angle(np.exp(1j * (foot_b[:, 5] - foot_a[:, 5])))
+        np.testing.assert_allclose(yaw_error, 0.0, rtol=0, atol=bound)
     np.testing.assert_allclose(b.pose[:, 6:], a.pose[:, 6:], rtol=0, atol=bound)
     # and exactly the frames of the gait as written
     exact = plan_walk(gait.as_written()).evaluate(t)
