@@ -296,9 +296,7 @@ def _wait_http(url: str, proc: subprocess.Popen[str], timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise AssertionError(
-                f"hgait design exited: {proc.stderr.read() if proc.stderr else ''}"
-            )
+            raise AssertionError(f"hgait design exited with code {proc.returncode}")
         with contextlib.suppress(OSError), urllib.request.urlopen(url, timeout=2) as response:
             if response.status == 200:
                 return
@@ -315,15 +313,18 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def page(work: Path) -> Iterator[Page]:
     assert Path(CHROMIUM).exists(), "Debian's chromium is needed: apt-get install -y chromium"
     port = _free_port()
-    proc = subprocess.Popen(
-        [*HGAIT, "design", "--port", str(port), "--steps", "1"],
-        cwd=work,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    log = work / "server.log"  # the server's output, read on failure (a pipe could fill up)
+    with open(log, "w", encoding="utf-8") as out:
+        proc = subprocess.Popen(
+            [*HGAIT, "design", "--port", str(port), "--steps", "1"],
+            cwd=work,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+    url = f"http://127.0.0.1:{port}/"
     try:
-        _wait_http(f"http://127.0.0.1:{port}/", proc, timeout=60)
+        _wait_http(url, proc, timeout=60)
         with sync_playwright() as pw:
             browser = pw.chromium.launch(
                 executable_path=CHROMIUM,
@@ -331,13 +332,25 @@ def page(work: Path) -> Iterator[Page]:
             )
             pg = browser.new_page(viewport={"width": 1000, "height": 700})
             pg.set_default_timeout(30_000)
-            pg.goto(f"http://127.0.0.1:{port}/")
+            _goto(pg, url, proc, log)
             pg.get_by_text("Table 1 (measured").wait_for()
             yield pg
             browser.close()
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def _goto(page: Page, url: str, proc: subprocess.Popen[str], log: Path) -> None:
+    """Open ``url``; when that fails, the server's output says why (it may have exited
+    on the first connection, after answering the readiness poll)."""
+    from playwright.sync_api import Error as PlaywrightError
+
+    try:
+        page.goto(url)
+    except PlaywrightError as exc:
+        state = "exited" if proc.poll() is not None else "running"
+        raise AssertionError(f"{exc}; server {state}, output: {log.read_text()}") from exc
 
 
 def _input(page: Page, label: str) -> Locator:

@@ -88,17 +88,20 @@ class GaitParams(BaseModel):
     k_h: float = Field(default=1.0, ge=0.0, le=1.0)
     turn_per_step: float = Field(default=0.0, ge=-1.0, le=1.0)
     turns: list[float] | None = None
-    heading: float = Field(default=0.0, allow_inf_nan=False)
+    heading: float = Field(default=0.0, ge=-math.pi, le=math.pi)
     steps: int = Field(default=10, ge=0, le=100_000)
     first_swing: Literal["left", "right"] = "left"
     rate: float = Field(default=100.0, gt=0.0, le=100_000.0)
     foot_length: float = Field(default=0.32, gt=0.0, le=1.0)
     foot_width: float = Field(default=0.18, gt=0.0, le=1.0)
 
-    @field_validator("heading")
+    @field_validator("heading", mode="before")
     @classmethod
-    def _wrap_heading(cls, value: float) -> float:
-        return math.remainder(value, 2.0 * math.pi)
+    def _wrap_heading(cls, value: Any) -> Any:
+        """An angle: wrapped into [-pi, pi] before the range check (a number only)."""
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return math.remainder(float(value), 2.0 * math.pi)
+        return value
 
     @field_validator("turns")
     @classmethod
