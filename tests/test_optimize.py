@@ -950,3 +950,20 @@ def test_shipped_optimised_gait_halves_the_papers_single_support_peak() -> None:
     assert not before.fell and not after.fell
     assert after.criteria.single_support.peak <= 0.5 * before.criteria.single_support.peak
     assert after.criteria.mean_speed == pytest.approx(0.08, rel=0.05)
+
+
+def test_a_trial_finished_by_another_worker_is_recognised(tmp_path: Path) -> None:
+    """The double pop of an enqueued trial (optuna/optuna#4621): a worker whose tell is
+    refused goes on only when the stored trial is finished; an objective error (FAIL)
+    or no trial at all is re-raised."""
+    from harmonic_gait.tune.optimize import _taken_by_another_worker
+
+    opt = optuna.create_study(storage=f"sqlite:///{tmp_path / 'race.db'}")
+    opt.add_trial(optuna.trial.create_trial(state=TrialState.COMPLETE, value=1.0))
+    opt.add_trial(optuna.trial.create_trial(state=TrialState.FAIL))
+    opt.add_trial(optuna.trial.create_trial(state=TrialState.PRUNED))
+    assert _taken_by_another_worker(opt, [0]) is True
+    assert _taken_by_another_worker(opt, [1]) is False
+    assert _taken_by_another_worker(opt, [2]) is True
+    assert _taken_by_another_worker(opt, []) is False
+    assert _taken_by_another_worker(opt, [7]) is False

@@ -523,7 +523,13 @@ def run_worker(
     opt = optuna.load_study(
         study_name=study.name, storage=storage, sampler=make_sampler(study, seed=seed)
     )
-    trial_fn = make_trial_function(study, fn, budget)
+    objective_fn = make_trial_function(study, fn, budget)
+    current: list[int] = []
+
+    def trial_fn(trial: optuna.Trial) -> float:
+        current[:] = [trial.number]
+        return objective_fn(trial)
+
     done = [0]
 
     def count(_: optuna.Study, trial: FrozenTrial) -> None:
@@ -539,7 +545,24 @@ def run_worker(
         if c.finished + c.running >= budget:
             time.sleep(poll)  # the last trials run elsewhere; wait in case one dies
             continue
-        opt.optimize(trial_fn, n_trials=1, catch=(_SurplusError,), callbacks=[count])
+        current.clear()
+        try:
+            opt.optimize(trial_fn, n_trials=1, catch=(_SurplusError,), callbacks=[count])
+        except ValueError:
+            if not _taken_by_another_worker(opt, current):
+                raise
+            # Optuna let two processes pop the same enqueued trial (optuna/optuna#4621):
+            # the other one finished it first, and telling it again is refused; go on
+
+
+def _taken_by_another_worker(opt: optuna.Study, current: list[int]) -> bool:
+    """Whether the trial this worker was running is stored finished although its own
+    tell was refused: another process popped the same trial and finished it first. (An
+    error of the objective leaves the trial FAIL, never finished.)"""
+    if not current:
+        return False
+    trial = next((t for t in opt.get_trials(deepcopy=False) if t.number == current[0]), None)
+    return trial is not None and trial.state in FINISHED_STATES
 
 
 def _worker_entry(
