@@ -10,12 +10,11 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from harmonic_gait.gait.gaitfile import Gait, load_preset
+from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.sim.criteria import (
     SATURATION_FRACTION,
     MomentStats,
@@ -25,13 +24,10 @@ from harmonic_gait.sim.criteria import (
 from harmonic_gait.sim.drives import SimulationConfig
 from harmonic_gait.sim.series import SimSeries
 from harmonic_gait.sim.simulation import SimulationResult
+from synthetic import MODULE_T, Mod, Plan, plan_of, series_of, timeline
 
 GAIT = load_preset("paper")
 FOOT_L, FOOT_W = GAIT.gait.foot_length, GAIT.gait.foot_width
-DT = 0.1
-"""Sample spacing of the synthetic runs in [s]."""
-MODULE_T = 2.0
-"""Every synthetic module lasts 2 s; single support is its local time 0.5 to 1.5 s."""
 KINDS = ("start", "steady", "steady", "stop")
 SWING = (1, -1, 1, -1)  # +1: left swings, the right foot (index 1) supports
 SPIKE = 1000.0
@@ -40,39 +36,16 @@ AIRBORNE = 5000.0
 """Moment [N m] reported by a foot that is not in contact (must never count)."""
 
 
-@dataclass(frozen=True)
-class Mod:
-    kind: str
-    t_start: float
-    t_end: float
-
-
-@dataclass(frozen=True)
-class Plan:
-    modules: list[Mod]
-    gait: Gait
-
-    @property
-    def steady(self) -> list[Mod]:
-        return [m for m in self.modules if m.kind == "steady"]
-
-
-PLAN = Plan([Mod(k, i * MODULE_T, (i + 1) * MODULE_T) for i, k in enumerate(KINDS)], GAIT)
+PLAN = plan_of(KINDS, GAIT)
 
 
 def synthetic_series(n: int | None = None) -> SimSeries:
     """A 4-module walk sampled every 0.1 s (the first ``n`` samples): moments 3-4-5
     triangles with a known size per sample, spikes outside the whole walk and on a
     foot in the air, CoP and CoM on known paths."""
-    t = np.round(np.arange(round(len(KINDS) * MODULE_T / DT) + 1) * DT, 10)
-    module = np.minimum((t // MODULE_T).astype(np.int64), len(KINDS) - 1)
-    local = t - module * MODULE_T
-    swing = np.array(SWING, dtype=np.int64)[module]
-    single = (local >= 0.5 - 1e-9) & (local <= 1.5 + 1e-9)
-    support = np.where(swing > 0, 1, 0)
-    rows = np.arange(t.size)
-    contact = np.ones((t.size, 2), dtype=bool)
-    contact[rows[single], 1 - support[single]] = False
+    tl = timeline(SWING)
+    t, contact = tl.t, tl.contact
+    rows = np.arange(tl.n)
     size = np.stack([1.0 + rows % 7, 2.0 + rows % 5], axis=1)  # |M| / 5 per foot
     size[t < 0.5 - 1e-9] = SPIKE / 5
     size[t > 7.5 + 1e-9] = SPIKE / 5
@@ -91,32 +64,14 @@ def synthetic_series(n: int | None = None) -> SimSeries:
     torque = np.stack([100.0 * np.sin(t), 40.0 * t], axis=1)
     torque[30, 0] = 3000.0
     joint_velocities = np.stack([np.cos(t), 0.5 * t], axis=1)
-    zeros2 = np.zeros((t.size, 2))
-    series = SimSeries(
-        t=t,
-        module=module,
-        swing_side=swing,
-        single_support=single,
-        foot_force=force,
+    series = series_of(
+        tl,
         foot_moment=moment,
+        foot_force=force,
         cop=cop,
-        cop_world=cop.copy(),
-        sole_position=np.zeros((t.size, 2, 3)),
-        contact=contact,
-        ft_force=force.copy(),
-        ft_torque=moment.copy(),
-        zmp=zeros2,
-        base_position=np.zeros((t.size, 3)),
-        base_quaternion=np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1)),
-        base_rpy=np.zeros((t.size, 3)),
         com=com,
-        joints=zeros2,
-        joint_velocities=joint_velocities,
-        command=zeros2,
-        drive_command=zeros2,
         torque=torque,
-        qpos=np.zeros((t.size, 7)),
-        joint_names=("knee", "ankle"),
+        joint_velocities=joint_velocities,
     )
     return series if n is None else series.head(n)
 

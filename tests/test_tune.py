@@ -17,7 +17,7 @@ import subprocess
 import sys
 import textwrap
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,6 @@ from harmonic_gait.gait.gaitfile import Gait, load_gait, load_preset
 from harmonic_gait.robot.robotfile import LAB_BIPED
 from harmonic_gait.sim.criteria import compute_criteria
 from harmonic_gait.sim.drives import SimulationConfig
-from harmonic_gait.sim.series import SimSeries
 from harmonic_gait.sim.simulation import FallEvent, SimulationResult
 from harmonic_gait.tune.objective import simulation_evaluation
 from harmonic_gait.tune.tuning import (
@@ -38,33 +37,13 @@ from harmonic_gait.tune.tuning import (
     tune_gait,
     tune_parameters,
 )
+from synthetic import DT, plan_of, series_of, timeline
 
 GAIT = load_preset("paper")
-DT = 0.1
-"""Sample spacing of the hand-made run [s]."""
-MODULE_T = 2.0
-"""Each hand-made module lasts 2 s; single support is its local time 0.5 s to 1.5 s."""
 KINDS = ("start", "steady", "stop")
 
 
-@dataclass(frozen=True)
-class Mod:
-    kind: str
-    t_start: float
-    t_end: float
-
-
-@dataclass(frozen=True)
-class Plan:
-    modules: list[Mod]
-    gait: Gait
-
-    @property
-    def steady(self) -> list[Mod]:
-        return [m for m in self.modules if m.kind == "steady"]
-
-
-PLAN = Plan([Mod(k, i * MODULE_T, (i + 1) * MODULE_T) for i, k in enumerate(KINDS)], GAIT)
+PLAN = plan_of(KINDS, GAIT)
 
 
 def hand_made_run(spikes: dict[float, float], cop_x: dict[float, float]) -> SimulationResult:
@@ -72,15 +51,8 @@ def hand_made_run(spikes: dict[float, float], cop_x: dict[float, float]) -> Simu
     the swing foot off the ground in single support, a moment of ``spikes[t]`` on the
     support foot (both feet in double support) at the listed times [s], and the support
     foot's CoP at ``cop_x[t]`` [m] forward of the sole centre (0 elsewhere)."""
-    t = np.round(np.arange(round(len(KINDS) * MODULE_T / DT) + 1) * DT, 10)
-    module = np.minimum((t // MODULE_T).astype(np.int64), len(KINDS) - 1)
-    local = t - module * MODULE_T
-    swing = np.where(module % 2 == 0, 1, -1)  # +1: the left foot swings, the right supports
-    single = (local >= 0.5 - 1e-9) & (local <= 1.5 + 1e-9)
-    support = np.where(swing > 0, 1, 0)
-    rows = np.arange(t.size)
-    contact = np.ones((t.size, 2), dtype=bool)
-    contact[rows[single], 1 - support[single]] = False
+    tl = timeline(tuple(1 if i % 2 == 0 else -1 for i in range(len(KINDS))))
+    t, single, support, contact = tl.t, tl.single_support, tl.support, tl.contact
     size = np.full((t.size, 2), 1.0)  # |M_h| = 10 * size
     cop = np.zeros((t.size, 2, 2))
     for when, m in spikes.items():
@@ -97,33 +69,7 @@ def hand_made_run(spikes: dict[float, float], cop_x: dict[float, float]) -> Simu
     force[..., 2] = np.where(contact, 1000.0, 0.0)
     com = np.zeros((t.size, 3))
     com[:, 0] = GAIT.gait.speed * t  # walks exactly the planned speed
-    z2 = np.zeros((t.size, 2))
-    series = SimSeries(
-        t=t,
-        module=module,
-        swing_side=swing,
-        single_support=single,
-        foot_force=force,
-        foot_moment=moment,
-        cop=cop,
-        cop_world=cop.copy(),
-        sole_position=np.zeros((t.size, 2, 3)),
-        contact=contact,
-        ft_force=force.copy(),
-        ft_torque=moment.copy(),
-        zmp=z2,
-        base_position=np.zeros((t.size, 3)),
-        base_quaternion=np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1)),
-        base_rpy=np.zeros((t.size, 3)),
-        com=com,
-        joints=z2,
-        joint_velocities=z2,
-        command=z2,
-        drive_command=z2,
-        torque=z2,
-        qpos=np.zeros((t.size, 7)),
-        joint_names=("knee", "ankle"),
-    )
+    series = series_of(tl, foot_moment=moment, foot_force=force, cop=cop, com=com)
     end = float(t[-1])
     criteria = compute_criteria(
         series, walk=PLAN, end_time=end, torque_limit=1e9, velocity_limit=1e9
