@@ -10,6 +10,17 @@ long they took, and the cost of the per-tick send path (in the stream, and in a 
 loop). The commands are checked off the pacing loop (docs/streaming.md section 3), so
 the late-tick count of the run with commands should equal that of the run without.
 
+Late ticks come from the machine too (other processes, the hypervisor), so two runs of
+the same length rarely give the very same count. The benchmark therefore also prints:
+
+* the two-sided p-value that both runs have the same late-tick rate (given the total,
+  the count of the run with commands is binomial with p = 1/2 under equal rates);
+* each tick's lateness recomputed from the frames the listener received (sequence
+  number and send time), independently of the streamer's own count, and the late ticks
+  that fell while a command was being checked (from its sending to its reply) against
+  those elsewhere, as rates per second: a check that held up the pacing loop would show
+  as a run of late ticks inside those windows.
+
 Usage::
 
     python benchmarks/bench_stream.py                  # 500 Hz, 2 x 60 s, joints
@@ -28,6 +39,7 @@ import time
 from multiprocessing.connection import Connection
 
 import numpy as np
+from scipy.stats import binomtest
 
 from harmonic_gait.realtime.protocol import Command, FrameEncoder
 from harmonic_gait.realtime.streaming import (
@@ -73,7 +85,8 @@ class SineSource:
 
 
 def _commander(port: int, interval: float, stop: threading.Event, replies: list) -> None:
-    """Send :data:`STEP_COMMANDS` in turn, one every ``interval`` s; keep reply and delay.
+    """Send :data:`STEP_COMMANDS` in turn, one every ``interval`` s; keep each reply with
+    the monotonic times [ns] the command left and its reply came back.
 
     A benchmark may wait on the clock: this paces the commands, it checks nothing.
     """
@@ -84,17 +97,21 @@ def _commander(port: int, interval: float, stop: threading.Event, replies: list)
             if stop.wait(max(0.0, wake - time.monotonic())):
                 return
             wake += interval
-            t0 = time.monotonic()
+            t0 = time.monotonic_ns()
             sock.sendto(line.encode(), (LOOPBACK, port))
             try:
                 reply = sock.recv(4096).decode().strip()
             except TimeoutError:
                 reply = "(no reply)"
-            replies.append((line, reply, time.monotonic() - t0))
+            replies.append((line, reply, t0, time.monotonic_ns()))
 
 
 def _listener_process(conn: Connection, duration: float, interval: float | None) -> None:
-    """Receive the frames and, when ``interval`` is set, send the commands (this process)."""
+    """Receive the frames and, when ``interval`` is set, send the commands (this process).
+
+    Sends back the listener's statistics, the replies, and every frame's sequence number
+    and send time (the sender's monotonic clock, which this process shares)."""
+    sent: list[tuple[int, int]] = []
     with Listener(0, host=LOOPBACK) as listener:
         conn.send(listener.address[1])
         command_port = conn.recv()
@@ -105,11 +122,52 @@ def _listener_process(conn: Connection, duration: float, interval: float | None)
                 target=_commander, args=(command_port, interval, stop, replies)
             )
             commander.start()
-        stats = listener.run(duration=duration, idle_timeout=2.0, report_every=None)
+        stats = listener.run(
+            duration=duration,
+            idle_timeout=2.0,
+            report_every=None,
+            on_frame=lambda frame, _rx: sent.append((frame.seq, frame.send_ns)),
+        )
         stop.set()
         if commander is not None:
             commander.join()
-    conn.send((stats, replies))
+    conn.send((stats, replies, np.array(sent, dtype=np.int64).reshape(-1, 2)))
+
+
+def lateness_from_frames(sent: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each received tick's lateness in [ns] from the frames alone, and its send time.
+
+    The streamer's deadline of tick ``k`` is ``t0 + k / rate``; ``t0`` is taken as the
+    smallest ``send_ns - k / rate`` over the frames (the most punctual tick), so this is
+    measured independently of the streamer's own count.
+    """
+    seq, send_ns = sent[:, 0], sent[:, 1]
+    offset = send_ns - np.round(seq * (1e9 / rate)).astype(np.int64)
+    return offset - offset.min(), send_ns
+
+
+def attribute_late_ticks(
+    sent: np.ndarray, rate: float, threshold_ns: float, replies: list
+) -> tuple[int, int, float, float]:
+    """Late ticks (from the frames) while a command was being checked, and elsewhere.
+
+    A command is "being checked" from the moment it was sent until its reply came back
+    (the IK check runs off the pacing loop; docs/streaming.md section 3). Returns the
+    late ticks inside those windows, outside them, and the seconds inside and outside.
+    """
+    late, send_ns = lateness_from_frames(sent, rate)
+    inside = np.zeros(send_ns.shape, dtype=bool)
+    for _line, _reply, t_sent, t_reply in replies:
+        inside |= (send_ns >= t_sent) & (send_ns <= t_reply)
+    is_late = late > threshold_ns
+    span = (send_ns.max() - send_ns.min()) / 1e9 if send_ns.size > 1 else 0.0
+    t_inside = float(inside.sum()) / rate
+    return (
+        int((is_late & inside).sum()),
+        int((is_late & ~inside).sum()),
+        t_inside,
+        max(0.0, span - t_inside),
+    )
 
 
 def tight_loop_cost(n: int, joints: bool) -> tuple[float, float]:
@@ -147,7 +205,7 @@ def tight_loop_cost(n: int, joints: bool) -> tuple[float, float]:
 
 def run_once(
     args: argparse.Namespace, joints: bool, commands: float | None
-) -> tuple[StreamStats, ListenStats, list]:
+) -> tuple[StreamStats, ListenStats, list, np.ndarray]:
     """One stream; ``commands`` per 10 s from the listener's process, or none."""
     interval = None if commands is None else 10.0 / commands
     ctx = mp.get_context("spawn")
@@ -162,12 +220,12 @@ def run_once(
         ) as s:
             parent.send(s.command_address[1])  # type: ignore[index]
             stats = s.run(duration=args.duration)
-        heard, replies = parent.recv()
+        heard, replies, sent = parent.recv()
     finally:
         proc.join(timeout=40.0)
         if proc.is_alive():
             proc.terminate()
-    return stats, heard, replies
+    return stats, heard, replies, sent
 
 
 def make_source(args: argparse.Namespace, joints: bool) -> FrameSource:
@@ -186,7 +244,9 @@ def make_source(args: argparse.Namespace, joints: bool) -> FrameSource:
     return gen
 
 
-def report(title: str, stats: StreamStats, heard: ListenStats, replies: list) -> None:
+def report(
+    title: str, stats: StreamStats, heard: ListenStats, replies: list, sent: np.ndarray
+) -> None:
     us = 1e6
     print(title)
     print("  streamer")
@@ -227,14 +287,28 @@ def report(title: str, stats: StreamStats, heard: ListenStats, replies: list) ->
         f"    inter-arrival     mean {heard.interarrival_mean_s * us:.1f} us, "
         f"std {heard.interarrival_std_s * us:.1f} us, RFC 3550 jitter {heard.jitter_s * us:.1f} us"
     )
+    late, _ = lateness_from_frames(sent, stats.rate_hz)
+    print(
+        f"    from the frames   {int((late > stats.miss_threshold_s * 1e9).sum())} late ticks, "
+        f"longest run {longest_run(late > stats.miss_threshold_s * 1e9)}"
+    )
     if replies:
-        delays = sorted(delay for _, _, delay in replies)
+        delays = sorted((t_reply - t_sent) / 1e9 for _, _, t_sent, t_reply in replies)
         print(
             f"  replies           {len(replies)}, delay median {1e3 * delays[len(delays) // 2]:.0f} ms, "
             f"max {1e3 * delays[-1]:.0f} ms"
         )
-        for line, reply, delay in replies[: len(STEP_COMMANDS)]:
-            print(f"    {line!r:20} -> {reply[:70]}  ({1e3 * delay:.0f} ms)")
+        for line, reply, t_sent, t_reply in replies[: len(STEP_COMMANDS)]:
+            print(f"    {line!r:20} -> {reply[:70]}  ({(t_reply - t_sent) / 1e6:.0f} ms)")
+
+
+def longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of consecutive ``True`` in ``flags``."""
+    best = run = 0
+    for flag in flags.tolist():
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
 
 
 def main() -> None:
@@ -265,9 +339,23 @@ def main() -> None:
     commanded = run_once(args, joints, args.commands)
     report("run without commands", *quiet)
     report(f"run with {args.commands:g} step-changing commands per 10 s", *commanded)
+    n_quiet, n_cmd = quiet[0].misses, commanded[0].misses
+    # equal rates: given n_quiet + n_cmd late ticks over two runs of the same length,
+    # n_cmd is binomial(n, 1/2); a small p-value would say the commands add late ticks
+    p_value = binomtest(n_cmd, n_quiet + n_cmd, 0.5).pvalue if n_quiet + n_cmd else 1.0
     print(
-        f"late ticks: {quiet[0].misses} without commands, {commanded[0].misses} with "
-        f"({'equal' if quiet[0].misses == commanded[0].misses else 'NOT equal'})"
+        f"late ticks: {n_quiet} without commands, {n_cmd} with "
+        f"({'equal' if n_quiet == n_cmd else 'not equal'}; two-sided p = {p_value:.2f} "
+        "that the rates are equal)"
+    )
+    stats, _, replies, sent = commanded
+    inside, outside, t_in, t_out = attribute_late_ticks(
+        sent, stats.rate_hz, stats.miss_threshold_s * 1e9, replies
+    )
+    print(
+        f"while a command was checked: {inside} late ticks in {t_in:.2f} s "
+        f"({inside / t_in if t_in else 0.0:.2f}/s); otherwise {outside} in {t_out:.1f} s "
+        f"({outside / t_out if t_out else 0.0:.2f}/s)"
     )
     hot, enc = tight_loop_cost(100_000, joints)
     print(
