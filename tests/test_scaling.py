@@ -286,3 +286,18 @@ def test_a_preset_on_another_robot_is_scaled_with_a_one_line_note(tmp_path, caps
     assert note.startswith("hgait: scaled gait 'paper' to big (docs/method.md §14): ")
     assert "step_length 0.4 -> 0.8" in note and "lift_height" not in note  # --set is kept
     assert "FK round trip" in captured.out
+
+
+def test_fit_scales_its_base_preset_to_the_robot_as_simulate_does(tmp_path, capsys):
+    """``hgait fit --robot`` fits the pendulum at the *scaled* preset's speed and step:
+    every length doubles, time stretches by sqrt(2), so speed grows by sqrt(2)."""
+    big = lab_copy(tmp_path, "big", scale=2.0)
+    out = tmp_path / "fit.toml"
+    argv = ["fit", "--preset", "paper", "--robot", str(big.path), "--modules", "steady"]
+    assert main([*argv, "--layers", "0", "-o", str(out)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("hgait: scaled gait 'paper' to big"), err
+    fitted = load_gait(out).gait
+    assert fitted.step_length == pytest.approx(2.0 * PAPER["step_length"], abs=1e-6)
+    assert fitted.speed == pytest.approx(math.sqrt(2.0) * PAPER["speed"], abs=1e-6)
+    assert fitted.com_height == pytest.approx(2.0 * 1.2, abs=1e-6)

@@ -22,7 +22,7 @@ from harmonic_gait.gait.gaitfile import Gait, load_preset
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
-from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.simulation import Simulator, stabilised_options
 from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 from harmonic_gait.viz.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
@@ -47,7 +47,7 @@ def run_paper_job(
     out: str | Path,
     *,
     gait: Gait | None = None,
-    robot: str | Path | None = None,
+    robot: Robot | str | Path | None = None,
     steps: int | None = None,
     log: Callable[[str], None] = print,
 ) -> JobResult:
@@ -89,7 +89,7 @@ def run_paper_job(
     }
     log(f"walk: {len(walk.modules)} modules, {walk.duration:.1f} s, {len(frames)} frames")
 
-    robot_model = load_robot(robot)
+    robot_model = robot if isinstance(robot, Robot) else load_robot(robot)
     t_ik = time.perf_counter()
     traj = WholeBodyIK(robot_model).solve_frames(frames, gait.gait.k_h)
     ik_s = time.perf_counter() - t_ik

@@ -15,6 +15,7 @@ from harmonic_gait.commands.common import (
     add_robot_argument,
     checked_by,
     gait_from_args,
+    gait_on_robot,
     nonnegative_float,
     nonnegative_int,
     value_type,
@@ -127,15 +128,17 @@ def _fit_modules(text: str) -> tuple[str, ...]:
 
 
 def run_fit(args: argparse.Namespace) -> int:
+    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.simplified.fit import fit_gait, plot_fit
 
-    base = gait_from_args(args)
+    robot = load_robot(args.robot)
+    base = gait_on_robot(args, gait_from_args(args), robot)  # a preset scaled (§14)
     overrides = dict(parse_override(text) for text in args.overrides)
     com_height = base.gait.com_height if "com_height" in overrides else None
     fit = fit_gait(
         base,
         com_height=com_height,
-        robot=args.robot,
+        robot=robot,
         layers=args.layers,
         zmp_inset=args.zmp_inset,
         modules=args.modules,
@@ -163,13 +166,15 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_compare(args: argparse.Namespace) -> int:
+    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.simplified.compare import compare_gaits
 
-    base = gait_from_args(args)
+    robot = load_robot(args.robot)
+    base = gait_on_robot(args, gait_from_args(args), robot)  # a preset scaled (§14)
     specs = [g for g in args.gaits]
     table = compare_gaits(
         specs,
-        robot=args.robot,
+        robot=robot,
         steps=args.steps,
         base=base,
         log=lambda msg: print(msg, flush=True),
