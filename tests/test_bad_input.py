@@ -292,6 +292,11 @@ CASES: list[Case] = [
     case("tune-jobs-zero", "--jobs", "tune --robot {lab_toml} --speed 0.1 --jobs 0 --out o0"),
     case("tune-steps-zero", "--steps", "tune --robot {lab_toml} --speed 0.1 --steps 0 --out o0"),
     case("tune-seed-negative", "--seed", "tune --robot {lab_toml} --speed 0.1 --seed -1 --out o0"),
+    case(
+        "tune-stabiliser-word",
+        "--stabiliser",
+        "tune --robot {lab_toml} --speed 0.1 --stabiliser yes --out o0",
+    ),
     case("tune-name-empty", "--name", "tune --robot {lab_toml} --speed 0.1 --name '' --out o0"),
     case("tune-unwritable", "--out", "tune --robot {lab_toml} --speed 0.1 --out {unwritable}"),
     case("tune-out-missing", "--out", "tune --robot {lab_toml} --speed 0.1"),

@@ -74,6 +74,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--seed", type=nonnegative_int, default=1, metavar="S", help="CMA-ES seed (default: 1)"
     )
     p.add_argument(
+        "--stabiliser",
+        choices=("on", "off"),
+        default="off",
+        help="simulate every trial with the robot file's [stabiliser] in the loop "
+        "(docs/method.md §16.7); off tunes open loop, the paper's method (default: off)",
+    )
+    p.add_argument(
         "--name",
         type=value_type(Annotated[str, Field(min_length=1, max_length=200)]),
         metavar="NAME",
@@ -105,6 +112,7 @@ def run_tune(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         steps=args.steps,
         seed=args.seed,
+        stabiliser=args.stabiliser == "on",
         name=args.name,
         storage=args.storage,
         progress=not args.no_progress,

@@ -280,11 +280,14 @@ def simulation_objective(gait: Gait, study: StudySpec) -> Evaluation:
 
 def simulate_study_walk(gait: Gait, study: StudySpec) -> SimulationResult:
     """The walk of ``gait`` over ``study.steps`` steady steps, simulated on the study's
-    robot with a simulator built once per process (what every simulating objective runs)."""
-    from harmonic_gait.sim.simulation import simulate_walk
+    robot with a simulator built once per process (what every simulating objective runs);
+    with the robot file's ``[stabiliser]`` in the loop when ``study.stabiliser``
+    (docs/method.md §16)."""
+    from harmonic_gait.sim.simulation import simulate_walk, stabilised_options
 
     sim = _simulator(str(study.robot) if study.robot else None)
-    return simulate_walk(gait, steps=study.steps, simulator=sim)
+    options = stabilised_options(sim.robot) if study.stabiliser else None
+    return simulate_walk(gait, steps=study.steps, options=options, simulator=sim)
 
 
 def simulation_evaluation(result: SimulationResult, criterion: Criterion) -> Evaluation:

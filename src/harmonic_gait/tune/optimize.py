@@ -271,6 +271,8 @@ def study_fingerprint(study: StudySpec) -> dict[str, Any]:
             {"path": p.path, "low": p.low, "high": p.high, "log": p.log, "step": p.step}
             for p in study.parameters
         ],
+        # only when closed loop, so that open-loop studies stored before it still resume
+        **({"stabiliser": True} if study.stabiliser else {}),
     }
 
 

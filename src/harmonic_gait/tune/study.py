@@ -99,6 +99,7 @@ class _Study(BaseModel):
     objective: str = "simulation"
     fixed: list[str] = []
     heartbeat: int = Field(default=10, ge=1, le=3600)
+    stabiliser: bool = False
 
     @field_validator("objective")
     @classmethod
@@ -225,6 +226,8 @@ class StudySpec:
         heartbeat: trial heartbeat interval in [s] (stale running trials fail after 3x).
         gait_steps: ``gait.steps`` of the starting gait as written (``start`` walks
             ``steps``); the best gait file gets it back.
+        stabiliser: simulate every trial with the robot file's ``[stabiliser]`` in the
+            loop (docs/method.md §16); ``False``: open loop, the paper's method.
     """
 
     name: str
@@ -244,6 +247,7 @@ class StudySpec:
     parameters: tuple[ParameterSpec, ...]
     heartbeat: int = 10
     gait_steps: int | None = None
+    stabiliser: bool = False
 
     @property
     def x0(self) -> dict[str, float]:
@@ -430,6 +434,7 @@ def study_from_dict(
         parameters=tuple(params),
         heartbeat=s.heartbeat,
         gait_steps=gait_steps,
+        stabiliser=s.stabiliser,
     )
 
 

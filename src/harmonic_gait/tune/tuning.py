@@ -105,6 +105,14 @@ def speed_error(result: SimulationResult, speed: float) -> float:
     return abs(result.criteria.mean_speed / speed - 1.0)
 
 
+def unwalked_fraction(result: SimulationResult) -> float:
+    """The part of the planned walk a fall left undone, :math:`(T_{plan} - t_{fall}) /
+    T_{plan}` in [0, 1] (0 without a fall)."""
+    if result.fall is None:
+        return 0.0
+    return max(0.0, result.duration - result.fall.time) / result.duration
+
+
 def tipping_fraction(result: SimulationResult, foot_size: tuple[float, float]) -> float:
     """Share of the whole walk's single-support samples whose ZMP margin
     (docs/method.md §8.4) is below zero, for a sole ``foot_size`` (length, width) [m]:
@@ -139,7 +147,7 @@ def feasibility_deficit(
     or slow walk, and a later fall better than an earlier one.
     """
     if result.fall is not None:
-        return 1.0 + max(0.0, result.duration - result.fall.time) / result.duration
+        return 1.0 + unwalked_fraction(result)
     tipping = tipping_fraction(result, foot_size)
     error = speed_error(result, speed)
     off_speed = error - SPEED_TOLERANCE if error > SPEED_TOLERANCE else 0.0
@@ -289,9 +297,10 @@ def study_document(
     objective: str,
     vary: dict[str, list[float]],
     elements: list[dict[str, Any]],
+    stabiliser: bool = False,
 ) -> dict[str, Any]:
     """A study file's document (:mod:`harmonic_gait.tune.study`) for one stage: the
-    whole-walk criterion, speed and step fixed."""
+    whole-walk criterion, speed and step fixed; closed loop when ``stabiliser``."""
     return {
         "study": {
             "name": name,
@@ -304,6 +313,7 @@ def study_document(
             "sigma0": sigma0,
             "objective": objective,
             "fixed": ["gait.speed", "gait.step_length", "gait.foot_spacing"],
+            **({"stabiliser": True} if stabiliser else {}),
         },
         "criterion": {"measure": WHOLE_WALK.measure, "window": WHOLE_WALK.window},
         "vary": vary,
@@ -407,6 +417,7 @@ def tune_gait(
     jobs: int = 1,
     steps: int = 4,
     seed: int = 1,
+    stabiliser: bool = False,
     name: str | None = None,
     storage: str | None = None,
     progress: bool = True,
@@ -430,6 +441,8 @@ def tune_gait(
         steps: steady steps simulated per trial.
         seed: CMA-ES seed (with ``jobs = 1`` and ``trials``, the same seed gives the same
             gait).
+        stabiliser: simulate every trial of both stages with the robot file's
+            ``[stabiliser]`` in the loop (docs/method.md §16.7); ``False``: open loop.
         name: ``gait.name`` of the tuned gait (default ``<robot>-v<speed>``).
         storage: RDB URL (default ``sqlite:///OUT/study.db``).
         progress: progress bars.
@@ -470,6 +483,8 @@ def tune_gait(
         "step_length": L,
         "steps": steps,
         "seed": seed,
+        # only when closed loop, so that open-loop tunes written before it still resume
+        **({"stabiliser": True} if stabiliser else {}),
     }
     _check_same_request(out, request)
     budget = MAX_TRIALS if minutes is not None else (trials or 100)
@@ -506,6 +521,7 @@ def tune_gait(
         objective=FEASIBILITY_OBJECTIVE,
         vary=vary,
         elements=elements,
+        stabiliser=stabiliser,
     )
     study1 = _write_study(out / "study-feasibility.toml", doc1)
     say(
@@ -549,6 +565,7 @@ def tune_gait(
         objective=CRITERION_OBJECTIVE,
         vary=vary,
         elements=study_elements,
+        stabiliser=stabiliser,
     )
     study2 = _write_study(out / "study.toml", doc2)
     say(f"stage 2: CMA-ES on the {WHOLE_WALK.label} from trial {r1.best_number} of stage 1")

@@ -1,0 +1,140 @@
+"""The stabiliser's gain search and studies closed loop (docs/method.md §16.6–§16.7)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from harmonic_gait.control.stabiliser import StabiliserConfig, stabiliser_config
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.perturbations import Perturbations, Push
+from harmonic_gait.sim.simulation import NO_CORRECTION, SimOptions, simulate_walk
+from harmonic_gait.tune.gains import (
+    FALL_SCORE,
+    GAIN_SPACE,
+    GainCase,
+    config_of,
+    gain_params,
+    score_gains,
+)
+from harmonic_gait.tune.objective import simulate_study_walk
+from harmonic_gait.tune.optimize import study_fingerprint
+from harmonic_gait.tune.study import study_from_dict
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+def test_searched_gains_land_in_their_fields_and_nothing_else_moves():
+    """The two damping names fill the tuple's roll and pitch entries, the others their own
+    fields; every field not searched keeps the base's value; the inverse gives them back."""
+    base = StabiliserConfig(ankle_limit=0.2, cop_limit=(0.1, 0.06))
+    params = {name: 0.5 * (low + high) for name, (low, high, _) in GAIN_SPACE.items()}
+    params["ankle_damping_roll"], params["ankle_damping_pitch"] = 1234.0, 567.0
+    cfg = config_of(base, params)
+    assert cfg.ankle_damping == (1234.0, 567.0)
+    assert cfg.dcm_gain == pytest.approx(4.0)  # the middle of [0, 8]
+    assert cfg.planned_cop_weight == pytest.approx(0.5)
+    assert (cfg.ankle_limit, cfg.cop_limit, cfg.rate) == (0.2, (0.1, 0.06), base.rate)
+    assert gain_params(cfg) == pytest.approx(params)
+    only_pitch = config_of(base, {"ankle_damping_pitch": 300.0})
+    assert only_pitch.ankle_damping == (base.ankle_damping[0], 300.0)
+
+
+def test_a_gain_the_table_refuses_is_a_config_error():
+    with pytest.raises(ConfigError, match="ankle_gain"):
+        config_of(StabiliserConfig(), {"ankle_gain": 1.0})
+    with pytest.raises(ConfigError, match=r"stabiliser\.ankle_damping"):
+        config_of(StabiliserConfig(), {"ankle_damping_roll": -1.0})
+
+
+def test_score_is_the_worse_of_the_two_target_ratios(robot):
+    """On the paper's start and stop modules: the figures are those of an independent
+    stabilised run through simulate_walk, the open loop those of an open-loop run, and
+    the score the larger of peak / (0.3 open) in single support and peak / (0.5 open)
+    over the whole walk; a gait that falls open loop only has to walk (scored=False)."""
+    gait = load_preset("paper")
+    cfg = stabiliser_config(robot)
+    case = GainCase("level", gait, 0)
+    case.prepare(robot)
+    open_loop = simulate_walk(gait, robot, steps=0).criteria
+    assert case.open_single_support == pytest.approx(open_loop.whole_walk_single_support.peak)
+    assert case.open_whole_walk == pytest.approx(open_loop.whole_walk.peak)
+    score = score_gains(cfg, [case])
+    closed = simulate_walk(gait, robot, steps=0, options=SimOptions(stabiliser=cfg)).criteria
+    ss, whole = closed.whole_walk_single_support.peak, closed.whole_walk.peak
+    assert score.feasible
+    assert score.figures["level"]["single_support"] == pytest.approx(ss)
+    assert score.figures["level"]["whole_walk"] == pytest.approx(whole)
+    expected = max(
+        ss / (0.3 * open_loop.whole_walk_single_support.peak),
+        whole / (0.5 * open_loop.whole_walk.peak),
+    )
+    assert score.value == pytest.approx(expected)
+    assert math.isnan(score.figures["level"]["mean_speed"])  # no steady step: not judged
+
+
+def test_a_fall_scores_above_every_walk_and_later_is_better(robot):
+    """The push of test_stabiliser (600 N to the right, 0.1 s, mid single support of the
+    start module) with every correction zero: the robot falls as open loop, so the case
+    (scored=False: it only has to walk) scores FALL_SCORE + the part of the walk left,
+    from the fall time of an independent open-loop run."""
+    push = Perturbations(pushes=(Push(t=3.3, fx=0.0, fy=-600.0, duration=0.1),))
+    gait = load_preset("paper")
+    case = GainCase("pushed", gait, 0, push, scored=False)
+    case.prepare(robot)
+    assert case.open_whole_walk is None  # not measured: it is not scored
+    score = score_gains(NO_CORRECTION, [case])
+    reference = simulate_walk(gait, robot, steps=0, options=SimOptions(perturbations=push))
+    assert reference.fall is not None
+    planned = float(reference.trajectory.t[-1] - reference.trajectory.t[0])
+    left = (planned - reference.fall.time) / planned
+    assert not score.feasible
+    assert score.value == pytest.approx(FALL_SCORE + left, abs=1e-3)
+    assert FALL_SCORE < score.value < FALL_SCORE + 1.0
+
+
+def _study(stabiliser: bool | None) -> dict:
+    study = {"name": "s", "gait": "paper", "steps": 0, "trials": 1}
+    if stabiliser is not None:
+        study["stabiliser"] = stabiliser
+    return {"study": study, "vary": {"gait.k_h": [0.5, 1.0]}}
+
+
+def test_a_study_with_the_stabiliser_simulates_its_trials_closed_loop(robot):
+    """``stabiliser = true`` in [study]: a trial's walk is the stabilised walk of the
+    robot file's table (an independent run through simulate_walk gives the same
+    moments); without it the open-loop walk, as before."""
+    closed_study = study_from_dict(_study(True))
+    open_study = study_from_dict(_study(None))
+    assert closed_study.stabiliser and not open_study.stabiliser
+    gait = closed_study.start
+    closed = simulate_study_walk(gait, closed_study)
+    opened = simulate_study_walk(gait, open_study)
+    assert closed.stabiliser == stabiliser_config(robot)
+    assert opened.stabiliser is None
+    reference = simulate_walk(
+        gait, robot, steps=0, options=SimOptions(stabiliser=stabiliser_config(robot))
+    )
+    assert closed.criteria.whole_walk.peak == pytest.approx(reference.criteria.whole_walk.peak)
+    assert not math.isclose(closed.criteria.whole_walk.peak, opened.criteria.whole_walk.peak)
+
+
+def test_the_loop_is_part_of_a_stored_study_and_open_loop_fingerprints_are_unchanged():
+    """A stored open-loop study (fingerprint without the key) still resumes; a closed-loop
+    study of the same name is a different study."""
+    closed = study_fingerprint(study_from_dict(_study(True)))
+    opened = study_fingerprint(study_from_dict(_study(False)))
+    assert "stabiliser" not in opened
+    assert closed == {**opened, "stabiliser": True}
+
+
+def test_a_study_stabiliser_that_is_no_boolean_is_one_line_naming_the_field():
+    with pytest.raises(ConfigError) as info:
+        study_from_dict(_study("maybe"))  # type: ignore[arg-type]
+    assert "study.stabiliser" in str(info.value) and "\n" not in str(info.value)
