@@ -138,3 +138,20 @@ def test_a_study_stabiliser_that_is_no_boolean_is_one_line_naming_the_field():
     with pytest.raises(ConfigError) as info:
         study_from_dict(_study("maybe"))  # type: ignore[arg-type]
     assert "study.stabiliser" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_shipped_stabilised_gait_halves_the_papers_whole_walk_peak_closed_loop(robot):
+    """``paper-stabilised`` (issue 11's whole-walk target, tuned with the stabiliser in the
+    loop): the paper's speed and step; with the stabiliser no fall and a whole-walk peak
+    foot moment at most half the paper preset's open loop (2 steady steps here, as in its
+    study; the 20-step figures, speed included, are in the preset's header: over 2 steps
+    the first steady modules still walk 6 % fast, as `paper-optimised`'s do)."""
+    paper = load_preset("paper")
+    tuned = load_preset("paper-stabilised")
+    assert (tuned.gait.speed, tuned.gait.step_length) == (paper.gait.speed, paper.gait.step_length)
+    before = simulate_walk(paper, robot, steps=2)
+    after = simulate_walk(
+        tuned, robot, steps=2, options=SimOptions(stabiliser=stabiliser_config(robot))
+    )
+    assert not before.fell and not after.fell
+    assert after.criteria.whole_walk.peak <= 0.5 * before.criteria.whole_walk.peak
