@@ -376,6 +376,25 @@ def test_a_folder_holding_another_tune_is_refused_before_any_work(tmp_path: Path
     assert sorted(p.name for p in out.iterdir()) == ["tune.json"]
 
 
+@pytest.mark.parametrize(("stored", "asked"), [(True, False), (False, True)])
+def test_a_folder_holding_a_tune_of_the_other_loop_is_refused(
+    tmp_path: Path, stored: bool, asked: bool
+) -> None:
+    """An open-loop tune does not continue a closed-loop one (docs/method.md §16.7), nor
+    the other way round: the request names the loop when it is closed."""
+    out = tmp_path / "tune"
+    out.mkdir()
+    request = {"robot": str(LAB_BIPED), "speed": 0.15, "step_length": 0.4, "steps": 4, "seed": 1}
+    if stored:
+        request["stabiliser"] = True
+    (out / "tune.json").write_text(json.dumps(request))
+    with pytest.raises(ConfigError) as info:
+        tune_gait(None, 0.15, out=out, trials=1, stabiliser=asked)
+    message = str(info.value)
+    assert "holds a tune with stabiliser = " in message and "\n" not in message
+    assert sorted(p.name for p in out.iterdir()) == ["tune.json"]
+
+
 # -- the shipped tunes -------------------------------------------------------------------
 
 

@@ -394,15 +394,16 @@ def _check_same_request(out: Path, request: dict[str, Any]) -> None:
     if not path.is_file():
         return
     stored = json.loads(path.read_text())
-    diff = {k: stored.get(k) for k in request if stored.get(k) != request[k]}
+    keys = [*request, *(k for k in stored if k not in request)]  # a key only one side has
+    diff = {k: stored.get(k) for k in keys if stored.get(k) != request.get(k)}
     if diff:
         k, v = next(iter(diff.items()))
         raise ConfigError(
             "--out",
             "out",
             str(out),
-            f"holds a tune with {k} = {v!r} (this one has {request[k]!r}); run it again with "
-            "the same arguments to continue it, or choose another folder",
+            f"holds a tune with {k} = {v!r} (this one has {request.get(k)!r}); run it again "
+            "with the same arguments to continue it, or choose another folder",
         )
 
 
