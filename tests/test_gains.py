@@ -19,6 +19,7 @@ from harmonic_gait.tune.gains import (
     config_of,
     gain_params,
     score_gains,
+    tune_gains,
 )
 from harmonic_gait.tune.objective import simulate_study_walk
 from harmonic_gait.tune.optimize import study_fingerprint
@@ -155,3 +156,24 @@ def test_shipped_stabilised_gait_halves_the_papers_whole_walk_peak_closed_loop(r
     )
     assert not before.fell and not after.fell
     assert after.criteria.whole_walk.peak <= 0.5 * before.criteria.whole_walk.peak
+
+
+def test_the_search_starts_at_the_given_table_and_resumes_its_study(robot, tmp_path):
+    """The first trial of a new study is the starting table itself (its stored score is
+    the formula of the module docstring over its stored figures); a second call adds its
+    trials to the same stored study."""
+    base = stabiliser_config(robot)
+    case = GainCase("level", load_preset("paper"), 0)
+    case.prepare(robot)
+    storage = f"sqlite:///{tmp_path / 'gains.db'}"
+    first = tune_gains(base, [case], trials=1, storage=storage, seed=3)
+    trial = first.trials[0]
+    assert trial.params == pytest.approx(gain_params(base))
+    fig = trial.user_attrs["figures"]["level"]
+    expected = max(
+        fig["single_support"] / (0.3 * case.open_single_support),
+        fig["whole_walk"] / (0.5 * case.open_whole_walk),
+    )
+    assert trial.value == pytest.approx(expected)
+    again = tune_gains(base, [case], trials=1, storage=storage, seed=3)
+    assert len(again.trials) == 2 and again.trials[0].params == trial.params

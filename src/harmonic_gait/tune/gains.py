@@ -24,6 +24,7 @@ that a later fall is better), a missed speed :data:`FALL_SCORE` + 1. The sampler
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Final
 
@@ -242,9 +243,11 @@ def tune_gains(
     x0 = {k: v for k, v in gain_params(base).items() if k in GAIN_SPACE}
     for name, (low, high, _) in GAIN_SPACE.items():
         x0[name] = min(max(x0[name], low), high)
-    sampler = optuna.samplers.CmaEsSampler(
-        x0=x0, sigma0=sigma0, seed=seed, warn_independent_sampling=False
-    )
+    with warnings.catch_warnings():  # as make_sampler: sigma0 is deprecated, not gone
+        warnings.simplefilter("ignore", FutureWarning)
+        sampler = optuna.samplers.CmaEsSampler(
+            x0=x0, sigma0=sigma0, seed=seed, warn_independent_sampling=False
+        )
     study = optuna.create_study(
         study_name=study_name,
         storage=make_storage(storage),
