@@ -163,7 +163,10 @@ def test_the_search_starts_at_the_given_table_and_resumes_its_study(robot, tmp_p
     the formula of the module docstring over its stored figures); a second call adds its
     trials to the same stored study."""
     base = stabiliser_config(robot)
-    case = GainCase("level", load_preset("paper"), 0)
+    # hand-given open-loop peaks [N m]: prepare() then only solves IK
+    case = GainCase(
+        "level", load_preset("paper"), 0, open_single_support=300.0, open_whole_walk=250.0
+    )
     case.prepare(robot)
     storage = f"sqlite:///{tmp_path / 'gains.db'}"
     first = tune_gains(base, [case], trials=1, storage=storage, seed=3)
@@ -171,8 +174,8 @@ def test_the_search_starts_at_the_given_table_and_resumes_its_study(robot, tmp_p
     assert trial.params == pytest.approx(gain_params(base))
     fig = trial.user_attrs["figures"]["level"]
     expected = max(
-        fig["single_support"] / (0.3 * case.open_single_support),
-        fig["whole_walk"] / (0.5 * case.open_whole_walk),
+        fig["single_support"] / (0.3 * 300.0),
+        fig["whole_walk"] / (0.5 * 250.0),
     )
     assert trial.value == pytest.approx(expected)
     again = tune_gains(base, [case], trials=1, storage=storage, seed=3)
