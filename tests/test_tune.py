@@ -161,13 +161,30 @@ def test_a_walk_off_the_requested_speed_has_a_deficit_beyond_the_tolerance() -> 
 # -- the search space --------------------------------------------------------------------
 
 
-def test_the_search_space_holds_the_start_and_keeps_each_window_in_its_module() -> None:
-    vary, elements = tune_parameters(GAIT)
-    T_m = GAIT.timing.module_duration
-    n = len(GAIT.element)
+def _off_grid(gait: Gait) -> Gait:
+    """``gait`` with its times off the gait file's 1e-6 grid, as a fitted gait's are (a
+    fit at 0.08 m/s gave ``T = 1.2336144``): every other window moved by 4.4e-7 s, and
+    ``lower_slow`` stretched to end 6e-7 s before its module does, so that its duration
+    is its own upper bound and lies 4e-7 s above a grid point."""
+    doc = gait.to_dict()
+    for window in doc["timing"].values():
+        if isinstance(window, dict):
+            window["t_b"] += 4.4e-7
+            window["T"] += 4.4e-7
+    slow = doc["timing"]["lower_slow"]
+    slow["t_b"] = gait.timing.lower_slow.t_b
+    slow["T"] = doc["timing"]["module_duration"] - slow["t_b"] - 6e-7
+    return Gait.from_dict(doc)
+
+
+@pytest.mark.parametrize("start", [GAIT, _off_grid(GAIT)], ids=["paper", "off-grid"])
+def test_the_search_space_holds_the_start_and_keeps_each_window_in_its_module(start) -> None:
+    vary, elements = tune_parameters(start)
+    T_m = start.timing.module_duration
+    n = len(start.element)
     assert [e["modules"] for e in elements] == ["start", "start"]
     assert all(e["H"] == 0.0 for e in elements)  # the first trial is the start gait
-    gait = Gait.from_dict({**GAIT.to_dict(), "element": [*GAIT.to_dict()["element"], *elements]})
+    gait = Gait.from_dict({**start.to_dict(), "element": [*start.to_dict()["element"], *elements]})
     for path, (low, high) in vary.items():
         parts = path.split(".")
         if parts[0] == "element":
@@ -177,14 +194,15 @@ def test_the_search_space_holds_the_start_and_keeps_each_window_in_its_module() 
             for p in parts[1:]:
                 value = value[p]
         assert low < high and low <= value <= high, path
+        assert round(low, 6) == low and round(high, 6) == high, path  # on the file grid
     for name in ("lift", "transfer", "lower_slow"):
         t_b_high = vary[f"timing.{name}.t_b"][1]
-        T = getattr(GAIT.timing, name).T
-        assert t_b_high + T <= T_m + 1e-9  # shifting alone never leaves the module
-        assert t_b_high + vary[f"timing.{name}.T"][1] <= T_m + 1e-6  # nor both upper bounds
-        assert t_b_high == pytest.approx(min(getattr(GAIT.timing, name).t_b + 0.08 * T_m, T_m - T))
+        t_b, T = getattr(start.timing, name).t_b, getattr(start.timing, name).T
+        assert t_b_high + T <= T_m + 2e-6  # shifting alone never leaves the module
+        assert t_b_high + vary[f"timing.{name}.T"][1] <= T_m + 3e-6  # nor both upper bounds
+        assert t_b_high == pytest.approx(min(t_b + 0.08 * T_m, T_m - T), abs=1e-6)
     assert f"element.{n}.H" in vary and f"element.{n + 1}.H" in vary
-    assert vary[f"element.{n + 1}.H"] == [-GAIT.gait.foot_width / 4, GAIT.gait.foot_width / 4]
+    assert vary[f"element.{n + 1}.H"] == [-start.gait.foot_width / 4, start.gait.foot_width / 4]
 
 
 # -- small tunes -------------------------------------------------------------------------

@@ -216,8 +216,14 @@ def initial_base(robot: Robot, speed: float, step_length: float | None) -> Scale
 
 
 def _interval(low: float, high: float, value: float) -> list[float]:
-    """``[low, high]`` widened to contain ``value``, rounded to the gait file grid."""
-    return [round(min(low, value), 6), round(max(high, value), 6)]
+    """``[low, high]`` widened to contain ``value``, rounded outward to the gait file's
+    1e-6 grid (a value off the grid, as a fitted time is, stays inside its bounds)."""
+    lo, hi = round(min(low, value), 6), round(max(high, value), 6)
+    if lo > value:
+        lo = round(lo - 1e-6, 6)
+    if hi < value:
+        hi = round(hi + 1e-6, 6)
+    return [lo, hi]
 
 
 def tune_parameters(gait: Gait) -> tuple[dict[str, list[float]], list[dict[str, Any]]]:
