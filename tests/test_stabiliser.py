@@ -13,18 +13,21 @@ import mujoco
 import numpy as np
 import pytest
 
-from harmonic_gait.control.sensors import SensorModel, SensorNoise, SensorReading
+from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
 from harmonic_gait.control.stabiliser import PlanTick, Stabiliser, StabiliserConfig
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.pose import SIDES
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.sim.perturbations import Perturbations, Push
+from harmonic_gait.sim.perturbations import Perturbations, Push, base_wrench
 from harmonic_gait.sim.simulation import (
     NO_CORRECTION,
+    ControlPlan,
     SimOptions,
     Simulator,
+    simulation_config,
     stabilised_options,
     standing_trajectory,
 )
@@ -314,3 +317,97 @@ def test_imu_attitude_is_against_gravity_on_a_slope(robot):
     np.testing.assert_allclose(r_imu.reshape(3, 3).T @ (0.0, 0.0, -1.0), r_world.T @ g, atol=1e-12)
     tilt = math.degrees(math.acos(-g[2]))
     assert tilt == pytest.approx(3.0, abs=1e-9)  # the reading is not the world attitude
+
+
+# -- the closed loop's stepping path against a plain reference loop ---------------------
+
+
+def _reference_closed_loop(sim, trajectory, frames, options):
+    """The closed loop written the plain way (docs/method.md §16.4): one physics step per
+    iteration; at every tick the reading of the sensors MuJoCo reports after the last
+    step, through the sensor model, and the plan of the step give the correction; every
+    step's command is the planned one plus the held correction, limited to the flow
+    limit at a tick and on every step after one the limit acted on. Returns the qpos
+    before each step, the command of each step, the sensordata after each step and the
+    steps where the limit acted."""
+    robot, m, d = sim.robot, sim.model, sim.data
+    n, dt, cfg = len(robot.joint_names), sim.config.timestep, options.stabiliser
+    duration = float(trajectory.t[-1] - trajectory.t[0])
+    t_sim = trajectory.t[0] + dt * np.arange(math.floor(duration / dt + 1e-9) + 1)
+    ctrl, _ = sim.controls(trajectory, t_sim)
+    state, warm = sim.settled_state(trajectory, ctrl[0])
+    control = ControlPlan.build(trajectory, frames, t_sim, ctrl[:, :n], m)
+    wrench = base_wrench(options.perturbations.pushes, t_sim, dt)
+    stab = Stabiliser(robot, cfg)
+    sensors = SensorModel(
+        n, noise=options.sensor_noise, latency=options.sensor_latency, seed=options.sensor_seed
+    )
+    every = round(1.0 / (cfg.rate * dt))
+    du_max = sim.config.drive.velocity_limit * dt
+    mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    d.qacc_warmstart[:] = warm
+    mujoco.mj_forward(m, d)
+    d.ctrl[:] = ctrl[0]
+    u, corr, limited, hits = ctrl[0, :n].copy(), np.zeros(n), False, 0
+    qpos, command, sensordata = [], [], []
+    for k in range(len(t_sim)):
+        if k % every == 0:
+            reading = sim.sensor_reading(SensorReading.empty(n), d.sensordata)
+            tick = control.fill(PlanTick.empty(n), k)
+            corr = stab.update(sensors.apply(reading), tick).copy()
+        target = ctrl[k, :n] + corr
+        if k % every == 0 or limited:
+            step = target - u
+            limited = bool(np.any(np.abs(step) > du_max))
+            if limited:
+                hits += 1
+                target = u + np.clip(step, -du_max, du_max)
+        u = target
+        qpos.append(d.qpos.copy())
+        command.append(u.copy())
+        d.ctrl[:n] = u
+        d.xfrc_applied[robot.base_body_id] = wrench[k]
+        mujoco.mj_step(m, d)
+        sensordata.append(d.sensordata.copy())
+    d.xfrc_applied[:] = 0.0
+    return np.array(qpos), np.array(command), np.array(sensordata), hits
+
+
+@pytest.mark.parametrize(
+    ("rate", "chunk_duration", "noise", "latency", "push"),
+    [
+        (500.0, 0.5, 1.0, 2, Push(t=2.5, fx=150.0, fy=-250.0, duration=0.1)),
+        (1000.0 / 3.0, 0.037, 0.0, 0, None),  # 3 steps a tick; 37-step chunks split them
+    ],
+)
+def test_stepping_loop_is_the_plain_reference_loop(
+    robot, rate, chunk_duration, noise, latency, push
+):
+    """The closed loop of :meth:`Simulator.run` (stretches between ticks, chunked
+    measurement) gives the series of the plain loop above on the first 3 s of the
+    short walk (weight shift and the first lift-off), with a flow limit low enough to
+    act at ticks and on the steps after them, sensor noise, latency and a push."""
+    sim = Simulator(robot, simulation_config(robot).with_drive(velocity_limit=0.3))
+    walk = plan_walk(load_preset("paper"), 0)
+    frames = walk.frames()
+    frames = frames.slice(frames.t <= 3.0)
+    traj = WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
+    options = SimOptions(
+        stabiliser=StabiliserConfig(rate=rate),
+        chunk_duration=chunk_duration,
+        sensor_noise=TYPICAL_NOISE.scaled(noise) if noise else None,
+        sensor_latency=latency,
+        sensor_seed=7,
+        perturbations=Perturbations(pushes=(push,) if push else ()),
+    )
+    result = sim.run(traj, frames=frames, options=options)
+    qpos, command, sensordata, hits = _reference_closed_loop(sim, traj, frames, options)
+    series = result.series
+    assert not result.fell and len(series) == len(qpos) == 3001
+    np.testing.assert_allclose(series.qpos, qpos, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(series.command, command, rtol=0.0, atol=1e-12)
+    for key, i in (("ft_force", 0), ("ft_torque", 1)):
+        cols = [sim.sensor_columns(sim.ft_sensor_names[side][i]) for side in SIDES]
+        expected = np.stack([sensordata[:, c] for c in cols], axis=1)
+        np.testing.assert_allclose(getattr(series, key), expected, rtol=0.0, atol=1e-6)
+    assert result.velocity_limit_hits == hits > 10  # the limit acted, at ticks and after

@@ -265,22 +265,24 @@ class Stabiliser:
         """One control tick: corrections of the leg-joint commands in [rad].
 
         Reads only ``reading`` and ``plan``; returns :attr:`correction` (the same array
-        every call, valid until the next).
+        every call, valid until the next). The law is evaluated on Python floats (each
+        input array is read once with ``tolist``; scalar arithmetic on NumPy scalars
+        costs several times more), in the order of the module docstring.
         """
         cfg = self.config
         dt = self.dt
         # attitude error r (base frame, small angle) of q_err = conj(q_plan) q_imu
-        pw, px, py, pz = plan.base_quaternion
-        mw, mx, my, mz = reading.imu_quaternion
+        pw, px, py, pz = plan.base_quaternion.tolist()
+        mw, mx, my, mz = reading.imu_quaternion.tolist()
         ew = pw * mw + px * mx + py * my + pz * mz
         ex = pw * mx - px * mw - py * mz + pz * my
         ey = pw * my + px * mz - py * mw - pz * mx
         s = 2.0 if ew >= 0.0 else -2.0
         rx, ry = s * ex, s * ey
-        gyro = reading.imu_angular_velocity
-        rate = plan.base_angular_velocity
-        wx = float(gyro[0] - rate[0])
-        wy = float(gyro[1] - rate[1])
+        gx, gy, _ = reading.imu_angular_velocity.tolist()
+        ox, oy, _ = plan.base_angular_velocity.tolist()
+        wx = gx - ox
+        wy = gy - oy
         # 1. DCM feedback: shift of the desired CoP, from the attitude error less its bias
         bias = self.attitude_bias
         if cfg.attitude_bias_time > 0.0:
@@ -290,8 +292,10 @@ class Stabiliser:
                 a = dt / cfg.attitude_bias_time
                 bias[0] += a * (rx - bias[0])
                 bias[1] += a * (ry - bias[1])
+            bx0, by0 = bias.tolist()
+        else:
+            bx0, by0 = 0.0, 0.0  # the bias stays at zero
         self._started = True
-        bx0, by0 = float(bias[0]), float(bias[1])
         h, w0, k = self.com_height, self.omega, cfg.dcm_gain
         lim_x, lim_y = cfg.cop_shift_limit
         dpx = _clip(k * h * (ry - by0 + wy / w0), lim_x)
@@ -302,34 +306,30 @@ class Stabiliser:
         cx, cy = cfg.cop_limit
         d_roll, d_pitch = cfg.ankle_damping
         leak, swing_leak, th_max = cfg.ankle_leak, cfg.swing_leak, cfg.ankle_limit
+        contact_force, wc = cfg.contact_force, cfg.planned_cop_weight
         out = self.correction
-        force, torque, cop, contact = (
-            reading.foot_force,
-            reading.foot_torque,
-            plan.cop,
-            plan.contact,
-        )
-        th = self.ankle_rotation
-        wc = cfg.planned_cop_weight
-        for i in range(2):
-            tx, ty = float(th[i, 0]), float(th[i, 1])
-            fz = float(force[i, 2])
-            if contact[i] and fz > cfg.contact_force:
-                px_des = _clip(wc * float(cop[i, 0]) + dpx, cx)
-                py_des = _clip(wc * float(cop[i, 1]) + dpy, cy)
-                e_roll = float(torque[i, 0]) - fz * py_des
-                e_pitch = float(torque[i, 1]) + fz * px_des
+        force, torque = reading.foot_force.tolist(), reading.foot_torque.tolist()
+        cop, contact = plan.cop.tolist(), plan.contact.tolist()
+        th = self.ankle_rotation.tolist()
+        for i, leg in enumerate(self._legs):
+            tx, ty = th[i]
+            fz = force[i][2]
+            if contact[i] and fz > contact_force:
+                px_des = _clip(wc * cop[i][0] + dpx, cx)
+                py_des = _clip(wc * cop[i][1] + dpy, cy)
+                e_roll = torque[i][0] - fz * py_des
+                e_pitch = torque[i][1] + fz * px_des
                 tx += dt * (e_roll / d_roll - tx / leak)
                 ty += dt * (e_pitch / d_pitch - ty / leak)
             else:
                 tx -= dt * tx / swing_leak
                 ty -= dt * ty / swing_leak
             tx, ty = _clip(tx, th_max), _clip(ty, th_max)
-            th[i, 0], th[i, 1] = tx, ty
-            leg = self._legs[i]
+            th[i] = [tx, ty]
             (a00, a01), (a10, a11) = leg.ankle_inverse
             out[leg.ankle[0]] = a00 * tx + a01 * ty
             out[leg.ankle[1]] = a10 * tx + a11 * ty
+        self.ankle_rotation[...] = th
         # 3. body attitude through the hips (thigh rotation = -body rotation wanted)
         ka, kw, hip_max = cfg.attitude_gain, cfg.attitude_rate_gain, cfg.hip_limit
         bx = ka * rx + kw * wx

@@ -266,6 +266,38 @@ def slew_step(prev: NDArray[np.float64], target: NDArray[np.float64], max_step: 
     return hit
 
 
+def slew_rows(
+    rows: NDArray[np.float64],
+    prev: NDArray[np.float64],
+    max_step: float,
+    work: NDArray[np.float64],
+) -> tuple[int, bool]:
+    """Limit, in place, a stretch of commands ``rows`` (steps x joints) that follows the
+    command ``prev`` (joints,), where only the first row can jump: the rest move as
+    the plan, which :func:`slew_limit` has limited already (the closed loop's stretch
+    between two stabiliser ticks, docs/method.md §16.4).
+
+    .. math:: u'_{k} = u'_{k-1} + \\operatorname{clip}(u_k - u'_{k-1}, \\pm \\dot q_{max} \\Delta t)
+
+    is applied from the first row on as long as a row exceeds ``max_step`` [rad]
+    (:math:`\\dot q_{max} \\Delta t`); the first row within the limit and every row
+    after it are kept as they are. ``work`` (joints,) is scratch space. Returns the rows
+    where the limit acted and whether it acted on the last one (the next row must then
+    be checked too). ``prev`` is left unchanged.
+    """
+    last = prev
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        np.subtract(row, last, out=work)
+        if not np.maximum.reduce(np.abs(work, out=work)) > max_step:
+            return i, False
+        np.subtract(row, last, out=work)  # the signed step again
+        np.clip(work, -max_step, max_step, out=work)
+        np.add(last, work, out=row)
+        last = row
+    return rows.shape[0], True
+
+
 def hermite(
     t_frames: NDArray[np.float64],
     y: NDArray[np.float64],
@@ -301,4 +333,5 @@ __all__ = [
     "add_drive",
     "hermite",
     "slew_limit",
+    "slew_rows",
 ]

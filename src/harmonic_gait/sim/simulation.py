@@ -69,7 +69,13 @@ from harmonic_gait.gait.pose import INDEX, SIDES, rpy_from_rotation
 from harmonic_gait.io import write_csv, write_npz, write_text_atomic
 from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.criteria import Criteria, ModulePlan, compute_criteria
-from harmonic_gait.sim.drives import SimulationConfig, add_drive, hermite, slew_limit
+from harmonic_gait.sim.drives import (
+    SimulationConfig,
+    add_drive,
+    hermite,
+    slew_limit,
+    slew_rows,
+)
 from harmonic_gait.sim.perturbations import WRENCH_SIZE, Perturbations, base_wrench
 from harmonic_gait.sim.series import SimSeries
 
@@ -1016,56 +1022,55 @@ class Simulator:
         mujoco.mj_forward(m, d)  # the sensors of the first state
         du_max = self.config.drive.velocity_limit * dt
         u_prev = ctrl[0, :n_legs].copy()
-        u = np.empty(n_legs)
-        step_du = np.empty(n_legs)
+        work = np.empty(n_legs)
         corr = np.zeros(n_legs)
-        legs = ctrl[:, :n_legs]
+        legs, commands = ctrl[:, :n_legs], u_log[:, :n_legs]
         base = self.robot.base_body_id
         pushed = bool(wrench.any())
         sensordata, d_ctrl, push_row = d.sensordata, d.ctrl, d.xfrc_applied[base]
         d_ctrl[:] = ctrl[0]  # the held joints keep their command
         drive = d_ctrl[:n_legs]
+        step, get_state, gather = mujoco.mj_step, mujoco.mj_getState, self._gather
         lagging = False
         chunk = max(1, round(opts.chunk_duration / dt))
         measured = _Measured()
         hits, k0 = 0, 0
         state0 = state.copy()
-        for k in range(n_walk):
+        k = 0
+        while k < n_walk:
+            # a stretch: from step k to the next tick or the end of the measured chunk
+            end = min(k + every - k % every, k0 + chunk, n_walk)
             tick_now = k % every == 0
             if tick_now:
-                reading = self._gather.read(sensordata)
+                reading = gather.read(sensordata)
                 control.fill(tick, k)
                 corr = stab.update(sensors.apply(reading) if noisy else reading, tick)
-            if tick_now or lagging:  # between ticks only the plan moves, within the limit
-                np.add(legs[k], corr, out=u)
-                np.subtract(u, u_prev, out=step_du)
-                lagging = bool(step_du.max() > du_max or step_du.min() < -du_max)
-                if lagging:
-                    hits += 1
-                    np.clip(step_du, -du_max, du_max, out=step_du)
-                    u_prev += step_du
-                else:
-                    u_prev[:] = u
-            else:
-                np.add(legs[k], corr, out=u_prev)
-            u_log[k, :n_legs] = u_prev
-            drive[:] = u_prev
-            if pushed:
-                push_row[:] = wrench[k]
-            mujoco.mj_step(m, d)
-            sd_log[k] = sensordata
-            mujoco.mj_getState(m, d, st_log[k], _STATE)
-            if k + 1 - k0 == chunk or k + 1 == n_walk:
-                rows = slice(k0, k + 1)
+            # the plan moves every step, the correction is held between ticks
+            rows = commands[k:end]
+            np.add(legs[k:end], corr, out=rows)
+            if tick_now or lagging:  # only a tick can jump: limit it to the flow (§7.3)
+                n_hit, lagging = slew_rows(rows, u_prev, du_max, work)
+                hits += n_hit
+            for j in range(k, end):
+                drive[:] = commands[j]
+                if pushed:
+                    push_row[:] = wrench[j]
+                step(m, d)
+                sd_log[j] = sensordata
+                get_state(m, d, st_log[j], _STATE)
+            u_prev[:] = rows[-1]
+            k = end
+            if k - k0 == chunk or k == n_walk:
+                done = slice(k0, k)
                 part = self._measure(
-                    st_log[rows], sd_log[rows], state0, u_log[rows], plan, k0, opts
+                    st_log[done], sd_log[done], state0, u_log[done], plan, k0, opts
                 )
-                state0 = st_log[k].copy()
+                state0 = st_log[k - 1].copy()
                 if measured.take(*part, opts):
                     break
-                k0 = k + 1
+                k0 = k
                 if opts.progress is not None:
-                    opts.progress(float(plan.t[k] - plan.t[0]), duration)
+                    opts.progress(float(plan.t[k - 1] - plan.t[0]), duration)
         if pushed:
             push_row[:] = 0.0
         return measured.series(self.robot.joint_names), measured.fall, hits
@@ -1490,30 +1495,29 @@ class _SensorGather:
         self.ft = b[0:12]
         self.q_world, self.rate_world = b[12:16], b[16:19]
         self.clock = 19 + n_legs
+        self.to_sole = sim._ft_to_sole
+        self.level = _level_frame(sim.model.opt.gravity)
         self.reading = SensorReading(
             foot_force=b[0:6].reshape(2, 3),
             foot_torque=b[6:12].reshape(2, 3),
-            imu_quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+            # on level ground the IMU's attitude is the base's: the gathered one itself
+            imu_quaternion=self.q_world if self.level is None else np.array([1.0, 0, 0, 0]),
             imu_angular_velocity=np.zeros(3),
             joints=b[19 : 19 + n_legs],
         )
-        self.to_sole = sim._ft_to_sole
-        self.level = _level_frame(sim.model.opt.gravity)
         self.conj = np.zeros(4)
 
     def read(self, sensordata: NDArray[np.float64]) -> SensorReading:
         """The reading of ``sensordata`` (the same object every call)."""
-        r, b = self.reading, self.buf
-        np.take(sensordata, self.idx, out=b)
-        np.negative(self.ft, out=self.ft)  # minus MuJoCo's reading: ground on the foot
+        r, b, ft = self.reading, self.buf, self.ft
+        sensordata.take(self.idx, out=b)
+        np.negative(ft, out=ft)  # minus MuJoCo's reading: ground on the foot
         if self.to_sole is not None:
             r.foot_force[...] = np.einsum("fij,fj->fi", self.to_sole, r.foot_force)
             r.foot_torque[...] = np.einsum("fij,fj->fi", self.to_sole, r.foot_torque)
         mujoco.mju_negQuat(self.conj, self.q_world)  # world rate -> base frame, as a gyro
         mujoco.mju_rotVecQuat(r.imu_angular_velocity, self.rate_world, self.conj)
-        if self.level is None:
-            r.imu_quaternion[...] = self.q_world
-        else:  # an IMU's attitude is against gravity: the level frame, not the floor's
+        if self.level is not None:  # an IMU's attitude is against gravity: the level frame
             mujoco.mju_mulQuat(r.imu_quaternion, self.level, self.q_world)
         r.t = float(b[self.clock])
         return r
