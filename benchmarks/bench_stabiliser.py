@@ -5,23 +5,36 @@ Measures, on the laboratory biped:
 * the cost of one :meth:`Stabiliser.update` call: median and p99 over the readings and
   plan ticks of a stabilised paper walk (recorded first, then replayed through a fresh
   stabiliser, so only the control law is timed);
-* the real-time factor of the stabilised simulation of the paper walk (10 steady steps
-  by default), beside the open loop's on the same machine, and the bare cost of
-  ``mj_step`` on the scene (the floor under any Python stepping loop).
+* side by side, interleaved run by run so that a change of the machine's load hits all
+  three alike, the real-time factor of
+
+  - the stabilised simulation of the paper walk (10 steady steps by default,
+    :meth:`Simulator.run` with the stabiliser in the loop, §16.4),
+  - the open-loop simulation of the same walk (the C rollout, §7),
+  - the bare stepping of the same run: a Python loop of ``mujoco.mj_step`` with the
+    same commands, nothing read, recorded or measured (``bench_simulation.py``), the
+    floor under any Python stepping loop;
+
+  each as walk time over wall-clock time (settling included in the work, as in
+  ``realtime_factor`` of the summary) and over the process's CPU time (what it would
+  be on an idle core), with the load average before and after.
 
 Targets: median <= 20 us per tick, the stabilised simulation >= 30x real time.
 
-Run: ``python benchmarks/bench_stabiliser.py [--steps N] [--ticks N]``.
+Run: ``python benchmarks/bench_stabiliser.py [--steps N] [--ticks N] [--repeat R]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
 
+from bench_simulation import bare_stepping
 from harmonic_gait.control.sensors import SensorReading
 from harmonic_gait.control.stabiliser import PlanTick, Stabiliser
 from harmonic_gait.gait.gaitfile import load_preset
@@ -47,10 +60,23 @@ def update_cost(sim: Simulator, result_series_sd: np.ndarray, control: ControlPl
     return cost
 
 
+def timed(work: Callable[[], object]) -> tuple[float, float]:
+    """Wall-clock and process CPU seconds of ``work()``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    work()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def load() -> str:
+    """The 1-, 5- and 15-minute load averages."""
+    return "/".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=10, help="steady steps of the paper walk")
     p.add_argument("--ticks", type=int, default=20000, help="update calls to time")
+    p.add_argument("--repeat", type=int, default=2, help="best of R interleaved runs")
     args = p.parse_args()
     robot = load_robot()
     sim = Simulator(robot)
@@ -58,9 +84,18 @@ def main() -> None:
     walk = plan_walk(gait, args.steps)
     frames = walk.frames()
     traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)
+    stabilised = stabilised_options(robot)
+    load_before = load()
 
-    opened = sim.run(traj, frames=frames, walk=walk)
-    closed = sim.run(traj, frames=frames, walk=walk, options=stabilised_options(robot))
+    runs: dict[str, list[tuple[float, float]]] = {"stabilised": [], "open loop": [], "bare": []}
+    closed = sim.run(traj, frames=frames, walk=walk, options=stabilised)
+    for _ in range(max(1, args.repeat)):
+        runs["stabilised"].append(
+            timed(lambda: sim.run(traj, frames=frames, walk=walk, options=stabilised))
+        )
+        runs["open loop"].append(timed(lambda: sim.run(traj, frames=frames, walk=walk)))
+        runs["bare"].append(timed(lambda: bare_stepping(sim, traj)))
+    walk_time = closed.simulated_time
 
     # readings of a stabilised walk, rebuilt from a stepping of the scene, then timed
     dt = sim.config.timestep
@@ -76,26 +111,32 @@ def main() -> None:
         sd[k] = d.sensordata
     cost = update_cost(sim, sd, control) * 1e6
 
-    # bare mj_step on the scene, the floor of any Python stepping loop
-    n_bare = 5000
-    d.qpos[:] = closed.series.qpos[0]
-    mujoco.mj_forward(m, d)
-    t0 = time.perf_counter()
-    for _ in range(n_bare):
-        mujoco.mj_step(m, d)
-    bare = (time.perf_counter() - t0) / n_bare * 1e6
-
+    rate = closed.stabiliser.rate if closed.stabiliser else float("nan")
+    print(
+        f"walk: paper preset, {args.steps} steady steps, {walk_time:.1f} s walked, "
+        f"dt = {dt * 1e3:g} ms, stabiliser at {rate:g} Hz"
+    )
     print(
         f"stabiliser update: median {np.median(cost):.1f} us, p99 {np.percentile(cost, 99):.1f} us "
         f"over {cost.size} ticks (target: median <= 20 us)"
     )
     print(
-        f"stabilised simulation: {closed.realtime_factor:.1f}x real time "
-        f"({closed.simulated_time:.1f} s simulated, {closed.wall_time['simulation']:.1f} s wall; "
-        f"target >= 30x)"
+        f"real-time factor, best of {len(runs['bare'])} interleaved runs "
+        f"(load average {load_before} before, {load()} after):"
     )
-    print(f"open-loop simulation: {opened.realtime_factor:.1f}x real time on the same machine")
-    print(f"bare mj_step: {bare:.1f} us per 1-ms step ({1e3 / bare:.1f}x real time at most)")
+    bare_wall = min(w for w, _ in runs["bare"])
+    bare_cpu = min(c for _, c in runs["bare"])
+    for name, label in (
+        ("stabilised", "stabilised simulation (target >= 30x)"),
+        ("open loop", "open-loop simulation (C rollout)"),
+        ("bare", "bare mj_step loop (the floor)"),
+    ):
+        wall = min(w for w, _ in runs[name])
+        cpu = min(c for _, c in runs[name])
+        print(
+            f"  {label:40s} {walk_time / wall:5.1f}x wall, {walk_time / cpu:5.1f}x CPU "
+            f"({wall / bare_wall:.2f}x / {cpu / bare_cpu:.2f}x the bare loop's time)"
+        )
 
 
 if __name__ == "__main__":
