@@ -1013,9 +1013,12 @@ class Simulator:
         tick = PlanTick.empty(n_legs)
         noisy = opts.sensor_noise is not None or opts.sensor_latency > 0
         n_walk = ctrl.shape[0]
-        sd_log = np.empty((n_walk, m.nsensordata))
-        st_log = np.empty((n_walk, self._nstate))
-        u_log = np.array(ctrl, dtype=np.float64, copy=True)
+        chunk = max(1, round(opts.chunk_duration / dt))
+        # one measured chunk of steps, recorded in buffers reused chunk after chunk
+        # (the measured series are copies): rows stay in cache, no walk-long arrays
+        sd_log = np.empty((chunk, m.nsensordata))
+        st_log = np.empty((chunk, self._nstate))
+        commands = np.empty((chunk, n_legs))
         mujoco.mj_setState(m, d, state, _STATE)
         if warm is not None:
             d.qacc_warmstart[:] = warm
@@ -1024,7 +1027,7 @@ class Simulator:
         u_prev = ctrl[0, :n_legs].copy()
         work = np.empty(n_legs)
         corr = np.zeros(n_legs)
-        legs, commands = ctrl[:, :n_legs], u_log[:, :n_legs]
+        legs = ctrl[:, :n_legs]
         base = self.robot.base_body_id
         pushed = bool(wrench.any())
         sensordata, d_ctrl, push_row = d.sensordata, d.ctrl, d.xfrc_applied[base]
@@ -1032,7 +1035,6 @@ class Simulator:
         drive = d_ctrl[:n_legs]
         step, get_state, gather = mujoco.mj_step, mujoco.mj_getState, self._gather
         lagging = False
-        chunk = max(1, round(opts.chunk_duration / dt))
         measured = _Measured()
         hits, k0 = 0, 0
         state0 = state.copy()
@@ -1046,26 +1048,24 @@ class Simulator:
                 control.fill(tick, k)
                 corr = stab.update(sensors.apply(reading) if noisy else reading, tick)
             # the plan moves every step, the correction is held between ticks
-            rows = commands[k:end]
+            rows = commands[k - k0 : end - k0]
             np.add(legs[k:end], corr, out=rows)
             if tick_now or lagging:  # only a tick can jump: limit it to the flow (§7.3)
                 n_hit, lagging = slew_rows(rows, u_prev, du_max, work)
                 hits += n_hit
-            for j in range(k, end):
+            for j in range(k - k0, end - k0):
                 drive[:] = commands[j]
                 if pushed:
-                    push_row[:] = wrench[j]
+                    push_row[:] = wrench[k0 + j]
                 step(m, d)
                 sd_log[j] = sensordata
                 get_state(m, d, st_log[j], _STATE)
             u_prev[:] = rows[-1]
             k = end
             if k - k0 == chunk or k == n_walk:
-                done = slice(k0, k)
-                part = self._measure(
-                    st_log[done], sd_log[done], state0, u_log[done], plan, k0, opts
-                )
-                state0 = st_log[k - 1].copy()
+                n = k - k0
+                part = self._measure(st_log[:n], sd_log[:n], state0, commands[:n], plan, k0, opts)
+                state0 = st_log[n - 1].copy()
                 if measured.take(*part, opts):
                     break
                 k0 = k
