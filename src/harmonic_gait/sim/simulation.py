@@ -784,8 +784,13 @@ class Simulator:
         if opts.stabiliser is None:
             series, fall = self._walk(state, warm, ctrl, plan, opts, duration, wrench)
         else:
-            control = ControlPlan.build(
-                trajectory, frames, t_sim, ctrl[:, : len(self.robot.joint_names)], self.model
+            every = self._steps_per_tick(opts.stabiliser)
+            control = ControlPlan.build(  # the plan at the ticks only: steps 0, every, ...
+                trajectory,
+                frames,
+                t_sim[::every],
+                ctrl[::every, : len(self.robot.joint_names)],
+                self.model,
             )
             series, fall, hits = self._walk_closed_loop(
                 state, warm, ctrl, plan, control, opts, duration, wrench
@@ -966,6 +971,23 @@ class Simulator:
                 opts.progress(float(plan.t[min(k, n_walk) - 1] - plan.t[0]), duration)
         return measured.series(self.robot.joint_names), measured.fall
 
+    def _steps_per_tick(self, cfg: StabiliserConfig) -> int:
+        """Time steps per control period of ``cfg``.
+
+        Raises:
+            ConfigError: the period is not a whole number of time steps.
+        """
+        dt = self.config.timestep
+        every = round(1.0 / (cfg.rate * dt))
+        if every < 1 or abs(every * cfg.rate * dt - 1.0) > 1e-9:
+            raise ConfigError(
+                str(self.robot.path),
+                "stabiliser.rate",
+                cfg.rate,
+                f"a rate whose period is a whole number of time steps ({dt} s)",
+            )
+        return every
+
     def _walk_closed_loop(
         self,
         state: NDArray[np.float64],
@@ -977,17 +999,26 @@ class Simulator:
         duration: float,
         wrench: NDArray[np.float64],
     ) -> tuple[SimSeries, FallEvent | None, int]:
-        """The walk with the stabiliser in the loop (docs/method.md §16).
+        """The walk with the stabiliser in the loop (docs/method.md §16.4).
 
-        The physics steps one time step at a time in Python; every ``1 / rate`` the
-        stabiliser reads the sensors (:meth:`sensor_reading`, through the
-        :class:`~harmonic_gait.control.sensors.SensorModel`) and the plan of that step, and
-        its correction is added to the planned leg commands and held until the next tick;
-        the sum is slew-limited to the flow limit (§7.3). The sensors MuJoCo reports after
-        a step are those of the state before it, so a reading is one time step old, as
-        a real robot's bus delivers it. Row ``k`` of ``wrench`` (n, 6), world frame
-        [N], [N m], is applied to the base body during step ``k``. Every step is recorded
-        as the open-loop rollout records it, and measured and checked for falls every
+        Every ``1 / rate`` (a tick, every ``e`` time steps) the stabiliser reads the
+        sensors (:meth:`sensor_reading`, through the
+        :class:`~harmonic_gait.control.sensors.SensorModel`) and the plan of that step
+        (row ``k / e`` of ``control``, the plan at the ticks); its correction
+        :math:`\\Delta q` is held until the next tick. The stretch of steps from a tick
+        to the next is then stepped with one command array, the planned leg commands
+        plus the held correction,
+
+        .. math:: u_k = q^{plan}_k + \\Delta q, \\qquad k = i e, \\dots, (i + 1) e - 1,
+
+        limited to the flow limit (§7.3, :func:`~.drives.slew_rows`) at the tick and on
+        the steps after it as long as the limit acts (the plan itself is limited
+        already). The physics steps one ``mj_step`` at a time. The sensors MuJoCo
+        reports after a step are those of the state before it, so a reading is one time
+        step old, as a real robot's bus delivers it. Row ``k`` of ``wrench`` (n, 6),
+        world frame [N], [N m], is applied to the base body during step ``k``. Every
+        step is recorded as the open-loop rollout records it (into buffers of one
+        measured chunk), and measured and checked for falls every
         ``opts.chunk_duration`` by the same code. Returns the series, the first fall and
         the steps where the flow limit acted.
         """
@@ -996,15 +1027,8 @@ class Simulator:
             raise ConfigError("<library call>", "stabiliser", None, "a StabiliserConfig")
         m, d = self.model, self.data
         dt = self.config.timestep
-        every = round(1.0 / (cfg.rate * dt))
-        if every < 1 or abs(every * cfg.rate * dt - 1.0) > 1e-9:
-            raise ConfigError(
-                str(self.robot.path),
-                "stabiliser.rate",
-                cfg.rate,
-                f"a rate whose period is a whole number of time steps ({dt} s)",
-            )
         # the stabiliser runs every `every` steps; its time step is 1 / rate
+        every = self._steps_per_tick(cfg)
         stab = Stabiliser(self.robot, cfg)
         n_legs = len(self.robot.joint_names)
         sensors = SensorModel(
@@ -1045,7 +1069,7 @@ class Simulator:
             tick_now = k % every == 0
             if tick_now:
                 reading = gather.read(sensordata)
-                control.fill(tick, k)
+                control.fill(tick, k // every)
                 corr = stab.update(sensors.apply(reading) if noisy else reading, tick)
             # the plan moves every step, the correction is held between ticks
             rows = commands[k - k0 : end - k0]
