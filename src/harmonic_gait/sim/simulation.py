@@ -69,7 +69,13 @@ from harmonic_gait.gait.pose import INDEX, SIDES, rpy_from_rotation
 from harmonic_gait.io import write_csv, write_npz, write_text_atomic
 from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.criteria import Criteria, ModulePlan, compute_criteria
-from harmonic_gait.sim.drives import SimulationConfig, add_drive, hermite, slew_limit
+from harmonic_gait.sim.drives import (
+    SimulationConfig,
+    add_drive,
+    hermite,
+    slew_limit,
+    slew_rows,
+)
 from harmonic_gait.sim.perturbations import WRENCH_SIZE, Perturbations, base_wrench
 from harmonic_gait.sim.series import SimSeries
 
@@ -778,8 +784,13 @@ class Simulator:
         if opts.stabiliser is None:
             series, fall = self._walk(state, warm, ctrl, plan, opts, duration, wrench)
         else:
-            control = ControlPlan.build(
-                trajectory, frames, t_sim, ctrl[:, : len(self.robot.joint_names)], self.model
+            every = self._steps_per_tick(opts.stabiliser)
+            control = ControlPlan.build(  # the plan at the ticks only: steps 0, every, ...
+                trajectory,
+                frames,
+                t_sim[::every],
+                ctrl[::every, : len(self.robot.joint_names)],
+                self.model,
             )
             series, fall, hits = self._walk_closed_loop(
                 state, warm, ctrl, plan, control, opts, duration, wrench
@@ -960,6 +971,23 @@ class Simulator:
                 opts.progress(float(plan.t[min(k, n_walk) - 1] - plan.t[0]), duration)
         return measured.series(self.robot.joint_names), measured.fall
 
+    def _steps_per_tick(self, cfg: StabiliserConfig) -> int:
+        """Time steps per control period of ``cfg``.
+
+        Raises:
+            ConfigError: the period is not a whole number of time steps.
+        """
+        dt = self.config.timestep
+        every = round(1.0 / (cfg.rate * dt))
+        if every < 1 or abs(every * cfg.rate * dt - 1.0) > 1e-9:
+            raise ConfigError(
+                str(self.robot.path),
+                "stabiliser.rate",
+                cfg.rate,
+                f"a rate whose period is a whole number of time steps ({dt} s)",
+            )
+        return every
+
     def _walk_closed_loop(
         self,
         state: NDArray[np.float64],
@@ -971,17 +999,26 @@ class Simulator:
         duration: float,
         wrench: NDArray[np.float64],
     ) -> tuple[SimSeries, FallEvent | None, int]:
-        """The walk with the stabiliser in the loop (docs/method.md §16).
+        """The walk with the stabiliser in the loop (docs/method.md §16.4).
 
-        The physics steps one time step at a time in Python; every ``1 / rate`` the
-        stabiliser reads the sensors (:meth:`sensor_reading`, through the
-        :class:`~harmonic_gait.control.sensors.SensorModel`) and the plan of that step, and
-        its correction is added to the planned leg commands and held until the next tick;
-        the sum is slew-limited to the flow limit (§7.3). The sensors MuJoCo reports after
-        a step are those of the state before it, so a reading is one time step old, as
-        a real robot's bus delivers it. Row ``k`` of ``wrench`` (n, 6), world frame
-        [N], [N m], is applied to the base body during step ``k``. Every step is recorded
-        as the open-loop rollout records it, and measured and checked for falls every
+        Every ``1 / rate`` (a tick, every ``e`` time steps) the stabiliser reads the
+        sensors (:meth:`sensor_reading`, through the
+        :class:`~harmonic_gait.control.sensors.SensorModel`) and the plan of that step
+        (row ``k / e`` of ``control``, the plan at the ticks); its correction
+        :math:`\\Delta q` is held until the next tick. The stretch of steps from a tick
+        to the next is then stepped with one command array, the planned leg commands
+        plus the held correction,
+
+        .. math:: u_k = q^{plan}_k + \\Delta q, \\qquad k = i e, \\dots, (i + 1) e - 1,
+
+        limited to the flow limit (§7.3, :func:`~.drives.slew_rows`) at the tick and on
+        the steps after it as long as the limit acts (the plan itself is limited
+        already). The physics steps one ``mj_step`` at a time. The sensors MuJoCo
+        reports after a step are those of the state before it, so a reading is one time
+        step old, as a real robot's bus delivers it. Row ``k`` of ``wrench`` (n, 6),
+        world frame [N], [N m], is applied to the base body during step ``k``. Every
+        step is recorded as the open-loop rollout records it (into buffers of one
+        measured chunk), and measured and checked for falls every
         ``opts.chunk_duration`` by the same code. Returns the series, the first fall and
         the steps where the flow limit acted.
         """
@@ -990,15 +1027,8 @@ class Simulator:
             raise ConfigError("<library call>", "stabiliser", None, "a StabiliserConfig")
         m, d = self.model, self.data
         dt = self.config.timestep
-        every = round(1.0 / (cfg.rate * dt))
-        if every < 1 or abs(every * cfg.rate * dt - 1.0) > 1e-9:
-            raise ConfigError(
-                str(self.robot.path),
-                "stabiliser.rate",
-                cfg.rate,
-                f"a rate whose period is a whole number of time steps ({dt} s)",
-            )
         # the stabiliser runs every `every` steps; its time step is 1 / rate
+        every = self._steps_per_tick(cfg)
         stab = Stabiliser(self.robot, cfg)
         n_legs = len(self.robot.joint_names)
         sensors = SensorModel(
@@ -1007,17 +1037,19 @@ class Simulator:
         tick = PlanTick.empty(n_legs)
         noisy = opts.sensor_noise is not None or opts.sensor_latency > 0
         n_walk = ctrl.shape[0]
-        sd_log = np.empty((n_walk, m.nsensordata))
-        st_log = np.empty((n_walk, self._nstate))
-        u_log = np.array(ctrl, dtype=np.float64, copy=True)
+        chunk = max(1, round(opts.chunk_duration / dt))
+        # one measured chunk of steps, recorded in buffers reused chunk after chunk
+        # (the measured series are copies): rows stay in cache, no walk-long arrays
+        sd_log = np.empty((chunk, m.nsensordata))
+        st_log = np.empty((chunk, self._nstate))
+        commands = np.empty((chunk, n_legs))
         mujoco.mj_setState(m, d, state, _STATE)
         if warm is not None:
             d.qacc_warmstart[:] = warm
         mujoco.mj_forward(m, d)  # the sensors of the first state
         du_max = self.config.drive.velocity_limit * dt
         u_prev = ctrl[0, :n_legs].copy()
-        u = np.empty(n_legs)
-        step_du = np.empty(n_legs)
+        work = np.empty(n_legs)
         corr = np.zeros(n_legs)
         legs = ctrl[:, :n_legs]
         base = self.robot.base_body_id
@@ -1025,47 +1057,44 @@ class Simulator:
         sensordata, d_ctrl, push_row = d.sensordata, d.ctrl, d.xfrc_applied[base]
         d_ctrl[:] = ctrl[0]  # the held joints keep their command
         drive = d_ctrl[:n_legs]
+        step, get_state, gather = mujoco.mj_step, mujoco.mj_getState, self._gather
         lagging = False
-        chunk = max(1, round(opts.chunk_duration / dt))
         measured = _Measured()
         hits, k0 = 0, 0
         state0 = state.copy()
-        for k in range(n_walk):
+        k = 0
+        while k < n_walk:
+            # a stretch: from step k to the next tick or the end of the measured chunk
+            end = min(k + every - k % every, k0 + chunk, n_walk)
             tick_now = k % every == 0
             if tick_now:
-                reading = self._gather.read(sensordata)
-                control.fill(tick, k)
+                reading = gather.read(sensordata)
+                control.fill(tick, k // every)
                 corr = stab.update(sensors.apply(reading) if noisy else reading, tick)
-            if tick_now or lagging:  # between ticks only the plan moves, within the limit
-                np.add(legs[k], corr, out=u)
-                np.subtract(u, u_prev, out=step_du)
-                lagging = bool(step_du.max() > du_max or step_du.min() < -du_max)
-                if lagging:
-                    hits += 1
-                    np.clip(step_du, -du_max, du_max, out=step_du)
-                    u_prev += step_du
-                else:
-                    u_prev[:] = u
-            else:
-                np.add(legs[k], corr, out=u_prev)
-            u_log[k, :n_legs] = u_prev
-            drive[:] = u_prev
-            if pushed:
-                push_row[:] = wrench[k]
-            mujoco.mj_step(m, d)
-            sd_log[k] = sensordata
-            mujoco.mj_getState(m, d, st_log[k], _STATE)
-            if k + 1 - k0 == chunk or k + 1 == n_walk:
-                rows = slice(k0, k + 1)
-                part = self._measure(
-                    st_log[rows], sd_log[rows], state0, u_log[rows], plan, k0, opts
-                )
-                state0 = st_log[k].copy()
+            # the plan moves every step, the correction is held between ticks
+            rows = commands[k - k0 : end - k0]
+            np.add(legs[k:end], corr, out=rows)
+            if tick_now or lagging:  # only a tick can jump: limit it to the flow (§7.3)
+                n_hit, lagging = slew_rows(rows, u_prev, du_max, work)
+                hits += n_hit
+            for j in range(k - k0, end - k0):
+                drive[:] = commands[j]
+                if pushed:
+                    push_row[:] = wrench[k0 + j]
+                step(m, d)
+                sd_log[j] = sensordata
+                get_state(m, d, st_log[j], _STATE)
+            u_prev[:] = rows[-1]
+            k = end
+            if k - k0 == chunk or k == n_walk:
+                n = k - k0
+                part = self._measure(st_log[:n], sd_log[:n], state0, commands[:n], plan, k0, opts)
+                state0 = st_log[n - 1].copy()
                 if measured.take(*part, opts):
                     break
-                k0 = k + 1
+                k0 = k
                 if opts.progress is not None:
-                    opts.progress(float(plan.t[k] - plan.t[0]), duration)
+                    opts.progress(float(plan.t[k - 1] - plan.t[0]), duration)
         if pushed:
             push_row[:] = 0.0
         return measured.series(self.robot.joint_names), measured.fall, hits
@@ -1490,30 +1519,29 @@ class _SensorGather:
         self.ft = b[0:12]
         self.q_world, self.rate_world = b[12:16], b[16:19]
         self.clock = 19 + n_legs
+        self.to_sole = sim._ft_to_sole
+        self.level = _level_frame(sim.model.opt.gravity)
         self.reading = SensorReading(
             foot_force=b[0:6].reshape(2, 3),
             foot_torque=b[6:12].reshape(2, 3),
-            imu_quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+            # on level ground the IMU's attitude is the base's: the gathered one itself
+            imu_quaternion=self.q_world if self.level is None else np.array([1.0, 0, 0, 0]),
             imu_angular_velocity=np.zeros(3),
             joints=b[19 : 19 + n_legs],
         )
-        self.to_sole = sim._ft_to_sole
-        self.level = _level_frame(sim.model.opt.gravity)
         self.conj = np.zeros(4)
 
     def read(self, sensordata: NDArray[np.float64]) -> SensorReading:
         """The reading of ``sensordata`` (the same object every call)."""
-        r, b = self.reading, self.buf
-        np.take(sensordata, self.idx, out=b)
-        np.negative(self.ft, out=self.ft)  # minus MuJoCo's reading: ground on the foot
+        r, b, ft = self.reading, self.buf, self.ft
+        sensordata.take(self.idx, out=b)
+        np.negative(ft, out=ft)  # minus MuJoCo's reading: ground on the foot
         if self.to_sole is not None:
             r.foot_force[...] = np.einsum("fij,fj->fi", self.to_sole, r.foot_force)
             r.foot_torque[...] = np.einsum("fij,fj->fi", self.to_sole, r.foot_torque)
         mujoco.mju_negQuat(self.conj, self.q_world)  # world rate -> base frame, as a gyro
         mujoco.mju_rotVecQuat(r.imu_angular_velocity, self.rate_world, self.conj)
-        if self.level is None:
-            r.imu_quaternion[...] = self.q_world
-        else:  # an IMU's attitude is against gravity: the level frame, not the floor's
+        if self.level is not None:  # an IMU's attitude is against gravity: the level frame
             mujoco.mju_mulQuat(r.imu_quaternion, self.level, self.q_world)
         r.t = float(b[self.clock])
         return r
