@@ -223,6 +223,7 @@ CASES: list[Case] = [
     case("robustness-missing-robot", "--robot", "robustness --robot {missing} --out r"),
     case("robustness-format", "--format", "robustness --format gif --out r"),
     case("robustness-mode", "--mode", "robustness --mode closed --out r"),
+    case("robustness-limits", "--limits", "robustness --limits push slopes --out r"),
     # run
     case("run-unwritable", "--out", "run --out {unwritable}"),
     case("run-steps-negative", "--steps", "run --steps -1 --out r"),

@@ -1,14 +1,20 @@
 """The ``g1-walk`` preset walks Unitree G1 (robots/g1.toml) on the detailed model
-(docs/method.md §7.9, §11.1): no fall, the footholds and step time of the file, its speed."""
+(docs/method.md §7.9, §11.1): no fall, the footholds and step time of the file, its speed;
+G1's ``[stabiliser]`` table is the laboratory biped's scaled by dynamic similarity, and
+with it the stabilised walk stands (docs/method.md §16.6)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
+from harmonic_gait.control.stabiliser import StabiliserConfig, stabiliser_config
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
-from harmonic_gait.sim.simulation import simulate_walk
+from harmonic_gait.robot.robotinit import leg_length, sole_size
+from harmonic_gait.sim.simulation import simulate_walk, stabilised_options
 
 STEPS = 3
 """Steady steps simulated (the preset's header checks 10; 3 keep the test short)."""
@@ -63,3 +69,39 @@ def test_g1_walk_steps_at_the_file_s_step_time_and_speed(walk):
     assert result.summary()["steady_mean_speed_mps"] == pytest.approx(
         p.step_length / step_time, rel=0.05
     )
+
+
+def test_g1_stabiliser_table_is_the_lab_defaults_scaled_by_dynamic_similarity():
+    """Force by the mass ratio, CoP lengths by the sole's length (x) and width (y) ratios,
+    time by the Froude ratio sqrt(l / l_lab), the ankle damping (a moment per rotation
+    rate) by mass x sole dimension x time; the file rounds to 4 significant digits."""
+    lab, g1 = load_robot(), load_robot(ROBOTS_DIR / "g1.toml")
+    mass = g1.total_mass / lab.total_mass
+    time = math.sqrt(leg_length(g1) / leg_length(lab))
+    (a_lab, b_lab), (a, b) = sole_size(lab), sole_size(g1)
+    sole = np.array([a / a_lab, b / b_lab])  # (x, y)
+    ref, cfg = StabiliserConfig(), stabiliser_config(g1)
+    assert cfg.contact_force == pytest.approx(ref.contact_force * mass, rel=1e-3)
+    assert cfg.ankle_leak == pytest.approx(ref.ankle_leak * time, rel=1e-3)
+    assert cfg.swing_leak == pytest.approx(ref.swing_leak * time, rel=1e-3)
+    # roll resists a lateral CoP error (width), pitch a forward one (length)
+    damping = np.array(ref.ankle_damping) * mass * sole[::-1] * time
+    np.testing.assert_allclose(cfg.ankle_damping, damping, rtol=1e-3)
+    np.testing.assert_allclose(
+        cfg.cop_shift_limit, np.array(ref.cop_shift_limit) * sole, rtol=1e-3
+    )
+    np.testing.assert_allclose(cfg.cop_limit, np.array(ref.cop_limit) * sole, rtol=1e-3)
+    # dimensionless: kept, but for the two gains tuned on G1
+    assert (cfg.rate, cfg.ankle_limit, cfg.hip_limit) == (ref.rate, ref.ankle_limit, ref.hip_limit)
+    assert cfg.dcm_gain < ref.dcm_gain and cfg.attitude_gain < ref.attitude_gain
+
+
+def test_g1_walk_stands_with_the_stabiliser(walk):
+    """With its ``[stabiliser]`` table G1 walks the short walk closed loop, and its steady
+    speed stays within 5 % of the file's (the laboratory biped's gains make it fall,
+    docs/method.md §16.6)."""
+    gait, _ = walk
+    g1 = load_robot(ROBOTS_DIR / "g1.toml")
+    result = simulate_walk(gait, g1, steps=STEPS, options=stabilised_options(g1))
+    assert not result.fell, str(result.fall)
+    assert result.summary()["steady_mean_speed_mps"] == pytest.approx(gait.gait.speed, rel=0.05)

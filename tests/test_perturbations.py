@@ -24,8 +24,10 @@ from harmonic_gait.sim.robustness import (
     DIRECTIONS,
     PARTS,
     Evaluation,
+    RobustnessSettings,
     bisect_limit,
     direction_vector,
+    searches,
 )
 from harmonic_gait.sim.simulation import (
     NO_CORRECTION,
@@ -369,6 +371,43 @@ def test_robustness_command_writes_the_report(tmp_path):
     assert [e["value"] for e in single] == [200.0] and not single[0]["survived"]
     assert (out / "robustness.md").read_text().startswith("# Robustness")
     assert (out / "robustness.png").stat().st_size > 0
+
+
+def test_limits_choose_the_searches():
+    """``limits`` keeps the bisections of the chosen families only, in report order."""
+    pushes = searches(RobustnessSettings(limits=("push",)))
+    assert [(s.part, s.key) for s in pushes] == [
+        (part, d)
+        for part in ("push_impulse_Ns", "push_impulse_double_support_Ns")
+        for d in DIRECTIONS
+    ]
+    both = searches(RobustnessSettings(limits=("drive", "slope")))
+    assert [(s.part, s.key) for s in both] == [
+        ("slope_deg", "up"),
+        ("slope_deg", "down"),
+        ("drive_scale", "min"),
+        ("drive_scale", "max"),
+    ]
+    assert len(searches(RobustnessSettings())) == 2 * 4 + 3 * 2
+    for bad in ((), ("pushes",)):
+        with pytest.raises(ConfigError, match="limits"):
+            RobustnessSettings(limits=bad)
+
+
+def test_robustness_limits_flag_leaves_the_other_parts_null(tmp_path):
+    """``--limits slope``: only the two slope searches run (one simulation each, the
+    tolerance as wide as the range); every other value of the part is null."""
+    out = tmp_path / "rob"
+    args = "robustness --steps 3 --mode open_loop --limits slope --slope-max 20 --slope-tol 20"
+    assert main([*args.split(), "--out", str(out)]) == 0
+    part = json.loads((out / "robustness.json").read_text())["open_loop"]
+    assert set(part) == set(PARTS)
+    assert part["slope_deg"] == {"up": 0.0, "down": 0.0}  # 20 deg topples it both ways
+    for key in ("push_impulse_Ns", "push_impulse_double_support_Ns", "mass_scale", "drive_scale"):
+        assert set(part[key].values()) == {None}
+    searched = json.loads((out / "robustness_cases.json").read_text())["searches"]["open_loop"]
+    assert set(searched) == {"slope_deg"}
+    assert "| mass_scale min | not searched | not run |" in (out / "robustness.md").read_text()
 
 
 def test_simulate_flags_become_the_perturbations_in_the_summary(robot):

@@ -543,8 +543,12 @@ def test_g1_pitch_roll_yaw_hips(tmp_path):
         name="g1",
         armature=G1_ARMATURE,
     )
-    # the shipped robot file is exactly what the command writes
-    assert (tmp_path / "g1.toml").read_text() == (ROBOTS_DIR / "g1.toml").read_text()
+    # the shipped robot file is exactly what the command writes, followed by the
+    # [stabiliser] table added by hand (docs/method.md §16.6)
+    written = (tmp_path / "g1.toml").read_text()
+    shipped = (ROBOTS_DIR / "g1.toml").read_text()
+    assert shipped.startswith(written)
+    assert shipped[len(written) :].startswith("\n[stabiliser]\n")
     assert robot.legs["left"].roles[:3] == ("hip_pitch", "hip_roll", "hip_yaw")
     assert robot.legs["right"].joints[0] == "right_hip_pitch_joint"
     assert draft.base_body == "pelvis" and draft.actions == ()

@@ -381,15 +381,14 @@ def test_a_folder_holding_another_tune_is_refused_before_any_work(tmp_path: Path
 
 @pytest.mark.parametrize(
     ("name", "speed", "least_margin"),
-    [("paper-v0.15", 0.15, 0.0), ("paper-v0.25", 0.25, -1e-4)],
+    [("paper-v0.15", 0.15, 0.0), ("paper-v0.25", 0.25, 1e-3)],
 )
 def test_the_faster_presets_walk_ten_steady_steps_at_their_speed(
     name: str, speed: float, least_margin: float
 ) -> None:
-    """The tunes of docs/method.md §15.5: no fall over 10 steady steps, the steady mean
-    speed within 5 % of the request; ``paper-v0.15`` keeps the ZMP on the sole over the
-    whole walk, ``paper-v0.25`` (its first stage's closest walk) lets the CoP reach the
-    sole edge, but not 0.1 mm past it."""
+    """The tunes of docs/method.md §15.5-§15.6: no fall over 10 steady steps, the steady
+    mean speed within 5 % of the request, the ZMP on the sole over the whole walk;
+    ``paper-v0.25`` (hand-corrected, §15.6) with at least 1 mm to spare."""
     from harmonic_gait.sim.simulation import simulate_walk
 
     gait = load_preset(name)

@@ -19,7 +19,7 @@ from harmonic_gait.commands.common import (
     positive_int,
     value_type,
 )
-from harmonic_gait.sim.robustness import MODES, PUSHED_STEP, RobustnessSettings
+from harmonic_gait.sim.robustness import LIMITS, MODES, PUSHED_STEP, RobustnessSettings
 
 _DEFAULTS = RobustnessSettings()
 
@@ -34,6 +34,7 @@ _FLAGS = {
     "scale_max": "--scale-max",
     "scale_tolerance": "--scale-tol",
     "jobs": "--jobs",
+    "limits": "--limits",
 }
 """The flag of each :class:`RobustnessSettings` field (and ``jobs``)."""
 
@@ -86,6 +87,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run the open loop, the stabilised walk (the robot file's [stabiliser], "
         "docs/method.md §16) or both (default: both)",
     )
+    p.add_argument(
+        "--limits",
+        nargs="+",
+        choices=tuple(LIMITS),
+        default=list(LIMITS),
+        metavar="LIMIT",
+        help="the limits to search, one or more of "
+        + ", ".join(f"{name} ({', '.join(parts)})" for name, parts in LIMITS.items())
+        + "; the others are null in robustness.json (default: all)",
+    )
     g = p.add_argument_group("bisection bounds and tolerances")
     for name, (metavar, text) in _HELP.items():
         g.add_argument(
@@ -110,7 +121,9 @@ def run(args: argparse.Namespace) -> int:
 
     with blame_flags(_FLAGS):
         settings = RobustnessSettings(
-            steps=args.steps, **{name: getattr(args, name) for name in _HELP}
+            steps=args.steps,
+            limits=tuple(dict.fromkeys(args.limits)),
+            **{name: getattr(args, name) for name in _HELP},
         )
     robot = load_robot(args.robot)
     gait = gait_on_robot(args, gait_from_args(args), robot)

@@ -71,6 +71,15 @@ PARTS: dict[str, tuple[str, ...]] = {
 }
 """The keys of each part of ``robustness.json`` and their sub-keys."""
 
+LIMITS: dict[str, tuple[str, ...]] = {
+    "push": ("push_impulse_Ns", "push_impulse_double_support_Ns"),
+    "slope": ("slope_deg",),
+    "mass": ("mass_scale",),
+    "drive": ("drive_scale",),
+}
+"""The families of limits a search may be restricted to (``hgait robustness --limits``),
+each with the keys of :data:`PARTS` it fills."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class RobustnessSettings:
@@ -85,6 +94,8 @@ class RobustnessSettings:
         slope_tolerance: bisection tolerance of the slope in [deg].
         scale_min, scale_max: the smallest and largest mass and drive factors tried.
         scale_tolerance: bisection tolerance of the factors.
+        limits: the families of :data:`LIMITS` to search (default all); the keys of the
+            others are ``null`` in ``robustness.json``.
     """
 
     steps: int = 5
@@ -96,8 +107,17 @@ class RobustnessSettings:
     scale_min: float = 0.25
     scale_max: float = 4.0
     scale_tolerance: float = 0.02
+    limits: tuple[str, ...] = tuple(LIMITS)
 
     def __post_init__(self) -> None:
+        unknown = [name for name in self.limits if name not in LIMITS]
+        if unknown or not self.limits:
+            raise ConfigError(
+                LIBRARY,
+                "limits",
+                unknown[0] if unknown else list(self.limits),
+                f"one or more of {list(LIMITS)}",
+            )
         if self.steps < PUSHED_STEP:
             raise ConfigError(
                 LIBRARY, "steps", self.steps, f">= {PUSHED_STEP} (the pushed steady step)"
@@ -214,8 +234,15 @@ class Search:
     tolerance: float
 
 
+def searched_parts(settings: RobustnessSettings) -> tuple[str, ...]:
+    """The keys of :data:`PARTS` that ``settings.limits`` searches, in that order."""
+    chosen = {part for name in settings.limits for part in LIMITS[name]}
+    return tuple(part for part in PARTS if part in chosen)
+
+
 def searches(settings: RobustnessSettings) -> list[Search]:
-    """Every bisection of a report part, in the order of :data:`PARTS`."""
+    """Every bisection of the report parts ``settings.limits`` asks for, in the order of
+    :data:`PARTS`."""
     s = settings
     out = [
         Search(part, d, 0.0, s.impulse_max, s.impulse_tolerance)
@@ -231,7 +258,8 @@ def searches(settings: RobustnessSettings) -> list[Search]:
             Search(part, "min", 1.0, s.scale_min, s.scale_tolerance),
             Search(part, "max", 1.0, s.scale_max, s.scale_tolerance),
         ]
-    return out
+    wanted = searched_parts(settings)
+    return [search for search in out if search.part in wanted]
 
 
 @dataclass(frozen=True)
@@ -488,14 +516,25 @@ class RobustnessReport:
             "| limit | " + " | ".join(MODES) + " |",
             "|---|" + "---|" * len(MODES),
         ]
+        wanted = searched_parts(s)
         for key, subs in PARTS.items():
             for sub in subs:
                 cells = []
                 for mode in MODES:
                     part = self.parts.get(mode)
-                    cells.append(_cell(part, key, sub, self.nominal.get(mode)))
+                    searched = key in wanted
+                    cells.append(
+                        _cell(part, key, sub, self.nominal.get(mode))
+                        if searched or part is None
+                        else "not searched"
+                    )
                 lines.append(f"| {key} {sub} | " + " | ".join(cells) + " |")
         lines.append("")
+        if len(wanted) < len(PARTS):
+            lines.append(
+                f"- limits searched: {', '.join(s.limits)} (`--limits`); the others are "
+                "`null` in robustness.json."
+            )
         for mode, reason in self.missing.items():
             lines.append(f"- {mode}: not run ({reason}).")
         for mode, e in self.nominal.items():
@@ -631,6 +670,7 @@ def _map_searches(
 
 __all__ = [
     "DIRECTIONS",
+    "LIMITS",
     "MODES",
     "PARTS",
     "PUSHED_STEP",
@@ -647,5 +687,6 @@ __all__ = [
     "mode_options",
     "push_times",
     "robustness",
+    "searched_parts",
     "searches",
 ]

@@ -352,14 +352,22 @@ _MODE_COLORS = ("0.55", COM_COLOR)
 def robustness_figure(report: RobustnessReport) -> Figure:
     """Bars of every limit of ``report`` (docs/method.md §17), one panel per kind, the
     open-loop and the stabilised bar side by side; a hatched bar is a survived bound, a
-    missing one a mode not run. The factor panels draw the range ``min..max`` around 1."""
-    from harmonic_gait.sim.robustness import MODES, PARTS
+    missing one a mode not run; a panel the search left out (``--limits``) says so. The
+    factor panels draw the range ``min..max`` around 1."""
+    from harmonic_gait.sim.robustness import MODES, PARTS, searched_parts
 
     values = report.as_json()
+    searched = searched_parts(report.settings)
     fig, axes = new_figure(1, len(PARTS), figsize=(3.0 * len(PARTS), 3.4))
     width = 0.8 / len(MODES)
     for ax, (key, subs) in zip(axes, PARTS.items(), strict=True):
         x = np.arange(len(subs))
+        if key not in searched:
+            ax.text(0.5, 0.5, "not searched", transform=ax.transAxes, ha="center", va="center")
+            ax.set_xticks(x, list(subs), fontsize=LEGEND_FONTSIZE)
+            ax.set_yticks([])
+            ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
+            continue
         for j, mode in enumerate(MODES):
             part = report.parts.get(mode)
             if part is None:
@@ -390,7 +398,9 @@ def robustness_figure(report: RobustnessReport) -> Figure:
         ax.set_xticks(x, list(subs), fontsize=LEGEND_FONTSIZE)
         ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
         ax.margins(y=0.15)
-    legend_beside(axes[-1])
+    drawn = [ax for ax, key in zip(axes, PARTS, strict=True) if key in searched]
+    handles = drawn[0].get_legend_handles_labels()[0] if drawn else None
+    legend_beside(axes[-1], handles=handles)
     fig.suptitle(f"Robustness: '{report.gait}' on {report.robot} (hatched: bound survived)")
     return fig
 
