@@ -23,7 +23,9 @@ then bisects between the last survived and the first failed value
 (:func:`bisect_limit`); so the answer is the limit below which every tried value was
 survived, even where survival is not monotone (a large push can be "survived" by the
 feet sliding out of the fall that a smaller one causes). A bound that is survived is
-reported as the value, flagged ``at_bound``.
+reported as the value, flagged ``at_bound``. ``RobustnessSettings.limits`` restricts the
+search to some families of :data:`LIMITS` (``hgait robustness --limits push``); the values
+of the others are ``null``.
 """
 
 from __future__ import annotations
@@ -579,7 +581,8 @@ def robustness(
     modes: tuple[str, ...] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RobustnessReport:
-    """Bisect every limit of :data:`PARTS` for each mode (docs/method.md §17).
+    """Bisect every limit of :data:`PARTS` that ``settings.limits`` asks for, for each
+    mode (docs/method.md §17).
 
     Args:
         gait: the validated gait (its ``steps`` are replaced by ``settings.steps``).
