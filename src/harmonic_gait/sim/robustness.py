@@ -23,7 +23,9 @@ then bisects between the last survived and the first failed value
 (:func:`bisect_limit`); so the answer is the limit below which every tried value was
 survived, even where survival is not monotone (a large push can be "survived" by the
 feet sliding out of the fall that a smaller one causes). A bound that is survived is
-reported as the value, flagged ``at_bound``.
+reported as the value, flagged ``at_bound``. ``RobustnessSettings.limits`` restricts the
+search to some families of :data:`LIMITS` (``hgait robustness --limits push``); the values
+of the others are ``null``.
 """
 
 from __future__ import annotations
@@ -71,6 +73,15 @@ PARTS: dict[str, tuple[str, ...]] = {
 }
 """The keys of each part of ``robustness.json`` and their sub-keys."""
 
+LIMITS: dict[str, tuple[str, ...]] = {
+    "push": ("push_impulse_Ns", "push_impulse_double_support_Ns"),
+    "slope": ("slope_deg",),
+    "mass": ("mass_scale",),
+    "drive": ("drive_scale",),
+}
+"""The families of limits a search may be restricted to (``hgait robustness --limits``),
+each with the keys of :data:`PARTS` it fills."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class RobustnessSettings:
@@ -85,6 +96,8 @@ class RobustnessSettings:
         slope_tolerance: bisection tolerance of the slope in [deg].
         scale_min, scale_max: the smallest and largest mass and drive factors tried.
         scale_tolerance: bisection tolerance of the factors.
+        limits: the families of :data:`LIMITS` to search (default all); the keys of the
+            others are ``null`` in ``robustness.json``.
     """
 
     steps: int = 5
@@ -96,8 +109,17 @@ class RobustnessSettings:
     scale_min: float = 0.25
     scale_max: float = 4.0
     scale_tolerance: float = 0.02
+    limits: tuple[str, ...] = tuple(LIMITS)
 
     def __post_init__(self) -> None:
+        unknown = [name for name in self.limits if name not in LIMITS]
+        if unknown or not self.limits:
+            raise ConfigError(
+                LIBRARY,
+                "limits",
+                unknown[0] if unknown else list(self.limits),
+                f"one or more of {list(LIMITS)}",
+            )
         if self.steps < PUSHED_STEP:
             raise ConfigError(
                 LIBRARY, "steps", self.steps, f">= {PUSHED_STEP} (the pushed steady step)"
@@ -214,8 +236,15 @@ class Search:
     tolerance: float
 
 
+def searched_parts(settings: RobustnessSettings) -> tuple[str, ...]:
+    """The keys of :data:`PARTS` that ``settings.limits`` searches, in that order."""
+    chosen = {part for name in settings.limits for part in LIMITS[name]}
+    return tuple(part for part in PARTS if part in chosen)
+
+
 def searches(settings: RobustnessSettings) -> list[Search]:
-    """Every bisection of a report part, in the order of :data:`PARTS`."""
+    """Every bisection of the report parts ``settings.limits`` asks for, in the order of
+    :data:`PARTS`."""
     s = settings
     out = [
         Search(part, d, 0.0, s.impulse_max, s.impulse_tolerance)
@@ -231,7 +260,8 @@ def searches(settings: RobustnessSettings) -> list[Search]:
             Search(part, "min", 1.0, s.scale_min, s.scale_tolerance),
             Search(part, "max", 1.0, s.scale_max, s.scale_tolerance),
         ]
-    return out
+    wanted = searched_parts(settings)
+    return [search for search in out if search.part in wanted]
 
 
 @dataclass(frozen=True)
@@ -488,14 +518,25 @@ class RobustnessReport:
             "| limit | " + " | ".join(MODES) + " |",
             "|---|" + "---|" * len(MODES),
         ]
+        wanted = searched_parts(s)
         for key, subs in PARTS.items():
             for sub in subs:
                 cells = []
                 for mode in MODES:
                     part = self.parts.get(mode)
-                    cells.append(_cell(part, key, sub, self.nominal.get(mode)))
+                    searched = key in wanted
+                    cells.append(
+                        _cell(part, key, sub, self.nominal.get(mode))
+                        if searched or part is None
+                        else "not searched"
+                    )
                 lines.append(f"| {key} {sub} | " + " | ".join(cells) + " |")
         lines.append("")
+        if len(wanted) < len(PARTS):
+            lines.append(
+                f"- limits searched: {', '.join(s.limits)} (`--limits`); the others are "
+                "`null` in robustness.json."
+            )
         for mode, reason in self.missing.items():
             lines.append(f"- {mode}: not run ({reason}).")
         for mode, e in self.nominal.items():
@@ -540,7 +581,8 @@ def robustness(
     modes: tuple[str, ...] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RobustnessReport:
-    """Bisect every limit of :data:`PARTS` for each mode (docs/method.md §17).
+    """Bisect every limit of :data:`PARTS` that ``settings.limits`` asks for, for each
+    mode (docs/method.md §17).
 
     Args:
         gait: the validated gait (its ``steps`` are replaced by ``settings.steps``).
@@ -631,6 +673,7 @@ def _map_searches(
 
 __all__ = [
     "DIRECTIONS",
+    "LIMITS",
     "MODES",
     "PARTS",
     "PUSHED_STEP",
@@ -647,5 +690,6 @@ __all__ = [
     "mode_options",
     "push_times",
     "robustness",
+    "searched_parts",
     "searches",
 ]
