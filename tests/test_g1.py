@@ -1,7 +1,7 @@
 """The ``g1-walk`` preset walks Unitree G1 (robots/g1.toml) on the detailed model
 (docs/method.md §7.9, §11.1): no fall, the footholds and step time of the file, its speed;
 G1's ``[stabiliser]`` table is the laboratory biped's scaled by dynamic similarity, and
-with it the stabilised walk stands (docs/method.md §16.6)."""
+with it the stabilised walk stands (docs/method.md §16.8)."""
 
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ def test_g1_stabiliser_table_is_the_lab_defaults_scaled_by_dynamic_similarity():
 def test_g1_walk_stands_with_the_stabiliser(walk):
     """With its ``[stabiliser]`` table G1 walks the short walk closed loop, and its steady
     speed stays within 5 % of the file's (the laboratory biped's gains make it fall,
-    docs/method.md §16.6)."""
+    docs/method.md §16.8)."""
     gait, _ = walk
     g1 = load_robot(ROBOTS_DIR / "g1.toml")
     result = simulate_walk(gait, g1, steps=STEPS, options=stabilised_options(g1))

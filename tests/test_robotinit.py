@@ -544,7 +544,7 @@ def test_g1_pitch_roll_yaw_hips(tmp_path):
         armature=G1_ARMATURE,
     )
     # the shipped robot file is exactly what the command writes, followed by the
-    # [stabiliser] table added by hand (docs/method.md §16.6)
+    # [stabiliser] table added by hand (docs/method.md §16.8)
     written = (tmp_path / "g1.toml").read_text()
     shipped = (ROBOTS_DIR / "g1.toml").read_text()
     assert shipped.startswith(written)

@@ -73,11 +73,12 @@ MARGIN_SCALE = 0.01  # [m] a completed walk's ZMP margin counts up to this
 CHECK_STEPS = 10  # steady steps of the check written into the header
 
 
-def gait_of(params: dict[str, float], speed: float, foot: tuple[float, float]) -> Gait:
-    """The paper's gait with G1's dimensions and ``params`` (keys of :data:`SPACE`)."""
+def gait_of(params: dict[str, float], speed: float, foot: tuple[float, float], robot: str) -> Gait:
+    """The paper's gait with G1's dimensions and ``params`` (keys of :data:`SPACE`),
+    designed for the robot named ``robot`` (so that it is used there as written, §14)."""
     over: dict[str, Any] = {k: v for k, v in params.items() if k != "inset"}
     over["com_shift"] = params["foot_spacing"] - 2.0 * params["inset"]
-    over.update(speed=speed, foot_length=foot[0], foot_width=foot[1], name="g1-walk")
+    over.update(speed=speed, foot_length=foot[0], foot_width=foot[1], name="g1-walk", robot=robot)
     return load_preset("paper", over)
 
 
@@ -116,7 +117,9 @@ def main() -> int:
 
     def objective(trial: optuna.Trial) -> float:
         params = {k: trial.suggest_float(_name(k), lo, hi) for k, (lo, hi) in SPACE.items()}
-        value, _ = score(gait_of(params, args.speed, foot), sim, args.steps, args.speed)
+        value, _ = score(
+            gait_of(params, args.speed, foot, robot.name), sim, args.steps, args.speed
+        )
         return value
 
     def report(st: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -126,7 +129,7 @@ def main() -> int:
     study.optimize(objective, n_trials=args.trials, callbacks=[report])
     wall = time.perf_counter() - t0
     best = {k: study.best_params[_name(k)] for k in SPACE}
-    gait = gait_of(best, args.speed, foot).as_written()
+    gait = gait_of(best, args.speed, foot, robot.name).as_written()
     check = simulate_walk(gait, steps=CHECK_STEPS, simulator=sim)
     command = " ".join(["python", "tools/g1_walk_search.py", *sys.argv[1:]])
     start = " (trial 0: the hand-made start, docs/method.md §11.1)"
