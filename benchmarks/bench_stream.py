@@ -2,13 +2,16 @@
 
 Streams the paper's gait walked by the online generator, with joint angles from the
 warm-started whole-body IK (``--source sine``: synthetic sinusoids instead), at
-``--rate`` Hz for ``--duration`` s to a listener in another process, on 127.0.0.1, twice:
-once without commands, once with ``--commands`` step-changing commands per 10 s sent by
-that other process (``step_length 2.0`` among them, which the IK check refuses). It
-prints the pacing statistics of both runs, what the listener saw, the replies and how
-long they took, and the cost of the per-tick send path (in the stream, and in a tight
-loop). The commands are checked off the pacing loop (docs/streaming.md section 3), so
-the late-tick count of the run with commands should equal that of the run without.
+``--rate`` Hz to a listener in another process, on 127.0.0.1: ``--duration`` s without
+commands and ``--duration`` s with ``--commands`` step-changing commands per 10 s sent by
+that other process (``step_length 2.0`` among them, which the IK check refuses). Each
+condition is streamed as two runs of half the duration, in the order without, with,
+with, without, so that a slow drift of the machine's own load (which made the second of
+two runs the worse one) falls on both alike. It prints the pacing statistics of every
+run, what the listener saw, the replies and how long they took, and the cost of the
+per-tick send path (in the stream, and in a tight loop). The commands are checked off
+the pacing loop, in a worker process at idle priority (docs/streaming.md section 3), so
+the late-tick count with commands should equal that without.
 
 Late ticks come from the machine too (other processes, the hypervisor), so two runs of
 the same length rarely give the very same count. The benchmark therefore also prints:
@@ -23,7 +26,7 @@ the same length rarely give the very same count. The benchmark therefore also pr
 
 Usage::
 
-    python benchmarks/bench_stream.py                  # 500 Hz, 2 x 60 s, joints
+    python benchmarks/bench_stream.py                  # 500 Hz, 60 s + 60 s, joints
     python benchmarks/bench_stream.py --duration 10 --realtime
 """
 
@@ -60,6 +63,9 @@ STEP_COMMANDS = (
     "speed 0.08",
 )
 """The commands sent in turn; ``step_length 2.0`` is out of the legs' reach (refused)."""
+
+NO_REPLY = "(no reply)"
+"""What the commander keeps for a command not answered within 5 s."""
 
 
 class SineSource:
@@ -102,7 +108,7 @@ def _commander(port: int, interval: float, stop: threading.Event, replies: list)
             try:
                 reply = sock.recv(4096).decode().strip()
             except TimeoutError:
-                reply = "(no reply)"
+                reply = NO_REPLY
             replies.append((line, reply, t0, time.monotonic_ns()))
 
 
@@ -292,11 +298,13 @@ def report(
         f"    from the frames   {int((late > stats.miss_threshold_s * 1e9).sum())} late ticks, "
         f"longest run {longest_run(late > stats.miss_threshold_s * 1e9)}"
     )
-    if replies:
-        delays = sorted((t_reply - t_sent) / 1e9 for _, _, t_sent, t_reply in replies)
+    answered = [r for r in replies if r[1] != NO_REPLY]
+    if answered:
+        delays = sorted((t_reply - t_sent) / 1e9 for _, _, t_sent, t_reply in answered)
         print(
-            f"  replies           {len(replies)}, delay median {1e3 * delays[len(delays) // 2]:.0f} ms, "
-            f"max {1e3 * delays[-1]:.0f} ms"
+            f"  replies           {len(answered)}, delay median "
+            f"{1e3 * delays[len(delays) // 2]:.0f} ms, max {1e3 * delays[-1]:.0f} ms; "
+            f"{len(replies) - len(answered)} unanswered (sent after the stream ended)"
         )
         for line, reply, t_sent, t_reply in replies[: len(STEP_COMMANDS)]:
             print(f"    {line!r:20} -> {reply[:70]}  ({(t_reply - t_sent) / 1e6:.0f} ms)")
@@ -313,7 +321,12 @@ def longest_run(flags: np.ndarray) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=60.0, help="length of each run [s] (60)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=60.0,
+        help="seconds streamed without commands, and again with them (60)",
+    )
     parser.add_argument("--rate", type=float, default=500.0, help="frame rate [Hz] (500)")
     parser.add_argument("--no-joints", action="store_true", help="frames without joints")
     parser.add_argument(
@@ -323,7 +336,10 @@ def main() -> None:
         help="gait: the online generator + IK (default); sine: synthetic frames",
     )
     parser.add_argument(
-        "--commands", type=float, default=5.0, help="commands per 10 s in the second run (5)"
+        "--commands",
+        type=float,
+        default=5.0,
+        help="commands per 10 s in the runs with commands (5)",
     )
     parser.add_argument(
         "--realtime", action="store_true", help="ask for SCHED_FIFO (needs privilege)"
@@ -331,27 +347,33 @@ def main() -> None:
     args = parser.parse_args()
     joints = not args.no_joints
     print(
-        f"streaming {args.rate:g} Hz for {args.duration:g} s to {LOOPBACK}, twice, "
+        f"streaming {args.rate:g} Hz to {LOOPBACK}, {args.duration:g} s without commands and "
+        f"{args.duration:g} s with, in halves (without, with, with, without), "
         f"source={args.source}, joints={'yes' if joints else 'no'}, "
         f"realtime={'asked' if args.realtime else 'no'}"
     )
-    quiet = run_once(args, joints, None)
-    commanded = run_once(args, joints, args.commands)
-    report("run without commands", *quiet)
-    report(f"run with {args.commands:g} step-changing commands per 10 s", *commanded)
-    n_quiet, n_cmd = quiet[0].misses, commanded[0].misses
-    # equal rates: given n_quiet + n_cmd late ticks over two runs of the same length,
-    # n_cmd is binomial(n, 1/2); a small p-value would say the commands add late ticks
+    half = argparse.Namespace(**{**vars(args), "duration": args.duration / 2})
+    runs = [run_once(half, joints, c) for c in (None, args.commands, args.commands, None)]
+    for i, run in enumerate(runs, 1):
+        what = "without commands" if i in (1, 4) else f"with {args.commands:g} commands per 10 s"
+        report(f"run {i} of 4, {half.duration:g} s {what}", *run)
+    quiet, commanded = (runs[0], runs[3]), (runs[1], runs[2])
+    n_quiet = sum(run[0].misses for run in quiet)
+    n_cmd = sum(run[0].misses for run in commanded)
+    # equal rates: given n_quiet + n_cmd late ticks over two conditions of the same
+    # length, n_cmd is binomial(n, 1/2); a small p-value would say the commands add some
     p_value = binomtest(n_cmd, n_quiet + n_cmd, 0.5).pvalue if n_quiet + n_cmd else 1.0
     print(
         f"late ticks: {n_quiet} without commands, {n_cmd} with "
         f"({'equal' if n_quiet == n_cmd else 'not equal'}; two-sided p = {p_value:.2f} "
         "that the rates are equal)"
     )
-    stats, _, replies, sent = commanded
-    inside, outside, t_in, t_out = attribute_late_ticks(
-        sent, stats.rate_hz, stats.miss_threshold_s * 1e9, replies
-    )
+    inside = outside = 0
+    t_in = t_out = 0.0
+    for stats, _, replies, sent in commanded:
+        counts = attribute_late_ticks(sent, stats.rate_hz, stats.miss_threshold_s * 1e9, replies)
+        inside, outside = inside + counts[0], outside + counts[1]
+        t_in, t_out = t_in + counts[2], t_out + counts[3]
     print(
         f"while a command was checked: {inside} late ticks in {t_in:.2f} s "
         f"({inside / t_in if t_in else 0.0:.2f}/s); otherwise {outside} in {t_out:.1f} s "

@@ -4,6 +4,7 @@ check that runs off the caller's thread."""
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -250,3 +251,25 @@ def test_commands_are_tried_in_order_each_on_top_of_the_last() -> None:
         gen.tick()
     assert gen.modules[0].kind == "start"
     assert gen.gait.gait.step_length == 0.3 and gen.gait.gait.speed == 0.1
+
+
+class PolicyProbe:
+    """A checker that refuses every module and names the scheduling policy and nice
+    value of the process it runs in."""
+
+    def __call__(self, module, gait) -> None:
+        policy, niceness = os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)
+        raise ConfigError("probe", "policy", f"{policy}/{niceness}", "reported")
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_checks_run_in_a_worker_at_idle_priority() -> None:
+    # a streamer waking for its tick must take the core from a check at once
+    # (docs/streaming.md section 8.3): the check runs under SCHED_IDLE, elsewhere
+    own_policy = os.sched_getscheduler(0)
+    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=PolicyProbe())
+    with gen, pytest.raises(ConfigError, match=r"policy.*reported") as refused:
+        gen.request("speed", 0.1)
+    worker = str(refused.value).split("policy")[1]
+    assert f"{os.SCHED_IDLE}/" in worker
+    assert os.sched_getscheduler(0) == own_policy  # the caller's own is untouched

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # N consecutive full runs of the README's test command in a fresh clone of HEAD, with
 # one core kept busy (issue 10: a suite that never flakes on a busy 2-core machine).
-# Usage: tools/soak_tests.sh [N=20] [LOG_DIR=soak-logs]; stops at the first failure.
+# Usage: tools/soak_tests.sh [N=20] [LOG_DIR=soak-logs] [PYTEST_ARGS...]; stops at the
+# first failure. PYTEST_ARGS (e.g. test files) soak a part of the suite instead.
 set -u
 n=${1:-20}
 logs=$(realpath -m "${2:-soak-logs}")
+shift $(( $# < 2 ? $# : 2 ))
 repo=$(git rev-parse --show-toplevel)
 clone=$(mktemp -d)/harmonic-gait
 git clone -q "$repo" "$clone"
@@ -17,7 +19,7 @@ trap 'kill $busy' EXIT
 echo "soak of $(git log --oneline -1) in $clone, logs in $logs"
 for i in $(seq 1 "$n"); do
   start=$(date +%s)
-  python -m pytest -q -p no:cacheprovider > "$logs/run_$i.log" 2>&1
+  python -m pytest -q -p no:cacheprovider "$@" > "$logs/run_$i.log" 2>&1
   rc=$?
   echo "run $i rc=$rc wall=$(( $(date +%s) - start ))s $(tail -1 "$logs/run_$i.log")" | tee -a "$logs/summary.log"
   [ "$rc" -ne 0 ] && exit "$rc"

@@ -27,9 +27,11 @@ again).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import multiprocessing
+import os
 import signal
 from collections import deque
 from collections.abc import Callable
@@ -140,9 +142,23 @@ def trial_module(
     return TrialVerdict(candidate)
 
 
-def _ignore_interrupts() -> None:
-    """Ctrl-C is the parent's to handle: the worker ends when the parent closes it."""
+def _init_check_worker() -> None:
+    """Set up the checking worker: Ctrl-C is the parent's, CPU time is the pacing loop's.
+
+    The worker ignores ``SIGINT`` (it ends when the parent closes it) and runs at the
+    lowest CPU priority there is: ``SCHED_IDLE`` on Linux, else ``nice`` 19. A check
+    then uses only CPU time that nothing else needs, and a streamer waking up for its
+    next tick takes the core from it at once instead of waiting for its time slice
+    (at normal priority a check made ticks 1-9 ms late; docs/streaming.md section 8.3).
+    Lowering one's own priority needs no privilege; where it is refused the worker
+    runs as it is.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux
+        with contextlib.suppress(OSError):
+            os.nice(19)
 
 
 @functools.cache
@@ -151,7 +167,7 @@ def _shared_executor() -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
         max_workers=1,
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=_ignore_interrupts,
+        initializer=_init_check_worker,
     )
 
 
