@@ -312,6 +312,14 @@ def gait_on_robot(args: argparse.Namespace, gait: Gait, robot: Robot) -> Gait:
     return scaled.gait
 
 
+def robot_and_gait(args: argparse.Namespace) -> tuple[Robot, Gait]:
+    """The robot ``--robot`` names and the gait of the arguments on it (:func:`gait_on_robot`)."""
+    from harmonic_gait.robot.robotfile import load_robot
+
+    robot = load_robot(args.robot)
+    return robot, gait_on_robot(args, gait_from_args(args), robot)
+
+
 def print_warnings(warnings: Sequence[str]) -> None:
     """Each warning as one ``hgait: warning: ...`` line on stderr."""
     for line in warnings:

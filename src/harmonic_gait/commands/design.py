@@ -11,10 +11,9 @@ from pathlib import Path
 from harmonic_gait.commands.common import (
     add_gait_arguments,
     add_robot_argument,
-    gait_from_args,
-    gait_on_robot,
     output_file,
     port_number,
+    robot_and_gait,
 )
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.io import GAIT_SUFFIXES
@@ -75,10 +74,9 @@ def run_design(args: argparse.Namespace) -> int:
         )
     from harmonic_gait.design.app import DesignApp
     from harmonic_gait.design.session import DesignSession
-    from harmonic_gait.robot.robotfile import load_robot
 
-    robot = load_robot(args.robot)
-    session = DesignSession(gait_on_robot(args, gait_from_args(args), robot), robot)
+    robot, gait = robot_and_gait(args)
+    session = DesignSession(gait, robot)
     app = DesignApp(session, host=args.host, port=args.port, gait_path=args.file)
     url = f"http://{args.host}:{app.server.get_port()}"
     print(f"hgait design: serving the designer on {url} (Ctrl-C stops)", flush=True)

@@ -15,9 +15,9 @@ from harmonic_gait.commands.common import (
     add_robot_argument,
     checked_by,
     gait_from_args,
-    gait_on_robot,
     nonnegative_float,
     nonnegative_int,
+    robot_and_gait,
     value_type,
 )
 from harmonic_gait.gait.gaitfile import parse_override, preset_names
@@ -128,11 +128,9 @@ def _fit_modules(text: str) -> tuple[str, ...]:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.simplified.fit import fit_gait, plot_fit
 
-    robot = load_robot(args.robot)
-    base = gait_on_robot(args, gait_from_args(args), robot)  # a preset scaled (§14)
+    robot, base = robot_and_gait(args)  # a preset scaled (§14)
     overrides = dict(parse_override(text) for text in args.overrides)
     com_height = base.gait.com_height if "com_height" in overrides else None
     fit = fit_gait(
@@ -166,11 +164,9 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.simplified.compare import compare_gaits
 
-    robot = load_robot(args.robot)
-    base = gait_on_robot(args, gait_from_args(args), robot)  # a preset scaled (§14)
+    robot, base = robot_and_gait(args)  # a preset scaled (§14)
     specs = [g for g in args.gaits]
     table = compare_gaits(
         specs,

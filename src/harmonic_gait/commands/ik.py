@@ -8,8 +8,7 @@ from harmonic_gait.commands.common import (
     add_gait_arguments,
     add_output_file,
     add_robot_argument,
-    gait_from_args,
-    gait_on_robot,
+    robot_and_gait,
 )
 from harmonic_gait.io import FIGURE_SUFFIXES, TABLE_SUFFIXES
 
@@ -29,12 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_ik(args: argparse.Namespace) -> int:
     from harmonic_gait.gait.walk import plan_walk
     from harmonic_gait.robot.ik import WholeBodyIK
-    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.robot.roundtrip import fk_round_trip
     from harmonic_gait.viz.plotting import plot_joints
 
-    robot = load_robot(args.robot)
-    gait = gait_on_robot(args, gait_from_args(args), robot)
+    robot, gait = robot_and_gait(args)
     walk = plan_walk(gait)
     frames = walk.frames()
     traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)

@@ -17,11 +17,10 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     blame_flags,
-    gait_from_args,
-    gait_on_robot,
     nonnegative_float,
     positive_float,
     positive_int,
+    robot_and_gait,
 )
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.io import check_output_file
@@ -125,7 +124,6 @@ def run_render(args: argparse.Namespace) -> int:
 
 def _render(args: argparse.Namespace) -> int:
     from harmonic_gait.gait.walk import plan_walk
-    from harmonic_gait.robot.robotfile import load_robot
 
     width, height = args.size
     camera = CameraSpec.parse(args.camera)
@@ -135,8 +133,7 @@ def _render(args: argparse.Namespace) -> int:
     if output is not None:
         with blame_flags({"path": "-o"}):
             check_video_output(output, width, height, args.fps)
-    robot = load_robot(args.robot)
-    gait = gait_on_robot(args, gait_from_args(args), robot)
+    robot, gait = robot_and_gait(args)
     walk = plan_walk(gait)
     for t in args.still or ():
         if not 0.0 <= t <= walk.duration:

@@ -13,10 +13,9 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     blame_flags,
-    gait_from_args,
-    gait_on_robot,
     positive_float,
     positive_int,
+    robot_and_gait,
     value_type,
 )
 from harmonic_gait.sim.robustness import LIMITS, MODES, PUSHED_STEP, RobustnessSettings
@@ -114,7 +113,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from harmonic_gait.robot.robotfile import load_robot
     from harmonic_gait.sim.robustness import robustness
     from harmonic_gait.viz.progress import progress_bar
     from harmonic_gait.viz.sim_plots import plot_robustness
@@ -125,8 +123,7 @@ def run(args: argparse.Namespace) -> int:
             limits=tuple(dict.fromkeys(args.limits)),
             **{name: getattr(args, name) for name in _HELP},
         )
-    robot = load_robot(args.robot)
-    gait = gait_on_robot(args, gait_from_args(args), robot)
+    _, gait = robot_and_gait(args)  # the workers load the robot from its file
     bar = progress_bar(unit="bisection", desc="robustness", leave=False)
 
     def progress(done: int, total: int) -> None:

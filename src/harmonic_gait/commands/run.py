@@ -8,8 +8,7 @@ from harmonic_gait.commands.common import (
     add_gait_arguments,
     add_output_folder,
     add_robot_argument,
-    gait_from_args,
-    gait_on_robot,
+    robot_and_gait,
 )
 
 
@@ -24,10 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from harmonic_gait.pipeline import run_paper_job
-    from harmonic_gait.robot.robotfile import load_robot
 
-    robot = load_robot(args.robot)
-    gait = gait_on_robot(args, gait_from_args(args), robot)  # a preset scaled (§14)
+    robot, gait = robot_and_gait(args)  # a preset scaled (§14)
     result = run_paper_job(args.out, gait=gait, robot=robot)
     for path in result.files:
         print(f"wrote {path}")

@@ -18,12 +18,11 @@ from harmonic_gait.commands.common import (
     add_gait_arguments,
     add_robot_argument,
     blame_flags,
-    gait_from_args,
-    gait_on_robot,
     host_name,
     nonnegative_float,
     port_or_any,
     positive_float,
+    robot_and_gait,
 )
 from harmonic_gait.exceptions import ConfigError
 
@@ -196,7 +195,6 @@ SENSOR_PORT = 9872
 def run_stream(args: argparse.Namespace) -> int:
     from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
     from harmonic_gait.realtime.streaming import check_port, check_rate, check_seconds, stream
-    from harmonic_gait.robot.robotfile import load_robot
 
     host, port = parse_host_port(args.to, "--to")
     check_rate(args.rate, source="--rate")
@@ -209,8 +207,7 @@ def run_stream(args: argparse.Namespace) -> int:
         raise ConfigError(
             "--stabiliser", "stabiliser", "on", "needs --joints (it corrects the joint angles)"
         )
-    robot = load_robot(args.robot)
-    gait = gait_on_robot(args, gait_from_args(args), robot)
+    robot, gait = robot_and_gait(args)
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
