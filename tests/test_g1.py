@@ -16,8 +16,8 @@ from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
 from harmonic_gait.robot.robotinit import leg_length, sole_size
 from harmonic_gait.sim.simulation import simulate_walk, stabilised_options
 
-STEPS = 3
-"""Steady steps simulated (the preset's header checks 10; 3 keep the test short)."""
+STEPS = 10
+"""Steady steps simulated: the preset header's walk (G1 simulates in about 5 s)."""
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +32,14 @@ def test_g1_walk_does_not_fall_and_keeps_the_zmp_on_the_soles(walk):
     assert not result.fell, str(result.fall)
     assert summary["steps_completed"] == STEPS + 2  # start, steady steps, stop
     assert summary["min_zmp_margin_m"] >= 0.0
+
+
+def test_g1_walk_covers_at_least_0_1_m_s_within_5_percent_of_its_speed(walk):
+    """The whole walk, start and stop modules included (issue 11's G1 target)."""
+    gait, result = walk
+    speed = result.summary()["mean_speed_mps"]
+    assert speed >= 0.1
+    assert speed == pytest.approx(gait.gait.speed, rel=0.05)
 
 
 def test_g1_walk_lands_where_the_file_says(walk):
@@ -97,7 +105,7 @@ def test_g1_stabiliser_table_is_the_lab_defaults_scaled_by_dynamic_similarity():
 
 
 def test_g1_walk_stands_with_the_stabiliser(walk):
-    """With its ``[stabiliser]`` table G1 walks the short walk closed loop, and its steady
+    """With its ``[stabiliser]`` table G1 walks the same walk closed loop, and its steady
     speed stays within 5 % of the file's (the laboratory biped's gains make it fall,
     docs/method.md §16.8)."""
     gait, _ = walk

@@ -8,18 +8,24 @@ got:
 
 * a fall, IK failure or refused gait: the fraction of the planned walk survived
   (``fall time / duration``; ``-1`` when nothing could be simulated);
-* a completed walk: ``2 + 0.1 min(margin, 1 cm) / 1 cm - |v / v_req - 1|`` with the
-  whole-walk minimum ZMP margin and the steady part's mean speed (a short walk's
-  whole-walk speed is mostly its start and stop modules), so that any completed walk
-  ranks above any fall.
+* a completed walk: ``2 + 0.1 min(margin, 1 cm) / 1 cm - |v / v_req - 1| - |y|`` with the
+  whole-walk minimum ZMP margin, the whole walk's mean speed (issue 11 asks it of the
+  whole walk, start and stop modules included, so ask a little more than the speed to
+  reach: those modules are slower) and ``y`` [m] the mean sideways offset of the two
+  soles at the end (a walk that drifts sideways ranks below one that goes straight), so
+  that any completed walk ranks above any fall; minus 1 when the plan draws a warning on
+  the robot (the CoM target outside the support sole, docs/method.md §14.3).
 
 The gait is the paper's (``paper`` preset) with G1's dimensions and the searched keys:
 foot spacing and the CoM's inset from the sole centre (``com_shift = foot_spacing - 2
-inset``), step length, K_H, CoM height, body tilt, lift height, the CoM windows
-(``com_sideways``, ``com_forward.T``) and the lift start. Speed and the foot size (G1's
-soles, from its robot file) are fixed.
+inset``), step length, K_H, body tilt, lift height, the CoM windows
+(``com_sideways``, ``com_forward.T``), the lift start, the transfer window and a yaw trim
+(``turn_per_step``, against the yaw the support foot's twist adds at every step,
+docs/method.md §11.1). Speed, the foot size and the CoM height (G1's soles and
+``com_height``, from its robot file, so that the preset is used there as written) are
+fixed. Trial 0 is :data:`START`.
 
-    python tools/g1_walk_search.py --speed 0.1 --steps 3 --trials 300 --seed 8 \\
+    python tools/g1_walk_search.py --speed 0.103 --steps 10 --trials 120 --seed 3 \\
         -o src/harmonic_gait/presets/g1-walk.toml
 """
 
@@ -36,8 +42,9 @@ import optuna
 from harmonic_gait import load_preset, load_robot
 from harmonic_gait.exceptions import HarmonicGaitError
 from harmonic_gait.gait.gaitfile import Gait
-from harmonic_gait.robot.robotfile import ROBOTS_DIR
+from harmonic_gait.robot.robotfile import ROBOTS_DIR, Robot
 from harmonic_gait.robot.robotinit import sole_size
+from harmonic_gait.robot.scaling import check_gait_on_robot
 from harmonic_gait.sim.simulation import Simulator, simulate_walk
 
 G1 = ROBOTS_DIR / "g1.toml"
@@ -46,44 +53,59 @@ SPACE: dict[str, tuple[float, float]] = {
     "inset": (0.0, 0.02),  # [m] CoM inside the support sole centre
     "step_length": (0.22, 0.27),  # [m]; much longer steps leave the ankle pitch range
     "k_h": (0.5, 1.0),
-    "com_height": (0.60, 0.64),  # [m]; the robot file's 0.623 in the middle
     "body_tilt": (0.0, 0.08),  # [rad]
     "lift_height": (0.02, 0.04),  # [m]
     "timing.com_sideways.t_b": (0.0, 0.4),  # [s] for a 5 s module
     "timing.com_sideways.T": (2.2, 3.0),
     "timing.com_forward.T": (2.0, 3.0),
     "timing.lift.t_b": (2.0, 2.5),
+    "timing.transfer.t_b": (2.3, 2.6),  # the paper's 2.5, 1.5: over before touch-down
+    "timing.transfer.T": (1.1, 1.6),
+    "turn_per_step": (-0.01, 0.0),  # [rad] the yaw trim
 }
-START: dict[str, float] = {  # by hand (docs/method.md §11.1): the paper's gait on G1's
-    # soles, the CoM 5 mm inside the sole centre, moving sideways from touch-down into
-    # single support (2.7 s of 5), the body tilted 0.04 rad
-    "foot_spacing": 0.237,
-    "inset": 0.005,
-    "step_length": 0.25,
-    "k_h": 1.0,
-    "com_height": 0.623,
-    "body_tilt": 0.04,
-    "lift_height": 0.03,
-    "timing.com_sideways.t_b": 0.1,
-    "timing.com_sideways.T": 2.7,
-    "timing.com_forward.T": 2.48,
-    "timing.lift.t_b": 2.25,
+START: dict[str, float] = {  # docs/method.md §11.1: the best walk of the earlier 0.1-m/s
+    # search (``--speed 0.1 --steps 3 --trials 300 --seed 8``, trial 224, over the first
+    # eleven keys, from the hand-made gait on G1's soles), with the transfer ended earlier
+    # by hand so that it is complete before the foot can touch, and a yaw trim
+    "foot_spacing": 0.243,
+    "inset": (0.243 - 0.218344) / 2,  # com_shift 0.218344
+    "step_length": 0.250659,
+    "k_h": 0.945108,
+    "body_tilt": 0.031942,
+    "lift_height": 0.023271,
+    "timing.com_sideways.t_b": 0.018943,
+    "timing.com_sideways.T": 2.842331,
+    "timing.com_forward.T": 2.358041,
+    "timing.lift.t_b": 2.333709,
+    "timing.transfer.t_b": 2.4,
+    "timing.transfer.T": 1.3,
+    "turn_per_step": -0.005,
 }
 MARGIN_SCALE = 0.01  # [m] a completed walk's ZMP margin counts up to this
 CHECK_STEPS = 10  # steady steps of the check written into the header
 
 
-def gait_of(params: dict[str, float], speed: float, foot: tuple[float, float], robot: str) -> Gait:
-    """The paper's gait with G1's dimensions and ``params`` (keys of :data:`SPACE`),
-    designed for the robot named ``robot`` (so that it is used there as written, §14)."""
+def gait_of(params: dict[str, float], speed: float, robot: Robot) -> Gait:
+    """The paper's gait with ``robot``'s soles and CoM height and ``params`` (keys of
+    :data:`SPACE`), designed for ``robot`` (so that it is used there as written, §14)."""
     over: dict[str, Any] = {k: v for k, v in params.items() if k != "inset"}
     over["com_shift"] = params["foot_spacing"] - 2.0 * params["inset"]
-    over.update(speed=speed, foot_length=foot[0], foot_width=foot[1], name="g1-walk", robot=robot)
+    foot_length, foot_width = sole_size(robot)
+    over.update(
+        speed=speed,
+        foot_length=foot_length,
+        foot_width=foot_width,
+        com_height=robot.com_height,
+        name="g1-walk",
+        robot=robot.name,
+    )
     return load_preset("paper", over)
 
 
 def score(gait: Gait, sim: Simulator, steps: int, speed: float) -> tuple[float, dict[str, Any]]:
     """The search's score of one gait (module docstring) and the run's summary."""
+    # a completed walk whose plan draws a warning (§14.3) ranks below every clean one
+    warned = 1.0 if check_gait_on_robot(gait, sim.robot) else 0.0
     try:
         result = simulate_walk(gait, steps=steps, simulator=sim)
     except HarmonicGaitError as exc:
@@ -92,8 +114,10 @@ def score(gait: Gait, sim: Simulator, steps: int, speed: float) -> tuple[float, 
     if s["fell"]:
         return s["fall_time_s"] / result.duration, s
     margin = s["min_zmp_margin_m"] if s["min_zmp_margin_m"] is not None else -1.0
-    v = s["steady_mean_speed_mps"] or 0.0
-    return 2.0 + 0.1 * min(margin, MARGIN_SCALE) / MARGIN_SCALE - abs(v / speed - 1.0), s
+    v = s["mean_speed_mps"] or 0.0
+    drift = abs(float(result.series.sole_position[-1, :, 1].mean()))
+    quality = 0.1 * min(margin, MARGIN_SCALE) / MARGIN_SCALE - abs(v / speed - 1.0) - drift
+    return 2.0 + quality - warned, s
 
 
 def main() -> int:
@@ -107,7 +131,6 @@ def main() -> int:
     args = ap.parse_args()
     robot = load_robot(args.robot)
     sim = Simulator(robot)
-    foot = sole_size(robot)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(
         direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed)
@@ -117,9 +140,7 @@ def main() -> int:
 
     def objective(trial: optuna.Trial) -> float:
         params = {k: trial.suggest_float(_name(k), lo, hi) for k, (lo, hi) in SPACE.items()}
-        value, _ = score(
-            gait_of(params, args.speed, foot, robot.name), sim, args.steps, args.speed
-        )
+        value, _ = score(gait_of(params, args.speed, robot), sim, args.steps, args.speed)
         return value
 
     def report(st: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -129,10 +150,10 @@ def main() -> int:
     study.optimize(objective, n_trials=args.trials, callbacks=[report])
     wall = time.perf_counter() - t0
     best = {k: study.best_params[_name(k)] for k in SPACE}
-    gait = gait_of(best, args.speed, foot, robot.name).as_written()
+    gait = gait_of(best, args.speed, robot).as_written()
     check = simulate_walk(gait, steps=CHECK_STEPS, simulator=sim)
     command = " ".join(["python", "tools/g1_walk_search.py", *sys.argv[1:]])
-    start = " (trial 0: the hand-made start, docs/method.md §11.1)"
+    start = " (trial 0: the start, docs/method.md §11.1)"
     header = [
         "# g1-walk: a harmonic gait for Unitree G1 (robots/g1.toml), docs/method.md §7.9, §11.1.",
         "# Produced by",
