@@ -104,8 +104,6 @@ def gait_of(params: dict[str, float], speed: float, robot: Robot) -> Gait:
 
 def score(gait: Gait, sim: Simulator, steps: int, speed: float) -> tuple[float, dict[str, Any]]:
     """The search's score of one gait (module docstring) and the run's summary."""
-    # a completed walk whose plan draws a warning (§14.3) ranks below every clean one
-    warned = 1.0 if check_gait_on_robot(gait, sim.robot) else 0.0
     try:
         result = simulate_walk(gait, steps=steps, simulator=sim)
     except HarmonicGaitError as exc:
@@ -117,6 +115,8 @@ def score(gait: Gait, sim: Simulator, steps: int, speed: float) -> tuple[float, 
     v = s["mean_speed_mps"] or 0.0
     drift = abs(float(result.series.sole_position[-1, :, 1].mean()))
     quality = 0.1 * min(margin, MARGIN_SCALE) / MARGIN_SCALE - abs(v / speed - 1.0) - drift
+    # a completed walk whose plan draws a warning (§14.3) ranks below every clean one
+    warned = 1.0 if check_gait_on_robot(gait, sim.robot) else 0.0
     return 2.0 + quality - warned, s
 
 

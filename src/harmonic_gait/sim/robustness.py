@@ -520,11 +520,11 @@ class RobustnessReport:
         ]
         wanted = searched_parts(s)
         for key, subs in PARTS.items():
+            searched = key in wanted
             for sub in subs:
                 cells = []
                 for mode in MODES:
                     part = self.parts.get(mode)
-                    searched = key in wanted
                     cells.append(
                         _cell(part, key, sub, self.nominal.get(mode))
                         if searched or part is None

@@ -362,11 +362,11 @@ def robustness_figure(report: RobustnessReport) -> Figure:
     width = 0.8 / len(MODES)
     for ax, (key, subs) in zip(axes, PARTS.items(), strict=True):
         x = np.arange(len(subs))
+        ax.set_xticks(x, list(subs), fontsize=LEGEND_FONTSIZE)
+        ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
         if key not in searched:
             ax.text(0.5, 0.5, "not searched", transform=ax.transAxes, ha="center", va="center")
-            ax.set_xticks(x, list(subs), fontsize=LEGEND_FONTSIZE)
             ax.set_yticks([])
-            ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
             continue
         for j, mode in enumerate(MODES):
             part = report.parts.get(mode)
@@ -395,8 +395,6 @@ def robustness_figure(report: RobustnessReport) -> Figure:
                 labels=["n/a" if v is None else f"{v:.3g}" for v in got],
                 fontsize=LEGEND_FONTSIZE,
             )
-        ax.set_xticks(x, list(subs), fontsize=LEGEND_FONTSIZE)
-        ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
         ax.margins(y=0.15)
     drawn = [ax for ax, key in zip(axes, PARTS, strict=True) if key in searched]
     handles = drawn[0].get_legend_handles_labels()[0] if drawn else None
