@@ -20,6 +20,7 @@ import sys
 import tempfile
 import textwrap
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,11 +28,12 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.gaitfile import load_gait, load_preset
 from harmonic_gait.tune.optimize import (
     CriterionError,
     Evaluation,
+    FixedSpaceCmaEsSampler,
     convergence_data,
     count_trials,
     criterion_value,
@@ -609,19 +611,26 @@ def test_resume_continues_the_same_study_without_redoing(tmp_path: Path) -> None
     assert sum(t.user_attrs.get("role") == "start" for t in after) == 1
 
 
-def test_infeasible_trials_are_pruned_with_their_cause(tmp_path: Path) -> None:
-    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "random"'))
-    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+def optimise_in_process(
+    s: StudySpec, folder: Path, trials: int, objective
+) -> list[optuna.trial.FrozenTrial]:
+    """``trials`` trials of ``s`` in this process (storage ``folder/db.sqlite``), no report."""
+    url = f"sqlite:///{folder / 'db.sqlite'}"
     optimise(
         s,
-        out=tmp_path,
+        out=folder,
         storage=url,
-        trials=30,
-        objective=half_infeasible_objective,
+        trials=trials,
+        objective=objective,
         progress=False,
         report=False,
     )
-    trials = stored(url, s.name)
+    return stored(url, s.name)
+
+
+def test_infeasible_trials_are_pruned_with_their_cause(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "random"'))
+    trials = optimise_in_process(s, tmp_path, 30, half_infeasible_objective)
     pruned = [t for t in trials if t.state == TrialState.PRUNED]
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     assert pruned and complete and len(pruned) + len(complete) == 30
@@ -629,6 +638,63 @@ def test_infeasible_trials_are_pruned_with_their_cause(tmp_path: Path) -> None:
         assert t.params["gait.k_h"] < 0.6 and t.value is None
         assert t.user_attrs["infeasible"] == "fall" and t.user_attrs["cause"].startswith("fell at")
     assert all(t.params["gait.k_h"] >= 0.6 for t in complete)
+
+
+def always_infeasible_objective(gait, study: StudySpec) -> Evaluation:
+    """Every gait tips a foot: no trial ever completes."""
+    return Evaluation.infeasible(f"ZMP left the sole (k_h = {gait.gait.k_h:.3f})", "zmp")
+
+
+def test_cmaes_searches_around_an_infeasible_start(tmp_path: Path) -> None:
+    # Optuna's CmaEsSampler infers its space from completed trials; with none (the start
+    # pruned), it drew every parameter uniformly over its range. Drawn from N(x0, sigma0^2)
+    # in range units, no parameter of 15 trials may stray 5 sigma0 (p ~ 3e-5 in all).
+    sigma0 = 0.02
+    s = load_study(
+        write_study(tmp_path, VARY, extra_study=f'sampler = "cmaes"\nsigma0 = {sigma0}')
+    )
+    with pytest.raises(HarmonicGaitError, match="no feasible trial among 16"):
+        optimise_in_process(s, tmp_path, 16, always_infeasible_objective)
+    trials = stored(f"sqlite:///{tmp_path / 'db.sqlite'}", s.name)
+    assert len(trials) == 16 and all(t.state == TrialState.PRUNED for t in trials)
+    spans = {p.path: p.high - p.low for p in s.parameters}
+    drawn = [t for t in trials if t.user_attrs.get("role") != "start"]
+    assert len(drawn) == 15
+    for t in drawn:
+        for path, x0 in s.x0.items():
+            assert abs(t.params[path] - x0) / spans[path] < 5 * sigma0, (t.number, path)
+    # ... and they are distinct draws, not the start repeated
+    assert len({t.params["gait.k_h"] for t in drawn}) == 15
+
+
+def test_fixed_space_cmaes_draws_optunas_points_when_the_start_completes() -> None:
+    # With a feasible start, the sampler is Optuna's own: same seed, same points.
+    space = {
+        "a": optuna.distributions.FloatDistribution(-1.0, 2.0),
+        "b": optuna.distributions.FloatDistribution(0.1, 10.0, log=True),
+        "c": optuna.distributions.FloatDistribution(0.0, 1.0),
+    }
+    x0 = {"a": 0.5, "b": 1.0, "c": 0.3}
+
+    def run(sampler: optuna.samplers.BaseSampler) -> list[dict[str, float]]:
+        study = optuna.create_study(sampler=sampler)
+        study.enqueue_trial(x0)
+        study.optimize(
+            lambda tr: (
+                (tr.suggest_float("c", 0.0, 1.0) - 0.7) ** 2
+                + (tr.suggest_float("a", -1.0, 2.0) - 1.5) ** 2
+                + math.log(tr.suggest_float("b", 0.1, 10.0, log=True)) ** 2
+            ),
+            n_trials=25,
+        )
+        return [t.params for t in study.trials]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        theirs = run(optuna.samplers.CmaEsSampler(x0=x0, sigma0=0.1, seed=4))
+        ours = run(FixedSpaceCmaEsSampler(space, x0=x0, sigma0=0.1, seed=4))
+    assert ours == theirs
+    assert len({p["a"] for p in ours}) == 25  # CMA-ES draws, not the start repeated
 
 
 @pytest.mark.parametrize("sampler", ["tpe", "random", "qmc", "cmaes"])

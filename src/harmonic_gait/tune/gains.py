@@ -238,15 +238,21 @@ def tune_gains(
     """
     import optuna
 
-    from harmonic_gait.tune.optimize import make_storage
+    from harmonic_gait.tune.optimize import FixedSpaceCmaEsSampler, make_storage
 
     x0 = {k: v for k, v in gain_params(base).items() if k in GAIN_SPACE}
     for name, (low, high, _) in GAIN_SPACE.items():
         x0[name] = min(max(x0[name], low), high)
     with warnings.catch_warnings():  # as make_sampler: sigma0 is deprecated, not gone
         warnings.simplefilter("ignore", FutureWarning)
-        sampler = optuna.samplers.CmaEsSampler(
-            x0=x0, sigma0=sigma0, seed=seed, warn_independent_sampling=False
+        sampler = FixedSpaceCmaEsSampler(
+            {
+                name: optuna.distributions.FloatDistribution(low, high, log=log)
+                for name, (low, high, log) in GAIN_SPACE.items()
+            },
+            x0=x0,
+            sigma0=sigma0,
+            seed=seed,
         )
     study = optuna.create_study(
         study_name=study_name,

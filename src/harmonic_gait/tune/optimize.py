@@ -53,7 +53,7 @@ import sys
 import textwrap
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -61,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import optuna
 import sqlalchemy.exc
+from optuna.distributions import BaseDistribution, FloatDistribution
 from optuna.trial import FrozenTrial, TrialState
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
@@ -218,6 +219,51 @@ def _require_sampler_package(study: StudySpec, package: str, allowed: str) -> No
         raise ConfigError(study.source, "study.sampler", study.sampler, allowed) from None
 
 
+class FixedSpaceCmaEsSampler(optuna.samplers.CmaEsSampler):
+    """Optuna's CMA-ES over a search space given up front, started at ``x0``.
+
+    :class:`optuna.samplers.CmaEsSampler` infers its search space from the *completed*
+    trials. While none has completed, it samples every parameter independently and
+    uniformly over its whole range: with a starting gait that is infeasible (a pruned first
+    trial, docs/method.md §8.6), the "search around the start" was a random search of the
+    whole box, and most of its trials fell. Here the space is the study's own from the
+    first trial on, so every trial after the enqueued start is drawn from the CMA-ES
+    distribution around ``x0``, and a pruned trial is resampled from the same generation
+    (it never enters a generation's ranking).
+
+    When the starting trial completes, the trials drawn are the parent class's, the same
+    seed giving the same points.
+
+    Args:
+        space: parameter name -> distribution (float or int; single-valued ones are left
+            to the trial, as in the parent).
+        **kwargs: :class:`~optuna.samplers.CmaEsSampler`'s (``x0``, ``sigma0``, ``seed``).
+    """
+
+    def __init__(self, space: Mapping[str, BaseDistribution], **kwargs: Any) -> None:
+        kwargs.setdefault("warn_independent_sampling", False)
+        super().__init__(n_startup_trials=0, **kwargs)
+        # the parent's IntersectionSearchSpace sorts by name: the same order here
+        self._fixed_space = {
+            name: space[name] for name in sorted(space) if not space[name].single()
+        }
+
+    def infer_relative_search_space(
+        self, study: optuna.Study, trial: optuna.trial.FrozenTrial
+    ) -> dict[str, BaseDistribution]:
+        return dict(self._fixed_space)
+
+    def sample_relative(
+        self,
+        study: optuna.Study,
+        trial: optuna.trial.FrozenTrial,
+        search_space: dict[str, BaseDistribution],
+    ) -> dict[str, Any]:
+        if "fixed_params" in trial.system_attrs:
+            return {}  # an enqueued trial (the start): its values are given, draw nothing
+        return super().sample_relative(study, trial, search_space)
+
+
 def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.samplers.BaseSampler:
     """The study's sampler; CMA-ES starts at the starting gait.
 
@@ -237,9 +283,11 @@ def make_sampler(study: StudySpec, *, seed: int | None = None) -> optuna.sampler
         warnings.simplefilter("ignore", FutureWarning)
         if name == "cmaes":
             _require_sampler_package(study, "cmaes", "needs the cmaes package (pip install cmaes)")
-            return optuna.samplers.CmaEsSampler(
-                x0=study.x0, sigma0=study.sigma0, seed=seed, warn_independent_sampling=False
-            )
+            space = {
+                p.path: FloatDistribution(p.low, p.high, log=p.log, step=p.step)
+                for p in study.parameters
+            }
+            return FixedSpaceCmaEsSampler(space, x0=study.x0, sigma0=study.sigma0, seed=seed)
         if name == "tpe":
             return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
         if name == "random":
