@@ -146,7 +146,7 @@ def test_shipped_stabilised_gait_halves_the_papers_whole_walk_peak_closed_loop(r
     loop): the paper's speed and step; with the stabiliser no fall and a whole-walk peak
     foot moment at most half the paper preset's open loop (2 steady steps here, as in its
     study; the 20-step figures, speed included, are in the preset's header: over 2 steps
-    the first steady modules still walk 6 % fast, as `paper-optimised`'s do)."""
+    the first steady modules still walk 6 % fast, as its start's do)."""
     paper = load_preset("paper")
     tuned = load_preset("paper-stabilised")
     assert (tuned.gait.speed, tuned.gait.step_length) == (paper.gait.speed, paper.gait.step_length)

@@ -1005,19 +1005,30 @@ def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgre
         assert (tmp_path / f"machine{i}" / "best_gait.toml").is_file()
 
 
-def test_shipped_optimised_gait_halves_the_papers_single_support_peak() -> None:
-    """The ``paper-optimised`` preset (issue 5's result): same speed and step, no fall,
-    peak single-support foot moment at most half the paper preset's (4 steady steps
-    here; the 20-step figures are in the preset's header)."""
+@pytest.mark.parametrize(
+    ("preset", "window", "ratio"),
+    [
+        # issue 5's result: the paper's window, at most half the paper preset's peak
+        ("paper-single-support-optimised", "single_support", 0.5),
+        # the whole-walk study (docs/method.md §8.9): start and stop modules and double
+        # support included, 0.555x measured
+        ("paper-optimised", "whole_walk", 0.6),
+    ],
+)
+def test_shipped_optimised_gaits_lower_the_papers_peak(preset: str, window: str, ratio: float):
+    """An optimised preset against the paper preset: same speed and step, no fall, a peak
+    foot moment over its study's window at most ``ratio`` times the paper's, the speed
+    within 5 % (4 steady steps here; the 20-step figures are in the preset's header)."""
     from harmonic_gait.sim.simulation import simulate_walk
 
     paper = load_preset("paper")
-    tuned = load_preset("paper-optimised")
+    tuned = load_preset(preset)
     assert (tuned.gait.speed, tuned.gait.step_length) == (paper.gait.speed, paper.gait.step_length)
     before = simulate_walk(paper, steps=4)
     after = simulate_walk(tuned, steps=4)
     assert not before.fell and not after.fell
-    assert after.criteria.single_support.peak <= 0.5 * before.criteria.single_support.peak
+    peak = getattr(after.criteria, window).peak
+    assert peak <= ratio * getattr(before.criteria, window).peak
     assert after.criteria.mean_speed == pytest.approx(0.08, rel=0.05)
 
 

@@ -31,8 +31,10 @@ from harmonic_gait.sim.drives import SimulationConfig
 from harmonic_gait.sim.simulation import FallEvent, SimulationResult
 from harmonic_gait.tune.objective import simulation_evaluation
 from harmonic_gait.tune.tuning import (
+    EDGE_PENALTY_NM,
     SPEED_TOLERANCE,
     WHOLE_WALK,
+    edge_penalised_evaluation,
     feasibility_deficit,
     tune_gait,
     tune_parameters,
@@ -134,6 +136,22 @@ def test_a_tipping_foot_anywhere_in_the_whole_walk_is_infeasible_and_its_deficit
     standing = hand_made_run({}, {0.3: HALF_SOLE + 0.05, 5.7: HALF_SOLE + 0.05})
     assert simulation_evaluation(standing, WHOLE_WALK).feasible
     assert feasibility_deficit(standing, SOLE, speed) == 0.0
+
+
+def test_the_edge_penalty_charges_the_time_on_an_edge_outside_the_steady_steps() -> None:
+    # two samples past the toe edge in the start module's single support: feasible, the
+    # criterion (10 N·m, a 120 N·m spike) plus the penalty for 2 of the 33 samples
+    run = hand_made_run({1.2: 120.0}, {1.0: HALF_SOLE + 0.01, 1.1: HALF_SOLE + 0.001})
+    ev = edge_penalised_evaluation(run, GAIT, WHOLE_WALK)
+    assert ev.feasible
+    assert ev.value == pytest.approx(120.0 + EDGE_PENALTY_NM * 2 / SINGLE_SUPPORT_SAMPLES)
+    # no edge: the criterion alone, as the hard rule gives it
+    clean = hand_made_run({1.2: 120.0}, {})
+    assert edge_penalised_evaluation(clean, GAIT, WHOLE_WALK).value == pytest.approx(120.0)
+    assert simulation_evaluation(clean, WHOLE_WALK).value == pytest.approx(120.0)
+    # an edge in a steady step stays infeasible
+    steady = hand_made_run({}, {3.0: HALF_SOLE + 0.01})
+    assert edge_penalised_evaluation(steady, GAIT, WHOLE_WALK).kind == "zmp"
 
 
 def test_a_fall_has_a_deficit_above_one_smaller_the_later_it_falls() -> None:

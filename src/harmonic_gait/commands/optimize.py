@@ -16,6 +16,9 @@ if TYPE_CHECKING:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from harmonic_gait.tune.study import study_preset_names
+
+    shipped = ", ".join(study_preset_names())
     p = sub.add_parser(
         "optimize",
         help="tune a gait against the foot moments (Optuna; resumable, parallel)",
@@ -28,12 +31,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "study",
         nargs="?",
-        help="study file (TOML), or the name of a shipped study (paper) (default: --preset-study)",
+        help=f"study file (TOML), or the name of a shipped study ({shipped}) (default: --preset-study)",
     )
     p.add_argument(
         "--preset-study",
         metavar="NAME",
-        help="run a shipped study (paper) (default: the STUDY argument)",
+        help=f"run a shipped study ({shipped}) (default: the STUDY argument)",
     )
     add_output_folder(p, required=True)
     p.add_argument(

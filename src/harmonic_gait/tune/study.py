@@ -328,21 +328,28 @@ def load_study(path: str | Path, *, overrides: dict[str, Any] | None = None) -> 
     return study_from_dict(data, source=str(path), base_dir=path.parent, overrides=overrides)
 
 
+def study_preset_names() -> list[str]:
+    """The shipped studies, ``presets/<name>-study.toml``, by name."""
+    from importlib import resources
+
+    root = resources.files("harmonic_gait") / "presets"
+    return sorted(
+        p.name[: -len("-study.toml")] for p in root.iterdir() if p.name.endswith("-study.toml")
+    )
+
+
 def load_study_preset(
     name: str = "paper", *, overrides: dict[str, Any] | None = None
 ) -> StudySpec:
     """A shipped study, ``presets/<name>-study.toml`` (``paper``: the paper's gait)."""
     from importlib import resources
 
-    root = resources.files("harmonic_gait") / "presets"
-    names = sorted(
-        p.name[: -len("-study.toml")] for p in root.iterdir() if p.name.endswith("-study.toml")
-    )
+    names = study_preset_names()
     if name not in names:
         raise ConfigError(
             "--preset-study", "preset", name, f"unknown study; shipped: {', '.join(names)}"
         )
-    res = root / f"{name}-study.toml"
+    res = resources.files("harmonic_gait") / "presets" / f"{name}-study.toml"
     with resources.as_file(res) as file:
         return load_study(file, overrides=overrides)
 

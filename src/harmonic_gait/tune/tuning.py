@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -42,7 +42,12 @@ from harmonic_gait.gait.gaitfile import Gait, load_gait, load_preset
 from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.robotfile import LAB_BIPED, load_robot
 from harmonic_gait.sim.criteria import Windows, zmp_margin
-from harmonic_gait.tune.objective import Evaluation, simulate_study_walk, simulation_evaluation
+from harmonic_gait.tune.objective import (
+    Evaluation,
+    criterion_value,
+    simulate_study_walk,
+    simulation_evaluation,
+)
 from harmonic_gait.tune.study import Criterion, StudySpec, load_study
 
 if TYPE_CHECKING:
@@ -88,6 +93,10 @@ FEASIBILITY_OBJECTIVE: Final = "harmonic_gait.tune.tuning:feasibility_objective"
 
 CRITERION_OBJECTIVE: Final = "harmonic_gait.tune.tuning:whole_walk_objective"
 """Stage two's objective, by the name a study file gives it."""
+
+EDGE_PENALTY_NM: Final = 5000.0
+"""What :func:`edge_penalised_objective` adds per unit share of the whole walk's single
+support spent on a sole edge [N·m] (one 1-ms sample of 4 steady steps: about 4 N·m)."""
 
 SPEED_TOLERANCE: Final = 0.05
 """Largest relative error of the measured steady mean speed a tuned walk may have."""
@@ -182,6 +191,36 @@ def whole_walk_objective(gait: Gait, study: StudySpec) -> Evaluation:
     (:func:`~harmonic_gait.tune.objective.simulation_evaluation`) or a steady mean speed
     more than :data:`SPEED_TOLERANCE` off the planned one (kind ``"speed"``)."""
     return _judged(simulate_study_walk(gait, study), gait, study.criterion)
+
+
+def edge_penalised_objective(gait: Gait, study: StudySpec) -> Evaluation:
+    """The study's criterion with the whole walk's ZMP rule made soft (docs/method.md §8.9).
+
+    .. math:: J' = J + P\\, f_{edge}
+
+    with :math:`J` the study's criterion [N·m], :math:`f_{edge}` the share of the whole
+    walk's single support spent with a negative ZMP margin (:func:`tipping_fraction`) and
+    :math:`P` = :data:`EDGE_PENALTY_NM`. Infeasible after a fall, a tipping foot in the
+    steady modules, or a steady mean speed more than :data:`SPEED_TOLERANCE` off the
+    planned one. Why: a start or stop module whose swing foot lands early stands on the
+    support sole's edge for a few milliseconds while the other foot already carries
+    much of the weight; the hard rule of the whole-walk window then prunes every trial
+    near such a walk, and CMA-ES has nothing to rank.
+    """
+    return edge_penalised_evaluation(simulate_study_walk(gait, study), gait, study.criterion)
+
+
+def edge_penalised_evaluation(
+    result: SimulationResult, gait: Gait, criterion: Criterion
+) -> Evaluation:
+    """:func:`edge_penalised_objective`'s judgement of a simulated walk of ``gait``."""
+    judged = _judged(result, gait, replace(criterion, window="steady"))
+    if not judged.feasible:
+        return judged
+    sole = (gait.gait.foot_length, gait.gait.foot_width)
+    value = criterion_value(judged.metrics, criterion)
+    value += EDGE_PENALTY_NM * tipping_fraction(result, sole)
+    return Evaluation(feasible=True, value=value, metrics=judged.metrics, series=judged.series)
 
 
 def _judged(result: SimulationResult, gait: Gait, criterion: Criterion) -> Evaluation:
@@ -623,6 +662,7 @@ def _write_study(path: Path, doc: dict[str, Any]) -> StudySpec:
 __all__ = [
     "CRITERION_OBJECTIVE",
     "CRITERION_SIGMA0",
+    "EDGE_PENALTY_NM",
     "FEASIBILITY_OBJECTIVE",
     "FEASIBILITY_SIGMA0",
     "SPEED_TOLERANCE",
@@ -631,6 +671,8 @@ __all__ = [
     "WHOLE_WALK",
     "TuneResult",
     "check_tune",
+    "edge_penalised_evaluation",
+    "edge_penalised_objective",
     "feasibility_deficit",
     "feasibility_objective",
     "initial_base",
