@@ -27,6 +27,7 @@ from harmonic_gait.sim.simulation import (
     ControlPlan,
     SimOptions,
     Simulator,
+    simulate_walk,
     simulation_config,
     stabilised_options,
     standing_trajectory,
@@ -160,6 +161,30 @@ def test_attitude_bias_starts_at_the_first_error_and_follows_slowly(robot):
     assert stab.cop_shift[0] == pytest.approx(2.0 * robot.com_height * (r1 - b1), rel=1e-9)
 
 
+def test_ankle_lean_leaks_a_loaded_foot_toward_the_attitude_bias(robot):
+    """A robot leaning by delta from the first reading on (a slope): no CoP shift and no
+    moment error, so the pitch admittance only leaks, toward lambda b instead of the plan:
+    theta_1 = (dt / T) lambda b with b = r (the bias starts at the first error)."""
+    lam, leak, delta = 1.5, 0.4, 0.04
+    cfg = StabiliserConfig(attitude_bias_time=5.0, ankle_lean=lam, ankle_leak=leak)
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, 1200.0)  # both feet loaded, their CoP at the centre
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    plan = PlanTick.empty(len(robot.joint_names))  # planned CoP at the sole centres
+    out = stab.update(reading, plan)
+    assert stab.cop_shift[0] == pytest.approx(0.0, abs=1e-15)
+    r_y = 2.0 * math.sin(delta / 2)
+    theta = (1.0 / cfg.rate) / leak * lam * r_y
+    assert stab.ankle_rotation[:, 1] == pytest.approx([theta, theta], rel=1e-12)
+    assert stab.ankle_rotation[:, 0] == pytest.approx([0.0, 0.0], abs=1e-15)
+    pitch = robot.joint_names.index("left_ankle_pitch")
+    assert out[pitch] == pytest.approx(theta / _axis(robot, "left_ankle_pitch", "sole")[1])
+    # without the lean the same tick leaves the feet on the plan
+    plain = Stabiliser(robot, StabiliserConfig(attitude_bias_time=5.0, ankle_leak=leak))
+    plain.update(reading, plan)
+    assert np.all(plain.ankle_rotation == 0.0)
+
+
 def test_attitude_error_turns_both_hips(robot):
     """Body rolled by delta about x: both hip roll joints turn by K_r r_x / axis_x, so
     that the body turns back against the thighs."""
@@ -201,6 +226,9 @@ def test_stabiliser_table_is_validated(robot):
         StabiliserConfig.from_table({"gain": 1.0}, "r.toml")
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_damping"):
         StabiliserConfig.from_table({"ankle_damping": [0.0, 1.0]}, "r.toml")
+    with pytest.raises(ConfigError, match=r"stabiliser\.ankle_lean.*attitude_bias_time > 0") as e:
+        StabiliserConfig.from_table({"ankle_lean": 1.0}, "r.toml")
+    assert "\n" not in str(e.value)
 
 
 # -- sensors -----------------------------------------------------------------------------
@@ -286,6 +314,19 @@ def test_a_push_is_survived_only_with_the_stabiliser(sim, short_walk):
     }
     assert results[False].fell
     assert not results[True].fell
+
+
+def test_the_ankle_lean_walks_up_a_slope_the_defaults_fall_on(robot):
+    """Up +3 deg (2 steady steps): the defaults fall in the first steady step (the DCM
+    term holds the CoP at the heel against the lean the slope needs); the lean table of
+    docs/method.md §16.5 walks to the end."""
+    slope = Perturbations(slope_deg=3.0)
+    tables = {"defaults": {}, "lean": {"attitude_bias_time": 5.0, "ankle_lean": 1.5}}
+    fell = {}
+    for name, table in tables.items():
+        options = SimOptions(stabiliser=StabiliserConfig(**table), perturbations=slope)
+        fell[name] = simulate_walk(load_preset("paper"), robot, steps=2, options=options).fell
+    assert fell == {"defaults": True, "lean": False}
 
 
 def test_stabiliser_lowers_the_foot_moments_of_the_short_walk(sim, short_walk):

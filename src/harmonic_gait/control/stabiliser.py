@@ -29,12 +29,14 @@ The law, three parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019
 
    .. math::
 
-       \\dot\\theta = \\frac{M - M^{des}}{D} - \\frac{\\theta}{T}, \\qquad
+       \\dot\\theta = \\frac{M - M^{des}}{D} - \\frac{\\theta - \\lambda b}{T}, \\qquad
        |\\theta| \\le \\theta_{max},
 
    a rotation :math:`\\theta` of the foot against its shank (sole frame, x = roll,
-   y = pitch), mapped to the ankle joints through their axes. A foot off the ground
-   returns to the plan with the time constant :math:`T_{swing}`.
+   y = pitch), mapped to the ankle joints through their axes. It leaks toward the plan,
+   or with ``ankle_lean`` :math:`\\lambda > 0` toward the slowly tracked attitude-error
+   bias :math:`b` (a lean into a slope). A foot off the ground returns to the plan with
+   the time constant :math:`T_{swing}`.
 
 3. **Body attitude (hip strategy).** The base rotation
    :math:`-(K_r r + K_\\omega w)` (roll and pitch) relative to the thighs, through the
@@ -89,6 +91,10 @@ class StabiliserConfig(BaseModel):
         attitude_bias_time: time constant :math:`T_b` in [s] of the attitude-error bias
             the DCM estimate removes (a slope, a lean the robot needs; it starts at the
             first reading's error); 0 keeps the raw error.
+        ankle_lean: :math:`\\lambda` [-]: a loaded foot's admittance leaks toward
+            :math:`\\lambda\\,b` (the bias above, so it needs ``attitude_bias_time > 0``)
+            instead of the plan, so that the robot leans about its ankles into a steady
+            attitude error (a slope); 0 (default) leaks to the plan.
     """
 
     model_config = _STRICT
@@ -108,6 +114,7 @@ class StabiliserConfig(BaseModel):
     com_height: float | None = Field(default=None, gt=0.0)
     planned_cop_weight: float = Field(default=0.5, ge=0.0, le=1.0)
     attitude_bias_time: float = Field(default=0.0, ge=0.0)
+    ankle_lean: float = Field(default=0.0, ge=0.0)
 
     @classmethod
     def from_table(cls, table: dict[str, Any], source: str = "<robot file>") -> StabiliserConfig:
@@ -135,6 +142,14 @@ class StabiliserConfig(BaseModel):
         for name in ("cop_shift_limit", "cop_limit"):
             if min(getattr(cfg, name)) < 0.0:
                 raise ConfigError(source, f"stabiliser.{name}", list(getattr(cfg, name)), ">= 0 m")
+        if cfg.ankle_lean > 0.0 and cfg.attitude_bias_time == 0.0:
+            raise ConfigError(
+                source,
+                "stabiliser.ankle_lean",
+                cfg.ankle_lean,
+                "0 while attitude_bias_time is 0 (the lean follows the attitude bias; "
+                "set attitude_bias_time > 0 s, e.g. 5)",
+            )
         return cfg
 
 
@@ -307,6 +322,7 @@ class Stabiliser:
         d_roll, d_pitch = cfg.ankle_damping
         leak, swing_leak, th_max = cfg.ankle_leak, cfg.swing_leak, cfg.ankle_limit
         contact_force, wc = cfg.contact_force, cfg.planned_cop_weight
+        lean_x, lean_y = cfg.ankle_lean * bx0, cfg.ankle_lean * by0
         out = self.correction
         force, torque = reading.foot_force.tolist(), reading.foot_torque.tolist()
         cop, contact = plan.cop.tolist(), plan.contact.tolist()
@@ -319,8 +335,8 @@ class Stabiliser:
                 py_des = _clip(wc * cop[i][1] + dpy, cy)
                 e_roll = torque[i][0] - fz * py_des
                 e_pitch = torque[i][1] + fz * px_des
-                tx += dt * (e_roll / d_roll - tx / leak)
-                ty += dt * (e_pitch / d_pitch - ty / leak)
+                tx += dt * (e_roll / d_roll - (tx - lean_x) / leak)
+                ty += dt * (e_pitch / d_pitch - (ty - lean_y) / leak)
             else:
                 tx -= dt * tx / swing_leak
                 ty -= dt * ty / swing_leak
