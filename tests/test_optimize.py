@@ -834,6 +834,26 @@ def test_kill_9_loses_only_the_running_trials(tmp_path: Path) -> None:
 # -- the real objective: the best gait file reproduces the best trial --------------------
 
 
+def labelled_zmp_objective(gait, study: StudySpec) -> Evaluation:
+    """The cart-table objective, with its own label and rule for the files."""
+    return zmp_objective(gait, study)
+
+
+labelled_zmp_objective.value_label = "Cart-table peak plus nothing [N·m]"  # type: ignore[attr-defined]
+labelled_zmp_objective.feasibility = "any gait the generator accepts"  # type: ignore[attr-defined]
+
+
+def test_an_objective_states_its_value_and_feasibility_in_the_files(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "random"'))
+    out = tmp_path / "out"
+    optimise(s, out=out, trials=3, objective=labelled_zmp_objective, progress=False)
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "- feasible: any gait the generator accepts" in report
+    assert "ZMP never left the support sole" not in report  # not the built-in rule
+    header = (out / "best_gait.toml").read_text(encoding="utf-8")
+    assert "# Cart-table peak plus nothing [N·m] over 1 steady steps:" in header
+
+
 def test_best_gait_file_reproduces_the_best_trial(tmp_path: Path) -> None:
     path = write_study(
         tmp_path, VARY.replace("[0.4, 1.0]", "[0.8, 1.0]"), extra_study='sampler = "random"'
@@ -844,6 +864,8 @@ def test_best_gait_file_reproduces_the_best_trial(tmp_path: Path) -> None:
     assert r.counts.finished == 3
     gait = load_gait(out / "best_gait.toml")
     assert gait.gait.name == "paper-optimised"
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "ZMP never left the support sole in single support of the steady modules" in report
     assert gait.gait.steps == load_preset("paper").gait.steps  # not the study's 1 step
     again = evaluate(gait, s, simulation_objective)
     assert again.feasible

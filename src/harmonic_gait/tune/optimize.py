@@ -760,6 +760,7 @@ def optimise(
     url = storage or default_storage(out)
     budget = study.trials if trials is None else int(trials)
     fn = check_run(study, out=out, storage=url, trials=budget, jobs=jobs, objective=objective)
+    value_label = value_label or getattr(fn, "value_label", None)
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     t0 = time.perf_counter()
@@ -1206,7 +1207,7 @@ def write_report(
     lines = [
         f"# Optimisation report: {study.name}",
         "",
-        *_report_summary(study, opt, result),
+        *_report_summary(study, opt, result, objective),
         *notes,
         "",
         *_report_before_after(start, best, ev_before),
@@ -1228,9 +1229,21 @@ def infeasible_causes(opt: optuna.Study) -> dict[str, int]:
     return causes
 
 
-def _report_summary(study: StudySpec, opt: optuna.Study, result: OptimisationResult) -> list[str]:
-    """The bullet list: study, objective, sampler, trial counts, feasibility, causes."""
+def _report_summary(
+    study: StudySpec, opt: optuna.Study, result: OptimisationResult, objective: Objective
+) -> list[str]:
+    """The bullet list: study, objective, sampler, trial counts, feasibility, causes.
+
+    An objective may state its own rule of feasibility in a ``feasibility`` attribute
+    (a sentence); the built-in ones follow docs/method.md §8.6.
+    """
     c = result.counts
+    rule = getattr(objective, "feasibility", None) or (
+        "the walk ran to the end without a fall, every frame reachable, and "
+        "(simulating objectives) the ZMP never left the support sole in single support of "
+        f"{'the whole walk' if study.criterion.window == 'whole_walk' else 'the steady modules'}"
+        " (minimum ZMP margin >= 0 m; below zero the foot was tipping); docs/method.md §8"
+    )
     lines = [
         f"- study file: `{study.source}`; starting gait `{study.gait_ref}`; robot "
         f"`{study.robot or 'lab_biped (shipped)'}`",
@@ -1239,10 +1252,7 @@ def _report_summary(study: StudySpec, opt: optuna.Study, result: OptimisationRes
         f"- sampler `{study.sampler}` (seed {study.seed}); storage `{result.storage}`",
         f"- trials: {c.finished} finished of a budget of {result.budget} ({c.complete} feasible, "
         f"{c.pruned} infeasible, {c.failed} failed/lost, {c.running} running)",
-        "- feasible: the walk ran to the end without a fall, every frame reachable, and "
-        "(simulating objectives) the ZMP never left the support sole in single support of "
-        f"{'the whole walk' if study.criterion.window == 'whole_walk' else 'the steady modules'}"
-        " (minimum ZMP margin >= 0 m; below zero the foot was tipping); docs/method.md §8",
+        f"- feasible: {rule}",
         f"- wall time of this run: {result.wall_time:.1f} s",
     ]
     causes = infeasible_causes(opt)

@@ -210,6 +210,23 @@ def edge_penalised_objective(gait: Gait, study: StudySpec) -> Evaluation:
     return edge_penalised_evaluation(simulate_study_walk(gait, study), gait, study.criterion)
 
 
+# what the files of a study with this objective say its value and its feasibility are
+setattr(  # noqa: B010 (attributes of a function, read with getattr by the optimiser)
+    edge_penalised_objective,
+    "value_label",
+    "Criterion (peak whole-walk |M_h| [N·m]) plus the edge penalty (docs/method.md §8.9)",
+)
+setattr(  # noqa: B010
+    edge_penalised_objective,
+    "feasibility",
+    "the walk ran to the end without a fall, every frame reachable, the ZMP on the "
+    "support sole in single support of the steady modules, and the steady mean speed "
+    f"within {100 * SPEED_TOLERANCE:g} % of the plan; the time a support foot spends on "
+    f"its sole edge elsewhere is charged {EDGE_PENALTY_NM:g} N·m per unit share of the "
+    "whole walk's single support, not pruned (docs/method.md §8.9)",
+)
+
+
 def edge_penalised_evaluation(
     result: SimulationResult, gait: Gait, criterion: Criterion
 ) -> Evaluation:
