@@ -27,7 +27,6 @@ import time
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +47,7 @@ from harmonic_gait.gait.gaitfile import (
     Timing,
     Window,
     load_gait,
+    shipped_file,
 )
 from harmonic_gait.gait.pose import COMPONENTS
 from harmonic_gait.gait.walk import Module, Walk, plan_walk
@@ -518,7 +518,7 @@ def gait_file_text(gait: Gait) -> str:
     The shipped ``paper`` preset is the template: every key it has keeps its line and
     comment; keys it lacks are appended to their table; ``[[element]]`` entries follow.
     """
-    template = (resources.files("harmonic_gait") / "presets" / "paper.toml").read_text("utf-8")
+    template = shipped_file("paper.toml").read_text("utf-8")
     body = template[template.index("[gait]") :]
     doc = tomlkit.parse(body)
     data = gait.to_dict()

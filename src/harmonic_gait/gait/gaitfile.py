@@ -25,6 +25,7 @@ import math
 import tomllib
 from collections.abc import Callable
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -347,11 +348,20 @@ def load_gait(path: str | Path, overrides: dict[str, Any] | None = None) -> Gait
     return gait.with_overrides(overrides) if overrides else gait
 
 
+def shipped_file(filename: str) -> Traversable:
+    """A file of the shipped presets folder, ``harmonic_gait/presets/<filename>``."""
+    return resources.files("harmonic_gait") / "presets" / filename
+
+
+def shipped_names(suffix: str) -> list[str]:
+    """The names ``<name>`` of the shipped files ``presets/<name><suffix>``, sorted."""
+    root = resources.files("harmonic_gait") / "presets"
+    return sorted(p.name[: -len(suffix)] for p in root.iterdir() if p.name.endswith(suffix))
+
+
 def preset_names() -> list[str]:
     """Names of the shipped presets (``paper``, ...)."""
-    root = resources.files("harmonic_gait") / "presets"
-    names = (p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
-    return sorted(n for n in names if not n.endswith("-study"))
+    return [n for n in shipped_names(".toml") if not n.endswith("-study")]
 
 
 def preset_text(name: str) -> str:
@@ -360,7 +370,7 @@ def preset_text(name: str) -> str:
         raise ConfigError(
             "--preset", "preset", name, f"unknown preset; available: {', '.join(preset_names())}"
         )
-    return (resources.files("harmonic_gait") / "presets" / f"{name}.toml").read_text("utf-8")
+    return shipped_file(f"{name}.toml").read_text("utf-8")
 
 
 def load_preset(name: str = "paper", overrides: dict[str, Any] | None = None) -> Gait:

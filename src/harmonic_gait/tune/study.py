@@ -59,6 +59,8 @@ from harmonic_gait.gait.gaitfile import (
     load_preset,
     preset_names,
     pydantic_config_error,
+    shipped_file,
+    shipped_names,
 )
 from harmonic_gait.io import read_toml
 from harmonic_gait.robot.robotfile import load_robot_config
@@ -330,12 +332,7 @@ def load_study(path: str | Path, *, overrides: dict[str, Any] | None = None) -> 
 
 def study_preset_names() -> list[str]:
     """The shipped studies, ``presets/<name>-study.toml``, by name."""
-    from importlib import resources
-
-    root = resources.files("harmonic_gait") / "presets"
-    return sorted(
-        p.name[: -len("-study.toml")] for p in root.iterdir() if p.name.endswith("-study.toml")
-    )
+    return shipped_names("-study.toml")
 
 
 def load_study_preset(
@@ -349,8 +346,7 @@ def load_study_preset(
         raise ConfigError(
             "--preset-study", "preset", name, f"unknown study; shipped: {', '.join(names)}"
         )
-    res = resources.files("harmonic_gait") / "presets" / f"{name}-study.toml"
-    with resources.as_file(res) as file:
+    with resources.as_file(shipped_file(f"{name}-study.toml")) as file:
         return load_study(file, overrides=overrides)
 
 
