@@ -854,6 +854,29 @@ def test_an_objective_states_its_value_and_feasibility_in_the_files(tmp_path: Pa
     assert "# Cart-table peak plus nothing [N·m] over 1 steady steps:" in header
 
 
+def criterion_labelled_zmp_objective(gait, study: StudySpec) -> Evaluation:
+    """The cart-table objective, whose label names the study's criterion."""
+    return zmp_objective(gait, study)
+
+
+criterion_labelled_zmp_objective.value_label = "Bound of {criterion}"  # type: ignore[attr-defined]
+
+
+def test_an_objective_label_names_the_studys_criterion(tmp_path: Path) -> None:
+    s = load_study(write_study(tmp_path, VARY, extra_study='sampler = "random"'))
+    out = tmp_path / "out"
+    optimise(
+        s,
+        out=out,
+        trials=2,
+        objective=criterion_labelled_zmp_objective,
+        progress=False,
+        report=False,
+    )
+    header = (out / "best_gait.toml").read_text(encoding="utf-8")
+    assert f"# Bound of {s.criterion.label} over 1 steady steps:" in header
+
+
 def test_best_gait_file_reproduces_the_best_trial(tmp_path: Path) -> None:
     path = write_study(
         tmp_path, VARY.replace("[0.4, 1.0]", "[0.8, 1.0]"), extra_study='sampler = "random"'

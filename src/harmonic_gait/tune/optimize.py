@@ -760,7 +760,9 @@ def optimise(
     url = storage or default_storage(out)
     budget = study.trials if trials is None else int(trials)
     fn = check_run(study, out=out, storage=url, trials=budget, jobs=jobs, objective=objective)
-    value_label = value_label or getattr(fn, "value_label", None)
+    if value_label is None and getattr(fn, "value_label", None):
+        # an objective's own label; "{criterion}" in it names the study's criterion
+        value_label = str(fn.value_label).replace("{criterion}", study.criterion.label)  # type: ignore[attr-defined]
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     t0 = time.perf_counter()

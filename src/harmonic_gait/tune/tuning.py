@@ -214,7 +214,7 @@ def edge_penalised_objective(gait: Gait, study: StudySpec) -> Evaluation:
 setattr(  # noqa: B010 (attributes of a function, read with getattr by the optimiser)
     edge_penalised_objective,
     "value_label",
-    "Criterion (peak whole-walk |M_h| [N·m]) plus the edge penalty (docs/method.md §8.9)",
+    "Criterion ({criterion}) plus the edge penalty (docs/method.md §8.9)",
 )
 setattr(  # noqa: B010
     edge_penalised_objective,
