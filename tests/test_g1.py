@@ -99,6 +99,16 @@ def test_g1_stabiliser_table_is_the_lab_defaults_scaled_by_dynamic_similarity():
         cfg.cop_shift_limit, np.array(ref.cop_shift_limit) * sole, rtol=1e-3
     )
     np.testing.assert_allclose(cfg.cop_limit, np.array(ref.cop_limit) * sole, rtol=1e-3)
+    # the swing foot: heights and foothold shifts with the legs, the DCM deadband with
+    # the soles, the shift rate (a speed) with length / time
+    length = leg_length(g1) / leg_length(lab)
+    assert cfg.clearance_deadband == pytest.approx(ref.clearance_deadband * length, rel=1e-3)
+    assert cfg.clearance_limit == pytest.approx(ref.clearance_limit * length, rel=1e-3)
+    np.testing.assert_allclose(cfg.step_limit, np.array(ref.step_limit) * length, rtol=1e-3)
+    np.testing.assert_allclose(cfg.step_deadband, np.array(ref.step_deadband) * sole, rtol=1e-3)
+    assert cfg.step_rate == pytest.approx(ref.step_rate * length / time, rel=1e-3)
+    assert cfg.swing_bias_time == pytest.approx(ref.swing_bias_time * time, rel=1e-3)
+    assert (cfg.swing_clearance, cfg.step_gain) == (0.0, 0.0)  # measured no help on G1
     # dimensionless: kept, but for the two gains tuned on G1
     assert (cfg.rate, cfg.ankle_limit, cfg.hip_limit) == (ref.rate, ref.ankle_limit, ref.hip_limit)
     assert cfg.dcm_gain < ref.dcm_gain and cfg.attitude_gain < ref.attitude_gain

@@ -68,18 +68,27 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     n = len(frames)
     contact = np.empty((n, 2), dtype=bool)
     cop, quat, omega = np.empty((n, 2, 2)), np.empty((n, 4)), np.empty((n, 3))
+    offset = np.empty((n, 2))
     for k in range(n):
         tick = plan.fill(gen.tick())
         assert tick.t == frames.t[k]
-        contact[k], cop[k], quat[k], omega[k] = (
+        contact[k], cop[k], quat[k], omega[k], offset[k] = (
             tick.contact,
             tick.cop,
             tick.base_quaternion,
             tick.base_angular_velocity,
+            tick.swing_offset,
         )
     assert (~contact).any()  # single support is in the walk
     np.testing.assert_array_equal(contact, batch.contact)
     np.testing.assert_allclose(cop, batch.cop, atol=1e-9)
+    single = ~contact.all(axis=1)  # where the stabiliser reads the swing sole's offset
+    np.testing.assert_allclose(offset[single], batch.swing_offset[single], atol=1e-9)
+    # the swing sole beside the support one (foot spacing) and a step ahead of it at the
+    # end of the start module, from the gait file (a second source)
+    spacing, step = gait.gait.foot_spacing, gait.gait.step_length
+    assert np.abs(np.abs(offset[single, 1]) - spacing).max() < 0.05 * spacing
+    assert offset[single, 0].max() > 0.4 * step
     np.testing.assert_allclose(quat, batch.base_quaternion, atol=1e-8)
     np.testing.assert_allclose(omega[1:], batch.base_angular_velocity[:-1], atol=1e-6)
     assert np.abs(omega).max() > 1e-3

@@ -219,6 +219,153 @@ def test_unloaded_foot_returns_to_the_plan_and_limits_hold(robot):
     assert stab.ankle_rotation[0, 1] == pytest.approx(0.02 * (1.0 - dt / cfg.swing_leak))
 
 
+def _sole_in_base(robot, side: str, correction: np.ndarray) -> tuple[np.ndarray, float]:
+    """Forward kinematics (MuJoCo) of the nominal pose plus ``correction``: the sole
+    centre of ``side`` in the base frame, and the sole's pitch against the base."""
+    m, d = robot.model, mujoco.MjData(robot.model)
+    d.qpos[:] = robot.nominal_qpos
+    d.qpos[robot.qpos_adr] += correction
+    mujoco.mj_kinematics(m, d)
+    base = d.xmat[robot.base_body_id].reshape(3, 3)
+    sole = robot.legs[side].sole_site_id
+    p = base.T @ (d.site_xpos[sole] - d.xpos[robot.base_body_id])
+    r = base.T @ d.site_xmat[sole].reshape(3, 3)
+    return p, math.atan2(r[0, 2], r[2, 2])
+
+
+def _swinging_left(robot, offset: tuple[float, float]) -> PlanTick:
+    """A plan tick of single support on the right foot, the left sole at ``offset``."""
+    plan = PlanTick.empty(len(robot.joint_names))
+    plan.contact[:] = (False, True)
+    plan.swing_offset[:] = offset
+    return plan
+
+
+def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(robot):
+    """Body pitched forward by 0.02 rad and rolled by -0.01 rad (its left side down) over
+    the right foot, the left sole 0.4 m ahead and 0.35 m to the left: turned about the
+    support foot, the swing sole falls by r_y d_x - r_x d_y = 11.5 mm; the law raises it
+    by k_c (11.5 mm - deadband). Forward kinematics of the corrected nominal pose (a
+    second method) puts the sole that much higher, its forward position and pitch kept;
+    the support leg is not touched; tilted the other way (the sole rises by itself)
+    nothing moves."""
+    cfg = StabiliserConfig(dcm_gain=0.0, attitude_gain=0.0, step_gain=0.0, swing_bias_time=0.0)
+    stab = Stabiliser(robot, cfg)
+    rotation = np.array([-0.01, 0.02, 0.0])  # rotation vector, base frame
+    angle = float(np.linalg.norm(rotation))
+    quaternion = np.r_[math.cos(angle / 2), math.sin(angle / 2) * rotation / angle]
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[1, 2] = 2000.0
+    reading.imu_quaternion[:] = quaternion
+    out = stab.update(reading, _swinging_left(robot, (0.4, 0.35))).copy()
+    r_x, r_y = 2.0 * quaternion[1:3]  # the law's small rotation: 2 vec(q_err)
+    rise = cfg.swing_clearance * (r_y * 0.4 - r_x * 0.35 - cfg.clearance_deadband)
+    assert stab.swing_lift[0] == pytest.approx(rise, rel=1e-12)
+    assert rise > 0.01
+    n_leg = len(robot.legs["left"].joints)
+    assert np.all(out[n_leg:] == 0.0)  # the support leg keeps its plan
+    p0, pitch0 = _sole_in_base(robot, "left", np.zeros_like(out))
+    p1, pitch1 = _sole_in_base(robot, "left", out)
+    assert p1[2] - p0[2] == pytest.approx(rise, rel=0.05)  # the map is linear at the nominal pose
+    assert abs(p1[0] - p0[0]) < 0.05 * rise
+    assert abs(pitch1 - pitch0) < 1e-3
+    reading.imu_quaternion[:] = np.r_[quaternion[0], -quaternion[1:]]
+    assert np.all(stab.update(reading, _swinging_left(robot, (0.4, 0.35))) == 0.0)
+
+
+def test_the_swing_terms_leave_out_the_slow_part_of_the_attitude_error(robot):
+    """With swing_bias_time T_c the swing terms see r - b_c, b_c starting at the first
+    reading's error and following with dt / T_c per tick: level at the first tick, then
+    pitched by delta, the second tick sees delta (1 - dt / T_c); held for long, the error
+    fades from the swing terms (a slope, not a push)."""
+    cfg = StabiliserConfig(dcm_gain=0.0, attitude_gain=0.0, step_gain=0.0, swing_bias_time=0.5)
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, 0.0)
+    plan = _swinging_left(robot, (0.3, 0.35))
+    stab.update(reading, plan)
+    delta = 0.04
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    stab.update(reading, plan)
+    r_y, a = 2.0 * math.sin(delta / 2), (1.0 / cfg.rate) / cfg.swing_bias_time
+    rise = cfg.swing_clearance * (r_y * (1.0 - a) * 0.3 - cfg.clearance_deadband)
+    assert stab.swing_lift[0] == pytest.approx(rise, rel=1e-12)
+    for _ in range(int(5 * cfg.swing_bias_time * cfg.rate)):
+        stab.update(reading, plan)
+    assert stab.swing_lift[0] == 0.0  # 5 T_c later the error is inside the deadband
+    np.testing.assert_array_equal(stab.correction, 0.0)  # and the leg is back on its plan
+
+
+def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot):
+    """Body pitched forward by 0.1 rad: the DCM error h r_y is 0.12 m, 0.07 m beyond the
+    deadband, so the left foot's foothold moves toward k_s 0.07 m ahead at step_rate;
+    after 10 ticks it is 10 dt step_rate ahead, which forward kinematics of the corrected
+    pose confirms (the leg turned about its hip, the sole kept level). Loaded, the foot
+    keeps its shift; pitched backward, a swing foot never steps back."""
+    cfg = StabiliserConfig(
+        dcm_gain=0.0, attitude_gain=0.0, swing_clearance=0.0, com_height=1.2, swing_bias_time=0.0
+    )
+    stab = Stabiliser(robot, cfg)
+    delta = 0.1
+    reading = _loaded_reading(robot, 0.0)
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    plan = _swinging_left(robot, (0.0, 0.35))
+    for _ in range(10):
+        out = stab.update(reading, plan).copy()
+    dt = 1.0 / cfg.rate
+    shift = 10 * dt * cfg.step_rate
+    xi = 1.2 * 2.0 * math.sin(delta / 2)
+    assert cfg.step_gain * (xi - cfg.step_deadband[0]) > shift  # still on its way
+    np.testing.assert_allclose(stab.step_shift[0], [shift, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(stab.step_shift[1], 0.0)  # the support foot stays
+    p0, pitch0 = _sole_in_base(robot, "left", np.zeros_like(out))
+    p1, pitch1 = _sole_in_base(robot, "left", out)
+    assert p1[0] - p0[0] == pytest.approx(shift, rel=0.05)
+    assert abs(p1[1] - p0[1]) < 0.01 * shift and abs(pitch1 - pitch0) < 1e-6
+    reading.foot_force[0, 2] = 2 * cfg.contact_force  # landed: held
+    stab.update(reading, plan)
+    assert stab.step_shift[0, 0] == pytest.approx(shift, abs=1e-15)
+    back = Stabiliser(robot, cfg)
+    reading.foot_force[0, 2] = 0.0
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, -math.sin(delta / 2), 0.0)
+    for _ in range(10):
+        back.update(reading, plan)
+    np.testing.assert_array_equal(back.step_shift, 0.0)
+    # rolled left side down, the DCM error points left: the left foot steps outward
+    # (+y), the leg turned about the hip roll axis; rolled the other way it never steps in
+    for sign in (1.0, -1.0):
+        side = Stabiliser(robot, cfg)
+        reading.imu_quaternion[:] = (math.cos(delta / 2), -sign * math.sin(delta / 2), 0.0, 0.0)
+        for _ in range(10):
+            out = side.update(reading, plan).copy()
+        if sign > 0:
+            np.testing.assert_allclose(side.step_shift[0], [0.0, shift], atol=1e-12)
+            p1, _ = _sole_in_base(robot, "left", out)
+            assert p1[1] - p0[1] == pytest.approx(shift, rel=0.05)
+            assert abs(p1[0] - p0[0]) < 0.01 * shift
+        else:
+            np.testing.assert_array_equal(side.step_shift, 0.0)
+
+
+def test_the_swing_foot_terms_survive_a_forward_push_the_loop_without_them_falls(robot):
+    """A 70 N s forward push (0.1 s) in the middle of single support of the third steady
+    step of the paper walk: without the swing-foot terms the swing foot strikes the
+    ground early and the robot falls; with them (the defaults) it walks on
+    (docs/method.md §16.5)."""
+    from harmonic_gait.sim.robustness import push_times
+
+    walk = plan_walk(load_preset("paper"), 5)
+    frames = walk.frames()
+    traj = WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
+    t_mid = push_times(walk, frames).single_support
+    push = Perturbations(pushes=(Push(t=t_mid - 0.05, fx=700.0, fy=0.0, duration=0.1),))
+    sim = Simulator(robot)
+    fell = {}
+    for name, table in {"on": {}, "off": {"swing_clearance": 0.0, "step_gain": 0.0}}.items():
+        options = SimOptions(stabiliser=StabiliserConfig(**table), perturbations=push)
+        fell[name] = sim.run(traj, frames=frames, walk=walk, options=options).fell
+    assert fell == {"on": False, "off": True}
+
+
 def test_stabiliser_table_is_validated(robot):
     with pytest.raises(ConfigError, match=r"stabiliser\.dcm_gain"):
         StabiliserConfig.from_table({"dcm_gain": -1.0}, "r.toml")
@@ -229,6 +376,10 @@ def test_stabiliser_table_is_validated(robot):
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_lean.*attitude_bias_time > 0") as e:
         StabiliserConfig.from_table({"ankle_lean": 1.0}, "r.toml")
     assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match=r"stabiliser\.step_limit"):
+        StabiliserConfig.from_table({"step_limit": [0.1, -0.1]}, "r.toml")
+    with pytest.raises(ConfigError, match=r"stabiliser\.swing_clearance"):
+        StabiliserConfig.from_table({"swing_clearance": -1.0}, "r.toml")
 
 
 # -- sensors -----------------------------------------------------------------------------

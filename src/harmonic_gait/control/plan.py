@@ -1,8 +1,8 @@
 """What the stabiliser reads of the plan: which feet are planned on the ground and where
 their centres of pressure are planned (docs/method.md §16).
 
-One function serves the simulation's closed loop (the whole walk at once) and the
-streamer (one tick at a time): :func:`planned_support`.
+The same functions serve the simulation's closed loop (the whole walk at once) and the
+streamer (one tick at a time): :func:`planned_support` and :func:`in_support_frame`.
 """
 
 from __future__ import annotations
@@ -51,10 +51,7 @@ def planned_support(
         ``contact`` (n, 2) bool and ``cop`` (n, 2, 2) [m] (feet index 0 left, 1 right).
     """
     n = com.shape[0]
-    zmp = com - (com_z / gravity) * com_acceleration
-    c, s = np.cos(support[:, 5]), np.sin(support[:, 5])
-    dx, dy = zmp[:, 0] - support[:, 0], zmp[:, 1] - support[:, 1]
-    local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+    local = in_support_frame(support, com - (com_z / gravity) * com_acceleration)
     single = swing_lift > LIFT_HEIGHT
     support_foot = np.where(swing_side > 0, 1, 0)  # the left swings: the right supports
     contact = np.ones((n, 2), dtype=bool)
@@ -64,3 +61,24 @@ def planned_support(
         cop[on, f] = local[on]
         contact[single & (support_foot != f), f] = False
     return contact, cop
+
+
+def in_support_frame(
+    support: NDArray[np.float64], points: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Horizontal points in the support sole's frame, for ``n`` planned instants: the
+    planned CoP (:func:`planned_support`) and the lever of the stabiliser's swing-foot
+    clearance, the swing-sole centre (docs/method.md §16.2),
+
+    .. math:: p^{sole} = R_z(\\psi_s)^T (p_{xy} - s_{xy}).
+
+    Args:
+        support: support-foot pose ``[x, y, z, roll, pitch, yaw]``, (n, 6).
+        points: world points (x, y) in [m], (n, 2).
+
+    Returns:
+        (n, 2) points (x forward, y left of the support sole centre) in [m].
+    """
+    c, s = np.cos(support[:, 5]), np.sin(support[:, 5])
+    dx, dy = points[:, 0] - support[:, 0], points[:, 1] - support[:, 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)

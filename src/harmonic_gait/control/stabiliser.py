@@ -7,7 +7,7 @@ ground and where their centres of pressure are planned), and returns corrections
 leg-joint commands. It never reads simulator state, so the same object runs in the
 simulation (:mod:`harmonic_gait.sim.simulation`) and on the robot (the streamer).
 
-The law, three parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019):
+The law, five parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019):
 
 1. **DCM feedback through the CoP.** The IMU's attitude error against the plan,
    :math:`R_{err} = R_{plan}^T R_{imu}` (small rotation :math:`r`), and the rate error
@@ -42,6 +42,17 @@ The law, three parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019
    :math:`-(K_r r + K_\\omega w)` (roll and pitch) relative to the thighs, through the
    hip roll and pitch joints of both legs (the swing leg keeps its attitude in space).
 
+4. **Swing-foot clearance.** A robot turned by the attitude error about its support foot
+   lowers the swing sole (planned at :math:`d` from the support sole) by
+   :math:`r_y d_x - r_x d_y`; the swing leg shortens (hip pitch, knee, ankle pitch, by
+   the inverse of their Jacobian at the nominal pose) by :math:`k_c` times that beyond a
+   deadband, so that a pushed robot does not strike the ground with its swing foot.
+
+5. **Stepping.** A swing foot's foothold moves forward or outward (never backward or
+   across) by :math:`k_s` times the DCM error beyond a deadband, rate-limited; the leg
+   turns about the hip and the ankle turns the foot back level. The shift is held once
+   the foot is loaded, until its next swing.
+
 Every array is preallocated; :meth:`Stabiliser.update` allocates no array per tick (the
 law is scalar arithmetic on the buffers).
 """
@@ -52,6 +63,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -95,6 +107,20 @@ class StabiliserConfig(BaseModel):
             :math:`\\lambda\\,b` (the bias above, so it needs ``attitude_bias_time > 0``)
             instead of the plan, so that the robot leans about its ankles into a steady
             attitude error (a slope); 0 (default) leaks to the plan.
+        swing_clearance: :math:`k_c` [-]: a swing foot rises by :math:`k_c` times the
+            height the attitude error has lowered it by (beyond ``clearance_deadband``);
+            0 turns the term off.
+        clearance_deadband: lowering in [m] the clearance ignores.
+        clearance_limit: largest clearance rise in [m].
+        step_gain: :math:`k_s` [-]: a swing foot lands :math:`k_s` times the DCM error
+            beyond ``step_deadband`` forward or outward of its planned foothold (never
+            backward or across); 0 keeps the planned footholds.
+        step_deadband: DCM error (x, y) in [m] the stepping ignores.
+        step_limit: largest foothold shift (forward, outward) in [m].
+        step_rate: fastest change of a swing foot's foothold shift in [m/s].
+        swing_bias_time: time constant :math:`T_c` in [s] of the slowly tracked attitude
+            error the swing-foot terms leave out (a slope, a sagging heavy body: not a
+            push); 0 uses the DCM term's error (less ``attitude_bias_time``'s bias).
     """
 
     model_config = _STRICT
@@ -115,6 +141,14 @@ class StabiliserConfig(BaseModel):
     planned_cop_weight: float = Field(default=0.5, ge=0.0, le=1.0)
     attitude_bias_time: float = Field(default=0.0, ge=0.0)
     ankle_lean: float = Field(default=0.0, ge=0.0)
+    swing_clearance: float = Field(default=2.0, ge=0.0)
+    clearance_deadband: float = Field(default=0.004, ge=0.0)
+    clearance_limit: float = Field(default=0.08, ge=0.0)
+    step_gain: float = Field(default=1.0, ge=0.0)
+    step_deadband: tuple[float, float] = (0.05, 0.05)
+    step_limit: tuple[float, float] = (0.15, 0.10)
+    step_rate: float = Field(default=0.5, gt=0.0)
+    swing_bias_time: float = Field(default=5.0, ge=0.0)
 
     @classmethod
     def from_table(cls, table: dict[str, Any], source: str = "<robot file>") -> StabiliserConfig:
@@ -139,7 +173,7 @@ class StabiliserConfig(BaseModel):
         for name in ("ankle_damping",):
             if min(getattr(cfg, name)) <= 0.0:
                 raise ConfigError(source, f"stabiliser.{name}", list(getattr(cfg, name)), "> 0")
-        for name in ("cop_shift_limit", "cop_limit"):
+        for name in ("cop_shift_limit", "cop_limit", "step_deadband", "step_limit"):
             if min(getattr(cfg, name)) < 0.0:
                 raise ConfigError(source, f"stabiliser.{name}", list(getattr(cfg, name)), ">= 0 m")
         if cfg.ankle_lean > 0.0 and cfg.attitude_bias_time == 0.0:
@@ -176,6 +210,8 @@ class PlanTick:
         base_angular_velocity: planned base angular rate, base frame, [rad/s], (3,).
         contact: each foot planned on the ground, shape (2,).
         cop: planned centre of pressure of each foot, sole frame (x, y), [m], (2, 2).
+        swing_offset: planned centre of the module's swing sole relative to the support
+            sole's centre, support sole frame (x, y), [m], (2,).
     """
 
     t: float = 0.0
@@ -186,6 +222,7 @@ class PlanTick:
     base_angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     contact: NDArray[np.bool_] = field(default_factory=lambda: np.ones(2, dtype=bool))
     cop: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
+    swing_offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
 
     @classmethod
     def empty(cls, n_joints: int) -> PlanTick:
@@ -205,6 +242,52 @@ class _LegMap:
     """Indices of hip pitch and hip roll."""
     hip_inverse: tuple[tuple[float, float], tuple[float, float]]
     """Thigh rotation (x, y) in the base frame -> the two hip angles."""
+    length: float
+    """Height of the hip-pitch axis above the ankle-pitch axis in [m]: the stepping
+    lever (the leg turns about the hip, the foot turns back level about the ankle)."""
+    lift: tuple[tuple[int, int, int], tuple[float, float, float]]
+    """Indices of hip pitch, knee and ankle pitch, and their angles [rad] per metre the
+    sole rises toward the hip (its forward position and pitch kept)."""
+
+
+def _lift_map(
+    robot: Robot, side: str, offset: int
+) -> tuple[tuple[int, int, int], tuple[float, float, float]]:
+    """Hip pitch, knee and ankle pitch per metre of sole rise in the base frame at the
+    nominal pose: the inverse of their 3x3 Jacobian (sole x, sole z, sole pitch), by
+    central differences of the model's kinematics."""
+    model, leg = robot.model, robot.legs[side]
+    roles = (leg.index("hip_pitch"), leg.index("knee"), leg.index("ankle_pitch"))
+    d = mujoco.MjData(model)
+    q0 = robot.nominal_qpos
+
+    def features(q: NDArray[np.float64]) -> NDArray[np.float64]:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        base = d.xmat[robot.base_body_id].reshape(3, 3)
+        p = base.T @ (d.site_xpos[leg.sole_site_id] - d.xpos[robot.base_body_id])
+        r = base.T @ d.site_xmat[leg.sole_site_id].reshape(3, 3)
+        return np.array([p[0], p[2], math.atan2(r[0, 2], r[2, 2])])
+
+    jac = np.zeros((3, 3))
+    eps = 1e-6
+    for k, j in enumerate(roles):
+        adr = robot.qpos_adr[offset + j]
+        q = q0.copy()
+        q[adr] += eps
+        up = features(q)
+        q[adr] -= 2 * eps
+        jac[:, k] = (up - features(q)) / (2 * eps)
+    if abs(np.linalg.det(jac)) < 1e-9:
+        raise RobotModelError(
+            f"{robot.path}: {side} leg: hip pitch, knee and ankle pitch cannot lift the sole "
+            "in the nominal pose (a straight knee? set [nominal].knee)"
+        )
+    per_metre = np.linalg.solve(jac, [0.0, 1.0, 0.0])
+    return (
+        (offset + roles[0], offset + roles[1], offset + roles[2]),
+        (float(per_metre[0]), float(per_metre[1]), float(per_metre[2])),
+    )
 
 
 def _axis_map(
@@ -252,12 +335,17 @@ class Stabiliser:
             hip = (leg.index("hip_pitch"), leg.index("hip_roll"))
             ankle_axes = np.array([d.xaxis[leg.joint_ids[i]] for i in ankle])
             hip_axes = np.array([d.xaxis[leg.joint_ids[i]] for i in hip])
+            hip_above_ankle = base_rot.T @ (
+                d.xanchor[leg.joint_ids[hip[0]]] - d.xanchor[leg.joint_ids[ankle[0]]]
+            )
             maps.append(
                 _LegMap(
                     ankle=(offset + ankle[0], offset + ankle[1]),
                     ankle_inverse=_axis_map(ankle_axes, sole_rot, f"{robot.path}: {side} ankle"),
                     hip=(offset + hip[0], offset + hip[1]),
                     hip_inverse=_axis_map(hip_axes, base_rot, f"{robot.path}: {side} hip"),
+                    length=float(hip_above_ankle[2]),
+                    lift=_lift_map(robot, side, offset),
                 )
             )
             offset += len(leg.joints)
@@ -266,6 +354,10 @@ class Stabiliser:
         self.ankle_rotation = np.zeros((2, 2))
         self.cop_shift = np.zeros(2)
         self.attitude_bias = np.zeros(2)
+        self.swing_lift = np.zeros(2)
+        self.step_shift = np.zeros((2, 2))
+        self.swing_bias = np.zeros(2)
+        self._swing_idle = True
         self._started = False
 
     def reset(self) -> None:
@@ -274,6 +366,10 @@ class Stabiliser:
         self.ankle_rotation[:] = 0.0
         self.cop_shift[:] = 0.0
         self.attitude_bias[:] = 0.0
+        self.swing_lift[:] = 0.0
+        self.step_shift[:] = 0.0
+        self.swing_bias[:] = 0.0
+        self._swing_idle = True
         self._started = False
 
     def update(self, reading: SensorReading, plan: PlanTick) -> NDArray[np.float64]:
@@ -310,6 +406,7 @@ class Stabiliser:
             bx0, by0 = bias.tolist()
         else:
             bx0, by0 = 0.0, 0.0  # the bias stays at zero
+        first = not self._started
         self._started = True
         h, w0, k = self.com_height, self.omega, cfg.dcm_gain
         lim_x, lim_y = cfg.cop_shift_limit
@@ -354,7 +451,94 @@ class Stabiliser:
             (b00, b01), (b10, b11) = leg.hip_inverse
             out[leg.hip[0]] = _clip(b00 * bx + b01 * by, hip_max)
             out[leg.hip[1]] = _clip(b10 * bx + b11 * by, hip_max)
+        # 4. the swing foot: clearance against the attitude error, and stepping
+        kc, ks = cfg.swing_clearance, cfg.step_gain
+        if kc > 0.0 or ks > 0.0:
+            # a push is a fast error: the swing terms act on r less its slow part
+            sb = self.swing_bias
+            if cfg.swing_bias_time > 0.0:
+                if first:
+                    sb[0], sb[1] = rx, ry
+                else:
+                    a = dt / cfg.swing_bias_time
+                    sb[0] += a * (rx - sb[0])
+                    sb[1] += a * (ry - sb[1])
+                sbx, sby = sb.tolist()
+            else:
+                sbx, sby = bx0, by0
+            self._swing_foot(rx - sbx, ry - sby, wx, wy, plan, force, contact)
         return out
+
+    def _swing_foot(
+        self,
+        rx: float,
+        ry: float,
+        wx: float,
+        wy: float,
+        plan: PlanTick,
+        force: list[list[float]],
+        contact: list[bool],
+    ) -> None:
+        """Parts 4 and 5 of the law on the leg(s) planned off the ground (docs/method.md
+        §16.2): the sole rises by the height the attitude error (less its bias) has
+        lowered it by about the support foot, and lands forward or outward of its
+        foothold by the DCM error beyond a deadband; a loaded foot keeps its shift, a
+        foot planned on the ground lets its rise leak away."""
+        cfg, dt, out = self.config, self.dt, self.correction
+        dx, dy = plan.swing_offset.tolist()
+        drop = ry * dx - rx * dy  # the swing sole's fall, robot turned about the support
+        rise = _clip(
+            cfg.swing_clearance * max(drop - cfg.clearance_deadband, 0.0), cfg.clearance_limit
+        )
+        h, w0 = self.com_height, self.omega
+        xi_x = h * (ry + wy / w0)
+        xi_y = -h * (rx + wx / w0)
+        db_x, db_y = cfg.step_deadband
+        ks = cfg.step_gain
+        stepping = ks > 0.0 and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
+        if self._swing_idle and rise == 0.0 and not stepping:
+            return  # nothing to correct, nothing held (the usual tick)
+        lim_x, lim_y = cfg.step_limit
+        slew = cfg.step_rate * dt
+        lifts, shifts = self.swing_lift.tolist(), self.step_shift.tolist()
+        for i, leg in enumerate(self._legs):
+            sx, sy = shifts[i]
+            if contact[i]:
+                lifts[i] -= dt * lifts[i] / cfg.swing_leak
+                if lifts[i] < _NEGLIGIBLE:
+                    lifts[i] = 0.0
+            else:
+                lifts[i] = rise
+                if force[i][2] <= cfg.contact_force and ks > 0.0:
+                    # forward, and outward: +y for the left foot (0), -y for the right
+                    tx = min(max(ks * (xi_x - db_x), 0.0), lim_x)
+                    out_y = xi_y if i == 0 else -xi_y
+                    ty = min(max(ks * (out_y - db_y), 0.0), lim_y)
+                    ty = ty if i == 0 else -ty
+                    sx += _clip(tx - sx, slew)
+                    sy += _clip(ty - sy, slew)
+                    shifts[i] = [sx, sy]
+            # the leg's lift map: hip pitch, knee, ankle pitch per metre of rise
+            (j_hip, j_knee, j_ankle), (g_hip, g_knee, g_ankle) = leg.lift
+            u = lifts[i]
+            out[j_hip] += g_hip * u
+            out[j_knee] = g_knee * u
+            out[j_ankle] += g_ankle * u
+            # the foothold shift: the thigh turns by (sy, -sx) / l, the ankle turns back
+            ax, ay = sy / leg.length, -sx / leg.length
+            (b00, b01), (b10, b11) = leg.hip_inverse
+            out[leg.hip[0]] += b00 * ax + b01 * ay
+            out[leg.hip[1]] += b10 * ax + b11 * ay
+            (a00, a01), (a10, a11) = leg.ankle_inverse
+            out[leg.ankle[0]] -= a00 * ax + a01 * ay
+            out[leg.ankle[1]] -= a10 * ax + a11 * ay
+        self.swing_lift[...] = lifts
+        self.step_shift[...] = shifts
+        self._swing_idle = lifts == [0.0, 0.0] and shifts == [[0.0, 0.0], [0.0, 0.0]]
+
+
+_NEGLIGIBLE = 1e-9
+"""A swing-foot rise in [m] below which it counts as gone (it leaks away exponentially)."""
 
 
 def _clip(x: float, limit: float) -> float:

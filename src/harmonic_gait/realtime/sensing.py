@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Final, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from harmonic_gait.control.plan import planned_support
+from harmonic_gait.control.plan import in_support_frame, planned_support
 from harmonic_gait.control.sensors import SensorReading
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.pose import INDEX
@@ -308,6 +308,7 @@ class OnlinePlan:
         self._support = np.zeros((1, 6))
         self._lift = np.zeros(1)
         self._side = np.zeros(1, dtype=np.int64)
+        self._swing = np.zeros((1, 2))
 
     def fill(self, frame: OnlineFrame) -> PlanTick:
         """The plan of ``frame``, just produced by the generator; a reused :class:`PlanTick`."""
@@ -327,6 +328,7 @@ class OnlinePlan:
         if module is None:
             tick.contact[:] = True
             tick.cop[:] = 0.0
+            tick.swing_offset[:] = 0.0
             return tick
         self._com[0] = frame.pose[INDEX["com_x"]], frame.pose[INDEX["com_y"]]
         self._acc[0] = module.com_acceleration(min(frame.t - module.t_start, module.duration))
@@ -344,6 +346,8 @@ class OnlinePlan:
         )
         tick.contact[:] = contact[0]
         tick.cop[:] = cop[0]
+        self._swing[0] = frame.pose[INDEX["swing_x"]], frame.pose[INDEX["swing_y"]]
+        tick.swing_offset[:] = in_support_frame(self._support, self._swing)[0]
         return tick
 
 

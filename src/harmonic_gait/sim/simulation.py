@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from harmonic_gait.control.plan import LIFT_HEIGHT, planned_support
+from harmonic_gait.control.plan import LIFT_HEIGHT, in_support_frame, planned_support
 from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
 from harmonic_gait.control.stabiliser import (
     PlanTick,
@@ -127,7 +127,9 @@ SETTLE_DAMPING = (5.0e3, 1.0e3)
 angular [N m s/rad]; about critical for the laboratory biped on its pads."""
 
 
-NO_CORRECTION = StabiliserConfig(ankle_limit=0.0, dcm_gain=0.0, hip_limit=0.0)
+NO_CORRECTION = StabiliserConfig(
+    ankle_limit=0.0, dcm_gain=0.0, hip_limit=0.0, swing_clearance=0.0, step_gain=0.0
+)
 """A stabiliser whose every correction is zero: the open loop on the stepping path."""
 
 
@@ -1430,6 +1432,7 @@ class ControlPlan:
         cop: planned CoP of each foot in its sole frame [m], (n, 2, 2): in single support
             the cart-table ZMP of the planned CoM (§9.1) under the support foot, in double
             support the sole centres.
+        swing_offset: planned swing-sole centre in the support sole's frame [m], (n, 2).
     """
 
     joints: NDArray[np.float64]
@@ -1437,6 +1440,7 @@ class ControlPlan:
     base_angular_velocity: NDArray[np.float64]
     contact: NDArray[np.bool_]
     cop: NDArray[np.float64]
+    swing_offset: NDArray[np.float64]
     t: NDArray[np.float64]
 
     @classmethod
@@ -1465,6 +1469,7 @@ class ControlPlan:
         n = t.shape[0]
         contact = np.ones((n, 2), dtype=bool)
         cop = np.zeros((n, 2, 2))
+        offset = np.zeros((n, 2))
         if frames is not None:
             acc = frames.acceleration
             contact_f, cop_f = planned_support(
@@ -1477,12 +1482,14 @@ class ControlPlan:
                 frames.swing_side,
             )
             contact, cop = contact_f[i], cop_f[i]
+            offset = in_support_frame(frames.support, frames.swing_foot[:, :2])[i]
         return cls(
             joints=joints,
             base_quaternion=quat,
             base_angular_velocity=rate_f[i],
             contact=contact,
             cop=cop,
+            swing_offset=offset,
             t=t,
         )
 
@@ -1494,6 +1501,7 @@ class ControlPlan:
         tick.base_angular_velocity[...] = self.base_angular_velocity[k]
         tick.contact[...] = self.contact[k]
         tick.cop[...] = self.cop[k]
+        tick.swing_offset[...] = self.swing_offset[k]
         return tick
 
 
