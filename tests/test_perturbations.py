@@ -23,7 +23,10 @@ from harmonic_gait.sim.perturbations import Perturbations, Push, base_wrench
 from harmonic_gait.sim.robustness import (
     DIRECTIONS,
     PARTS,
+    Bisection,
     Evaluation,
+    PushTimes,
+    RobustnessReport,
     RobustnessSettings,
     bisect_limit,
     direction_vector,
@@ -452,3 +455,52 @@ def test_simulate_flags_become_the_perturbations_in_the_summary(robot):
         "com_offset": [0.01, -0.005],
         "drive_scale": 1.1,
     }
+
+
+def test_the_robustness_figure_labels_every_bar_and_marks_a_survived_bound():
+    """A hand-made report: every limit 10 (the double-support push to the left at its
+    150 N s bound, survived, in both modes). Each bar is labelled with its value, the
+    survived bounds with a >= and a hatch drawn in a colour unlike the bar's own, and no
+    two labels of a panel overlap (they are written upright in text boxes that the
+    renderer measures)."""
+    from matplotlib.colors import to_rgba
+
+    from harmonic_gait.viz.sim_plots import robustness_figure
+
+    def part() -> dict[str, dict[str, Bisection]]:
+        out = {
+            key: {sub: Bisection(10.0, 12.0, ()) for sub in subs} for key, subs in PARTS.items()
+        }
+        out["push_impulse_double_support_Ns"]["left"] = Bisection(150.0, None, ())
+        return out
+
+    report = RobustnessReport(
+        parts={"open_loop": part(), "stabilised": part()},
+        nominal={m: Evaluation(0.0, True) for m in ("open_loop", "stabilised")},
+        missing={},
+        settings=RobustnessSettings(),
+        times=PushTimes(1.0, 0.5, 0.0, 0.0),
+        gait="hand-made",
+        robot="none",
+    )
+    fig = robustness_figure(report)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    axes = [ax for ax in fig.axes if ax.patches]
+    assert len(axes) == len(PARTS)
+    for ax, (key, subs) in zip(axes, PARTS.items(), strict=True):
+        labels = [t for t in ax.texts if t.get_text()]
+        assert len(labels) == 2 * len(subs)  # a label per bar, two modes
+        boxes = [t.get_window_extent(renderer) for t in labels]
+        for i, a in enumerate(boxes):
+            assert not any(a.overlaps(b) for b in boxes[i + 1 :]), key
+        texts = sorted(t.get_text() for t in labels)
+        if key == "push_impulse_double_support_Ns":
+            assert texts.count("≥150") == 2 and texts.count("10") == 6
+            hatched = [p for p in ax.patches if p.get_hatch()]
+            assert len(hatched) == 2
+            for p in hatched:
+                assert to_rgba(p.get_edgecolor()) != to_rgba(p.get_facecolor())
+        else:
+            assert set(texts) == {"10"}
+            assert not any(p.get_hatch() for p in ax.patches)

@@ -347,13 +347,15 @@ _ROBUSTNESS_UNITS = {
     "drive_scale": "drive-gain factor",
 }
 _MODE_COLORS = ("0.55", COM_COLOR)
+_HATCH_COLORS = ("black", "white")
 
 
 def robustness_figure(report: RobustnessReport) -> Figure:
     """Bars of every limit of ``report`` (docs/method.md §17), one panel per kind, the
-    open-loop and the stabilised bar side by side; a hatched bar is a survived bound, a
-    missing one a mode not run; a panel the search left out (``--limits``) says so. The
-    factor panels draw the range ``min..max`` around 1."""
+    open-loop and the stabilised bar side by side, each labelled with its value; a hatched
+    bar, labelled with a ``≥``, is a survived bound, a missing one a mode not run; a panel
+    the search left out (``--limits``) says so. The factor panels draw the range
+    ``min..max`` around 1."""
     from harmonic_gait.sim.robustness import MODES, PARTS, searched_parts
 
     values = report.as_json()
@@ -388,18 +390,26 @@ def robustness_figure(report: RobustnessReport) -> Figure:
                 label=mode.replace("_", " "),
             )
             for bar, hatched in zip(bars, at_bound, strict=True):
-                if hatched:
+                if hatched:  # drawn in a colour that shows on either bar
                     bar.set_hatch("//")
+                    bar.set_edgecolor(_HATCH_COLORS[j])
             ax.bar_label(
                 bars,
-                labels=["n/a" if v is None else f"{v:.3g}" for v in got],
+                labels=[
+                    "n/a" if v is None else f"{'≥' if hatched else ''}{v:.3g}"
+                    for v, hatched in zip(got, at_bound, strict=True)
+                ],
                 fontsize=LEGEND_FONTSIZE,
+                rotation=90,  # side by side, equal values never overprint
+                padding=2,
             )
-        ax.margins(y=0.15)
+        ax.margins(y=0.3)
     drawn = [ax for ax, key in zip(axes, PARTS, strict=True) if key in searched]
     handles = drawn[0].get_legend_handles_labels()[0] if drawn else None
     legend_beside(axes[-1], handles=handles)
-    fig.suptitle(f"Robustness: '{report.gait}' on {report.robot} (hatched: bound survived)")
+    fig.suptitle(
+        f"Robustness: '{report.gait}' on {report.robot} (hatched, ≥: the bound was survived)"
+    )
     return fig
 
 
