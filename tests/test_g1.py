@@ -108,6 +108,7 @@ def test_g1_stabiliser_table_is_the_lab_defaults_scaled_by_dynamic_similarity():
     np.testing.assert_allclose(cfg.step_deadband, np.array(ref.step_deadband) * sole, rtol=1e-3)
     assert cfg.step_rate == pytest.approx(ref.step_rate * length / time, rel=1e-3)
     assert cfg.swing_bias_time == pytest.approx(ref.swing_bias_time * time, rel=1e-3)
+    assert cfg.land_gain == pytest.approx(ref.land_gain / length, rel=1e-3)  # per metre
     assert (cfg.swing_clearance, cfg.step_gain) == (0.0, 0.0)  # measured no help on G1
     # dimensionless: kept, but for the two gains tuned on G1
     assert (cfg.rate, cfg.ankle_limit, cfg.hip_limit) == (ref.rate, ref.ankle_limit, ref.hip_limit)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from harmonic_gait.control.plan import planned_support
 from harmonic_gait.gait.gaitfile import load_preset
@@ -68,7 +69,7 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     n = len(frames)
     contact = np.empty((n, 2), dtype=bool)
     cop, quat, omega = np.empty((n, 2, 2)), np.empty((n, 4)), np.empty((n, 3))
-    offset = np.empty((n, 2))
+    offset = np.empty((n, 3))
     for k in range(n):
         tick = plan.fill(gen.tick())
         assert tick.t == frames.t[k]
@@ -89,6 +90,8 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     spacing, step = gait.gait.foot_spacing, gait.gait.step_length
     assert np.abs(np.abs(offset[single, 1]) - spacing).max() < 0.05 * spacing
     assert offset[single, 0].max() > 0.4 * step
+    # and as high above it as the lift the gait file gives
+    assert offset[single, 2].max() == pytest.approx(gait.gait.lift_height, rel=0.05)
     np.testing.assert_allclose(quat, batch.base_quaternion, atol=1e-8)
     np.testing.assert_allclose(omega[1:], batch.base_angular_velocity[:-1], atol=1e-6)
     assert np.abs(omega).max() > 1e-3

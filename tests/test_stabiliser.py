@@ -233,11 +233,12 @@ def _sole_in_base(robot, side: str, correction: np.ndarray) -> tuple[np.ndarray,
     return p, math.atan2(r[0, 2], r[2, 2])
 
 
-def _swinging_left(robot, offset: tuple[float, float]) -> PlanTick:
-    """A plan tick of single support on the right foot, the left sole at ``offset``."""
+def _swinging_left(robot, offset: tuple[float, float], height: float = 0.0) -> PlanTick:
+    """A plan tick of single support on the right foot, the left sole at ``offset``
+    from the right one and ``height`` above it."""
     plan = PlanTick.empty(len(robot.joint_names))
     plan.contact[:] = (False, True)
-    plan.swing_offset[:] = offset
+    plan.swing_offset[:] = (*offset, height)
     return plan
 
 
@@ -346,21 +347,85 @@ def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot
             np.testing.assert_array_equal(side.step_shift, 0.0)
 
 
-def test_the_swing_foot_terms_survive_a_forward_push_the_loop_without_them_falls(robot):
-    """A 70 N s forward push (0.1 s) in the middle of single support of the third steady
-    step of the paper walk: without the swing-foot terms the swing foot strikes the
-    ground early and the robot falls; with them (the defaults) it walks on
-    (docs/method.md §16.5)."""
-    from harmonic_gait.sim.robustness import push_times
+def test_a_swing_foot_comes_down_early_when_the_dcm_error_points_outward_of_it(robot):
+    """The left sole planned 2 cm up, the body rolled by -delta (its left side down): the
+    DCM error h r_x points left, outward of the left foot, by e beyond the deadband; the
+    foot comes down by min(k_l e, 1) of its height, which forward kinematics of the
+    corrected pose confirms; rolled the other way (the error points inward, toward the
+    support foot) it keeps its height, and there the right foot, swinging in the mirror
+    case, comes down as the left did."""
+    cfg = StabiliserConfig(
+        dcm_gain=0.0,
+        attitude_gain=0.0,
+        swing_clearance=0.0,
+        step_gain=0.0,
+        swing_bias_time=0.0,
+        com_height=1.2,
+    )
+    height = 0.02
+    plan = _swinging_left(robot, (0.0, 0.35), height)
+    reading = _loaded_reading(robot, 0.0)
+    for delta, share in ((0.045, None), (0.1, 1.0)):
+        stab = Stabiliser(robot, cfg)
+        reading.imu_quaternion[:] = (math.cos(delta / 2), -math.sin(delta / 2), 0.0, 0.0)
+        out = stab.update(reading, plan).copy()
+        excess = 1.2 * 2.0 * math.sin(delta / 2) - cfg.step_deadband[1]
+        expected = min(cfg.land_gain * excess, 1.0)
+        if share is not None:
+            assert expected == share  # saturated: the whole height
+        else:
+            assert 0.0 < expected < 1.0
+        assert stab.swing_lift[0] == pytest.approx(-expected * height, rel=1e-12)
+        p0, _ = _sole_in_base(robot, "left", np.zeros_like(out))
+        p1, _ = _sole_in_base(robot, "left", out)
+        # the lift map is linear at the nominal pose: 4 % short at 2 cm
+        assert p1[2] - p0[2] == pytest.approx(-expected * height, rel=0.05)
+        inward = Stabiliser(robot, cfg)
+        reading.imu_quaternion[:] = (math.cos(delta / 2), math.sin(delta / 2), 0.0, 0.0)
+        inward.update(reading, plan)
+        assert inward.swing_lift[0] == 0.0
+        # the mirror case: the right foot swinging, the body rolled right side down
+        mirror = PlanTick.empty(len(robot.joint_names))
+        mirror.contact[:] = (True, False)
+        mirror.swing_offset[:] = (0.0, -0.35, height)
+        right = Stabiliser(robot, cfg)
+        right.update(reading, mirror)
+        assert right.swing_lift[1] == pytest.approx(-expected * height, rel=1e-12)
+        assert right.swing_lift[0] == 0.0
 
+
+@pytest.fixture(scope="module")
+def five_steps(robot):
+    """The paper walk with 5 steady steps (robustness's short walk): walk, frames, IK."""
     walk = plan_walk(load_preset("paper"), 5)
     frames = walk.frames()
-    traj = WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
+    return walk, frames, WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
+
+
+@pytest.mark.parametrize(
+    ("force", "without"),
+    [
+        ((700.0, 0.0), {"swing_clearance": 0.0, "step_gain": 0.0}),
+        ((0.0, -650.0), {"land_gain": 0.0}),
+    ],
+    ids=["forward 70 N s, no clearance or step", "right 65 N s, no early landing"],
+)
+def test_the_swing_foot_terms_survive_a_push_the_loop_without_them_falls(
+    robot, five_steps, force, without
+):
+    """A 0.1 s push in the middle of single support of the third steady step of the
+    paper walk: forward, without clearance and step the swing foot strikes the ground
+    early and the robot falls; to the right (the swing side), without the early landing
+    it falls over; with the defaults it walks on (docs/method.md §16.5)."""
+    from harmonic_gait.sim.robustness import push_times
+
+    walk, frames, traj = five_steps
     t_mid = push_times(walk, frames).single_support
-    push = Perturbations(pushes=(Push(t=t_mid - 0.05, fx=700.0, fy=0.0, duration=0.1),))
+    fx, fy = force
+    push = Perturbations(pushes=(Push(t=t_mid - 0.05, fx=fx, fy=fy, duration=0.1),))
     sim = Simulator(robot)
     fell = {}
-    for name, table in {"on": {}, "off": {"swing_clearance": 0.0, "step_gain": 0.0}}.items():
+    for name, table in {"on": {}, "off": without}.items():
         options = SimOptions(stabiliser=StabiliserConfig(**table), perturbations=push)
         fell[name] = sim.run(traj, frames=frames, walk=walk, options=options).fell
     assert fell == {"on": False, "off": True}

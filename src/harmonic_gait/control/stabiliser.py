@@ -51,7 +51,8 @@ The law, five parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019)
 5. **Stepping.** A swing foot's foothold moves forward or outward (never backward or
    across) by :math:`k_s` times the DCM error beyond a deadband, rate-limited; the leg
    turns about the hip and the ankle turns the foot back level. The shift is held once
-   the foot is loaded, until its next swing.
+   the foot is loaded, until its next swing. A DCM error outward of the swing foot
+   also brings it down early, by :math:`\\min(k_l e, 1)` of its planned height.
 
 Every array is preallocated; :meth:`Stabiliser.update` allocates no array per tick (the
 law is scalar arithmetic on the buffers).
@@ -118,6 +119,10 @@ class StabiliserConfig(BaseModel):
         step_deadband: DCM error (x, y) in [m] the stepping ignores.
         step_limit: largest foothold shift (forward, outward) in [m].
         step_rate: fastest change of a swing foot's foothold shift in [m/s].
+        land_gain: :math:`k_l` in [1/m]: a swing foot whose outward DCM error exceeds
+            ``step_deadband`` by :math:`e` comes down by :math:`\\min(k_l e, 1)` of its
+            planned height (it lands early, under the falling robot); 0 keeps the
+            planned height.
         swing_bias_time: time constant :math:`T_c` in [s] of the slowly tracked attitude
             error the swing-foot terms leave out (a slope, a sagging heavy body: not a
             push); 0 uses the DCM term's error (less ``attitude_bias_time``'s bias).
@@ -149,6 +154,7 @@ class StabiliserConfig(BaseModel):
     step_limit: tuple[float, float] = (0.15, 0.10)
     step_rate: float = Field(default=0.5, gt=0.0)
     swing_bias_time: float = Field(default=5.0, ge=0.0)
+    land_gain: float = Field(default=15.0, ge=0.0)
 
     @classmethod
     def from_table(cls, table: dict[str, Any], source: str = "<robot file>") -> StabiliserConfig:
@@ -211,7 +217,7 @@ class PlanTick:
         contact: each foot planned on the ground, shape (2,).
         cop: planned centre of pressure of each foot, sole frame (x, y), [m], (2, 2).
         swing_offset: planned centre of the module's swing sole relative to the support
-            sole's centre, support sole frame (x, y), [m], (2,).
+            sole's centre, support sole frame (x, y, z), [m], (3,).
     """
 
     t: float = 0.0
@@ -222,7 +228,7 @@ class PlanTick:
     base_angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     contact: NDArray[np.bool_] = field(default_factory=lambda: np.ones(2, dtype=bool))
     cop: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
-    swing_offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    swing_offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
     def empty(cls, n_joints: int) -> PlanTick:
@@ -452,8 +458,7 @@ class Stabiliser:
             out[leg.hip[0]] = _clip(b00 * bx + b01 * by, hip_max)
             out[leg.hip[1]] = _clip(b10 * bx + b11 * by, hip_max)
         # 4. the swing foot: clearance against the attitude error, and stepping
-        kc, ks = cfg.swing_clearance, cfg.step_gain
-        if kc > 0.0 or ks > 0.0:
+        if cfg.swing_clearance > 0.0 or cfg.step_gain > 0.0 or cfg.land_gain > 0.0:
             # a push is a fast error: the swing terms act on r less its slow part
             sb = self.swing_bias
             if cfg.swing_bias_time > 0.0:
@@ -481,11 +486,12 @@ class Stabiliser:
     ) -> None:
         """Parts 4 and 5 of the law on the leg(s) planned off the ground (docs/method.md
         §16.2): the sole rises by the height the attitude error (less its bias) has
-        lowered it by about the support foot, and lands forward or outward of its
-        foothold by the DCM error beyond a deadband; a loaded foot keeps its shift, a
-        foot planned on the ground lets its rise leak away."""
+        lowered it by about the support foot, comes down early when the DCM error points
+        outward of it, and lands forward or outward of its foothold by the DCM error
+        beyond a deadband; a loaded foot keeps its shift, a foot planned on the ground
+        lets its rise (or drop) leak away."""
         cfg, dt, out = self.config, self.dt, self.correction
-        dx, dy = plan.swing_offset.tolist()
+        dx, dy, dz = plan.swing_offset.tolist()
         drop = ry * dx - rx * dy  # the swing sole's fall, robot turned about the support
         rise = _clip(
             cfg.swing_clearance * max(drop - cfg.clearance_deadband, 0.0), cfg.clearance_limit
@@ -494,8 +500,8 @@ class Stabiliser:
         xi_x = h * (ry + wy / w0)
         xi_y = -h * (rx + wx / w0)
         db_x, db_y = cfg.step_deadband
-        ks = cfg.step_gain
-        stepping = ks > 0.0 and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
+        ks, kl = cfg.step_gain, cfg.land_gain
+        stepping = (ks > 0.0 or kl > 0.0) and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
         if self._swing_idle and rise == 0.0 and not stepping:
             return  # nothing to correct, nothing held (the usual tick)
         lim_x, lim_y = cfg.step_limit
@@ -505,14 +511,16 @@ class Stabiliser:
             sx, sy = shifts[i]
             if contact[i]:
                 lifts[i] -= dt * lifts[i] / cfg.swing_leak
-                if lifts[i] < _NEGLIGIBLE:
+                if abs(lifts[i]) < _NEGLIGIBLE:
                     lifts[i] = 0.0
             else:
-                lifts[i] = rise
+                # the DCM error outward of this swing foot: +y for the left (0), -y right
+                out_y = xi_y if i == 0 else -xi_y
+                # pushed outward, the foot lands early: down by a share of its height
+                lifts[i] = rise - min(kl * max(out_y - db_y, 0.0), 1.0) * dz
                 if force[i][2] <= cfg.contact_force and ks > 0.0:
-                    # forward, and outward: +y for the left foot (0), -y for the right
+                    # the foothold: forward, and outward
                     tx = min(max(ks * (xi_x - db_x), 0.0), lim_x)
-                    out_y = xi_y if i == 0 else -xi_y
                     ty = min(max(ks * (out_y - db_y), 0.0), lim_y)
                     ty = ty if i == 0 else -ty
                     sx += _clip(tx - sx, slew)

@@ -347,7 +347,8 @@ class OnlinePlan:
         tick.contact[:] = contact[0]
         tick.cop[:] = cop[0]
         self._swing[0] = frame.pose[INDEX["swing_x"]], frame.pose[INDEX["swing_y"]]
-        tick.swing_offset[:] = in_support_frame(self._support, self._swing)[0]
+        tick.swing_offset[:2] = in_support_frame(self._support, self._swing)[0]
+        tick.swing_offset[2] = self._lift[0]
         return tick
 
 

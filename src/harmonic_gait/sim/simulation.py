@@ -128,7 +128,12 @@ angular [N m s/rad]; about critical for the laboratory biped on its pads."""
 
 
 NO_CORRECTION = StabiliserConfig(
-    ankle_limit=0.0, dcm_gain=0.0, hip_limit=0.0, swing_clearance=0.0, step_gain=0.0
+    ankle_limit=0.0,
+    dcm_gain=0.0,
+    hip_limit=0.0,
+    swing_clearance=0.0,
+    step_gain=0.0,
+    land_gain=0.0,
 )
 """A stabiliser whose every correction is zero: the open loop on the stepping path."""
 
@@ -1469,7 +1474,7 @@ class ControlPlan:
         n = t.shape[0]
         contact = np.ones((n, 2), dtype=bool)
         cop = np.zeros((n, 2, 2))
-        offset = np.zeros((n, 2))
+        offset = np.zeros((n, 3))
         if frames is not None:
             acc = frames.acceleration
             contact_f, cop_f = planned_support(
@@ -1482,7 +1487,12 @@ class ControlPlan:
                 frames.swing_side,
             )
             contact, cop = contact_f[i], cop_f[i]
-            offset = in_support_frame(frames.support, frames.swing_foot[:, :2])[i]
+            offset = np.column_stack(
+                [
+                    in_support_frame(frames.support, frames.swing_foot[:, :2]),
+                    frames.swing_foot[:, 2] - frames.support[:, 2],
+                ]
+            )[i]
         return cls(
             joints=joints,
             base_quaternion=quat,
