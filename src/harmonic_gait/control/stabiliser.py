@@ -401,19 +401,12 @@ class Stabiliser:
         wx = gx - ox
         wy = gy - oy
         # 1. DCM feedback: shift of the desired CoP, from the attitude error less its bias
-        bias = self.attitude_bias
-        if cfg.attitude_bias_time > 0.0:
-            if not self._started:
-                bias[0], bias[1] = rx, ry
-            else:
-                a = dt / cfg.attitude_bias_time
-                bias[0] += a * (rx - bias[0])
-                bias[1] += a * (ry - bias[1])
-            bx0, by0 = bias.tolist()
-        else:
-            bx0, by0 = 0.0, 0.0  # the bias stays at zero
         first = not self._started
         self._started = True
+        if cfg.attitude_bias_time > 0.0:
+            bx0, by0 = _follow(self.attitude_bias, rx, ry, dt / cfg.attitude_bias_time, first)
+        else:
+            bx0, by0 = 0.0, 0.0  # the bias stays at zero
         h, w0, k = self.com_height, self.omega, cfg.dcm_gain
         lim_x, lim_y = cfg.cop_shift_limit
         dpx = _clip(k * h * (ry - by0 + wy / w0), lim_x)
@@ -457,18 +450,11 @@ class Stabiliser:
             (b00, b01), (b10, b11) = leg.hip_inverse
             out[leg.hip[0]] = _clip(b00 * bx + b01 * by, hip_max)
             out[leg.hip[1]] = _clip(b10 * bx + b11 * by, hip_max)
-        # 4. the swing foot: clearance against the attitude error, and stepping
+        # 4. the swing foot: clearance against the tilt, early landing, stepping
         if cfg.swing_clearance > 0.0 or cfg.step_gain > 0.0 or cfg.land_gain > 0.0:
             # a push is a fast error: the swing terms act on r less its slow part
-            sb = self.swing_bias
             if cfg.swing_bias_time > 0.0:
-                if first:
-                    sb[0], sb[1] = rx, ry
-                else:
-                    a = dt / cfg.swing_bias_time
-                    sb[0] += a * (rx - sb[0])
-                    sb[1] += a * (ry - sb[1])
-                sbx, sby = sb.tolist()
+                sbx, sby = _follow(self.swing_bias, rx, ry, dt / cfg.swing_bias_time, first)
             else:
                 sbx, sby = bx0, by0
             self._swing_foot(rx - sbx, ry - sby, wx, wy, plan, force, contact)
@@ -543,6 +529,21 @@ class Stabiliser:
         self.swing_lift[...] = lifts
         self.step_shift[...] = shifts
         self._swing_idle = lifts == [0.0, 0.0] and shifts == [[0.0, 0.0], [0.0, 0.0]]
+
+
+def _follow(
+    bias: NDArray[np.float64], rx: float, ry: float, share: float, first: bool
+) -> tuple[float, float]:
+    """A slowly tracked attitude error (x, y) in ``bias``, in place: the first reading's
+    error, then :math:`b \\mathrel{+}= (\\Delta t / T)(r - b)` (``share`` =
+    :math:`\\Delta t / T`) per tick. Returns the new bias."""
+    if first:
+        bias[0], bias[1] = rx, ry
+    else:
+        bias[0] += share * (rx - bias[0])
+        bias[1] += share * (ry - bias[1])
+    bx, by = bias.tolist()
+    return bx, by
 
 
 _NEGLIGIBLE = 1e-9
