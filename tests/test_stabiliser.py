@@ -220,16 +220,15 @@ def test_unloaded_foot_returns_to_the_plan_and_limits_hold(robot):
 
 
 def _sole_in_base(robot, side: str, correction: np.ndarray) -> tuple[np.ndarray, float]:
-    """Forward kinematics (MuJoCo) of the nominal pose plus ``correction``: the sole
-    centre of ``side`` in the base frame, and the sole's pitch against the base."""
-    m, d = robot.model, mujoco.MjData(robot.model)
-    d.qpos[:] = robot.nominal_qpos
-    d.qpos[robot.qpos_adr] += correction
-    mujoco.mj_kinematics(m, d)
-    base = d.xmat[robot.base_body_id].reshape(3, 3)
-    sole = robot.legs[side].sole_site_id
-    p = base.T @ (d.site_xpos[sole] - d.xpos[robot.base_body_id])
-    r = base.T @ d.site_xmat[sole].reshape(3, 3)
+    """Forward kinematics (the robot's MuJoCo model) of the nominal pose plus
+    ``correction``: the sole centre of ``side`` in the base frame, and the sole's pitch
+    against the base."""
+    q = robot.nominal_qpos.copy()
+    q[robot.qpos_adr] += correction
+    kin = robot.forward(q)
+    base = kin.base_rotation
+    p = base.T @ (kin.sole_position(side) - kin.base_position)
+    r = base.T @ kin.sole_rotation(side)
     return p, math.atan2(r[0, 2], r[2, 2])
 
 

@@ -64,7 +64,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -262,17 +261,15 @@ def _lift_map(
     """Hip pitch, knee and ankle pitch per metre of sole rise in the base frame at the
     nominal pose: the inverse of their 3x3 Jacobian (sole x, sole z, sole pitch), by
     central differences of the model's kinematics."""
-    model, leg = robot.model, robot.legs[side]
+    leg = robot.legs[side]
     roles = (leg.index("hip_pitch"), leg.index("knee"), leg.index("ankle_pitch"))
-    d = mujoco.MjData(model)
     q0 = robot.nominal_qpos
 
     def features(q: NDArray[np.float64]) -> NDArray[np.float64]:
-        d.qpos[:] = q
-        mujoco.mj_kinematics(model, d)
-        base = d.xmat[robot.base_body_id].reshape(3, 3)
-        p = base.T @ (d.site_xpos[leg.sole_site_id] - d.xpos[robot.base_body_id])
-        r = base.T @ d.site_xmat[leg.sole_site_id].reshape(3, 3)
+        kin = robot.forward(q)
+        base = kin.base_rotation
+        p = base.T @ (kin.sole_position(side) - kin.base_position)
+        r = base.T @ kin.sole_rotation(side)
         return np.array([p[0], p[2], math.atan2(r[0, 2], r[2, 2])])
 
     jac = np.zeros((3, 3))
@@ -487,8 +484,8 @@ class Stabiliser:
         xi_y = -h * (rx + wx / w0)
         db_x, db_y = cfg.step_deadband
         ks, kl = cfg.step_gain, cfg.land_gain
-        stepping = (ks > 0.0 or kl > 0.0) and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
-        if self._swing_idle and rise == 0.0 and not stepping:
+        beyond = (ks > 0.0 or kl > 0.0) and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
+        if self._swing_idle and rise == 0.0 and not beyond:
             return  # nothing to correct, nothing held (the usual tick)
         lim_x, lim_y = cfg.step_limit
         slew = cfg.step_rate * dt

@@ -1437,7 +1437,8 @@ class ControlPlan:
         cop: planned CoP of each foot in its sole frame [m], (n, 2, 2): in single support
             the cart-table ZMP of the planned CoM (§9.1) under the support foot, in double
             support the sole centres.
-        swing_offset: planned swing-sole centre in the support sole's frame [m], (n, 2).
+        swing_offset: planned swing-sole centre in the support sole's frame (x, y) and its
+            height above the support sole (z) [m], (n, 3).
     """
 
     joints: NDArray[np.float64]
@@ -1477,21 +1478,19 @@ class ControlPlan:
         offset = np.zeros((n, 3))
         if frames is not None:
             acc = frames.acceleration
+            lift = frames.swing_foot[:, 2] - frames.support[:, 2]
             contact_f, cop_f = planned_support(
                 frames.com[:, :2],
                 np.stack([acc[:, INDEX["com_x"]], acc[:, INDEX["com_y"]]], axis=1),
                 float(frames.com_z),
                 float(np.linalg.norm(model.opt.gravity)),
                 frames.support,
-                frames.swing_foot[:, 2] - frames.support[:, 2],
+                lift,
                 frames.swing_side,
             )
             contact, cop = contact_f[i], cop_f[i]
             offset = np.column_stack(
-                [
-                    in_support_frame(frames.support, frames.swing_foot[:, :2]),
-                    frames.swing_foot[:, 2] - frames.support[:, 2],
-                ]
+                [in_support_frame(frames.support, frames.swing_foot[:, :2]), lift]
             )[i]
         return cls(
             joints=joints,
