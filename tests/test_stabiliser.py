@@ -180,7 +180,9 @@ def test_ankle_lean_leaks_a_loaded_foot_toward_the_attitude_bias(robot):
     pitch = robot.joint_names.index("left_ankle_pitch")
     assert out[pitch] == pytest.approx(theta / _axis(robot, "left_ankle_pitch", "sole")[1])
     # without the lean the same tick leaves the feet on the plan
-    plain = Stabiliser(robot, StabiliserConfig(attitude_bias_time=5.0, ankle_leak=leak))
+    plain = Stabiliser(
+        robot, StabiliserConfig(attitude_bias_time=5.0, ankle_lean=0.0, ankle_leak=leak)
+    )
     plain.update(reading, plan)
     assert np.all(plain.ankle_rotation == 0.0)
 
@@ -241,6 +243,20 @@ def _swinging_left(robot, offset: tuple[float, float], height: float = 0.0) -> P
     return plan
 
 
+def _swing_term_only(**keys):
+    """A table with the loaded-foot and body terms off and the raw attitude error (no
+    slow parts): the swing-foot term under test acts alone (``keys`` turn the others
+    off or set it)."""
+    base = dict(
+        dcm_gain=0.0,
+        attitude_gain=0.0,
+        swing_bias_time=0.0,
+        attitude_bias_time=0.0,
+        com_height=1.2,
+    )
+    return StabiliserConfig(**{**base, **keys})
+
+
 def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(robot):
     """Body pitched forward by 0.02 rad and rolled by -0.01 rad (its left side down) over
     the right foot, the left sole 0.4 m ahead and 0.35 m to the left: turned about the
@@ -249,7 +265,7 @@ def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(
     second method) puts the sole that much higher, its forward position and pitch kept;
     the support leg is not touched; tilted the other way (the sole rises by itself)
     nothing moves."""
-    cfg = StabiliserConfig(dcm_gain=0.0, attitude_gain=0.0, step_gain=0.0, swing_bias_time=0.0)
+    cfg = _swing_term_only(step_gain=0.0, com_height=None)
     stab = Stabiliser(robot, cfg)
     rotation = np.array([-0.01, 0.02, 0.0])  # rotation vector, base frame
     angle = float(np.linalg.norm(rotation))
@@ -301,9 +317,7 @@ def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot
     after 10 ticks it is 10 dt step_rate ahead, which forward kinematics of the corrected
     pose confirms (the leg turned about its hip, the sole kept level). Loaded, the foot
     keeps its shift; pitched backward, a swing foot never steps back."""
-    cfg = StabiliserConfig(
-        dcm_gain=0.0, attitude_gain=0.0, swing_clearance=0.0, com_height=1.2, swing_bias_time=0.0
-    )
+    cfg = _swing_term_only(swing_clearance=0.0)
     stab = Stabiliser(robot, cfg)
     delta = 0.1
     reading = _loaded_reading(robot, 0.0)
@@ -353,14 +367,7 @@ def test_a_swing_foot_comes_down_early_when_the_dcm_error_points_outward_of_it(r
     corrected pose confirms; rolled the other way (the error points inward, toward the
     support foot) it keeps its height, and there the right foot, swinging in the mirror
     case, comes down as the left did."""
-    cfg = StabiliserConfig(
-        dcm_gain=0.0,
-        attitude_gain=0.0,
-        swing_clearance=0.0,
-        step_gain=0.0,
-        swing_bias_time=0.0,
-        com_height=1.2,
-    )
+    cfg = _swing_term_only(swing_clearance=0.0, step_gain=0.0)
     height = 0.02
     plan = _swinging_left(robot, (0.0, 0.35), height)
     reading = _loaded_reading(robot, 0.0)
@@ -438,8 +445,10 @@ def test_stabiliser_table_is_validated(robot):
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_damping"):
         StabiliserConfig.from_table({"ankle_damping": [0.0, 1.0]}, "r.toml")
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_lean.*attitude_bias_time > 0") as e:
-        StabiliserConfig.from_table({"ankle_lean": 1.0}, "r.toml")
+        StabiliserConfig.from_table({"ankle_lean": 1.0, "attitude_bias_time": 0.0}, "r.toml")
     assert "\n" not in str(e.value)
+    # the default lean with the bias turned off is no lean, not an error
+    assert StabiliserConfig.from_table({"attitude_bias_time": 0.0}, "r.toml").ankle_lean == 1.5
     with pytest.raises(ConfigError, match=r"stabiliser\.step_limit"):
         StabiliserConfig.from_table({"step_limit": [0.1, -0.1]}, "r.toml")
     with pytest.raises(ConfigError, match=r"stabiliser\.swing_clearance"):
@@ -531,17 +540,18 @@ def test_a_push_is_survived_only_with_the_stabiliser(sim, short_walk):
     assert not results[True].fell
 
 
-def test_the_ankle_lean_walks_up_a_slope_the_defaults_fall_on(robot):
-    """Up +3 deg (2 steady steps): the defaults fall in the first steady step (the DCM
-    term holds the CoP at the heel against the lean the slope needs); the lean table of
-    docs/method.md §16.5 walks to the end."""
+def test_the_ankle_lean_walks_up_a_slope_the_loop_without_it_falls_on(robot):
+    """Up +3 deg (2 steady steps): without the lean and its bias (``ankle_lean`` and
+    ``attitude_bias_time`` 0) the robot falls in the first steady step (the DCM term
+    holds the CoP at the heel against the lean the slope needs); the defaults, which
+    lean (docs/method.md §16.5), walk to the end."""
     slope = Perturbations(slope_deg=3.0)
-    tables = {"defaults": {}, "lean": {"attitude_bias_time": 5.0, "ankle_lean": 1.5}}
+    tables = {"defaults": {}, "no lean": {"attitude_bias_time": 0.0, "ankle_lean": 0.0}}
     fell = {}
     for name, table in tables.items():
         options = SimOptions(stabiliser=StabiliserConfig(**table), perturbations=slope)
         fell[name] = simulate_walk(load_preset("paper"), robot, steps=2, options=options).fell
-    assert fell == {"defaults": True, "lean": False}
+    assert fell == {"defaults": False, "no lean": True}
 
 
 def test_stabiliser_lowers_the_foot_moments_of_the_short_walk(sim, short_walk):

@@ -102,11 +102,13 @@ class StabiliserConfig(BaseModel):
             (1: the plan's cart-table ZMP; 0: the sole centres, the feet moment-free).
         attitude_bias_time: time constant :math:`T_b` in [s] of the attitude-error bias
             the DCM estimate removes (a slope, a lean the robot needs; it starts at the
-            first reading's error); 0 keeps the raw error.
+            first reading's error); 0 keeps the raw error (and so turns the lean off).
         ankle_lean: :math:`\\lambda` [-]: a loaded foot's admittance leaks toward
             :math:`\\lambda\\,b` (the bias above, so it needs ``attitude_bias_time > 0``)
             instead of the plan, so that the robot leans about its ankles into a steady
-            attitude error (a slope); 0 (default) leaks to the plan.
+            attitude error (a slope); 0 leaks to the plan. Set above 0 in a table whose
+            ``attitude_bias_time`` is 0 it is an error; the default 1.5 there is no
+            lean (the bias stays 0).
         swing_clearance: :math:`k_c` [-]: a swing foot rises by :math:`k_c` times the
             height the attitude error has lowered it by (beyond ``clearance_deadband``);
             0 turns the term off.
@@ -143,8 +145,8 @@ class StabiliserConfig(BaseModel):
     hip_limit: float = Field(default=0.1, ge=0.0)
     com_height: float | None = Field(default=None, gt=0.0)
     planned_cop_weight: float = Field(default=0.5, ge=0.0, le=1.0)
-    attitude_bias_time: float = Field(default=0.0, ge=0.0)
-    ankle_lean: float = Field(default=0.0, ge=0.0)
+    attitude_bias_time: float = Field(default=5.0, ge=0.0)
+    ankle_lean: float = Field(default=1.5, ge=0.0)
     swing_clearance: float = Field(default=2.0, ge=0.0)
     clearance_deadband: float = Field(default=0.004, ge=0.0)
     clearance_limit: float = Field(default=0.08, ge=0.0)
@@ -181,7 +183,7 @@ class StabiliserConfig(BaseModel):
         for name in ("cop_shift_limit", "cop_limit", "step_deadband", "step_limit"):
             if min(getattr(cfg, name)) < 0.0:
                 raise ConfigError(source, f"stabiliser.{name}", list(getattr(cfg, name)), ">= 0 m")
-        if cfg.ankle_lean > 0.0 and cfg.attitude_bias_time == 0.0:
+        if "ankle_lean" in table and cfg.ankle_lean > 0.0 and cfg.attitude_bias_time == 0.0:
             raise ConfigError(
                 source,
                 "stabiliser.ankle_lean",
