@@ -208,9 +208,23 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
         assert (out / figure).is_file()
 
 
-def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait() -> None:
+def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(monkeypatch) -> None:
+    """...and the robot's loop runs with the set-up's heap frozen (docs/streaming.md §2),
+    unfrozen again when it ends, here by the error."""
+    import gc
+
     from harmonic_gait.exceptions import ConfigError
+    from harmonic_gait.realtime import asrobot
     from harmonic_gait.realtime.asrobot import NoFramesError, SimulatedRobot
+
+    frozen_in_loop = []
+    play = asrobot._PlayLoop.run
+
+    def probed(self, progress):
+        frozen_in_loop.append(gc.get_freeze_count())
+        return play(self, progress)
+
+    monkeypatch.setattr(asrobot._PlayLoop, "run", probed)
     from harmonic_gait.sim.simulation import Simulator, standing_trajectory
 
     robot = load_robot(None)
@@ -235,3 +249,5 @@ def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait() ->
         pytest.raises(NoFramesError, match=r"no joint frame on 127\.0\.0\.1:\d+ within 0\.2 s"),
     ):  # fmt: skip
         robot_side.run()
+    assert len(frozen_in_loop) == 1 and frozen_in_loop[0] > 0
+    assert gc.get_freeze_count() == 0

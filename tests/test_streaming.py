@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import math
@@ -38,6 +39,7 @@ from harmonic_gait.realtime.streaming import (
     NsHistogram,
     StopReason,
     Streamer,
+    frozen_heap,
     listen,
     stream,
 )
@@ -614,6 +616,51 @@ def test_stream_ends_when_the_source_is_finished_even_without_a_listener():
     assert stats.stop_reason is StopReason.FINISHED
     assert stats.ticks == 50  # ICMP "port unreachable" only counts as send errors
     assert stats.send_errors <= stats.ticks
+
+
+def _tracked(obj) -> bool:
+    """``obj`` is among the objects a collection scans (not frozen)."""
+    return any(o is obj for o in gc.get_objects())
+
+
+def test_frozen_heap_keeps_the_collector_off_the_setup_and_still_collects_the_loops_cycles():
+    """Inside: an object of the set-up is out of every collection's scan (frozen), one
+    made inside is scanned, and a reference cycle made inside is still collected; nested,
+    the inner exit keeps the freeze; after the outer exit the set-up is scanned again."""
+    setup = {"made": ["before the loop"]}
+    assert gc.get_freeze_count() == 0 and _tracked(setup)
+    with frozen_heap():
+        assert not _tracked(setup) and gc.get_freeze_count() > 0
+        with frozen_heap():
+            pass
+        assert not _tracked(setup)  # the inner loop's end keeps the outer's freeze
+        inside = {"made": ["in the loop"]}
+        assert _tracked(inside)
+        cycle: list[object] = []
+        cycle.append(cycle)
+        del cycle
+        assert gc.collect() >= 1  # the loop's own garbage is collected
+    assert _tracked(setup) and gc.get_freeze_count() == 0
+
+
+def test_the_stream_loop_runs_with_the_setup_frozen():
+    """Seen from the source, every tick runs inside :func:`frozen_heap`; the heap is
+    unfrozen after the run."""
+    counts = []
+
+    class Recording(FakeSource):
+        def next_frame(self):
+            counts.append(gc.get_freeze_count())
+            return super().next_frame()
+
+    assert gc.get_freeze_count() == 0
+    with Streamer(
+        Recording(1000.0, n_frames=20, joints=False), LOOPBACK, free_udp_port(), 1000.0
+    ) as streamer:
+        stats = streamer.run(duration=5.0)
+    assert stats.ticks == 20 and len(counts) == 20
+    assert min(counts) > 0
+    assert gc.get_freeze_count() == 0
 
 
 def test_request_stop_from_another_thread_and_progress():

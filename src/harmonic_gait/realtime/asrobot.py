@@ -63,6 +63,7 @@ from harmonic_gait.realtime.streaming import (
     check_port,
     check_seconds,
     enter_realtime,
+    frozen_heap,
     resolve_host,
 )
 from harmonic_gait.sim.drives import slew_step
@@ -289,7 +290,8 @@ class SimulatedRobot:
         )
         self.realtime_active = previous is not None
         try:
-            return loop.run(progress)
+            with frozen_heap():
+                return loop.run(progress)
         finally:
             if previous is not None:
                 os.sched_setscheduler(0, *previous)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import gc
 import math
 import os
 import select
@@ -37,7 +38,7 @@ import socket
 import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future
 from dataclasses import dataclass, fields
 from typing import Final, Protocol, Self, runtime_checkable
@@ -74,6 +75,7 @@ __all__ = [
     "check_rate",
     "check_seconds",
     "enter_realtime",
+    "frozen_heap",
     "listen",
     "resolve_host",
     "send_command",
@@ -359,6 +361,38 @@ def enter_realtime(
     return previous
 
 
+_FROZEN_LOCK = threading.Lock()
+_frozen_users = 0
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[None]:
+    """Keep Python's cyclic garbage collector off the objects of the set-up while a
+    real-time loop runs (docs/streaming.md §2).
+
+    On entry one full collection runs, then ``gc.freeze()`` moves every tracked object
+    to the permanent generation: a full collection during the loop scans only what the
+    loop has allocated since. After importing MuJoCo, NumPy and the walk, a full
+    collection scans about 130 000 objects and takes about 20–30 ms (ten 500-Hz ticks);
+    frozen, a few microseconds. On exit the objects are unfrozen again, when the last
+    of nested (or concurrent, in threads) loops ends. Nothing is disabled: cycles the
+    loop makes are still collected.
+    """
+    global _frozen_users
+    with _FROZEN_LOCK:
+        if _frozen_users == 0:
+            gc.collect()
+            gc.freeze()
+        _frozen_users += 1
+    try:
+        yield
+    finally:
+        with _FROZEN_LOCK:
+            _frozen_users -= 1
+            if _frozen_users == 0:
+                gc.unfreeze()
+
+
 def bind_udp(address: str, port: int, *, field: str, source: str = _WHERE) -> socket.socket:
     """A non-blocking UDP socket bound to ``address:port`` (an IPv4 address, already
     resolved); the caller owns it.
@@ -604,7 +638,8 @@ class Streamer(_Stoppable):
         self._stop_event.clear()
         previous = self._enter_realtime() if self.realtime else None
         try:
-            self._stop_reason = self._loop(duration)
+            with frozen_heap():
+                self._stop_reason = self._loop(duration)
         except KeyboardInterrupt:
             self._stop_reason = StopReason.INTERRUPTED
         finally:
