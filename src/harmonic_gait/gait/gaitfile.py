@@ -348,15 +348,20 @@ def load_gait(path: str | Path, overrides: dict[str, Any] | None = None) -> Gait
     return gait.with_overrides(overrides) if overrides else gait
 
 
+def _shipped_folder() -> Traversable:
+    """The shipped presets folder, ``harmonic_gait/presets``."""
+    return resources.files("harmonic_gait") / "presets"
+
+
 def shipped_file(filename: str) -> Traversable:
     """A file of the shipped presets folder, ``harmonic_gait/presets/<filename>``."""
-    return resources.files("harmonic_gait") / "presets" / filename
+    return _shipped_folder() / filename
 
 
 def shipped_names(suffix: str) -> list[str]:
     """The names ``<name>`` of the shipped files ``presets/<name><suffix>``, sorted."""
-    root = resources.files("harmonic_gait") / "presets"
-    return sorted(p.name[: -len(suffix)] for p in root.iterdir() if p.name.endswith(suffix))
+    files = _shipped_folder().iterdir()
+    return sorted(p.name[: -len(suffix)] for p in files if p.name.endswith(suffix))
 
 
 def preset_names() -> list[str]:
