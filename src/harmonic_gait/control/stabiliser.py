@@ -319,6 +319,9 @@ class Stabiliser:
             :meth:`update` returns; overwritten by the next call).
         ankle_rotation: each foot's admittance rotation (x, y) in [rad], (2, 2).
         cop_shift: the last DCM shift of the desired CoP (x, y) in [m].
+        attitude_bias, swing_bias: the slowly tracked attitude errors :math:`b` and
+            :math:`b_c` (x, y) in [rad], Python floats (the per-tick path reads and
+            writes them as floats).
     """
 
     def __init__(self, robot: Robot, config: StabiliserConfig | None = None) -> None:
@@ -358,10 +361,10 @@ class Stabiliser:
         self.correction = np.zeros(self.n_joints)
         self.ankle_rotation = np.zeros((2, 2))
         self.cop_shift = np.zeros(2)
-        self.attitude_bias = np.zeros(2)
+        self.attitude_bias = [0.0, 0.0]
         self.swing_lift = np.zeros(2)
         self.step_shift = np.zeros((2, 2))
-        self.swing_bias = np.zeros(2)
+        self.swing_bias = [0.0, 0.0]
         self._swing_idle = True
         self._started = False
 
@@ -370,10 +373,10 @@ class Stabiliser:
         self.correction[:] = 0.0
         self.ankle_rotation[:] = 0.0
         self.cop_shift[:] = 0.0
-        self.attitude_bias[:] = 0.0
+        self.attitude_bias[:] = (0.0, 0.0)
         self.swing_lift[:] = 0.0
         self.step_shift[:] = 0.0
-        self.swing_bias[:] = 0.0
+        self.swing_bias[:] = (0.0, 0.0)
         self._swing_idle = True
         self._started = False
 
@@ -531,17 +534,19 @@ class Stabiliser:
 
 
 def _follow(
-    bias: NDArray[np.float64], rx: float, ry: float, share: float, first: bool
+    bias: list[float], rx: float, ry: float, share: float, first: bool
 ) -> tuple[float, float]:
     """A slowly tracked attitude error (x, y) in ``bias``, in place: the first reading's
     error, then :math:`b \\mathrel{+}= (\\Delta t / T)(r - b)` (``share`` =
     :math:`\\Delta t / T`) per tick. Returns the new bias."""
     if first:
-        bias[0], bias[1] = rx, ry
+        bx, by = rx, ry
     else:
-        bias[0] += share * (rx - bias[0])
-        bias[1] += share * (ry - bias[1])
-    bx, by = bias.tolist()
+        bx, by = bias
+        bx += share * (rx - bx)
+        by += share * (ry - by)
+    bias[0] = bx
+    bias[1] = by
     return bx, by
 
 
