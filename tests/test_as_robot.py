@@ -216,7 +216,12 @@ def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(monk
     from harmonic_gait.exceptions import ConfigError
     from harmonic_gait.realtime import asrobot
     from harmonic_gait.realtime.asrobot import NoFramesError, SimulatedRobot
+    from harmonic_gait.realtime.streaming import frozen_loops
 
+    deadline = time.monotonic() + 30.0  # an earlier test's real-time loop may be ending
+    while frozen_loops() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert frozen_loops() == 0, "a real-time loop of an earlier test is still running"
     frozen_in_loop = []
     play = asrobot._PlayLoop.run
 
@@ -250,4 +255,4 @@ def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(monk
     ):  # fmt: skip
         robot_side.run()
     assert len(frozen_in_loop) == 1 and frozen_in_loop[0] > 0
-    assert gc.get_freeze_count() == 0
+    assert frozen_loops() == 0 and gc.get_freeze_count() == 0

@@ -40,6 +40,7 @@ from harmonic_gait.realtime.streaming import (
     StopReason,
     Streamer,
     frozen_heap,
+    frozen_loops,
     listen,
     stream,
 )
@@ -623,24 +624,33 @@ def _tracked(obj) -> bool:
     return any(o is obj for o in gc.get_objects())
 
 
+def _no_frozen_loop(timeout: float = 30.0) -> None:
+    """Wait until no real-time loop of an earlier test still runs frozen (a thread ending)."""
+    deadline = time.monotonic() + timeout
+    while frozen_loops() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert frozen_loops() == 0, "a real-time loop of an earlier test is still running"
+
+
 def test_frozen_heap_keeps_the_collector_off_the_setup_and_still_collects_the_loops_cycles():
     """Inside: an object of the set-up is out of every collection's scan (frozen), one
     made inside is scanned, and a reference cycle made inside is still collected; nested,
     the inner exit keeps the freeze; after the outer exit the set-up is scanned again."""
+    _no_frozen_loop()
     setup = {"made": ["before the loop"]}
-    assert gc.get_freeze_count() == 0 and _tracked(setup)
+    assert _tracked(setup)
     with frozen_heap():
-        assert not _tracked(setup) and gc.get_freeze_count() > 0
-        with frozen_heap():
-            pass
-        assert not _tracked(setup)  # the inner loop's end keeps the outer's freeze
+        assert not _tracked(setup) and frozen_loops() == 1
         inside = {"made": ["in the loop"]}
         assert _tracked(inside)
+        with frozen_heap():
+            assert not _tracked(inside)  # a nested loop freezes its own set-up
+        assert not _tracked(setup)  # the inner loop's end keeps the outer's freeze
         cycle: list[object] = []
         cycle.append(cycle)
         del cycle
         assert gc.collect() >= 1  # the loop's own garbage is collected
-    assert _tracked(setup) and gc.get_freeze_count() == 0
+    assert _tracked(setup) and _tracked(inside) and frozen_loops() == 0
 
 
 def test_the_stream_loop_runs_with_the_setup_frozen():
@@ -653,14 +663,14 @@ def test_the_stream_loop_runs_with_the_setup_frozen():
             counts.append(gc.get_freeze_count())
             return super().next_frame()
 
-    assert gc.get_freeze_count() == 0
+    _no_frozen_loop()
     with Streamer(
         Recording(1000.0, n_frames=20, joints=False), LOOPBACK, free_udp_port(), 1000.0
     ) as streamer:
         stats = streamer.run(duration=5.0)
     assert stats.ticks == 20 and len(counts) == 20
     assert min(counts) > 0
-    assert gc.get_freeze_count() == 0
+    assert frozen_loops() == 0 and gc.get_freeze_count() == 0
 
 
 def test_request_stop_from_another_thread_and_progress():

@@ -76,6 +76,7 @@ __all__ = [
     "check_seconds",
     "enter_realtime",
     "frozen_heap",
+    "frozen_loops",
     "listen",
     "resolve_host",
     "send_command",
@@ -363,6 +364,12 @@ def enter_realtime(
 
 _FROZEN_LOCK = threading.Lock()
 _frozen_users = 0
+"""How many loops run inside :func:`frozen_heap` now."""
+
+
+def frozen_loops() -> int:
+    """How many real-time loops run inside :func:`frozen_heap` now (any thread)."""
+    return _frozen_users
 
 
 @contextlib.contextmanager
@@ -374,15 +381,14 @@ def frozen_heap() -> Iterator[None]:
     to the permanent generation: a full collection during the loop scans only what the
     loop has allocated since. After importing MuJoCo, NumPy and the walk, a full
     collection scans about 130 000 objects and takes about 20–30 ms (ten 500-Hz ticks);
-    frozen, a few microseconds. On exit the objects are unfrozen again, when the last
-    of nested (or concurrent, in threads) loops ends. Nothing is disabled: cycles the
-    loop makes are still collected.
+    frozen, a few microseconds. A loop entered while another runs (nested, or in
+    another thread) freezes its own set-up too; the objects are unfrozen when the last
+    of them ends. Nothing is disabled: cycles the loops make are still collected.
     """
     global _frozen_users
     with _FROZEN_LOCK:
-        if _frozen_users == 0:
-            gc.collect()
-            gc.freeze()
+        gc.collect()
+        gc.freeze()
         _frozen_users += 1
     try:
         yield
