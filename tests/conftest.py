@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from harmonic_gait.gait.gaitfile import load_preset
@@ -16,3 +18,15 @@ def paper_fit():
     from harmonic_gait.simplified.fit import fit_gait
 
     return fit_gait(load_preset("paper"), robot=load_robot())
+
+
+@pytest.fixture
+def no_frozen_loop():
+    """Wait, with a deadline, until no real-time loop of an earlier test still runs inside
+    ``frozen_heap`` (a thread ending), so that a test may count the frozen loops."""
+    from harmonic_gait.realtime.streaming import frozen_loops
+
+    deadline = time.monotonic() + 30.0
+    while frozen_loops() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert frozen_loops() == 0, "a real-time loop of an earlier test is still running"

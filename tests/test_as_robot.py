@@ -208,7 +208,9 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
         assert (out / figure).is_file()
 
 
-def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(monkeypatch) -> None:
+def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(
+    monkeypatch, no_frozen_loop
+) -> None:
     """...and the robot's loop runs with the set-up's heap frozen (docs/streaming.md §2),
     unfrozen again when it ends, here by the error."""
     import gc
@@ -218,10 +220,6 @@ def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(monk
     from harmonic_gait.realtime.asrobot import NoFramesError, SimulatedRobot
     from harmonic_gait.realtime.streaming import frozen_loops
 
-    deadline = time.monotonic() + 30.0  # an earlier test's real-time loop may be ending
-    while frozen_loops() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert frozen_loops() == 0, "a real-time loop of an earlier test is still running"
     frozen_in_loop = []
     play = asrobot._PlayLoop.run
 

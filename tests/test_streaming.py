@@ -624,19 +624,12 @@ def _tracked(obj) -> bool:
     return any(o is obj for o in gc.get_objects())
 
 
-def _no_frozen_loop(timeout: float = 30.0) -> None:
-    """Wait until no real-time loop of an earlier test still runs frozen (a thread ending)."""
-    deadline = time.monotonic() + timeout
-    while frozen_loops() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert frozen_loops() == 0, "a real-time loop of an earlier test is still running"
-
-
-def test_frozen_heap_keeps_the_collector_off_the_setup_and_still_collects_the_loops_cycles():
+def test_frozen_heap_keeps_the_collector_off_the_setup_and_still_collects_the_loops_cycles(
+    no_frozen_loop,
+):
     """Inside: an object of the set-up is out of every collection's scan (frozen), one
     made inside is scanned, and a reference cycle made inside is still collected; nested,
     the inner exit keeps the freeze; after the outer exit the set-up is scanned again."""
-    _no_frozen_loop()
     setup = {"made": ["before the loop"]}
     assert _tracked(setup)
     with frozen_heap():
@@ -653,7 +646,7 @@ def test_frozen_heap_keeps_the_collector_off_the_setup_and_still_collects_the_lo
     assert _tracked(setup) and _tracked(inside) and frozen_loops() == 0
 
 
-def test_the_stream_loop_runs_with_the_setup_frozen():
+def test_the_stream_loop_runs_with_the_setup_frozen(no_frozen_loop):
     """Seen from the source, every tick runs inside :func:`frozen_heap`; the heap is
     unfrozen after the run."""
     counts = []
@@ -663,7 +656,6 @@ def test_the_stream_loop_runs_with_the_setup_frozen():
             counts.append(gc.get_freeze_count())
             return super().next_frame()
 
-    _no_frozen_loop()
     with Streamer(
         Recording(1000.0, n_frames=20, joints=False), LOOPBACK, free_udp_port(), 1000.0
     ) as streamer:
