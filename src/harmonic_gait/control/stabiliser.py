@@ -411,8 +411,9 @@ class Stabiliser:
             bx0, by0 = 0.0, 0.0  # the bias stays at zero
         h, w0, k = self.com_height, self.omega, cfg.dcm_gain
         lim_x, lim_y = cfg.cop_shift_limit
-        dpx = _clip(k * h * (ry - by0 + wy / w0), lim_x)
-        dpy = _clip(-k * h * (rx - bx0 + wx / w0), lim_y)
+        tx, ty = _tipping(rx - bx0, ry - by0, wx, wy, w0)
+        dpx = _clip(k * h * tx, lim_x)
+        dpy = _clip(k * h * ty, lim_y)
         self.cop_shift[0] = dpx
         self.cop_shift[1] = dpy
         # 2. foot admittance toward the desired CoP
@@ -484,9 +485,9 @@ class Stabiliser:
         rise = _clip(
             cfg.swing_clearance * max(drop - cfg.clearance_deadband, 0.0), cfg.clearance_limit
         )
-        h, w0 = self.com_height, self.omega
-        xi_x = h * (ry + wy / w0)
-        xi_y = -h * (rx + wx / w0)
+        h = self.com_height
+        tx, ty = _tipping(rx, ry, wx, wy, self.omega)
+        xi_x, xi_y = h * tx, h * ty
         db_x, db_y = cfg.step_deadband
         ks, kl = cfg.step_gain, cfg.land_gain
         beyond = (ks > 0.0 or kl > 0.0) and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
@@ -531,6 +532,15 @@ class Stabiliser:
         self.swing_lift[...] = lifts
         self.step_shift[...] = shifts
         self._swing_idle = lifts == [0.0, 0.0] and shifts == [[0.0, 0.0], [0.0, 0.0]]
+
+
+def _tipping(rx: float, ry: float, wx: float, wy: float, omega: float) -> tuple[float, float]:
+    """The DCM error per metre of CoM height, (x, y) in the body frame, of a robot tipping
+    about its feet by the attitude error ``(rx, ry)`` [rad] at the rate error
+    ``(wx, wy)`` [rad/s] (docs/method.md §16.2):
+    :math:`\\Delta\\xi / h = (r_y + w_y/\\omega_0,\\ -(r_x + w_x/\\omega_0))`, ``omega`` =
+    :math:`\\omega_0 = \\sqrt{g/h}`. The DCM term and the swing-foot terms both read it."""
+    return ry + wy / omega, -(rx + wx / omega)
 
 
 def _follow(
