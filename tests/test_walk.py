@@ -316,3 +316,34 @@ def test_an_extra_element_that_holds_carries_into_the_next_module() -> None:
     for a, b in zip(walk.modules[1:-1], plain.modules[1:-1], strict=True):
         assert a.landing.x == pytest.approx(b.landing.x + 0.03 * a.index)  # cumulative
         assert a.com_end[0] == pytest.approx(a.support.x + 0.02)
+
+
+def test_a_bump_element_goes_out_and_back_and_leaves_the_footholds() -> None:
+    """``kind = "bump"``: H sin^2(pi tau / T) on its window (a formula, not the two
+    halves it is built from), mirrored, zero outside; the landing spots do not move."""
+    t_b, T, H = 0.4, 1.2, 0.03
+    base = load_preset("paper")
+    data = base.to_dict()
+    data["element"] = [
+        {"component": "swing_roll", "t_b": t_b, "T": T, "H": H, "kind": "bump"},
+    ]
+    walk = plan_walk(type(base).from_dict(data, source="test"), steps=3)
+    plain = plan_walk(base, steps=3)
+    for a, b in zip(walk.modules, plain.modules, strict=True):
+        assert (a.landing.x, a.landing.y, a.landing.roll) == pytest.approx(
+            (b.landing.x, b.landing.y, b.landing.roll), abs=1e-15
+        )
+    for m in walk.modules[1:-1]:
+        tau = np.linspace(0.0, m.duration, 501)
+        diff = walk.evaluate(m.t_start + tau).pose - plain.evaluate(m.t_start + tau).pose
+        x = np.clip(tau - t_b, 0.0, T)
+        expected = m.swing_side * H * np.sin(np.pi * x / T) ** 2
+        np.testing.assert_allclose(diff[:, INDEX["swing_roll"]], expected, atol=1e-12)
+        others = np.delete(diff, INDEX["swing_roll"], axis=1)
+        np.testing.assert_allclose(others, 0.0, atol=1e-15)
+    # the analytic rate is the formula's derivative (finite difference)
+    m = walk.modules[1]
+    t = m.t_start + t_b + np.array([0.1, 0.5, 0.9, 1.1])
+    h = 1e-6
+    numeric = (walk.evaluate(t + h).pose - walk.evaluate(t - h).pose) / (2 * h)
+    np.testing.assert_allclose(walk.evaluate(t).velocity, numeric, atol=1e-6)

@@ -171,7 +171,10 @@ class ExtraElement(BaseModel):
         t_b: start in [s] after the start of its module (scaled like ``[timing]``).
         T: duration in [s] (scaled likewise), > 0.
         H: change of the component in [m] or [rad] for a left-swing module.
-        kind: ``"harmonic"`` or ``"linear"``.
+        kind: ``"harmonic"``, ``"linear"`` or ``"bump"``: out and back, a harmonic
+            element of ``H`` over the window's first half and one of ``-H`` over its
+            second, ``H sin²(π τ / T)``, which leaves no change behind
+            (docs/method.md §3.8).
         modules: the modules it is added to: ``"all"``, ``"start"``, ``"steady"``,
             ``"stop"``, a list of those kinds (``["steady", "stop"]``) or a list of
             module indices (0 = start module).
@@ -185,7 +188,7 @@ class ExtraElement(BaseModel):
     t_b: float = Field(ge=0.0, le=1000.0)
     T: float = Field(gt=0.0, le=1000.0)
     H: float = Field(ge=-10.0, le=10.0)
-    kind: Literal["harmonic", "linear"] = "harmonic"
+    kind: Literal["harmonic", "linear", "bump"] = "harmonic"
     modules: (
         Literal["all", "start", "steady", "stop"]
         | list[Literal["start", "steady", "stop"]]

@@ -332,9 +332,13 @@ def _extra_elements(
         if extra.mirror and extra.component in LATERAL:
             H *= sigma
         label = extra.name or f"element.{k}"
-        extras.append(
-            Element(extra.component, extra.t_b * scale, extra.T * scale, H, extra.kind, label)
-        )
+        t_b, T = extra.t_b * scale, extra.T * scale
+        if extra.kind == "bump":
+            half = 0.5 * T
+            extras.append(Element(extra.component, t_b, half, H, "harmonic", label))
+            extras.append(Element(extra.component, t_b + half, half, -H, "harmonic", label))
+            continue
+        extras.append(Element(extra.component, t_b, T, H, extra.kind, label))
         net[INDEX[extra.component]] += H
     return extras, net
 
