@@ -38,9 +38,11 @@ class ConstantCorrector:
 
     def __init__(self) -> None:
         self.forces: list[np.ndarray] = []
+        self.plan_times: list[float] = []
 
     def update(self, reading: SensorReading, plan: PlanTick) -> np.ndarray:
         self.forces.append(reading.foot_force.copy())
+        self.plan_times.append(plan.t)
         return CORRECTION
 
 
@@ -124,6 +126,7 @@ def test_the_last_good_correction_is_held_then_decays_to_the_plan() -> None:
         np.testing.assert_allclose(correction, CORRECTION, atol=1e-12)
         stats = source.stats()
     assert len(corrector.forces) == 2 and corrector.forces[1][0, 2] == 800.0
+    assert corrector.plan_times == [first_good, t_good]  # the plan of the tick corrected
     sensors = stats.sensors
     assert (sensors.received, sensors.accepted, sensors.malformed, sensors.stale) == (4, 2, 1, 1)
     assert stats.corrected == 2

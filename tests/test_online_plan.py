@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from harmonic_gait.control.plan import planned_support
+from harmonic_gait.control.plan import LIFT_HEIGHT, planned_support
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.gait.walk import plan_walk
@@ -49,6 +49,32 @@ def test_planned_support_by_hand() -> None:
     assert contact.tolist() == [[False, True], [True, True]]
     np.testing.assert_allclose(cop[0], [[0.0, 0.0], [0.0, -0.05]], atol=1e-15)
     np.testing.assert_array_equal(cop[1], 0.0)  # double support: the sole centres
+    # the right foot swings, just above the lift threshold, the left turned by 30 deg
+    # supports; the ZMP (0.1, 0.05) from its centre, turned back by 30 deg
+    contact, cop = planned_support(
+        np.array([[0.3, 0.3]]),
+        np.array([[1.0, -2.0]]),
+        1.0,
+        10.0,
+        np.array([[0.1, 0.05, 0.0, 0.0, 0.0, math.pi / 6]]),
+        np.array([np.nextafter(LIFT_HEIGHT, 1.0)]),
+        np.array([-1]),
+    )
+    c, s = math.sqrt(3.0) / 2.0, 0.5
+    dx, dy = 0.3 - 0.1 - 0.1, 0.3 + 0.2 - 0.05  # CoM - (z_c / g) acceleration - support
+    assert contact.tolist() == [[True, False]]
+    np.testing.assert_allclose(cop[0, 0], [c * dx + s * dy, -s * dx + c * dy], rtol=1e-12)
+    np.testing.assert_array_equal(cop[0, 1], 0.0)
+    at = planned_support(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        1.0,
+        10.0,
+        np.zeros((1, 6)),
+        np.array([LIFT_HEIGHT]),
+        np.array([-1]),
+    )[0]
+    assert at.tolist() == [[True, True]]  # at the threshold: still double support
 
 
 def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
@@ -95,3 +121,30 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     np.testing.assert_allclose(quat, batch.base_quaternion, atol=1e-8)
     np.testing.assert_allclose(omega[1:], batch.base_angular_velocity[:-1], atol=1e-6)
     assert np.abs(omega).max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    "start", [(0.1, -0.2, 0.3), (2.6, 0.4, -1.0), (-0.3, 2.8, 0.5), (0.2, -0.5, -2.9)]
+)
+def test_the_rate_between_two_attitudes_is_the_body_rotation_per_tick(start) -> None:
+    """q1 = q0 exp(omega / f) (SciPy composes them): the rate read back is omega in the
+    base frame, for either sign of q1, from attitudes turned far about each axis."""
+    from scipy.spatial.transform import Rotation
+
+    from harmonic_gait.realtime.sensing import _rate_between
+
+    rate = 500.0
+    omega = np.array([0.7, -1.3, 2.1])
+    r0 = Rotation.from_rotvec(start)
+    r1 = r0 * Rotation.from_rotvec(omega / rate)
+
+    def wxyz(r: Rotation) -> np.ndarray:
+        x, y, z, w = r.as_quat()
+        return np.array([w, x, y, z])
+
+    out = np.zeros(3)
+    for sign in (1.0, -1.0):
+        _rate_between(wxyz(r0), sign * wxyz(r1), rate, out)
+        np.testing.assert_allclose(out, omega, rtol=1e-9)
+    _rate_between(wxyz(r0), wxyz(r0), rate, out)
+    np.testing.assert_allclose(out, 0.0, atol=1e-12)  # no turn: no rate

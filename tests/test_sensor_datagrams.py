@@ -186,15 +186,72 @@ def test_hold_then_decay_formula() -> None:
     ],
 )
 def test_hold_options_are_checked(kwargs: dict[str, float], field: str) -> None:
-    with pytest.raises(ConfigError, match=field):
+    with pytest.raises(ConfigError) as e:
         CorrectionHold(**kwargs)
+    allowed = ">= 0 s" if field == "hold_s" else "> 0 s"
+    value = next(iter(kwargs.values()))
+    assert (e.value.source, e.value.field, e.value.value, e.value.allowed) == (
+        "<library call>",
+        field,
+        value,
+        allowed,
+    )
 
 
-def test_gate_options_are_checked() -> None:
-    with pytest.raises(ConfigError, match="max_age_s"):
-        SensorGate(max_age_s=0.0)
-    with pytest.raises(ConfigError, match="drift"):
-        SensorGate(drift=-1e-4)
+def test_a_zero_hold_time_is_allowed_and_decays_at_once() -> None:
+    hold = CorrectionHold(hold_s=0.0, decay_s=0.1, n=1)
+    hold.fresh(np.array([1.0]), 2.0)
+    assert hold.factor(2.0) == 1.0
+    assert hold.factor(2.1) == pytest.approx(math.exp(-1.0), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field", "value", "allowed"),
+    [
+        ({"max_age_s": 0.0}, "max_age_s", 0.0, "> 0 s"),
+        ({"max_age_s": math.nan}, "max_age_s", math.nan, "> 0 s"),
+        ({"drift": -1e-4}, "drift", -1e-4, ">= 0 s/s"),
+        ({"drift": math.inf}, "drift", math.inf, ">= 0 s/s"),
+    ],
+)
+def test_gate_options_are_checked(kwargs, field, value, allowed) -> None:
+    with pytest.raises(ConfigError) as e:
+        SensorGate(**kwargs)
+    err = e.value
+    assert (err.source, err.field, err.allowed) == ("<library call>", field, allowed)
+    assert err.value == value or (math.isnan(value) and math.isnan(err.value))
+    assert "\n" not in str(err)
+
+
+def test_the_gate_counts_every_rejection_and_ages_at_the_limit() -> None:
+    """Counters count (not flags); a datagram exactly at the age limit is accepted, one
+    nanosecond older is stale; a restart after seq 1 is a restart; the base offset creeps
+    by the drift allowance times the time since the previous datagram's receipt."""
+    ms = 1_000_000
+    gate = SensorGate(max_age_s=0.020, drift=0.0)
+    for _ in range(2):
+        assert gate.offer(b"junk", 0) is None
+    assert gate.offer(by_hand(seq=0, robot_ns=0), 1 * ms) is not None
+    assert gate.offer(by_hand(seq=1, robot_ns=2 * ms), 23 * ms) is not None  # 20 ms: the limit
+    assert gate.offer(by_hand(seq=2, robot_ns=4 * ms), 25 * ms + 1) is None  # 20 ms + 1 ns
+    assert gate.stats().age_max_s == pytest.approx(0.020)
+    for _ in range(2):  # two restarts, each after seq 1
+        assert gate.offer(by_hand(seq=0, robot_ns=0), 30 * ms) is not None
+        assert gate.offer(by_hand(seq=1, robot_ns=1 * ms), 31 * ms) is not None
+    stats = gate.stats()
+    assert (stats.received, stats.accepted, stats.malformed, stats.stale, stats.restarts) == (
+        9,
+        6,
+        2,
+        1,
+        2,
+    )
+    s = 1_000_000_000
+    creep = SensorGate(max_age_s=0.020, drift=1e-6)
+    assert creep.offer(by_hand(seq=0, robot_ns=0), 100 * s) is not None
+    # 1 s later a sample 5 us older than the base, which crept by 1 us: 4 us old
+    assert creep.offer(by_hand(seq=1, robot_ns=1 * s - 5_000), 101 * s) is not None
+    assert creep.stats().age_max_s == pytest.approx(4e-6, rel=1e-9)
 
 
 def test_encoder_refuses_what_does_not_fit_the_layout() -> None:
@@ -231,3 +288,60 @@ def test_a_restarted_robot_is_a_new_sensor_stream() -> None:
     stats = gate.stats()
     assert (stats.accepted, stats.stale, stats.restarts) == (5, 2, 1)
     assert stats.age_max_s == pytest.approx(0.0005)
+
+
+def test_the_stabilised_source_checks_its_socket_and_passes_its_options_on() -> None:
+    """In process, no robot: a bad port or a port in use is a one-line error naming
+    ``sensor_port``; the gate and hold get the source's options; a generator without a
+    joint solver has no plan for the stabiliser."""
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+    from harmonic_gait.realtime.sensing import OnlinePlan, StabilisedSource
+    from harmonic_gait.robot.robotfile import load_robot
+    from harmonic_gait.robot.scaling import scale_gait
+
+    robot = load_robot(None)
+    gait = scale_gait(load_preset("paper"), robot).gait
+    gen = OnlineGenerator(gait, rate=500.0, solver=JointSolver(robot, gait.gait.k_h))
+    never = None  # the corrector is not called before a sensor datagram arrives
+    with pytest.raises(ConfigError) as e:
+        StabilisedSource(gen, never, listen=("127.0.0.1", 70000))
+    assert (e.value.field, e.value.value) == ("sensor_port", 70000)
+    with StabilisedSource(
+        gen, never, listen=("127.0.0.1", 0), max_age_s=0.5, drift=2e-4, hold_s=0.3, decay_s=0.7
+    ) as source:
+        assert (source.gate.max_age_ns, source.gate.drift) == (0.5e9, 2e-4)
+        assert (source.hold.hold_s, source.hold.decay_s) == (0.3, 0.7)
+        with pytest.raises(ConfigError) as e:
+            StabilisedSource(gen, never, listen=source.address)
+        assert e.value.field == "sensor_port" and "\n" not in str(e.value)
+    source.close()  # a second close does nothing
+    with pytest.raises(ConfigError) as e:
+        source.fileno()
+    assert (e.value.source, e.value.field, e.value.value, e.value.allowed) == (
+        "<library call>",
+        "sensor socket",
+        "closed",
+        "an open StabilisedSource",
+    )
+    bare = OnlineGenerator(gait, rate=500.0)
+    with pytest.raises(ConfigError) as e:
+        OnlinePlan(bare)
+    assert (e.value.source, e.value.field, e.value.value, e.value.allowed) == (
+        "<library call>",
+        "generator",
+        "without joints",
+        "a generator with a JointSolver",
+    )
+
+
+def test_the_gate_summary_line() -> None:
+    gate = SensorGate(max_age_s=0.020, drift=0.0)
+    gate.offer(by_hand(seq=0, robot_ns=0), 1_000_000)
+    gate.offer(by_hand(seq=1, robot_ns=1_000_000), 2_001_500)  # 1.5 us older
+    gate.offer(b"x", 0)
+    assert gate.stats().summary() == (
+        "received=3 accepted=2 malformed=1 stale=0 restarts=0 age_max_us=1.5 "
+        f"last_error={gate.stats().last_error!r}"
+    )
+    assert gate.stats().last_error != ""

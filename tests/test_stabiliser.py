@@ -14,7 +14,12 @@ import numpy as np
 import pytest
 
 from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
-from harmonic_gait.control.stabiliser import PlanTick, Stabiliser, StabiliserConfig
+from harmonic_gait.control.stabiliser import (
+    PlanTick,
+    Stabiliser,
+    StabiliserConfig,
+    stabiliser_config,
+)
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import SIDES
@@ -96,6 +101,60 @@ def test_cop_ahead_of_plan_turns_the_ankle_by_the_admittance_law(robot):
     assert np.all(out[others] == 0.0)
 
 
+def test_reset_forgets_the_walk_and_the_next_ticks_are_a_new_stabilisers(robot):
+    """After ticks that integrate every state (both ankles, the attitude and swing
+    biases, the swing foot's rise and foothold shift), ``reset`` makes the stabiliser
+    tick as a new one does, bit for bit (on a walk whose other foot swings, so that what
+    the first walk left would leak instead of being recomputed)."""
+    n = len(robot.joint_names)
+
+    def ticks(stab: Stabiliser, k: int, swing: int) -> list[np.ndarray]:
+        reading = _loaded_reading(robot, 900.0)
+        reading.foot_force[swing, 2] = 0.0  # the swing foot, unloaded
+        reading.foot_torque[1 - swing, :2] = (40.0, -60.0)
+        plan = PlanTick.empty(n)
+        plan.contact[swing] = False
+        plan.swing_offset[:] = (0.1, 0.3 if swing == 0 else -0.3, 0.03)
+        out = []
+        for i in range(k):
+            a = 0.01 + 0.002 * i + (0.08 if i >= 20 else 0.0)  # a lean, then a push
+            side = 1.0 if swing == 1 else -1.0  # toward the swing foot, and forward
+            reading.imu_quaternion[:] = (
+                math.cos(a / 2),
+                side * 0.6 * math.sin(a / 2),
+                0.8 * math.sin(a / 2),
+                0.0,
+            )
+            reading.imu_angular_velocity[:] = (0.02, -0.03, 0.0)
+            out.append(stab.update(reading, plan).copy())
+        return out
+
+    used = Stabiliser(robot)
+    assert np.abs(ticks(used, 40, swing=1)[-1]).max() > 0.0
+    for state in (used.ankle_rotation, used.attitude_bias, used.swing_bias):
+        assert np.abs(state).max() > 0.0
+    assert np.abs(used.swing_lift[1]) > 0.0 and np.abs(used.step_shift[1]).max() > 0.0
+    used.reset()
+    for a, b in zip(ticks(used, 40, swing=0), ticks(Stabiliser(robot), 40, swing=0), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_sensor_model_reset_starts_the_latency_again():
+    model = SensorModel(12, latency=2)
+    r = SensorReading.empty(12)
+
+    def times(start: float) -> list[float]:
+        out = []
+        for k in range(4):
+            r.t = start + k
+            out.append(model.apply(r).t)
+        return out
+
+    assert times(3.0) == [3.0, 3.0, 3.0, 4.0]
+    model.reset()
+    assert times(10.0) == [10.0, 10.0, 10.0, 11.0]  # not 2.0, 3.0 from before the reset
+
+
 def test_roll_moment_and_leak_of_a_second_tick(robot):
     """Two ticks of the roll admittance toward a weighted planned CoP: theta_1 = dt e / D,
     theta_2 = theta_1 + dt (e / D - theta_1 / T), e = M_x - F_z w p_y^plan."""
@@ -135,6 +194,10 @@ def test_pitched_imu_shifts_the_desired_cop_by_the_dcm_law(robot):
     assert stab.cop_shift[0] == pytest.approx(2.0 * h * (r_y + w / math.sqrt(g / h)), rel=1e-9)
     assert stab.cop_shift[1] == pytest.approx(0.0, abs=1e-12)
     assert np.all(stab.correction == 0.0)  # no foot loaded, no attitude gain
+    # a CoM height set in the table replaces the robot's, in the lever and in omega0
+    high = Stabiliser(robot, cfg.model_copy(update={"com_height": 0.9}))
+    high.update(reading, PlanTick.empty(len(robot.joint_names)))
+    assert high.cop_shift[0] == pytest.approx(2.0 * 0.9 * (r_y + w / math.sqrt(g / 0.9)), rel=1e-9)
 
 
 def test_attitude_bias_starts_at_the_first_error_and_follows_slowly(robot):
@@ -204,21 +267,194 @@ def test_attitude_error_turns_both_hips(robot):
         assert out[robot.joint_names.index(f"{side}_hip_pitch")] == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.parametrize(
+    "plan_euler",
+    [(0.03, -0.02, 0.7), (2.5, 0.0, 0.0), (0.0, 2.5, 0.0), (0.0, 0.0, 2.5)],
+    ids=["small", "turned-x", "turned-y", "turned-z"],
+)
+def test_two_general_ticks_follow_the_law_computed_independently(robot, plan_euler):
+    """Plan and IMU turned about every axis, a planned body rate, both feet loaded with
+    moments about both axes and planned CoPs off centre, the bias, the lean and the hip
+    terms on: two ticks against the law of docs/method.md §16.2 written out here, with
+    the attitude error from SciPy's rotations and the joint angles from the joints' own
+    axes (MuJoCo, nominal pose), not from the stabiliser's maps."""
+    from scipy.spatial.transform import Rotation
+
+    cfg = StabiliserConfig(
+        dcm_gain=1.7,
+        attitude_bias_time=0.8,
+        ankle_lean=1.5,
+        ankle_damping=(700.0, 900.0),
+        ankle_leak=0.3,
+        planned_cop_weight=0.4,
+        attitude_gain=0.6,
+        attitude_rate_gain=0.07,
+        cop_shift_limit=(0.5, 0.5),
+        swing_clearance=0.0,
+        step_gain=0.0,
+        land_gain=0.0,
+    )
+    stab = Stabiliser(robot, cfg)
+    n, dt, h = len(robot.joint_names), 1.0 / cfg.rate, robot.com_height
+    omega0 = math.sqrt(float(np.linalg.norm(robot.model.opt.gravity)) / h)
+    plan = PlanTick.empty(n)
+    plan_rot = Rotation.from_euler("xyz", plan_euler)  # large: every quaternion term counts
+    x, y, z, w = plan_rot.as_quat()
+    plan.base_quaternion[:] = (w, x, y, z)
+    plan.base_angular_velocity[:] = (0.01, -0.02, 0.05)
+    plan.cop[:] = ((0.02, -0.01), (-0.015, 0.025))
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[:, 2] = (1100.0, 800.0)
+    reading.foot_torque[:, :2] = ((30.0, -45.0), (-20.0, 25.0))
+    reading.imu_angular_velocity[:] = (0.04, 0.03, -0.1)
+    errors = (
+        Rotation.from_rotvec([0.01, -0.02, 0.03]),
+        Rotation.from_rotvec([0.025, 0.01, -0.02]),
+    )
+
+    def solve(joints: tuple[str, str], frame: str, target: np.ndarray) -> np.ndarray:
+        axes = np.array([_axis(robot, j, frame)[:2] for j in joints]).T
+        return np.linalg.solve(axes, target)
+
+    theta = np.zeros((2, 2))
+    bias = None
+    for k, err in enumerate(errors):
+        imu = plan_rot * err
+        x, y, z, w = imu.as_quat()
+        sign = -1.0 if k == 1 else 1.0  # the second as -q: the same attitude
+        reading.imu_quaternion[:] = (sign * w, sign * x, sign * y, sign * z)
+        out = stab.update(reading, plan)
+        qe = (plan_rot.inv() * imu).as_quat()  # (x, y, z, w)
+        r = 2.0 * np.sign(qe[3]) * qe[:2]
+        rate = (reading.imu_angular_velocity - plan.base_angular_velocity)[:2]
+        bias = r.copy() if bias is None else bias + dt / cfg.attitude_bias_time * (r - bias)
+        e = r - bias
+        shift = cfg.dcm_gain * h * np.array([e[1] + rate[1] / omega0, -(e[0] + rate[0] / omega0)])
+        np.testing.assert_allclose(stab.cop_shift, shift, rtol=1e-9, atol=1e-15)
+        for f, side in enumerate(SIDES):
+            fz = reading.foot_force[f, 2]
+            des = cfg.planned_cop_weight * plan.cop[f] + shift
+            e_roll = reading.foot_torque[f, 0] - fz * des[1]
+            e_pitch = reading.foot_torque[f, 1] + fz * des[0]
+            lean = cfg.ankle_lean * bias
+            theta[f, 0] += dt * (
+                e_roll / cfg.ankle_damping[0] - (theta[f, 0] - lean[0]) / cfg.ankle_leak
+            )
+            theta[f, 1] += dt * (
+                e_pitch / cfg.ankle_damping[1] - (theta[f, 1] - lean[1]) / cfg.ankle_leak
+            )
+            ankle = (f"{side}_ankle_roll", f"{side}_ankle_pitch")
+            q = solve(ankle, "sole", theta[f])
+            for j, qj in zip(ankle, q, strict=True):
+                assert out[robot.joint_names.index(j)] == pytest.approx(qj, rel=1e-9, abs=1e-15)
+            hip = (f"{side}_hip_roll", f"{side}_hip_pitch")
+            body = cfg.attitude_gain * r + cfg.attitude_rate_gain * rate
+            q = np.clip(solve(hip, "base", body), -cfg.hip_limit, cfg.hip_limit)
+            for j, qj in zip(hip, q, strict=True):
+                assert out[robot.joint_names.index(j)] == pytest.approx(qj, rel=1e-9, abs=1e-15)
+        np.testing.assert_allclose(stab.ankle_rotation, theta, rtol=1e-9, atol=1e-15)
+    assert np.abs(stab.cop_shift).min() > 1e-4  # every term was exercised
+
+
+def test_a_foot_at_the_contact_force_is_not_loaded(robot):
+    """The admittance acts above ``contact_force``, not at it."""
+    cfg = StabiliserConfig(dcm_gain=0.0, attitude_bias_time=0.0)
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, cfg.contact_force)
+    reading.foot_torque[:, 1] = 50.0
+    stab.update(reading, PlanTick.empty(len(robot.joint_names)))
+    assert np.all(stab.ankle_rotation == 0.0)
+    reading.foot_force[:, 2] = np.nextafter(cfg.contact_force, np.inf)
+    stab.update(reading, PlanTick.empty(len(robot.joint_names)))
+    assert np.all(stab.ankle_rotation[:, 1] != 0.0)
+
+
+@pytest.mark.parametrize("term", ["swing_clearance", "step_gain", "land_gain"])
+def test_each_swing_foot_term_alone_acts(robot, term):
+    """Any one of the three swing-foot gains, however small, turns the swing-foot part
+    on: a push-sized tilt toward the swinging left foot (and forward) changes its leg."""
+    off = {"swing_clearance": 0.0, "step_gain": 0.0, "land_gain": 0.0}
+    outs = []
+    for table in (off, {**off, term: 0.5}):
+        cfg = StabiliserConfig(dcm_gain=0.0, attitude_bias_time=0.0, swing_bias_time=0.0, **table)
+        stab = Stabiliser(robot, cfg)
+        reading = _loaded_reading(robot, 0.0)
+        reading.foot_force[1, 2] = 1500.0
+        plan = _swinging_left(robot, (0.1, 0.3), height=0.03)
+        a = 0.1
+        reading.imu_quaternion[:] = (
+            math.cos(a / 2),
+            -0.6 * math.sin(a / 2),
+            0.8 * math.sin(a / 2),
+            0,
+        )
+        stab.update(reading, plan)
+        outs.append(stab.update(reading, plan).copy())
+    assert not np.array_equal(outs[0], outs[1])
+
+
+def test_the_swing_bias_starts_at_the_first_error(robot):
+    """A robot tilted from its first reading on (toward its swinging left foot and
+    forward, a slope): with the swing bias the swing-foot terms see no error on the first
+    tick; without it the same tilt lifts the foot, and the bias takes the tilt's roll and
+    pitch alike (each alone lifts the foot)."""
+    for roll, pitch in ((-0.06, 0.0), (0.0, 0.06)):
+        rot = (roll, pitch)
+        lifted = {}
+        for bias_time in (0.0, 1.0):
+            cfg = StabiliserConfig(dcm_gain=0.0, attitude_bias_time=0.0, swing_bias_time=bias_time)
+            stab = Stabiliser(robot, cfg)
+            reading = _loaded_reading(robot, 0.0)
+            reading.foot_force[1, 2] = 1500.0
+            a = math.hypot(*rot)
+            reading.imu_quaternion[:] = (
+                math.cos(a / 2),
+                math.sin(a / 2) * rot[0] / a,
+                math.sin(a / 2) * rot[1] / a,
+                0.0,
+            )
+            stab.update(reading, _swinging_left(robot, (0.1, 0.3), height=0.03))
+            lifted[bias_time] = (float(stab.swing_lift[0]), stab.step_shift[0].tolist())
+        assert lifted[1.0] == (0.0, [0.0, 0.0]), rot
+        assert lifted[0.0][0] != 0.0, rot
+
+
+def test_a_lifted_foot_planned_back_on_the_ground_lets_its_rise_leak(robot):
+    """The swing foot raised by the clearance term, then planned on the ground (its
+    touch-down): per tick its rise shrinks by (1 - dt / T_swing), the other leg's stays 0."""
+    cfg = StabiliserConfig(dcm_gain=0.0, attitude_bias_time=0.0, swing_bias_time=0.0)
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[1, 2] = 1500.0
+    a = 0.06  # rolled toward the swinging left foot
+    reading.imu_quaternion[:] = (math.cos(a / 2), -math.sin(a / 2), 0.0, 0.0)
+    stab.update(reading, _swinging_left(robot, (0.1, 0.3), height=0.03))
+    rise = float(stab.swing_lift[0])
+    assert rise > 0.0
+    landed = PlanTick.empty(len(robot.joint_names))  # both feet planned on the ground
+    dt = 1.0 / cfg.rate
+    for k in range(1, 4):
+        stab.update(reading, landed)
+        assert stab.swing_lift[0] == pytest.approx(rise * (1.0 - dt / cfg.swing_leak) ** k)
+        assert stab.swing_lift[1] == 0.0
+
+
 def test_unloaded_foot_returns_to_the_plan_and_limits_hold(robot):
     """A foot leaving the ground decays by (1 - dt / T_swing) per tick; the ankle
     correction never exceeds ankle_limit."""
     cfg = StabiliserConfig(dcm_gain=0.0, ankle_damping=(1.0, 1.0), ankle_limit=0.02)
     stab = Stabiliser(robot, cfg)
     reading = _loaded_reading(robot, 1000.0)
-    reading.foot_torque[0, 1] = 300.0
+    reading.foot_torque[0, :2] = (-300.0, 300.0)
     plan = PlanTick.empty(len(robot.joint_names))
     for _ in range(5):
         stab.update(reading, plan)
-    assert stab.ankle_rotation[0, 1] == pytest.approx(0.02)  # saturated
+    np.testing.assert_allclose(stab.ankle_rotation[0], (-0.02, 0.02))  # saturated
     reading.foot_force[0, 2] = 0.0
     stab.update(reading, plan)
     dt = 1.0 / cfg.rate
-    assert stab.ankle_rotation[0, 1] == pytest.approx(0.02 * (1.0 - dt / cfg.swing_leak))
+    decayed = 0.02 * (1.0 - dt / cfg.swing_leak)
+    np.testing.assert_allclose(stab.ankle_rotation[0], (-decayed, decayed), rtol=1e-12)
 
 
 def _sole_in_base(robot, side: str, correction: np.ndarray) -> tuple[np.ndarray, float]:
@@ -437,11 +673,75 @@ def test_the_swing_foot_terms_survive_a_push_the_loop_without_them_falls(
     assert fell == {"on": False, "off": True}
 
 
+@pytest.mark.parametrize(
+    ("table", "field", "value", "allowed"),
+    [
+        ({"dcm_gain": -1.0}, "stabiliser.dcm_gain", -1.0, "greater than or equal to 0"),
+        (
+            {"gain": 1.0},
+            "stabiliser.gain",
+            1.0,
+            "valid keys: ['rate', 'contact_force', 'ankle_damping'",
+        ),
+        ({"ankle_damping": [0.0, 1.0]}, "stabiliser.ankle_damping", [0.0, 1.0], "> 0"),
+        ({"cop_limit": [0.05, -0.01]}, "stabiliser.cop_limit", [0.05, -0.01], ">= 0 m"),
+        ({"ankle_lean": 2.0, "attitude_bias_time": 0.0}, "stabiliser.ankle_lean", 2.0, "0 while"),
+    ],
+)
+def test_a_bad_stabiliser_table_names_file_field_value_and_what_is_allowed(
+    table, field, value, allowed
+):
+    with pytest.raises(ConfigError) as e:
+        StabiliserConfig.from_table(table, "r.toml")
+    err = e.value
+    assert (err.source, err.field, err.value) == ("r.toml", field, value)
+    assert allowed in err.allowed
+    if allowed in ("> 0", ">= 0 m"):  # our own checks: the whole of what is allowed
+        assert err.allowed == allowed
+    assert str(err) == f"r.toml: {field} = {value!r}: {err.allowed}"
+    assert "\n" not in str(err)
+
+
+def test_the_table_accepts_the_edges_of_what_is_allowed():
+    """Small positive dampings, zero limits and deadbands, and an explicit zero lean with
+    the bias off are valid; a table read without a file name says where it came from."""
+    edges = {
+        "ankle_damping": [0.5, 0.25],
+        "cop_shift_limit": [0.0, 0.0],
+        "step_deadband": [0.0, 0.0],
+        "ankle_lean": 0.0,
+        "attitude_bias_time": 0.0,
+    }
+    cfg = StabiliserConfig.from_table(edges)
+    assert cfg.ankle_damping == (0.5, 0.25) and cfg.cop_shift_limit == (0.0, 0.0)
+    with pytest.raises(ConfigError) as e:
+        StabiliserConfig.from_table({"dcm_gain": -1.0})
+    assert e.value.source == "<robot file>"
+
+
+def test_the_robot_files_stabiliser_table_is_read_and_its_errors_name_the_file(tmp_path):
+    shipped = load_robot()
+    text = shipped.path.read_text()
+    model = (shipped.path.parent / "lab_biped.xml").as_posix()
+    text = text.replace('model = "lab_biped.xml"', f'model = "{model}"')
+    good = tmp_path / "tuned.toml"
+    good.write_text(text + "\n[stabiliser]\ndcm_gain = 2.5\nankle_leak = 0.7\n")
+    cfg = stabiliser_config(load_robot(good))
+    assert (cfg.dcm_gain, cfg.ankle_leak) == (2.5, 0.7)
+    assert cfg.cop_limit == StabiliserConfig().cop_limit  # the rest: defaults
+    assert stabiliser_config(shipped) == StabiliserConfig()  # no table: defaults
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[stabiliser]\ndcm_gain = -2.0\n")
+    with pytest.raises(ConfigError) as e:
+        stabiliser_config(load_robot(bad))
+    assert (e.value.source, e.value.field, e.value.value) == (
+        str(bad),
+        "stabiliser.dcm_gain",
+        -2.0,
+    )
+
+
 def test_stabiliser_table_is_validated(robot):
-    with pytest.raises(ConfigError, match=r"stabiliser\.dcm_gain"):
-        StabiliserConfig.from_table({"dcm_gain": -1.0}, "r.toml")
-    with pytest.raises(ConfigError, match=r"stabiliser\.gain.*unknown key"):
-        StabiliserConfig.from_table({"gain": 1.0}, "r.toml")
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_damping"):
         StabiliserConfig.from_table({"ankle_damping": [0.0, 1.0]}, "r.toml")
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_lean.*attitude_bias_time > 0") as e:
@@ -470,6 +770,92 @@ def test_sensor_latency_delays_by_whole_ticks_and_noise_has_its_std():
     f = np.array([noisy.apply(r).foot_force.copy() for _ in range(4000)])
     assert np.std(f) == pytest.approx(5.0, rel=0.05)
     assert abs(np.mean(f)) < 0.3
+
+
+def test_every_channel_gets_its_own_noise_and_the_attitude_a_small_body_rotation():
+    """Each channel's noise has its standard deviation and zero mean, and no other
+    channel's; the attitude noise is a rotation in the base frame (q = q0 exp(n/2),
+    checked with SciPy's rotations, not the model's product), with the quaternion kept
+    unit."""
+    from scipy.spatial.transform import Rotation
+
+    sigma = SensorNoise(force=4.0, torque=0.7, attitude=0.003, angular_velocity=0.02, joints=2e-3)
+    model = SensorModel(12, noise=sigma, seed=11)
+    true = SensorReading.empty(12)
+    q0 = Rotation.from_euler("xyz", [0.4, -0.3, 1.1])  # not the identity: order matters
+    x, y, z, w = q0.as_quat()
+    true.imu_quaternion[:] = (w, x, y, z)
+    true.foot_force[:] = [[1.0, 2.0, 900.0], [-3.0, 4.0, 700.0]]
+    true.foot_torque[:] = [[5.0, -6.0, 0.5], [7.0, 8.0, -0.5]]
+    true.imu_angular_velocity[:] = (0.1, -0.2, 0.3)
+    true.joints[:] = np.linspace(-1.0, 1.0, 12)
+    n = 4000
+    rows = {k: [] for k in ("force", "torque", "rate", "joints", "rotvec", "norm")}
+    for _ in range(n):
+        out = model.apply(true)
+        rows["force"].append(out.foot_force - true.foot_force)
+        rows["torque"].append(out.foot_torque - true.foot_torque)
+        rows["rate"].append(out.imu_angular_velocity - true.imu_angular_velocity)
+        rows["joints"].append(out.joints - true.joints)
+        w, x, y, z = out.imu_quaternion
+        rows["norm"].append(math.sqrt(w * w + x * x + y * y + z * z))
+        rows["rotvec"].append((q0.inv() * Rotation.from_quat([x, y, z, w])).as_rotvec())
+    for key, std in (
+        ("force", sigma.force),
+        ("torque", sigma.torque),
+        ("rate", sigma.angular_velocity),
+        ("joints", sigma.joints),
+        ("rotvec", sigma.attitude),
+    ):
+        e = np.asarray(rows[key]).reshape(n, -1)
+        np.testing.assert_allclose(e.std(axis=0), std, rtol=0.06, err_msg=key)
+        assert np.all(np.abs(e.mean(axis=0)) < 5 * std / math.sqrt(n)), key
+    np.testing.assert_allclose(rows["norm"], 1.0, atol=1e-12)
+    # the channels' noises are independent of one another, and of the previous tick's
+    first = np.stack(
+        [np.asarray(rows[k]).reshape(n, -1)[:, 0] for k in ("force", "torque", "rate", "joints")]
+        + [np.asarray(rows["rotvec"])[:, 0]]
+    )
+    same_tick = np.corrcoef(first)
+    lagged = np.corrcoef(np.vstack([first[:, 1:], first[:, :-1]]))[:5, 5:]
+    assert np.abs(same_tick - np.eye(5)).max() < 0.1
+    assert np.abs(lagged).max() < 0.1
+    # the true reading is left as it was (the model works on its own copy)
+    assert true.foot_force[0, 2] == 900.0 and true.joints[0] == -1.0
+    # a model without noise passes every channel through exactly, with no latency
+    plain = SensorModel(12)
+    plain.apply(true)
+    true.t = 7.0
+    exact = plain.apply(true)
+    assert exact.t == 7.0
+    for a, b in (
+        (exact.foot_force, true.foot_force),
+        (exact.foot_torque, true.foot_torque),
+        (exact.imu_quaternion, true.imu_quaternion),
+        (exact.imu_angular_velocity, true.imu_angular_velocity),
+        (exact.joints, true.joints),
+    ):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_attitude_noise_is_the_plan_turned_by_a_normalised_small_rotation():
+    """Attitude noise alone: tick k's quaternion is q0 (1, sigma n_k / 2), normalised, with
+    n_k the generator's k-th normal triple (SciPy composes the rotations)."""
+    from scipy.spatial.transform import Rotation
+
+    sigma, seed = 0.01, 5
+    model = SensorModel(12, noise=SensorNoise(attitude=sigma), seed=seed)
+    true = SensorReading.empty(12)
+    q0 = Rotation.from_euler("zyx", [0.9, 0.2, -0.4])
+    x, y, z, w = q0.as_quat()
+    true.imu_quaternion[:] = (w, x, y, z)
+    draws = np.random.default_rng(seed)
+    for _ in range(20):
+        got = model.apply(true).imu_quaternion
+        v = 0.5 * sigma * draws.standard_normal(3)
+        want = (q0 * Rotation.from_quat([*v, 1.0])).as_quat()  # normalised by SciPy
+        want = np.array([want[3], *want[:3]])
+        np.testing.assert_allclose(got * np.sign(got[0]), want * np.sign(want[0]), atol=1e-14)
 
 
 # -- the closed loop in the simulation ---------------------------------------------------
