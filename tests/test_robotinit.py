@@ -83,6 +83,7 @@ def biped_urdf(
     foot: str = "collision",
     foot_mesh: str = "",
     ankle_roll_axis: str = AXIS["roll"],
+    ankle_pitch_axis: str = AXIS["pitch"],
     knee_axis: str = AXIS["pitch"],
 ) -> str:
     """A 12-DOF biped: hip joints in ``hip_order`` (all at the hip point), knee, ankle
@@ -95,7 +96,7 @@ def biped_urdf(
         chain += [f"{side}_knee", f"{side}_ankle_pitch", f"{side}_ankle_roll"]
         bodies = [f"{side}_{b}" for b in ("hip1", "hip2", "hip3", "thigh", "shank", "foot")]
         kinds = ["hip"] * 3 + ["knee", "ankle", "ankle"]
-        axes = [AXIS[r] for r in hip_order] + [knee_axis, AXIS["pitch"], ankle_roll_axis]
+        axes = [AXIS[r] for r in hip_order] + [knee_axis, ankle_pitch_axis, ankle_roll_axis]
         offsets = [0.0, 0.0, 0.0, -THIGH, -SHANK, 0.0]
         parent = "pelvis"
         for k, (jname, body, kind, axis, z) in enumerate(

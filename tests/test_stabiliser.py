@@ -267,12 +267,29 @@ def test_attitude_error_turns_both_hips(robot):
         assert out[robot.joint_names.index(f"{side}_hip_pitch")] == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.fixture(scope="module")
+def tilted_robot(tmp_path_factory):
+    """A small synthetic biped (``hgait robot init`` of a hand-written URDF) whose ankle
+    axes are turned 20 deg about z: its ankle map is not diagonal."""
+    from harmonic_gait.robot.robotinit import init_robot
+    from test_robotinit import biped_urdf, write_urdf
+
+    folder = tmp_path_factory.mktemp("tilted")
+    a = math.radians(20.0)
+    c, s = math.cos(a), math.sin(a)
+    urdf = write_urdf(
+        folder, biped_urdf(ankle_roll_axis=f"{c} {s} 0", ankle_pitch_axis=f"{-s} {c} 0")
+    )
+    return init_robot(urdf, folder / "robot.toml")[1]
+
+
 @pytest.mark.parametrize(
     "plan_euler",
     [(0.03, -0.02, 0.7), (2.5, 0.0, 0.0), (0.0, 2.5, 0.0), (0.0, 0.0, 2.5)],
     ids=["small", "turned-x", "turned-y", "turned-z"],
 )
-def test_two_general_ticks_follow_the_law_computed_independently(robot, plan_euler):
+@pytest.mark.parametrize("which", ["lab_biped", "tilted"])
+def test_two_general_ticks_follow_the_law_computed_independently(request, plan_euler, which):
     """Plan and IMU turned about every axis, a planned body rate, both feet loaded with
     moments about both axes and planned CoPs off centre, the bias, the lean and the hip
     terms on: two ticks against the law of docs/method.md §16.2 written out here, with
@@ -280,6 +297,7 @@ def test_two_general_ticks_follow_the_law_computed_independently(robot, plan_eul
     axes (MuJoCo, nominal pose), not from the stabiliser's maps."""
     from scipy.spatial.transform import Rotation
 
+    robot = request.getfixturevalue("robot" if which == "lab_biped" else "tilted_robot")
     cfg = StabiliserConfig(
         dcm_gain=1.7,
         attitude_bias_time=0.8,
