@@ -2,6 +2,7 @@
 
 Reads ``mutmut results --all true`` and prints, per mutated module, the mutants, how many
 the tests killed, survived, had no test or timed out, and the score killed / mutants.
+Mutants a run did not check (outside a filtered ``mutmut run "MODULE*"``) are left out.
 Exit code 1 when a module scores below ``--target`` (default 90 %).
 """
 
@@ -27,6 +28,8 @@ def main() -> int:
         if ": " not in line:
             continue
         name, status = line.strip().rsplit(": ", 1)
+        if status == "not checked":  # outside a filtered run (mutmut run "MODULE*")
+            continue
         module = name.split(".x")[0].rsplit(".x_", 1)[0]
         counts[module][status] += 1
         if status != "killed":
