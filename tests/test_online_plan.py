@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from harmonic_gait.control.plan import LIFT_HEIGHT, planned_support
+from harmonic_gait.control.plan import planned_support
+from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.gait.walk import plan_walk

@@ -138,6 +138,26 @@ def test_keys_the_user_set_are_kept_and_arguments_override(tmp_path):
         scale_gait(gait, big, keep=["speed"], speed=0.2)
 
 
+def test_the_plan_check_counts_single_support_as_the_criteria_do():
+    """A rear foot raised by less than LIFT_HEIGHT in double support (a study's tiny
+    ``swing_z`` bump) is no single support for the CoM check, as for the criteria's
+    windows; raised by more, the CoM between the feet is far off that sole."""
+    from harmonic_gait.gait.frames import LIFT_HEIGHT
+
+    lab = load_robot()
+    base = load_preset("paper", {"steps": 1})
+    for lift, warned in ((0.5 * LIFT_HEIGHT, False), (2.0 * LIFT_HEIGHT, True)):
+        data = base.to_dict()
+        data["element"] = [
+            {"component": "swing_z", "t_b": 0.3, "T": 1.0, "H": lift, "kind": "bump"}
+        ]
+        gait = type(base).from_dict(data, source="test")
+        frames = plan_walk(gait).frames()
+        lifted = frames.swing_foot[:, 2] - frames.support[:, 2]
+        np.testing.assert_array_equal(frames.single_support, lifted > LIFT_HEIGHT)
+        assert bool(check_gait_on_robot(gait, lab)) == warned, lift
+
+
 def test_a_com_target_beside_the_sole_is_warned_and_the_rule_moves_it_inside(tmp_path):
     lab = load_robot()
     # no CoM shift: the CoM stays between the feet, 0.175 m from each sole centre, and the

@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
+from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot
 from harmonic_gait.sim.drives import SimulationConfig, hermite, slew_limit
 from harmonic_gait.sim.simulation import (
     FLOOR,
-    LIFT_HEIGHT,
     SimOptions,
     Simulator,
     simulate_trajectory,

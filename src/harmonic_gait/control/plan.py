@@ -7,14 +7,10 @@ streamer (one tick at a time): :func:`planned_support` and :func:`in_support_fra
 
 from __future__ import annotations
 
-from typing import Final
-
 import numpy as np
 from numpy.typing import NDArray
 
-LIFT_HEIGHT: Final[float] = 1e-4
-"""Planned swing-foot height above its support in [m] from which a step counts as
-planned single support."""
+from harmonic_gait.gait.frames import LIFT_HEIGHT
 
 
 def planned_support(

@@ -11,12 +11,17 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from harmonic_gait.gait.pose import COMPONENTS, INDEX, mean_yaw
 from harmonic_gait.io import write_csv, write_npz
+
+LIFT_HEIGHT: Final[float] = 1e-4
+"""Height in [m] of the swing sole above its support from which a frame is planned
+single support (the criteria's windows, the stabiliser's plan, the plan checks)."""
 
 CSV_COLUMNS: tuple[str, ...] = (
     "t",
@@ -90,6 +95,12 @@ class Frames:
     def right_foot(self) -> NDArray[np.float64]:
         """Right sole-centre pose ``[x, y, z, roll, pitch, yaw]`` (world), shape (n, 6)."""
         return np.where((self.swing_side < 0)[:, None], self.swing_foot, self.support)
+
+    @property
+    def single_support(self) -> NDArray[np.bool_]:
+        """Planned single support: the swing sole more than :data:`LIFT_HEIGHT` above its
+        support, shape (n,)."""
+        return np.asarray(self.swing_foot[:, 2] - self.support[:, 2] > LIFT_HEIGHT)
 
     @property
     def com(self) -> NDArray[np.float64]:

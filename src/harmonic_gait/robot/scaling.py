@@ -54,7 +54,7 @@ from typing import Any, Final
 import numpy as np
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, RobotModelError
-from harmonic_gait.gait.gaitfile import FILE_DECIMALS, Gait
+from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import SIDES
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.robot.ik import WholeBodyIK
@@ -70,10 +70,6 @@ STATIC_SAG_LIMIT: Final[float] = 0.05
 """Largest static deflection in [rad] of a position drive under the robot's weight,
 :math:`\\tau / k_p`, before :func:`check_gait_on_robot` calls the drives too weak: the
 size of the paper's body tilt (0.05 rad), the smallest deliberate motion of its gait."""
-
-GROUND_CLEARANCE: Final[float] = 10.0**-FILE_DECIMALS
-"""Height in [m] of the swing sole above its support plane from which a frame counts as
-single support (a gait file's resolution)."""
 
 REACH_MARGIN: Final[float] = 0.9
 """A leg-scaled step the legs cannot reach becomes this fraction of the largest step
@@ -478,8 +474,8 @@ def check_gait_on_robot(gait: Gait, robot: Robot) -> tuple[str, ...]:
 def com_outside_sole(gait: Gait, dimensions: RobotDimensions) -> str:
     """Where the CoM target leaves the support sole in single support (``""``: never).
 
-    In every frame of the walk whose swing sole is more than :data:`GROUND_CLEARANCE`
-    above its support plane, the CoM target ``(com_x, com_y)`` is written in the support
+    In every frame of the walk planned single support (the swing sole more than
+    :data:`~harmonic_gait.gait.frames.LIFT_HEIGHT` above its support), the CoM target ``(com_x, com_y)`` is written in the support
     sole's frame (rotated by the support yaw :math:`\\psi`):
 
     .. math::
@@ -490,7 +486,7 @@ def com_outside_sole(gait: Gait, dimensions: RobotDimensions) -> str:
     and compared with that sole's patch (:attr:`RobotDimensions.sole_bounds`).
     """
     frames = plan_walk(gait).frames()
-    single = frames["swing_z"] - frames.support[:, 2] > GROUND_CLEARANCE
+    single = frames.single_support
     if not np.any(single):
         return ""
     support = frames.support[single]
@@ -641,7 +637,6 @@ def drive_warnings(robot: Robot, dimensions: RobotDimensions) -> tuple[str, ...]
 
 __all__ = [
     "COM_SOLE_FRACTION",
-    "GROUND_CLEARANCE",
     "LENGTH_COMPONENTS",
     "REACH_MARGIN",
     "REACH_TOLERANCE",

@@ -44,7 +44,7 @@ import numpy as np
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.io import write_text_atomic
 from harmonic_gait.sim.perturbations import Perturbations, Push
-from harmonic_gait.sim.simulation import LIFT_HEIGHT, SimOptions, Simulator, stabilised_options
+from harmonic_gait.sim.simulation import SimOptions, Simulator, stabilised_options
 
 if TYPE_CHECKING:
     from harmonic_gait.gait.frames import Frames
@@ -282,7 +282,7 @@ class PushTimes:
 
 def push_times(walk: Walk, frames: Frames) -> PushTimes:
     """The push times of :data:`PUSHED_STEP` from the planned frames: single support is
-    where the swing foot is more than :data:`~.simulation.LIFT_HEIGHT` above its support.
+    where the swing foot is more than :data:`~harmonic_gait.gait.frames.LIFT_HEIGHT` above its support.
 
     Raises:
         ConfigError: the walk has fewer steady steps, or that step never lifts a foot.
@@ -294,7 +294,7 @@ def push_times(walk: Walk, frames: Frames) -> PushTimes:
         )
     module = steady[PUSHED_STEP - 1]
     t = frames.t
-    single = (frames.swing_foot[:, 2] - frames.support[:, 2]) > LIFT_HEIGHT
+    single = frames.single_support
     inside = (frames.module == module.index) & single
     if not inside.any():
         raise ConfigError(LIBRARY, "gait", module.index, "a steady step that lifts its swing foot")

@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from harmonic_gait.control.plan import LIFT_HEIGHT, in_support_frame, planned_support
+from harmonic_gait.control.plan import in_support_frame, planned_support
 from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
 from harmonic_gait.control.stabiliser import (
     PlanTick,
@@ -1418,8 +1418,7 @@ class _Plan:
                 )
             module = frames.module[i].astype(np.int64)
             side = frames.swing_side[i].astype(np.int64)
-            lift = frames.swing_foot[:, 2] - frames.support[:, 2]
-            single = lift[i] > LIFT_HEIGHT
+            single = frames.single_support[i]
         return cls(
             t=t, module=module, swing_side=side, single_support=single, base_z=base_z, base_up=up
         )
