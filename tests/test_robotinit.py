@@ -85,9 +85,10 @@ def biped_urdf(
     ankle_roll_axis: str = AXIS["roll"],
     ankle_pitch_axis: str = AXIS["pitch"],
     knee_axis: str = AXIS["pitch"],
+    hip_axes: dict[str, str] | None = None,
 ) -> str:
     """A 12-DOF biped: hip joints in ``hip_order`` (all at the hip point), knee, ankle
-    pitch, ankle roll. ``foot``: ``"collision"`` (a collision box), ``"visual"`` (the box
+    pitch, ankle roll (``hip_axes`` replaces hip axes by role). ``foot``: ``"collision"`` (a collision box), ``"visual"`` (the box
     only as visual geometry), ``"mesh"`` (collision mesh file ``foot_mesh``), ``"none"``."""
     links = [f'<link name="pelvis">{inertial(MASS["pelvis"])}</link>']
     joints = []
@@ -96,7 +97,8 @@ def biped_urdf(
         chain += [f"{side}_knee", f"{side}_ankle_pitch", f"{side}_ankle_roll"]
         bodies = [f"{side}_{b}" for b in ("hip1", "hip2", "hip3", "thigh", "shank", "foot")]
         kinds = ["hip"] * 3 + ["knee", "ankle", "ankle"]
-        axes = [AXIS[r] for r in hip_order] + [knee_axis, ankle_pitch_axis, ankle_roll_axis]
+        hip = {**AXIS, **(hip_axes or {})}
+        axes = [hip[r] for r in hip_order] + [knee_axis, ankle_pitch_axis, ankle_roll_axis]
         offsets = [0.0, 0.0, 0.0, -THIGH, -SHANK, 0.0]
         parent = "pelvis"
         for k, (jname, body, kind, axis, z) in enumerate(

@@ -270,7 +270,8 @@ def test_attitude_error_turns_both_hips(robot):
 @pytest.fixture(scope="module")
 def tilted_robot(tmp_path_factory):
     """A small synthetic biped (``hgait robot init`` of a hand-written URDF) whose ankle
-    axes are turned 20 deg about z: its ankle map is not diagonal."""
+    and hip roll and pitch axes are turned 20 deg about z: its ankle and hip maps are not
+    diagonal."""
     from harmonic_gait.robot.robotinit import init_robot
     from test_robotinit import biped_urdf, write_urdf
 
@@ -278,7 +279,12 @@ def tilted_robot(tmp_path_factory):
     a = math.radians(20.0)
     c, s = math.cos(a), math.sin(a)
     urdf = write_urdf(
-        folder, biped_urdf(ankle_roll_axis=f"{c} {s} 0", ankle_pitch_axis=f"{-s} {c} 0")
+        folder,
+        biped_urdf(
+            ankle_roll_axis=f"{c} {s} 0",
+            ankle_pitch_axis=f"{-s} {c} 0",
+            hip_axes={"roll": f"{c} {s} 0", "pitch": f"{-s} {c} 0"},
+        ),
     )
     return init_robot(urdf, folder / "robot.toml")[1]
 
