@@ -139,13 +139,10 @@ def test_the_rate_between_two_attitudes_is_the_body_rotation_per_tick(start) -> 
     r0 = Rotation.from_rotvec(start)
     r1 = r0 * Rotation.from_rotvec(omega / rate)
 
-    def wxyz(r: Rotation) -> np.ndarray:
-        x, y, z, w = r.as_quat()
-        return np.array([w, x, y, z])
-
+    q0, q1 = r0.as_quat(scalar_first=True), r1.as_quat(scalar_first=True)
     out = np.zeros(3)
     for sign in (1.0, -1.0):
-        _rate_between(wxyz(r0), sign * wxyz(r1), rate, out)
+        _rate_between(q0, sign * q1, rate, out)
         np.testing.assert_allclose(out, omega, rtol=1e-9)
-    _rate_between(wxyz(r0), wxyz(r0), rate, out)
+    _rate_between(q0, q0, rate, out)
     np.testing.assert_allclose(out, 0.0, atol=1e-12)  # no turn: no rate

@@ -323,8 +323,7 @@ def test_two_general_ticks_follow_the_law_computed_independently(request, plan_e
     omega0 = math.sqrt(float(np.linalg.norm(robot.model.opt.gravity)) / h)
     plan = PlanTick.empty(n)
     plan_rot = Rotation.from_euler("xyz", plan_euler)  # large: every quaternion term counts
-    x, y, z, w = plan_rot.as_quat()
-    plan.base_quaternion[:] = (w, x, y, z)
+    plan.base_quaternion[:] = plan_rot.as_quat(scalar_first=True)
     plan.base_angular_velocity[:] = (0.01, -0.02, 0.05)
     plan.cop[:] = ((0.02, -0.01), (-0.015, 0.025))
     reading = _loaded_reading(robot, 0.0)
@@ -344,12 +343,11 @@ def test_two_general_ticks_follow_the_law_computed_independently(request, plan_e
     bias = None
     for k, err in enumerate(errors):
         imu = plan_rot * err
-        x, y, z, w = imu.as_quat()
         sign = -1.0 if k == 1 else 1.0  # the second as -q: the same attitude
-        reading.imu_quaternion[:] = (sign * w, sign * x, sign * y, sign * z)
+        reading.imu_quaternion[:] = sign * imu.as_quat(scalar_first=True)
         out = stab.update(reading, plan)
-        qe = (plan_rot.inv() * imu).as_quat()  # (x, y, z, w)
-        r = 2.0 * np.sign(qe[3]) * qe[:2]
+        qe = (plan_rot.inv() * imu).as_quat(scalar_first=True)
+        r = 2.0 * np.sign(qe[0]) * qe[1:3]
         rate = (reading.imu_angular_velocity - plan.base_angular_velocity)[:2]
         bias = r.copy() if bias is None else bias + dt / cfg.attitude_bias_time * (r - bias)
         e = r - bias
@@ -807,8 +805,7 @@ def test_every_channel_gets_its_own_noise_and_the_attitude_a_small_body_rotation
     model = SensorModel(12, noise=sigma, seed=11)
     true = SensorReading.empty(12)
     q0 = Rotation.from_euler("xyz", [0.4, -0.3, 1.1])  # not the identity: order matters
-    x, y, z, w = q0.as_quat()
-    true.imu_quaternion[:] = (w, x, y, z)
+    true.imu_quaternion[:] = q0.as_quat(scalar_first=True)
     true.foot_force[:] = [[1.0, 2.0, 900.0], [-3.0, 4.0, 700.0]]
     true.foot_torque[:] = [[5.0, -6.0, 0.5], [7.0, 8.0, -0.5]]
     true.imu_angular_velocity[:] = (0.1, -0.2, 0.3)
@@ -821,9 +818,9 @@ def test_every_channel_gets_its_own_noise_and_the_attitude_a_small_body_rotation
         rows["torque"].append(out.foot_torque - true.foot_torque)
         rows["rate"].append(out.imu_angular_velocity - true.imu_angular_velocity)
         rows["joints"].append(out.joints - true.joints)
-        w, x, y, z = out.imu_quaternion
-        rows["norm"].append(math.sqrt(w * w + x * x + y * y + z * z))
-        rows["rotvec"].append((q0.inv() * Rotation.from_quat([x, y, z, w])).as_rotvec())
+        q = out.imu_quaternion
+        rows["norm"].append(float(np.linalg.norm(q)))
+        rows["rotvec"].append((q0.inv() * Rotation.from_quat(q, scalar_first=True)).as_rotvec())
     for key, std in (
         ("force", sigma.force),
         ("torque", sigma.torque),
@@ -871,14 +868,13 @@ def test_attitude_noise_is_the_plan_turned_by_a_normalised_small_rotation():
     model = SensorModel(12, noise=SensorNoise(attitude=sigma), seed=seed)
     true = SensorReading.empty(12)
     q0 = Rotation.from_euler("zyx", [0.9, 0.2, -0.4])
-    x, y, z, w = q0.as_quat()
-    true.imu_quaternion[:] = (w, x, y, z)
+    true.imu_quaternion[:] = q0.as_quat(scalar_first=True)
     draws = np.random.default_rng(seed)
     for _ in range(20):
         got = model.apply(true).imu_quaternion
         v = 0.5 * sigma * draws.standard_normal(3)
-        want = (q0 * Rotation.from_quat([*v, 1.0])).as_quat()  # normalised by SciPy
-        want = np.array([want[3], *want[:3]])
+        small = Rotation.from_quat([1.0, *v], scalar_first=True)  # normalised by SciPy
+        want = (q0 * small).as_quat(scalar_first=True)
         np.testing.assert_allclose(got * np.sign(got[0]), want * np.sign(want[0]), atol=1e-14)
 
 
