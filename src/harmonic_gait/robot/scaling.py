@@ -475,8 +475,9 @@ def com_outside_sole(gait: Gait, dimensions: RobotDimensions) -> str:
     """Where the CoM target leaves the support sole in single support (``""``: never).
 
     In every frame of the walk planned single support (the swing sole more than
-    :data:`~harmonic_gait.gait.frames.LIFT_HEIGHT` above its support), the CoM target ``(com_x, com_y)`` is written in the support
-    sole's frame (rotated by the support yaw :math:`\\psi`):
+    :data:`~harmonic_gait.gait.frames.LIFT_HEIGHT` above its support), the CoM target
+    ``(com_x, com_y)`` is written in the support sole's frame (rotated by the support
+    yaw :math:`\\psi`):
 
     .. math::
 

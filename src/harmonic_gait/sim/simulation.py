@@ -1460,7 +1460,7 @@ class ControlPlan:
         from scipy.spatial.transform import Slerp
 
         tf = trajectory.t
-        rot = Rotation.from_quat(np.roll(trajectory.base_quaternion, -1, axis=-1))
+        rot = Rotation.from_quat(trajectory.base_quaternion, scalar_first=True)
         tc = np.clip(t, tf[0], tf[-1])
         if len(tf) > 1:
             att = Slerp(tf, rot)(tc)
@@ -1470,7 +1470,7 @@ class ControlPlan:
             att = Rotation.concatenate([rot[0]] * len(t))
             rate_f = np.zeros((1, 3))
         i = np.clip(np.searchsorted(tf, t + 1e-9, side="right") - 1, 0, len(tf) - 1)
-        quat = np.roll(att.as_quat(), 1, axis=-1)
+        quat = att.as_quat(scalar_first=True)
         n = t.shape[0]
         contact = np.ones((n, 2), dtype=bool)
         cop = np.zeros((n, 2, 2))
@@ -1577,7 +1577,7 @@ def _level_frame(gravity: NDArray[np.float64]) -> NDArray[np.float64] | None:
 
 def _quat_to_mat(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotation matrices of quaternions (w, x, y, z), shape (n, 4) -> (n, 3, 3)."""
-    return Rotation.from_quat(np.roll(q, -1, axis=-1)).as_matrix()  # scipy: (x, y, z, w)
+    return Rotation.from_quat(q, scalar_first=True).as_matrix()
 
 
 def _quat_to_rpy(q: NDArray[np.float64]) -> NDArray[np.float64]:
