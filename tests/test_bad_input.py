@@ -208,10 +208,18 @@ CASES: list[Case] = [
         "--stabiliser",
         "simulate --as-robot 127.0.0.1:9 --stabiliser on --out s",
     ),
+    case(
+        "simulate-as-robot-feedforward",
+        "--feedforward",
+        "simulate --as-robot 127.0.0.1:9 --feedforward on --out s",
+    ),
+    case("simulate-feedforward-choice", "--feedforward", "simulate --feedforward maybe --out s"),
     # robustness
     case("robustness-unwritable", "--out", "robustness --out {unwritable}"),
     case("robustness-steps", "--steps", "robustness --steps 2 --out r"),
     case("robustness-jobs", "--jobs", "robustness --jobs 0 --out r"),
+    case("robustness-feedforward", "--feedforward", "robustness --feedforward 1 --out r"),
+    case("ik-feedforward", "--feedforward", "ik --feedforward yes -o j.csv"),
     case("robustness-impulse-max", "--impulse-max", "robustness --impulse-max 0 --out r"),
     case("robustness-impulse-tol", "--impulse-tol", "robustness --impulse-tol -1 --out r"),
     case("robustness-slope-max", "--slope-max", "robustness --slope-max 90 --out r"),

@@ -133,6 +133,11 @@ def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
     assert closed["stabilised"] is True and closed["fell"] is False
     assert closed["stabiliser"]["rate"] == 500.0
     assert closed["single_support_rms_foot_moment_Nm"] < sim["single_support_rms_foot_moment_Nm"]
+    # and open loop with the compliance feedforward (docs/method.md §7.10)
+    fed = summary["simulation_feedforward"]
+    assert fed["feedforward"] is True and fed["stabilised"] is False and fed["fell"] is False
+    assert sim["feedforward"] is False and closed["feedforward"] is False
+    assert fed["peak_foot_moment_Nm"] < 0.5 * sim["peak_foot_moment_Nm"]
     # the summary's whole-walk figures, recomputed from the series the job wrote (every
     # 5th step of 1 ms: a subset of the samples the summary read)
     with np.load(tmp_path / "simulation" / "series.npz") as z:
@@ -173,6 +178,8 @@ def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
         "simulation/series.npz",
         "foot_loads_stabilised.png",
         "simulation_stabilised/series.npz",
+        "foot_loads_feedforward.png",
+        "simulation_feedforward/series.npz",
     ):
         assert (tmp_path / name).stat().st_size > 1000
 

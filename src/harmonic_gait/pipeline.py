@@ -53,9 +53,11 @@ def run_paper_job(
 ) -> JobResult:
     """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``.
 
-    The walk is simulated twice, open loop (the paper's detailed model, ``simulation``)
-    and with the robot file's stabiliser in the loop (docs/method.md §16,
-    ``simulation_stabilised``, figures ``*_stabilised.png``). Their figures in
+    The walk is simulated three times: open loop (the paper's detailed model,
+    ``simulation``), open loop with the compliance feedforward (docs/method.md §7.10,
+    ``simulation_feedforward``, figures ``*_feedforward.png``) and with the robot file's
+    stabiliser in the loop (docs/method.md §16, ``simulation_stabilised``, figures
+    ``*_stabilised.png``). Their figures in
     ``summary.json`` and on the console are
     :meth:`~harmonic_gait.sim.simulation.SimulationResult.summary`'s: the whole walk and
     its single support (docs/method.md §8).
@@ -119,6 +121,11 @@ def run_paper_job(
     sim = Simulator(robot_model)
     for key, suffix, options in (
         ("simulation", "", stabilised_options(robot_model, stabiliser=False)),
+        (
+            "simulation_feedforward",
+            "_feedforward",
+            stabilised_options(robot_model, stabiliser=False, feedforward=True),
+        ),
         ("simulation_stabilised", "_stabilised", stabilised_options(robot_model)),
     ):
         sim_result = sim.run(

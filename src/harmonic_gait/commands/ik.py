@@ -22,6 +22,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_output_file(
         p, "also draw the joint angles", FIGURE_SUFFIXES, flags=("--plot",), default="none"
     )
+    p.add_argument(
+        "--feedforward",
+        choices=("on", "off"),
+        default=None,
+        help="write drive commands with the compliance feedforward instead of the planned "
+        "angles: each joint plus its planned torque over the robot file's position gain "
+        "(docs/method.md §7.10) (default: what the gait file says, gait.feedforward; off "
+        "when unset)",
+    )
     p.set_defaults(func=run_ik)
 
 
@@ -35,11 +44,25 @@ def run_ik(args: argparse.Namespace) -> int:
     walk = plan_walk(gait)
     frames = walk.frames()
     traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)
-    traj.save(args.output)
+    feedforward = (
+        bool(gait.gait.feedforward) if args.feedforward is None else args.feedforward == "on"
+    )
+    written = traj
+    if feedforward:
+        from harmonic_gait.sim.simulation import Simulator
+
+        sim = Simulator(robot)
+        written, kp = sim.feedforward_commands(traj, frames)[0], sim.config.drive.kp
+    written.save(args.output)
     print(
         f"wrote {args.output}: {len(traj)} frames x {len(traj.joint_names)} joints on "
         f"{robot.name}, max residual {traj.residual.max():.2g}"
     )
+    if feedforward:
+        print(
+            "the joint columns are drive commands: planned angle + planned torque / kp "
+            f"(kp {kp:g} N·m/rad, docs/method.md §7.10)"
+        )
     print(fk_round_trip(robot, frames, traj).describe())
     if args.plot is not None:
         print(f"wrote {plot_joints(traj, args.plot, walk)}")

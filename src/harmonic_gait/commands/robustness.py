@@ -87,6 +87,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "docs/method.md §16) or both (default: both)",
     )
     p.add_argument(
+        "--feedforward",
+        choices=("on", "off"),
+        default=None,
+        help="command the drives of both modes with the compliance feedforward "
+        "(docs/method.md §7.10) (default: what the gait file says, gait.feedforward; off "
+        "when unset)",
+    )
+    p.add_argument(
         "--limits",
         nargs="+",
         choices=tuple(LIMITS),
@@ -121,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         settings = RobustnessSettings(
             steps=args.steps,
             limits=tuple(dict.fromkeys(args.limits)),
+            feedforward=None if args.feedforward is None else args.feedforward == "on",
             **{name: getattr(args, name) for name in _HELP},
         )
     _, gait = robot_and_gait(args)  # the workers load the robot from its file

@@ -133,6 +133,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
     )
     add_stabiliser_arguments(p)
+    p.add_argument(
+        "--feedforward",
+        choices=("on", "off"),
+        default=None,
+        help="command the drives with the compliance feedforward: the planned motion's joint "
+        "torques (inverse dynamics) over the position gain, so that the loaded servos hold "
+        "the planned angles (docs/method.md §7.10); open loop either way; off: the planned "
+        "angles, the paper's detailed model (default: what the gait file says, "
+        "gait.feedforward; off when unset)",
+    )
     add_as_robot_arguments(p)
     p.set_defaults(func=run)
 
@@ -252,13 +262,21 @@ def run(args: argparse.Namespace) -> int:
             "not with --as-robot: the robot's stabiliser runs in the streamer "
             "(hgait stream --stabiliser on)",
         )
+    if args.as_robot is not None and args.feedforward == "on":
+        raise ConfigError(
+            "--feedforward",
+            "feedforward",
+            "on",
+            "not with --as-robot: the robot is commanded by the streamer's frames",
+        )
     if args.as_robot is not None and args.push:
         raise HarmonicGaitError(
             "--push: not with --as-robot (the robot played over UDP takes no push yet; "
             "--slope, --mass-scale, --com-offset and --drive-scale act on it)"
         )
     robot = load_robot(args.robot)
-    options = stabiliser_options(args, robot)
+    feedforward = None if args.feedforward is None else args.feedforward == "on"
+    options = stabiliser_options(args, robot, feedforward=feedforward)
     out = check_output_folder(args.out, source="--out")
     gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)

@@ -49,7 +49,6 @@ from harmonic_gait.gait.gaitfile import (
     load_gait,
     shipped_file,
 )
-from harmonic_gait.gait.pose import COMPONENTS
 from harmonic_gait.gait.walk import Module, Walk, plan_walk
 from harmonic_gait.io import write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
@@ -283,9 +282,7 @@ def planned_zmp(frames: Frames, gravity: float) -> NDArray[np.float64]:
         frames: the planned frames (CoM position and acceleration).
         gravity: magnitude of the gravitational acceleration in [m/s^2].
     """
-    com = frames.pose[:, [COMPONENTS.index("com_x"), COMPONENTS.index("com_y")]]
-    acc = frames.acceleration[:, [COMPONENTS.index("com_x"), COMPONENTS.index("com_y")]]
-    return com - (frames.com_z / gravity) * acc
+    return frames.zmp(gravity)
 
 
 # -- the simulation job ------------------------------------------------------------------

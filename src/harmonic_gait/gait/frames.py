@@ -111,6 +111,12 @@ class Frames:
         out[:, 2] = self.com_z
         return out
 
+    def zmp(self, gravity: float) -> NDArray[np.float64]:
+        """Cart-table ZMP of the planned CoM, :math:`c_{xy} - (z_c/g)\\,\\ddot c_{xy}`
+        (docs/method.md §9.1), shape (n, 2), in [m] (world); ``gravity`` in [m/s^2]."""
+        acc = self.acceleration[:, [INDEX["com_x"], INDEX["com_y"]]]
+        return self.pose[:, [INDEX["com_x"], INDEX["com_y"]]] - (self.com_z / gravity) * acc
+
     @property
     def body_angles(self) -> NDArray[np.float64]:
         """Extra body rotation ``[body_roll, body_pitch, body_yaw]``, shape (n, 3)."""

@@ -77,6 +77,9 @@ class GaitParams(BaseModel):
             default: the laboratory biped). Used on another robot, a gait designed for
             the laboratory biped is scaled to it (docs/method.md §14); on its own robot
             a gait is used as written.
+        feedforward: the drive command the gait was tuned for: ``true``, the compliance
+            feedforward (docs/method.md §7.10), which a simulation then uses unless told
+            otherwise; unset (or ``false``), the planned joint angles, as the paper.
     """
 
     model_config = _STRICT
@@ -100,6 +103,7 @@ class GaitParams(BaseModel):
     foot_length: float = Field(default=0.32, gt=0.0, le=1.0)
     foot_width: float = Field(default=0.18, gt=0.0, le=1.0)
     robot: str = Field(default="lab_biped", min_length=1)
+    feedforward: bool | None = None
 
     @field_validator("heading", mode="before")
     @classmethod

@@ -98,6 +98,8 @@ class RobustnessSettings:
         scale_tolerance: bisection tolerance of the factors.
         limits: the families of :data:`LIMITS` to search (default all); the keys of the
             others are ``null`` in ``robustness.json``.
+        feedforward: command the drives of both modes with the compliance feedforward
+            (docs/method.md §7.10); ``None``: what the gait says (``gait.feedforward``).
     """
 
     steps: int = 5
@@ -110,6 +112,7 @@ class RobustnessSettings:
     scale_max: float = 4.0
     scale_tolerance: float = 0.02
     limits: tuple[str, ...] = tuple(LIMITS)
+    feedforward: bool | None = None
 
     def __post_init__(self) -> None:
         unknown = [name for name in self.limits if name not in LIMITS]
@@ -367,6 +370,13 @@ class _Case:
     settings: RobustnessSettings
     simulators: dict[Perturbations, Simulator] = field(default_factory=dict)
 
+    @property
+    def feedforward(self) -> bool:
+        """The compliance feedforward: the settings', else the gait's (docs/method.md §7.10)."""
+        if self.settings.feedforward is not None:
+            return self.settings.feedforward
+        return bool(self.walk.gait.gait.feedforward)
+
     def simulate(self, mode: str, perturbations: Perturbations) -> Evaluation:
         """One short walk with ``perturbations`` in ``mode``: survived or the fall."""
         model = perturbations.model_part()
@@ -379,21 +389,29 @@ class _Case:
             self.trajectory,
             frames=self.frames,
             walk=self.walk,
-            options=mode_options(mode, perturbations, self.robot),
+            options=mode_options(mode, perturbations, self.robot, feedforward=self.feedforward),
         )
         return Evaluation(0.0, not result.fell, str(result.fall) if result.fall else "")
 
 
-def mode_options(mode: str, perturbations: Perturbations, robot: Robot) -> SimOptions:
+def mode_options(
+    mode: str, perturbations: Perturbations, robot: Robot, *, feedforward: bool = False
+) -> SimOptions:
     """The run options of ``mode`` (:data:`MODES`): open loop, or the robot file's
-    ``[stabiliser]`` in the loop with exact sensors (docs/method.md §16).
+    ``[stabiliser]`` in the loop with exact sensors (docs/method.md §16); either with the
+    compliance feedforward when ``feedforward`` (§7.10).
 
     Raises:
         ConfigError: an unknown mode, or an invalid ``[stabiliser]`` table.
     """
     if mode not in MODES:
         raise ConfigError(LIBRARY, "mode", mode, f"one of {MODES}")
-    return stabilised_options(robot, stabiliser=mode == "stabilised", perturbations=perturbations)
+    return stabilised_options(
+        robot,
+        stabiliser=mode == "stabilised",
+        perturbations=perturbations,
+        feedforward=feedforward,
+    )
 
 
 _WORKER: _Case | None = None
@@ -442,6 +460,7 @@ class RobustnessReport:
         settings: the bounds and tolerances.
         times: when the pushes were applied.
         gait, robot: names; ``wall_time``: seconds of the whole search.
+        feedforward: both modes commanded the drives with the compliance feedforward.
     """
 
     parts: dict[str, dict[str, dict[str, Bisection]] | None]
@@ -452,6 +471,7 @@ class RobustnessReport:
     gait: str
     robot: str
     wall_time: float = 0.0
+    feedforward: bool = False
 
     def as_json(self) -> dict[str, Any]:
         """``robustness.json``: ``{"open_loop": {...}, "stabilised": {...}}``, each part
@@ -491,6 +511,7 @@ class RobustnessReport:
             "gait": self.gait,
             "robot": self.robot,
             "settings": asdict(self.settings),
+            "feedforward": self.feedforward,
             "push_times_s": asdict(self.times),
             "nominal": {m: asdict(e) for m, e in self.nominal.items()},
             "missing": dict(self.missing),
@@ -513,7 +534,13 @@ class RobustnessReport:
             f"{s.impulse_tolerance:g} N s, slope {s.slope_max:g} ± {s.slope_tolerance:g} deg, "
             f"factors {s.scale_min:g}…{s.scale_max:g} ± {s.scale_tolerance:g}; "
             "'≥' marks a bound that was survived. "
-            f"Wall time {self.wall_time:.0f} s.",
+            + (
+                "Both modes command the drives with the compliance feedforward "
+                "(docs/method.md §7.10). "
+                if self.feedforward
+                else ""
+            )
+            + f"Wall time {self.wall_time:.0f} s.",
             "",
             "| limit | " + " | ".join(MODES) + " |",
             "|---|" + "---|" * len(MODES),
@@ -631,6 +658,7 @@ def robustness(
         gait=gait.gait.name,
         robot=main.robot.name,
         wall_time=time.perf_counter() - t0,
+        feedforward=main.feedforward,
     )
 
 

@@ -46,7 +46,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -76,6 +76,7 @@ from harmonic_gait.sim.drives import (
     slew_limit,
     slew_rows,
 )
+from harmonic_gait.sim.feedforward import PlannedDynamics, compensated, planned_dynamics, sole_cops
 from harmonic_gait.sim.perturbations import WRENCH_SIZE, Perturbations, base_wrench
 from harmonic_gait.sim.series import SimSeries
 
@@ -159,6 +160,12 @@ class SimOptions:
         sensor_seed: seed of the sensor noise.
         perturbations: pushes, slope and model errors (docs/method.md §17); the model
             part must be the :class:`Simulator`'s (it is built into the scene).
+        feedforward: command the drives with the compliance feedforward of
+            :mod:`~harmonic_gait.sim.feedforward` (the planned motion's torques over
+            :math:`k_p`, from the nominal model, docs/method.md §7.10); ``False``: the
+            planned joint angles, as the paper's detailed model does; ``None``: what the
+            gait says (``gait.feedforward``) when :func:`simulate_walk` plans it, else
+            ``False``.
     """
 
     config: SimulationConfig | None = None
@@ -173,6 +180,7 @@ class SimOptions:
     sensor_latency: int = 0
     sensor_seed: int = 0
     perturbations: Perturbations = field(default_factory=Perturbations)
+    feedforward: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -215,6 +223,8 @@ class SimulationResult:
         stabiliser: the stabiliser's configuration when the loop was closed, else ``None``;
             ``sensor_noise``, ``sensor_latency``: its sensors' noise and delay [ticks].
         perturbations: what was perturbed (docs/method.md §17).
+        feedforward: the drives were commanded with the compliance feedforward
+            (docs/method.md §7.10).
     """
 
     status: Literal["completed", "fell"]
@@ -233,11 +243,15 @@ class SimulationResult:
     stabiliser: StabiliserConfig | None = None
     sensor_noise: SensorNoise | None = None
     sensor_latency: int = 0
+    perturbations: Perturbations = field(default_factory=Perturbations)
+    feedforward: bool = False
 
     def loop_description(self) -> str:
-        """``open loop`` or ``stabilised (500 Hz, sensor noise ..., latency 2 ticks)``."""
+        """``open loop`` or ``stabilised (500 Hz, sensor noise ..., latency 2 ticks)``, with
+        ``, compliance feedforward`` when the drives had it."""
+        ff = ", compliance feedforward" if self.feedforward else ""
         if self.stabiliser is None:
-            return "open loop"
+            return "open loop" + ff
         parts = [f"{self.stabiliser.rate:g} Hz"]
         if self.sensor_noise is not None:
             nz = self.sensor_noise
@@ -247,9 +261,7 @@ class SimulationResult:
             )
         if self.sensor_latency:
             parts.append(f"latency {_count(self.sensor_latency, 'tick')}")
-        return f"stabilised ({', '.join(parts)})"
-
-    perturbations: Perturbations = field(default_factory=Perturbations)
+        return f"stabilised ({', '.join(parts)})" + ff
 
     @property
     def fell(self) -> bool:
@@ -303,6 +315,7 @@ class SimulationResult:
             "steady_mean_speed_mps": c.mean_speed,
             "realtime_factor": self.realtime_factor,
             "stabilised": self.stabiliser is not None,
+            "feedforward": self.feedforward,
             "wall_time_s": dict(self.wall_time),
             "velocity_limit_hits": self.velocity_limit_hits,
             "perturbations": self.perturbations.as_dict(),
@@ -485,6 +498,8 @@ class Simulator:
 
     Attributes:
         model: the compiled scene; ``data``: its working :class:`mujoco.MjData`.
+        nominal_model: the scene without the model perturbations (what the compliance
+            feedforward knows of the robot, docs/method.md §7.10).
         settle_model: the scene with its free base damped against the world (used for
             the settling phase only, :data:`SETTLE_DAMPING`).
         actuated_joints: joints with a drive, the leg joints first (actuator order).
@@ -507,6 +522,9 @@ class Simulator:
         self.ft_sensor_names = self._add_sensors(spec)
         self.spec = spec
         self.model = self._compile(spec)
+        self.nominal_model = (
+            self.model if self.perturbations == Perturbations() else copy.copy(self.model)
+        )
         self.perturbations.apply_to_model(
             self.model,
             self.model.body(robot.base_body).id,
@@ -784,7 +802,8 @@ class Simulator:
         t0 = float(trajectory.t[0])
         duration = float(trajectory.t[-1] - trajectory.t[0])
         t_sim = t0 + dt * np.arange(math.floor(duration / dt + 1e-9) + 1, dtype=np.float64)
-        ctrl, hits = self.controls(trajectory, t_sim)
+        commanded, dynamics = self._commanded(trajectory, frames, opts)
+        ctrl, hits = self.controls(commanded, t_sim)
         plan = _Plan.build(trajectory, frames, t_sim)
         state, warm = self.settled_state(trajectory, ctrl[0])
         wrench = base_wrench(opts.perturbations.pushes, t_sim, dt)
@@ -798,6 +817,9 @@ class Simulator:
                 t_sim[::every],
                 ctrl[::every, : len(self.robot.joint_names)],
                 self.model,
+                planned_cop=None
+                if dynamics is None or frames is None
+                else sole_cops(dynamics, frames),
             )
             series, fall, hits = self._walk_closed_loop(
                 state, warm, ctrl, plan, control, opts, duration, wrench
@@ -813,6 +835,37 @@ class Simulator:
             gait_name=gait_name,
             velocity_limit_hits=hits,
         )
+
+    def _commanded(
+        self, trajectory: JointTrajectory, frames: Frames | None, opts: SimOptions
+    ) -> tuple[JointTrajectory, PlannedDynamics | None]:
+        """What the drives are commanded: the planned joints, or with ``opts.feedforward``
+        the compliance-compensated commands (docs/method.md §7.10; nominal model and gain);
+        and the planned motion's inverse dynamics when it was computed (``None``
+        without the feedforward).
+
+        Raises:
+            ConfigError: feedforward without the frames (it needs the planned contacts).
+        """
+        if not opts.feedforward:
+            return trajectory, None
+        if frames is None:
+            raise ConfigError(
+                "<library call>",
+                "frames",
+                None,
+                "the walk's frames with feedforward (the planned contacts split the load)",
+            )
+        return self.feedforward_commands(trajectory, frames)
+
+    def feedforward_commands(
+        self, trajectory: JointTrajectory, frames: Frames
+    ) -> tuple[JointTrajectory, PlannedDynamics]:
+        """The drive commands of ``trajectory`` with the compliance feedforward
+        (docs/method.md §7.10): the planned motion's torques from :attr:`nominal_model`
+        over the robot file's :math:`k_p`; and that inverse dynamics."""
+        dynamics = planned_dynamics(self.nominal_model, self.robot, trajectory, frames)
+        return compensated(trajectory, dynamics.torques, self.config.drive.kp), dynamics
 
     def settled_state(
         self, trajectory: JointTrajectory, u0: NDArray[np.float64]
@@ -867,6 +920,7 @@ class Simulator:
             sensor_noise=opts.sensor_noise if opts.stabiliser else None,
             sensor_latency=opts.sensor_latency if opts.stabiliser else 0,
             perturbations=opts.perturbations,
+            feedforward=bool(opts.feedforward),
         )
 
     def measure_recording(
@@ -1435,7 +1489,8 @@ class ControlPlan:
         contact: feet planned on the ground, (n, 2).
         cop: planned CoP of each foot in its sole frame [m], (n, 2, 2): in single support
             the cart-table ZMP of the planned CoM (§9.1) under the support foot, in double
-            support the sole centres.
+            support the sole centres; or, given ``planned_cop`` (with the compliance
+            feedforward, the CoPs of its inverse dynamics, §7.10), those.
         swing_offset: planned swing-sole centre in the support sole's frame (x, y) and its
             height above the support sole (z) [m], (n, 3).
     """
@@ -1456,6 +1511,7 @@ class ControlPlan:
         t: NDArray[np.float64],
         joints: NDArray[np.float64],
         model: mujoco.MjModel,
+        planned_cop: NDArray[np.float64] | None = None,
     ) -> ControlPlan:
         from scipy.spatial.transform import Slerp
 
@@ -1487,6 +1543,8 @@ class ControlPlan:
                 lift,
                 frames.swing_side,
             )
+            if planned_cop is not None:
+                cop_f = planned_cop
             contact, cop = contact_f[i], cop_f[i]
             offset = np.column_stack(
                 [in_support_frame(frames.support, frames.swing_foot[:, :2]), lift]
@@ -1691,7 +1749,8 @@ def simulate_walk(
         gait_or_walk: a validated gait (planned with ``steps`` steady steps) or a walk.
         robot: a loaded robot, a robot file, or ``None`` for the laboratory biped.
         steps: steady steps when planning from a gait (default: the gait's).
-        options: run options (physics from the robot file unless ``options.config``).
+        options: run options (physics from the robot file unless ``options.config``;
+            the gait's ``feedforward`` unless ``options.feedforward`` is set).
         simulator: a prebuilt :class:`Simulator` to reuse in a loop (its robot and
             config win over ``robot`` and ``options.config``; its model perturbations must
             be ``options.perturbations`` without the pushes).
@@ -1703,6 +1762,8 @@ def simulate_walk(
     opts = options or SimOptions()
     sim = simulator or Simulator(_as_robot(robot), opts.config, opts.perturbations)
     planned = plan_trajectory(gait_or_walk, sim.robot, steps=steps, rate=opts.rate)
+    if opts.feedforward is None:
+        opts = replace(opts, feedforward=bool(planned.walk.gait.gait.feedforward))
     return sim.run(
         planned.trajectory,
         frames=planned.frames,

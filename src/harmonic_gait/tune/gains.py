@@ -103,6 +103,9 @@ class GainCase:
         open_whole_walk: open-loop whole-walk peak [N m] (idem).
         scored: its peaks enter the score; ``False``: it must only walk (no fall, the
             speed kept), as a case that falls open loop has no open-loop figure.
+        feedforward: the stabilised walks command the drives with the compliance
+            feedforward (docs/method.md §7.10); the open-loop figures stay the planned
+            angles' (the paper's detailed model).
     """
 
     label: str
@@ -112,6 +115,7 @@ class GainCase:
     open_single_support: float | None = None
     open_whole_walk: float | None = None
     scored: bool = True
+    feedforward: bool = False
     _planned: PlannedWalk | None = field(default=None, repr=False)
     _simulator: Simulator | None = field(default=None, repr=False)
 
@@ -129,7 +133,7 @@ class GainCase:
         self._simulator = Simulator(robot, None, pert.model_part())
         self._planned = plan_trajectory(self.gait, robot, steps=self.steps)
         if self.scored and (self.open_single_support is None or self.open_whole_walk is None):
-            res = self.run(SimOptions(perturbations=pert))
+            res = self.run(SimOptions(perturbations=pert, feedforward=False))
             c = res.criteria
             self.open_single_support = float(c.whole_walk_single_support.peak)
             self.open_whole_walk = float(c.whole_walk.peak)
@@ -182,7 +186,11 @@ def score_gains(
     for case in cases:
         if not case.prepared:
             raise ConfigError("<library call>", "GainCase", case.label, "prepare() it first")
-        opts = SimOptions(stabiliser=config, perturbations=case.perturbations or Perturbations())
+        opts = SimOptions(
+            stabiliser=config,
+            perturbations=case.perturbations or Perturbations(),
+            feedforward=case.feedforward,
+        )
         res = case.run(opts)
         c = res.criteria
         planned_speed = float(case.gait.gait.speed)

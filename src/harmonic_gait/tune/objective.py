@@ -221,9 +221,7 @@ def zmp_objective(gait: Gait, study: StudySpec) -> Evaluation:
     walk = plan_walk(gait, study.steps)
     frames = walk.frames()
     mass = float(_robot(str(study.robot) if study.robot else None).total_mass)
-    com = frames.com[:, :2]
-    acc = frames.acceleration[:, [INDEX["com_x"], INDEX["com_y"]]]
-    zmp = com - (frames.com_z / GRAVITY) * acc
+    zmp = frames.zmp(GRAVITY)
     support = frames.support[:, :2]
     swing = frames.swing_foot[:, :2]
     airborne = frames["swing_z"] - frames.support[:, 2] > 1e-6
@@ -282,11 +280,14 @@ def simulate_study_walk(gait: Gait, study: StudySpec) -> SimulationResult:
     """The walk of ``gait`` over ``study.steps`` steady steps, simulated on the study's
     robot with a simulator built once per process (what every simulating objective runs);
     with the robot file's ``[stabiliser]`` in the loop when ``study.stabiliser``
-    (docs/method.md §16)."""
+    (docs/method.md §16), and the compliance feedforward when ``study.feedforward``
+    (§7.10)."""
     from harmonic_gait.sim.simulation import simulate_walk, stabilised_options
 
     sim = _simulator(str(study.robot) if study.robot else None)
-    options = stabilised_options(sim.robot) if study.stabiliser else None
+    options = stabilised_options(
+        sim.robot, stabiliser=study.stabiliser, feedforward=study.feedforward
+    )
     return simulate_walk(gait, steps=study.steps, options=options, simulator=sim)
 
 

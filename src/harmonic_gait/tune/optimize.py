@@ -319,8 +319,9 @@ def study_fingerprint(study: StudySpec) -> dict[str, Any]:
             {"path": p.path, "low": p.low, "high": p.high, "log": p.log, "step": p.step}
             for p in study.parameters
         ],
-        # only when closed loop, so that open-loop studies stored before it still resume
+        # only when set, so that studies stored before these options still resume
         **({"stabiliser": True} if study.stabiliser else {}),
+        **({"feedforward": True} if study.feedforward else {}),
     }
 
 

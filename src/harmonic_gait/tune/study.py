@@ -102,6 +102,7 @@ class _Study(BaseModel):
     fixed: list[str] = []
     heartbeat: int = Field(default=10, ge=1, le=3600)
     stabiliser: bool = False
+    feedforward: bool | None = None
 
     @field_validator("objective")
     @classmethod
@@ -230,6 +231,10 @@ class StudySpec:
             ``steps``); the best gait file gets it back.
         stabiliser: simulate every trial with the robot file's ``[stabiliser]`` in the
             loop (docs/method.md §16); ``False``: open loop, the paper's method.
+        feedforward: command the drives of every trial with the compliance feedforward
+            (docs/method.md §7.10); ``False``: the planned joint angles, as the paper.
+            Unset in the file, the starting gait's ``gait.feedforward``; set, the starting
+            gait (and so every trial's and the best gait file) carries it.
     """
 
     name: str
@@ -250,6 +255,7 @@ class StudySpec:
     heartbeat: int = 10
     gait_steps: int | None = None
     stabiliser: bool = False
+    feedforward: bool = False
 
     @property
     def x0(self) -> dict[str, float]:
@@ -386,7 +392,11 @@ def study_from_dict(
                 parts[1] = str(int(parts[1]) - n)
                 field_name = ".".join(parts)
             raise ConfigError(source, field_name, exc.value, exc.allowed) from None
-    start = start.with_overrides({"gait.steps": s.steps}, source=source)
+    start_overrides: dict[str, Any] = {"gait.steps": s.steps}
+    if s.feedforward is not None:
+        start_overrides["gait.feedforward"] = s.feedforward
+    start = start.with_overrides(start_overrides, source=source)
+    feedforward = bool(start.gait.feedforward)
     robot = _resolve_robot(s.robot, base_dir, source)
 
     valid = numeric_paths(start)
@@ -438,6 +448,7 @@ def study_from_dict(
         heartbeat=s.heartbeat,
         gait_steps=gait_steps,
         stabiliser=s.stabiliser,
+        feedforward=feedforward,
     )
 
 

@@ -1,0 +1,69 @@
+"""Benchmark of the compliance feedforward (docs/method.md §7.10).
+
+Measures, on the laboratory biped and the paper walk (10 steady steps by default):
+
+* the cost of :func:`~harmonic_gait.sim.feedforward.planned_dynamics` per frame (the
+  inverse dynamics of the whole IK trajectory, computed once before a run), median of
+  ``--repeat`` runs, wall and CPU time;
+* the real-time factor of the open-loop simulation with and without the feedforward
+  (``SimulationResult.realtime_factor``: the feedforward's inverse dynamics is part of
+  the simulation's wall time), interleaved run by run.
+
+No target is set by an issue; the figure to watch is the inverse dynamics' share of a
+run (it is computed once per walk, not per step).
+
+Run: ``python benchmarks/bench_feedforward.py [--steps N] [--repeat R]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.feedforward import planned_dynamics
+from harmonic_gait.sim.simulation import SimOptions, Simulator, plan_trajectory
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=10, help="steady steps (default: 10)")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per figure (default: 5)")
+    args = parser.parse_args()
+
+    robot = load_robot()
+    sim = Simulator(robot)
+    planned = plan_trajectory(load_preset("paper"), robot, steps=args.steps)
+    n = len(planned.trajectory)
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    wall, cpu = [], []
+    for _ in range(args.repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        planned_dynamics(sim.nominal_model, robot, planned.trajectory, planned.frames)
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    print(
+        f"planned_dynamics: {n} frames, median {1e6 * np.median(wall) / n:.1f} us/frame wall "
+        f"({np.median(wall):.3f} s), {1e6 * np.median(cpu) / n:.1f} us/frame CPU"
+    )
+    factors: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(args.repeat):
+        for ff in (False, True):
+            res = sim.run(
+                planned.trajectory,
+                frames=planned.frames,
+                walk=planned.walk,
+                options=SimOptions(feedforward=ff),
+            )
+            factors[ff].append(res.realtime_factor)
+    for ff, label in ((False, "planned angles"), (True, "compliance feedforward")):
+        print(f"open-loop simulation, {label}: median {np.median(factors[ff]):.1f}x real time")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
