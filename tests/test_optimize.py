@@ -1056,8 +1056,9 @@ def test_two_machines_share_one_study_through_postgresql(tmp_path: Path, postgre
         # issue 5's result: the paper's window, at most half the paper preset's peak
         ("paper-single-support-optimised", "single_support", 0.5),
         # the whole-walk study (docs/method.md §8.9): start and stop modules and double
-        # support included, 0.555x measured
-        ("paper-optimised", "whole_walk", 0.6),
+        # support included, tuned with the compliance feedforward of §7.10 (which the
+        # preset names, so simulate_walk uses it) against the paper's open loop
+        ("paper-optimised", "whole_walk", 0.5),
     ],
 )
 def test_shipped_optimised_gaits_lower_the_papers_peak(preset: str, window: str, ratio: float):
@@ -1071,6 +1072,7 @@ def test_shipped_optimised_gaits_lower_the_papers_peak(preset: str, window: str,
     assert (tuned.gait.speed, tuned.gait.step_length) == (paper.gait.speed, paper.gait.step_length)
     before = simulate_walk(paper, steps=4)
     after = simulate_walk(tuned, steps=4)
+    assert not before.feedforward and after.feedforward is bool(tuned.gait.feedforward)
     assert not before.fell and not after.fell
     peak = getattr(after.criteria, window).peak
     assert peak <= ratio * getattr(before.criteria, window).peak
