@@ -205,13 +205,27 @@ def test_compensated_commands_add_torque_over_gain():
 def test_feedforward_needs_the_frames(sim, walk):
     with pytest.raises(ConfigError, match="frames"):
         sim.run(walk.trajectory, options=SimOptions(feedforward=True))
-    with pytest.raises(ConfigError, match="frames"):
-        planned_dynamics(
-            sim.model,
-            sim.robot,
-            walk.trajectory,
-            walk.frames.slice(np.arange(len(walk.frames)) < 10),
-        )
+    short = walk.frames.slice(np.arange(len(walk.frames)) < 10)
+    with pytest.raises(ConfigError) as info:
+        planned_dynamics(sim.model, sim.robot, walk.trajectory, short)
+    err = info.value
+    assert (err.source, err.field, err.value) == ("<library call>", "frames", 10)
+    assert err.allowed == f"the trajectory's {len(walk.trajectory)} frames (at least 3)"
+
+
+def test_the_dynamics_keep_the_plans_times_and_shares_and_ignore_its_clock(sim, walk, dynamics):
+    """The result carries the frame times and the shares of :func:`left_share`; a walk
+    whose clock starts 5 s later has the same torques and wrenches."""
+    from dataclasses import replace
+
+    np.testing.assert_array_equal(dynamics.t, walk.trajectory.t)
+    np.testing.assert_array_equal(dynamics.left_share, left_share(walk.frames, G))
+    later = replace(walk.trajectory, t=walk.trajectory.t + 5.0)
+    frames = replace(walk.frames, t=walk.frames.t + 5.0)
+    shifted = planned_dynamics(sim.model, sim.robot, later, frames)
+    np.testing.assert_allclose(shifted.torques, dynamics.torques, atol=1e-6)
+    np.testing.assert_allclose(shifted.wrenches, dynamics.wrenches, atol=1e-6)
+    np.testing.assert_array_equal(shifted.t, later.t)
 
 
 def _study(**study: object) -> dict:
@@ -341,7 +355,8 @@ def test_sole_cops_turn_the_wrench_into_each_soles_heading():
     moment_world = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ moment_sole
     wrenches = np.zeros((1, 2, 6))
     wrenches[0, 0, 2], wrenches[0, 0, 3:] = fz, moment_world
-    wrenches[0, 1, 3:] = [5.0, 5.0, 0.0]  # no load: a moment alone means nothing
+    wrenches[0, 1, 2] = 1.0  # 1 N is no load (the threshold): its moment means nothing
+    wrenches[0, 1, 3:] = [5.0, 5.0, 0.0]
     frames = _frames([[0.0, 0.0]], [[0.0, 0.0]], [[0.0, 0.1]], [[0.0, -0.1]], [0.05], [-1])
     frames.pose[:, INDEX["swing_yaw"]] = 0.0
     frames.support[:, 5] = yaw  # the right swings: the left supports, turned by yaw
@@ -349,6 +364,9 @@ def test_sole_cops_turn_the_wrench_into_each_soles_heading():
     out = sole_cops(dyn, frames)
     np.testing.assert_allclose(out[0, 0], cop, atol=1e-12)
     np.testing.assert_array_equal(out[0, 1], [0.0, 0.0])
+    wrenches[0, 1, 2] = 1.5  # just above the threshold: loaded
+    out = sole_cops(PlannedDynamics(frames.t, np.zeros((1, 12)), wrenches, np.ones(1)), frames)
+    np.testing.assert_allclose(out[0, 1], [-5.0 / 1.5, 5.0 / 1.5], atol=1e-12)
 
 
 def test_the_stabiliser_with_the_feedforward_aims_at_the_planned_motions_cops(sim, walk):
