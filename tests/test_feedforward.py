@@ -423,3 +423,25 @@ def test_a_gain_case_with_the_feedforward_scores_its_stabilised_walk_with_it(sim
         paper, steps=0, simulator=sim, options=stabilised_options(sim.robot, feedforward=True)
     )
     assert score.figures["paper"]["whole_walk"] == pytest.approx(fed.criteria.whole_walk.peak)
+
+
+def test_a_tune_with_the_feedforward_writes_it_into_its_studies_and_gaits(tmp_path):
+    """``hgait tune --feedforward on``: both stages' study files say ``feedforward =
+    true``, the request in tune.json records it (so a plain tune of that folder is
+    refused), and the gaits it writes carry the flag."""
+    import json
+    import tomllib
+
+    from harmonic_gait.gait.gaitfile import load_gait
+    from harmonic_gait.tune.tuning import tune_gait
+
+    out = tmp_path / "tune"
+    kwargs = dict(out=out, trials=2, steps=3, seed=1, initial=load_preset("paper"), progress=False)
+    tune_gait(None, 0.08, feedforward=True, **kwargs)  # the paper's walk is feasible at once
+    for name in ("study-feasibility.toml", "study.toml"):
+        assert tomllib.loads((out / name).read_text())["study"]["feedforward"] is True
+    assert json.loads((out / "tune.json").read_text())["feedforward"] is True
+    assert load_gait(out / "feasibility" / "feasible_gait.toml").gait.feedforward is True
+    assert load_gait(out / "gait.toml").gait.feedforward is True
+    with pytest.raises(ConfigError):
+        tune_gait(None, 0.08, **kwargs)  # the same folder, another request

@@ -81,6 +81,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(docs/method.md §16.7); off tunes open loop, the paper's method (default: off)",
     )
     p.add_argument(
+        "--feedforward",
+        choices=("on", "off"),
+        default="off",
+        help="command the drives of every trial with the compliance feedforward "
+        "(docs/method.md §7.10); the tuned gait then says feedforward = true (default: off, "
+        "the planned angles)",
+    )
+    p.add_argument(
         "--name",
         type=value_type(Annotated[str, Field(min_length=1, max_length=200)]),
         metavar="NAME",
@@ -113,6 +121,7 @@ def run_tune(args: argparse.Namespace) -> int:
         steps=args.steps,
         seed=args.seed,
         stabiliser=args.stabiliser == "on",
+        feedforward=args.feedforward == "on",
         name=args.name,
         storage=args.storage,
         progress=not args.no_progress,

@@ -360,9 +360,11 @@ def study_document(
     vary: dict[str, list[float]],
     elements: list[dict[str, Any]],
     stabiliser: bool = False,
+    feedforward: bool = False,
 ) -> dict[str, Any]:
     """A study file's document (:mod:`harmonic_gait.tune.study`) for one stage: the
-    whole-walk criterion, speed and step fixed; closed loop when ``stabiliser``."""
+    whole-walk criterion, speed and step fixed; closed loop when ``stabiliser``, the
+    drives with the compliance feedforward when ``feedforward``."""
     return {
         "study": {
             "name": name,
@@ -376,6 +378,7 @@ def study_document(
             "objective": objective,
             "fixed": ["gait.speed", "gait.step_length", "gait.foot_spacing"],
             **({"stabiliser": True} if stabiliser else {}),
+            **({"feedforward": True} if feedforward else {}),
         },
         "criterion": {"measure": WHOLE_WALK.measure, "window": WHOLE_WALK.window},
         "vary": vary,
@@ -481,6 +484,7 @@ def tune_gait(
     steps: int = 4,
     seed: int = 1,
     stabiliser: bool = False,
+    feedforward: bool = False,
     name: str | None = None,
     storage: str | None = None,
     progress: bool = True,
@@ -506,6 +510,8 @@ def tune_gait(
             gait).
         stabiliser: simulate every trial of both stages with the robot file's
             ``[stabiliser]`` in the loop (docs/method.md §16.7); ``False``: open loop.
+        feedforward: command the drives of every trial with the compliance feedforward
+            (docs/method.md §7.10); the tuned gait then carries ``feedforward = true``.
         name: ``gait.name`` of the tuned gait (default ``<robot>-v<speed>``).
         storage: RDB URL (default ``sqlite:///OUT/study.db``).
         progress: progress bars.
@@ -548,6 +554,7 @@ def tune_gait(
         "seed": seed,
         # only when closed loop, so that open-loop tunes written before it still resume
         **({"stabiliser": True} if stabiliser else {}),
+        **({"feedforward": True} if feedforward else {}),
     }
     _check_same_request(out, request)
     budget = MAX_TRIALS if minutes is not None else (trials or 100)
@@ -585,6 +592,7 @@ def tune_gait(
         vary=vary,
         elements=elements,
         stabiliser=stabiliser,
+        feedforward=feedforward,
     )
     study1 = _write_study(out / "study-feasibility.toml", doc1)
     say(
@@ -629,6 +637,7 @@ def tune_gait(
         vary=vary,
         elements=study_elements,
         stabiliser=stabiliser,
+        feedforward=feedforward,
     )
     study2 = _write_study(out / "study.toml", doc2)
     say(f"stage 2: CMA-ES on the {WHOLE_WALK.label} from trial {r1.best_number} of stage 1")
