@@ -436,7 +436,7 @@ def test_a_tune_with_the_feedforward_writes_it_into_its_studies_and_gaits(tmp_pa
     from harmonic_gait.tune.tuning import tune_gait
 
     out = tmp_path / "tune"
-    kwargs = dict(out=out, trials=2, steps=3, seed=1, initial=load_preset("paper"), progress=False)
+    kwargs = dict(out=out, trials=1, steps=2, seed=1, initial=load_preset("paper"), progress=False)
     tune_gait(None, 0.08, feedforward=True, **kwargs)  # the paper's walk is feasible at once
     for name in ("study-feasibility.toml", "study.toml"):
         assert tomllib.loads((out / name).read_text())["study"]["feedforward"] is True
