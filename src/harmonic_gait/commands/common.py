@@ -334,3 +334,20 @@ def add_robot_argument(parser: argparse.ArgumentParser) -> None:
         type=input_file,
         help="robot file (TOML) (default: the shipped laboratory biped)",
     )
+
+
+def add_feedforward_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--feedforward on|off`` (docs/method.md §7.10): ``what`` says what it changes;
+    unset, the gait file's ``gait.feedforward`` decides (:func:`feedforward_flag`)."""
+    parser.add_argument(
+        "--feedforward",
+        choices=("on", "off"),
+        default=None,
+        help=f"{what} (docs/method.md §7.10) (default: what the gait file says, "
+        "gait.feedforward; off when unset)",
+    )
+
+
+def feedforward_flag(args: argparse.Namespace) -> bool | None:
+    """The ``--feedforward`` of :func:`add_feedforward_argument`: ``None`` when unset."""
+    return None if args.feedforward is None else args.feedforward == "on"

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 
 from harmonic_gait.commands.common import (
+    add_feedforward_argument,
     add_gait_arguments,
     add_output_file,
     add_robot_argument,
+    feedforward_flag,
     robot_and_gait,
 )
 from harmonic_gait.io import FIGURE_SUFFIXES, TABLE_SUFFIXES
@@ -22,14 +24,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_output_file(
         p, "also draw the joint angles", FIGURE_SUFFIXES, flags=("--plot",), default="none"
     )
-    p.add_argument(
-        "--feedforward",
-        choices=("on", "off"),
-        default=None,
-        help="write drive commands with the compliance feedforward instead of the planned "
-        "angles: each joint plus its planned torque over the robot file's position gain "
-        "(docs/method.md §7.10) (default: what the gait file says, gait.feedforward; off "
-        "when unset)",
+    add_feedforward_argument(
+        p,
+        "write drive commands with the compliance feedforward instead of the planned "
+        "angles: each joint plus its planned torque over the robot file's position gain",
     )
     p.set_defaults(func=run_ik)
 
@@ -44,9 +42,8 @@ def run_ik(args: argparse.Namespace) -> int:
     walk = plan_walk(gait)
     frames = walk.frames()
     traj = WholeBodyIK(robot).solve_frames(frames, gait.gait.k_h)
-    feedforward = (
-        bool(gait.gait.feedforward) if args.feedforward is None else args.feedforward == "on"
-    )
+    flag = feedforward_flag(args)
+    feedforward = bool(gait.gait.feedforward) if flag is None else flag
     written = traj
     if feedforward:
         from harmonic_gait.sim.simulation import Simulator

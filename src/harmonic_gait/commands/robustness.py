@@ -9,10 +9,12 @@ from typing import Annotated
 from pydantic import Field
 
 from harmonic_gait.commands.common import (
+    add_feedforward_argument,
     add_gait_arguments,
     add_output_folder,
     add_robot_argument,
     blame_flags,
+    feedforward_flag,
     positive_float,
     positive_int,
     robot_and_gait,
@@ -86,14 +88,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run the open loop, the stabilised walk (the robot file's [stabiliser], "
         "docs/method.md §16) or both (default: both)",
     )
-    p.add_argument(
-        "--feedforward",
-        choices=("on", "off"),
-        default=None,
-        help="command the drives of both modes with the compliance feedforward "
-        "(docs/method.md §7.10) (default: what the gait file says, gait.feedforward; off "
-        "when unset)",
-    )
+    add_feedforward_argument(p, "command the drives of both modes with the compliance feedforward")
     p.add_argument(
         "--limits",
         nargs="+",
@@ -129,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         settings = RobustnessSettings(
             steps=args.steps,
             limits=tuple(dict.fromkeys(args.limits)),
-            feedforward=None if args.feedforward is None else args.feedforward == "on",
+            feedforward=feedforward_flag(args),
             **{name: getattr(args, name) for name in _HELP},
         )
     _, gait = robot_and_gait(args)  # the workers load the robot from its file

@@ -15,10 +15,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harmonic_gait.commands.common import (
+    add_feedforward_argument,
     add_gait_arguments,
     add_output_folder,
     add_robot_argument,
     blame_flags,
+    feedforward_flag,
     gait_from_args,
     gait_on_robot,
     host_port,
@@ -133,15 +135,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
     )
     add_stabiliser_arguments(p)
-    p.add_argument(
-        "--feedforward",
-        choices=("on", "off"),
-        default=None,
-        help="command the drives with the compliance feedforward: the planned motion's joint "
+    add_feedforward_argument(
+        p,
+        "command the drives with the compliance feedforward: the planned motion's joint "
         "torques (inverse dynamics) over the position gain, so that the loaded servos hold "
-        "the planned angles (docs/method.md §7.10); open loop either way; off: the planned "
-        "angles, the paper's detailed model (default: what the gait file says, "
-        "gait.feedforward; off when unset)",
+        "the planned angles; open loop either way; off: the planned angles, the paper's "
+        "detailed model",
     )
     add_as_robot_arguments(p)
     p.set_defaults(func=run)
@@ -275,8 +274,7 @@ def run(args: argparse.Namespace) -> int:
             "--slope, --mass-scale, --com-offset and --drive-scale act on it)"
         )
     robot = load_robot(args.robot)
-    feedforward = None if args.feedforward is None else args.feedforward == "on"
-    options = stabiliser_options(args, robot, feedforward=feedforward)
+    options = stabiliser_options(args, robot, feedforward=feedforward_flag(args))
     out = check_output_folder(args.out, source="--out")
     gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)

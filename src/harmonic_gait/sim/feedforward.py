@@ -188,4 +188,4 @@ def compensated(
     )
 
 
-__all__ = ["PlannedDynamics", "compensated", "left_share", "planned_dynamics"]
+__all__ = ["PlannedDynamics", "compensated", "left_share", "planned_dynamics", "sole_cops"]
