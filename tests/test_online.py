@@ -265,11 +265,74 @@ class PolicyProbe:
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
 def test_checks_run_in_a_worker_at_idle_priority() -> None:
     # a streamer waking for its tick must take the core from a check at once
-    # (docs/streaming.md section 8.3): the check runs under SCHED_IDLE, elsewhere
+    # (docs/streaming.md section 8.3): a check during a stream runs under SCHED_IDLE, in
+    # another process (the shared worker may have run its first check in an earlier
+    # test: the second one here is a later one either way)
     own_policy = os.sched_getscheduler(0)
     gen = OnlineGenerator(load_preset("paper"), rate=20, checker=PolicyProbe())
-    with gen, pytest.raises(ConfigError, match=r"policy.*reported") as refused:
-        gen.request("speed", 0.1)
+    with gen:
+        for _ in range(2):
+            with pytest.raises(ConfigError, match=r"policy.*reported") as refused:
+                gen.request("speed", 0.1)
     worker = str(refused.value).split("policy")[1]
     assert f"{os.SCHED_IDLE}/" in worker
     assert os.sched_getscheduler(0) == own_policy  # the caller's own is untouched
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_a_fresh_worker_runs_its_first_check_at_normal_priority() -> None:
+    """The first check (the streamer's before its stream starts, prepare_checks) runs at
+    the priority the worker was started with, so that busy cores do not hold a stream's
+    start for minutes; the worker steps down to SCHED_IDLE after it."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from harmonic_gait.realtime.online import WalkState, _init_check_worker, _worker_trial
+
+    gait = load_preset("paper")
+    with ProcessPoolExecutor(
+        max_workers=1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_init_check_worker,
+    ) as pool:
+        verdicts = [
+            pool.submit(
+                _worker_trial, PolicyProbe(), gait, {}, WalkState.standing(gait), "start"
+            ).result(timeout=120)
+            for _ in range(3)
+        ]
+    policies = [v.refusal.split("policy")[1] for v in verdicts]
+    assert f"{os.sched_getscheduler(0)}/" in policies[0]
+    assert all(f"{os.SCHED_IDLE}/" in p for p in policies[1:]), policies
+
+
+def test_end_checks_ends_the_shared_worker_and_a_new_one_serves_later() -> None:
+    """``end_checks`` (the end of ``hgait stream``): the checking worker is gone at once,
+    without the shutdown it would run at idle priority, and a generator made afterwards
+    gets its verdicts from a new worker."""
+    from harmonic_gait.realtime import online
+
+    gen = OnlineGenerator(load_preset("paper"), rate=20)
+    with gen:
+        gen.prepare_checks()
+    pids = list(online._shared_executor()._processes)
+    assert len(pids) == 1
+    online.end_checks()
+    deadline = time.monotonic() + 30.0
+    while _alive(pids[0]) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not _alive(pids[0])
+    online.end_checks()  # nothing runs: nothing to do
+    again = OnlineGenerator(load_preset("paper"), rate=20)
+    with again:
+        assert again.request("speed", 0.1) == "speed = 0.1 from the next module"
+    assert list(online._shared_executor()._processes) != pids
+
+
+def _alive(pid: int) -> bool:
+    """The process runs and is not a zombie (``/proc``, Linux)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False

@@ -193,7 +193,7 @@ SENSOR_PORT = 9872
 
 
 def run_stream(args: argparse.Namespace) -> int:
-    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator, end_checks
     from harmonic_gait.realtime.streaming import check_port, check_rate, check_seconds, stream
 
     host, port = parse_host_port(args.to, "--to")
@@ -211,6 +211,7 @@ def run_stream(args: argparse.Namespace) -> int:
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
+        stack.callback(end_checks)  # last: the worker's own exit would wait at idle priority
         gen = stack.enter_context(
             OnlineGenerator(
                 gait,

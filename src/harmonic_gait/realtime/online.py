@@ -143,22 +143,47 @@ def trial_module(
 
 
 def _init_check_worker() -> None:
-    """Set up the checking worker: Ctrl-C is the parent's, CPU time is the pacing loop's.
-
-    The worker ignores ``SIGINT`` (it ends when the parent closes it) and runs at the
-    lowest CPU priority there is: ``SCHED_IDLE`` on Linux, else ``nice`` 19. A check
-    then uses only CPU time that nothing else needs, and a streamer waking up for its
-    next tick takes the core from it at once instead of waiting for its time slice
-    (at normal priority a check made ticks 1-9 ms late; docs/streaming.md section 8.3).
-    Lowering one's own priority needs no privilege; where it is refused the worker
-    runs as it is.
-    """
+    """Set up the checking worker: Ctrl-C is the parent's (the worker ignores ``SIGINT``
+    and ends when the parent closes it). Its priority is lowered after its first check
+    (:func:`_worker_trial`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+_STEPPED_DOWN = False
+"""In the checking worker: its priority has been lowered (:func:`_worker_trial`)."""
+
+
+def _worker_trial(
+    checker: ModuleChecker | None,
+    gait: Gait,
+    overrides: dict[str, Any],
+    state: WalkState,
+    kind: ModuleKind,
+) -> TrialVerdict:
+    """:func:`trial_module` in the checking worker; after it, the worker steps down once
+    to the lowest CPU priority there is: ``SCHED_IDLE`` on Linux, else ``nice`` 19.
+
+    A check during a stream then uses only CPU time that nothing else needs, and a
+    streamer waking up for its next tick takes the core from it at once instead of
+    waiting for its time slice (at normal priority a check made ticks 1-9 ms late;
+    docs/streaming.md section 8.3). The first check, which a streamer runs before its
+    stream starts (:meth:`OnlineGenerator.prepare_checks`: the worker's start-up and the
+    current parameters), runs at normal priority: at idle priority, on a machine whose
+    cores are busy with other work, the start would wait for minutes (0.3 % of a core).
+    Lowering one's own priority needs no privilege; where it is refused the worker runs
+    as it is.
+    """
+    global _STEPPED_DOWN
     try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):  # not Linux
-        with contextlib.suppress(OSError):
-            os.nice(19)
+        return trial_module(checker, gait, overrides, state, kind)
+    finally:
+        if not _STEPPED_DOWN:
+            _STEPPED_DOWN = True
+            try:
+                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            except (AttributeError, OSError):  # not Linux
+                with contextlib.suppress(OSError):
+                    os.nice(19)
 
 
 @functools.cache
@@ -169,6 +194,26 @@ def _shared_executor() -> ProcessPoolExecutor:
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_check_worker,
     )
+
+
+def end_checks() -> None:
+    """End the shared checking worker now, if it runs (a command's last step).
+
+    Its own shutdown, at the idle priority it steps down to (:func:`_worker_trial`), waits
+    for a CPU no other process wants: with two other processes holding both cores of a
+    2-core machine, ``hgait stream`` took 50 s to exit after its stream had ended. The
+    worker holds nothing to save, so it is terminated (``SIGTERM``); a generator created
+    later starts a new one.
+    """
+    if _shared_executor.cache_info().currsize == 0:
+        return
+    executor = _shared_executor()
+    _shared_executor.cache_clear()
+    # its worker processes (CPython's executor keeps them by pid; nothing else is touched)
+    workers: dict[int, Any] = getattr(executor, "_processes", None) or {}
+    for process in list(workers.values()):
+        process.terminate()
+    executor.shutdown(wait=True, cancel_futures=True)
 
 
 @dataclass(frozen=True)
@@ -364,8 +409,12 @@ class OnlineGenerator:
         job = self._jobs[0]
         overrides = {**self._pending.overrides, job.key: job.number}
         state, kind = self._next_start()
-        executor = self._executor or _shared_executor()
-        verdict = executor.submit(trial_module, self.checker, self.gait, overrides, state, kind)
+        executor: Executor
+        if self._executor is None:  # the shared worker: it steps down after its first check
+            executor, trial = _shared_executor(), _worker_trial
+        else:
+            executor, trial = self._executor, trial_module
+        verdict = executor.submit(trial, self.checker, self.gait, overrides, state, kind)
         self._trial = _Trial(job, self._epoch, attempt, overrides, verdict)
 
     def _poll_trial(self) -> None:
