@@ -111,11 +111,16 @@ def evaluate_element(
         acc = np.zeros_like(x)
         return pos, vel, acc
     w = math.pi / T
-    phase = w * np.clip(x, 0.0, T)
     a = 0.5 * H
-    pos = np.where(after, H, np.where(inside, a * (1.0 - np.cos(phase)), 0.0))
-    vel = np.where(inside, a * w * np.sin(phase), 0.0)
-    acc = np.where(inside, a * w * w * np.cos(phase), 0.0)
+    # the harmonic is evaluated inside the window only (cos once, for s and s'')
+    phase = w * np.minimum(x[inside], T)  # as the clip of the window: x < T by an ulp
+    cos = np.cos(phase)
+    pos = np.where(after, H, 0.0)
+    pos[inside] = a * (1.0 - cos)
+    vel = np.zeros_like(x)
+    vel[inside] = a * w * np.sin(phase)
+    acc = np.zeros_like(x)
+    acc[inside] = a * w * w * cos
     return pos, vel, acc
 
 
