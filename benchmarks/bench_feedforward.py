@@ -1,4 +1,4 @@
-"""Benchmark of the compliance feedforward (docs/method.md §7.10).
+"""Benchmark of the compliance feedforward and the dynamics filter (docs/method.md §7.10, §7.11).
 
 Measures, on the laboratory biped and the paper walk (10 steady steps by default):
 
@@ -7,12 +7,14 @@ Measures, on the laboratory biped and the paper walk (10 steady steps by default
   ``--repeat`` runs, wall and CPU time;
 * the real-time factor of the open-loop simulation with and without the feedforward
   (``SimulationResult.realtime_factor``: the feedforward's inverse dynamics is part of
-  the simulation's wall time), interleaved run by run.
+  the simulation's wall time), interleaved run by run;
+* the dynamics filter (:func:`~harmonic_gait.sim.dynamics_filter.filter_cop`, ``--bound``,
+  3 cm by default) of the whole walk: its passes and wall time, median of ``--repeat``.
 
 No target is set by an issue; the figure to watch is the inverse dynamics' share of a
 run (it is computed once per walk, not per step).
 
-Run: ``python benchmarks/bench_feedforward.py [--steps N] [--repeat R]``.
+Run: ``python benchmarks/bench_feedforward.py [--steps N] [--repeat R] [--bound M]``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.dynamics_filter import filter_cop
 from harmonic_gait.sim.feedforward import planned_dynamics
 from harmonic_gait.sim.simulation import SimOptions, Simulator, plan_trajectory
 
@@ -33,6 +36,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10, help="steady steps (default: 10)")
     parser.add_argument("--repeat", type=int, default=5, help="runs per figure (default: 5)")
+    parser.add_argument(
+        "--bound", type=float, default=0.03, help="the filter's CoP bound in m (default: 0.03)"
+    )
     args = parser.parse_args()
 
     robot = load_robot()
@@ -62,6 +68,22 @@ def main() -> None:
             factors[ff].append(res.realtime_factor)
     for ff, label in ((False, "planned angles"), (True, "compliance feedforward")):
         print(f"open-loop simulation, {label}: median {np.median(factors[ff]):.1f}x real time")
+    filter_wall = []
+    for _ in range(args.repeat):
+        w0 = time.perf_counter()
+        filtered = filter_cop(
+            sim.nominal_model,
+            robot,
+            planned.frames,
+            planned.trajectory,
+            planned.walk.gait.gait.k_h,
+            args.bound,
+        )
+        filter_wall.append(time.perf_counter() - w0)
+    print(
+        f"dynamics filter at {1000 * args.bound:g} mm: {filtered.passes} passes, median "
+        f"{np.median(filter_wall):.2f} s wall for the walk's {n} frames"
+    )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -1,13 +1,54 @@
-"""Fixtures shared by several test files (computed once per session)."""
+"""Fixtures shared by several test files (computed once per session), and the marks that
+split the README's test command into a parallel part and a serial one."""
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import pytest
 
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import load_robot
+
+SERIAL_MODULES = frozenset(
+    {
+        "test_as_robot.py",
+        "test_bad_input.py",
+        "test_design.py",
+        "test_online.py",
+        "test_sensor_datagrams.py",
+        "test_stream_cli.py",
+        "test_streaming.py",
+    }
+)
+"""Test files whose tests need the machine to themselves, marked ``serial``: real-time
+streams, the online generator's parameter checks (its worker runs at idle priority once
+it has started, docs/streaming.md section 3, and gets no CPU while two other processes
+hold both cores), and ports picked free and then bound by a child process. The README's
+test command runs them after the others, in one process (``-m serial``), and the rest
+on two workers (``-n 2 -m "not serial"``)."""
+
+SERIAL_FIXTURES = frozenset({"postgres"})
+"""A test using one of these fixtures is ``serial`` too: the PostgreSQL server binds a
+port picked free."""
+
+GROUPED_FIXTURES = {"paper_fit": "paper_fit"}
+"""A test using one of these fixtures joins that xdist group (``--dist loadgroup``): the
+session-wide harmonic fit (25 s) is computed once, on one worker."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark the tests of :data:`SERIAL_MODULES` and :data:`SERIAL_FIXTURES` ``serial`` and
+    put the users of :data:`GROUPED_FIXTURES` into their xdist group (before ``-m``
+    selects; without ``-n`` the groups change nothing)."""
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if Path(str(item.fspath)).name in SERIAL_MODULES or names & SERIAL_FIXTURES:
+            item.add_marker(pytest.mark.serial)
+        for name in names & set(GROUPED_FIXTURES):
+            item.add_marker(pytest.mark.xdist_group(GROUPED_FIXTURES[name]))
 
 
 @pytest.fixture(scope="session")
@@ -18,6 +59,23 @@ def paper_fit():
     from harmonic_gait.simplified.fit import fit_gait
 
     return fit_gait(load_preset("paper"), robot=load_robot())
+
+
+@pytest.fixture(scope="session")
+def lab_simulator():
+    """A simulator of the laboratory biped, its scene compiled once (every run settles
+    from its own initial state, so runs do not see each other)."""
+    from harmonic_gait.sim.simulation import Simulator
+
+    return Simulator(load_robot())
+
+
+@pytest.fixture(scope="session")
+def paper_one_step(lab_simulator):
+    """The paper's walk with one steady step on the laboratory biped: frames and IK."""
+    from harmonic_gait.sim.simulation import plan_trajectory
+
+    return plan_trajectory(load_preset("paper"), lab_simulator.robot, steps=1)
 
 
 @pytest.fixture

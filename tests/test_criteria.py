@@ -276,6 +276,7 @@ def test_standing_without_a_plan_gives_reasons_not_nan() -> None:
         "steady_mean_speed_mps",
         "stabiliser",
         "sensor_noise",
+        "cop_bound_m",
     }
     assert set(summary["null_reasons"]) == nulls
     assert summary["null_reasons"]["stabiliser"] == "open loop (no stabiliser)"

@@ -17,23 +17,22 @@ from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.frames import Frames
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import INDEX, N_COMPONENTS
-from harmonic_gait.robot.robotfile import SOLE_SITE, load_robot
+from harmonic_gait.robot.robotfile import SOLE_SITE
 from harmonic_gait.sim.drives import hermite
 from harmonic_gait.sim.feedforward import compensated, left_share, planned_dynamics
-from harmonic_gait.sim.simulation import SimOptions, Simulator, plan_trajectory
+from harmonic_gait.sim.simulation import SimOptions, plan_trajectory
 
 G = 9.81
 
 
 @pytest.fixture(scope="module")
-def sim():
-    return Simulator(load_robot())
+def sim(lab_simulator):
+    return lab_simulator
 
 
 @pytest.fixture(scope="module")
-def walk(sim):
-    """The paper's walk with one steady step, its frames and IK."""
-    return plan_trajectory(load_preset("paper"), sim.robot, steps=1)
+def walk(paper_one_step):
+    return paper_one_step
 
 
 @pytest.fixture(scope="module")
@@ -418,11 +417,17 @@ def test_a_gain_case_with_the_feedforward_scores_its_stabilised_walk_with_it(sim
     case.prepare(sim.robot)
     plain = simulate_walk(paper, steps=0, simulator=sim)
     assert case.open_whole_walk == pytest.approx(plain.criteria.whole_walk.peak)
-    score = score_gains(stabiliser_config(sim.robot), [case])
+    # the searched DCM gain and CoP weight are those of the feedforward loop (§16.9): a
+    # table whose plain keys equal its feedforward keys scores the default loop
+    config = stabiliser_config(sim.robot).with_feedforward()
+    score = score_gains(config, [case])
     fed = simulate_walk(
         paper, steps=0, simulator=sim, options=stabilised_options(sim.robot, feedforward=True)
     )
     assert score.figures["paper"]["whole_walk"] == pytest.approx(fed.criteria.whole_walk.peak)
+    # ... and another searched DCM gain does change the scored walk
+    other = score_gains(config.model_copy(update={"dcm_gain": 4.0}), [case])
+    assert abs(other.figures["paper"]["whole_walk"] - fed.criteria.whole_walk.peak) > 1.0
 
 
 def test_a_tune_with_the_feedforward_writes_it_into_its_studies_and_gaits(tmp_path):
@@ -445,3 +450,35 @@ def test_a_tune_with_the_feedforward_writes_it_into_its_studies_and_gaits(tmp_pa
     assert load_gait(out / "gait.toml").gait.feedforward is True
     with pytest.raises(ConfigError):
         tune_gait(None, 0.08, **kwargs)  # the same folder, another request
+
+
+def test_the_loop_on_feedforward_drives_runs_the_feedforward_gains(sim):
+    """Closed loop with the feedforward, the DCM gain and CoP weight are the table's
+    ``feedforward_`` keys (§16.9): two tables that differ only in their plain keys walk
+    the same, bit for bit, and the result records the gains that ran; without the
+    feedforward the plain keys are those that run, and the two tables walk apart."""
+    from harmonic_gait.control.stabiliser import stabiliser_config
+
+    base = stabiliser_config(sim.robot)
+    other = base.model_copy(update={"dcm_gain": 0.5, "planned_cop_weight": 0.0})
+    paper = load_preset("paper")
+
+    def run(config, feedforward):
+        opts = SimOptions(stabiliser=config, feedforward=feedforward)
+        trajectory, plan = _short(sim, paper)
+        return sim.run(trajectory, **plan, options=opts)
+
+    a, b = run(base, True), run(other, True)
+    np.testing.assert_array_equal(a.series.foot_moment, b.series.foot_moment)
+    assert a.stabiliser.dcm_gain == base.feedforward_dcm_gain
+    assert a.stabiliser.planned_cop_weight == base.feedforward_cop_weight
+    c, d = run(base, False), run(other, False)
+    assert c.stabiliser.dcm_gain == base.dcm_gain
+    n = min(len(c.series), len(d.series))  # (the weak table may fall)
+    assert np.abs(c.series.foot_moment[:n] - d.series.foot_moment[:n]).max() > 1.0
+
+
+def _short(sim, gait):
+    """The trajectory of ``gait`` with no steady step, and its frames and walk."""
+    planned = plan_trajectory(gait, sim.robot, steps=0)
+    return planned.trajectory, {"frames": planned.frames, "walk": planned.walk}

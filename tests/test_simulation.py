@@ -402,6 +402,7 @@ def test_summary_and_files(paper_walk, tmp_path):
         **{k: "no fall" for k in ("fall_time_s", "fall_cause", "fall_detail")},
         "stabiliser": "open loop (no stabiliser)",
         "sensor_noise": "open loop (no sensors read)",
+        "cop_bound_m": "no dynamics filter (the frames' CoM)",
     }
     header = (tmp_path / "series.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["t", "module", "swing_side", "single_support"]

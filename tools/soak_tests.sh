@@ -19,7 +19,12 @@ trap 'kill $busy' EXIT
 echo "soak of $(git log --oneline -1) in $clone, logs in $logs"
 for i in $(seq 1 "$n"); do
   start=$(date +%s)
-  python -m pytest -q -p no:cacheprovider "$@" > "$logs/run_$i.log" 2>&1
+  if [ $# -gt 0 ]; then
+    python -m pytest -q -p no:cacheprovider "$@" > "$logs/run_$i.log" 2>&1
+  else
+    python -m pytest -n 2 --dist loadgroup -m "not serial" -q -p no:cacheprovider > "$logs/run_$i.log" 2>&1 \
+      && python -m pytest -m serial -q -p no:cacheprovider >> "$logs/run_$i.log" 2>&1
+  fi
   rc=$?
   echo "run $i rc=$rc wall=$(( $(date +%s) - start ))s $(tail -1 "$logs/run_$i.log")" | tee -a "$logs/summary.log"
   [ "$rc" -ne 0 ] && exit "$rc"

@@ -23,9 +23,15 @@ from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import Robot, load_robot
+from harmonic_gait.sim.dynamics_filter import filter_cop
 from harmonic_gait.sim.simulation import Simulator, stabilised_options
 from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 from harmonic_gait.viz.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
+
+COP_BOUND = 0.03
+"""The dynamics filter's bound of the main job's closed loop in [m] (docs/method.md §7.11):
+every loaded sole's planned CoP within 3 cm of its centre, a third of the way to the
+edge of the laboratory biped's 0.32 x 0.18 m sole across, a fifth along."""
 
 
 @dataclass
@@ -53,11 +59,13 @@ def run_paper_job(
 ) -> JobResult:
     """Plan, evaluate and check a walk (default: the paper preset), writing into ``out``.
 
-    The walk is simulated three times: open loop (the paper's detailed model,
+    The walk is simulated four times: open loop (the paper's detailed model,
     ``simulation``), open loop with the compliance feedforward (docs/method.md §7.10,
-    ``simulation_feedforward``, figures ``*_feedforward.png``) and with the robot file's
+    ``simulation_feedforward``, figures ``*_feedforward.png``), with the robot file's
     stabiliser in the loop (docs/method.md §16, ``simulation_stabilised``, figures
-    ``*_stabilised.png``). Their figures in
+    ``*_stabilised.png``), and the whole closed loop: the stabiliser on feedforward drives,
+    on the plan of the dynamics filter with the bound :data:`COP_BOUND` (§7.11, §16.9,
+    ``simulation_closed_loop``, figures ``*_closed_loop.png``). Their figures in
     ``summary.json`` and on the console are
     :meth:`~harmonic_gait.sim.simulation.SimulationResult.summary`'s: the whole walk and
     its single support (docs/method.md §8).
@@ -119,18 +127,31 @@ def run_paper_job(
     )
 
     sim = Simulator(robot_model)
-    for key, suffix, options in (
-        ("simulation", "", stabilised_options(robot_model, stabiliser=False)),
+    filtered = filter_cop(sim.nominal_model, robot_model, frames, traj, gait.gait.k_h, COP_BOUND)
+    for key, suffix, options, (plan_traj, plan_frames) in (
+        ("simulation", "", stabilised_options(robot_model, stabiliser=False), (traj, frames)),
         (
             "simulation_feedforward",
             "_feedforward",
             stabilised_options(robot_model, stabiliser=False, feedforward=True),
+            (traj, frames),
         ),
-        ("simulation_stabilised", "_stabilised", stabilised_options(robot_model)),
+        (
+            "simulation_stabilised",
+            "_stabilised",
+            stabilised_options(robot_model),
+            (traj, frames),
+        ),
+        (
+            "simulation_closed_loop",
+            "_closed_loop",
+            stabilised_options(robot_model, feedforward=True),
+            (filtered.trajectory, filtered.frames),
+        ),
     ):
         sim_result = sim.run(
-            traj,
-            frames=frames,
+            plan_traj,
+            frames=plan_frames,
             walk=walk,
             options=options,
             gait_name=gait.gait.name,
@@ -143,7 +164,7 @@ def run_paper_job(
             plot_fig9_comparison(sim_result, out / f"fig9_comparison{suffix}.png"),
         ]
         result.summary[key] = sim_result.summary()
-        label = f"{key.replace('_', ' (')}{')' if suffix else ''}"
+        label = f"{key.replace('_', ' (', 1).replace('_', ' ')}{')' if suffix else ''}"
         first, *rest = sim_result.headline()
         log(f"{label}: {first}")
         for line in rest:

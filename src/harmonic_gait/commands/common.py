@@ -351,3 +351,16 @@ def add_feedforward_argument(parser: argparse.ArgumentParser, what: str) -> None
 def feedforward_flag(args: argparse.Namespace) -> bool | None:
     """The ``--feedforward`` of :func:`add_feedforward_argument`: ``None`` when unset."""
     return None if args.feedforward is None else args.feedforward == "on"
+
+
+def add_cop_bound_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--cop-bound M`` (docs/method.md §7.11): ``what`` says what it plans."""
+    parser.add_argument(
+        "--cop-bound",
+        type=positive_float,
+        default=None,
+        metavar="M",
+        help=f"{what}: the dynamics filter moves the planned CoM so that the planned "
+        "motion's centre of pressure (its inverse dynamics) stays within M metres of each "
+        "loaded sole's centre, e.g. 0.03 (docs/method.md §7.11) (default: the gait's CoM)",
+    )

@@ -9,6 +9,7 @@ from typing import Annotated
 from pydantic import Field
 
 from harmonic_gait.commands.common import (
+    add_cop_bound_argument,
     add_feedforward_argument,
     add_gait_arguments,
     add_output_folder,
@@ -89,6 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "docs/method.md §16) or both (default: both)",
     )
     add_feedforward_argument(p, "command the drives of both modes with the compliance feedforward")
+    add_cop_bound_argument(p, "plan the walk of both modes through the dynamics filter")
     p.add_argument(
         "--limits",
         nargs="+",
@@ -125,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             steps=args.steps,
             limits=tuple(dict.fromkeys(args.limits)),
             feedforward=feedforward_flag(args),
+            cop_bound=args.cop_bound,
             **{name: getattr(args, name) for name in _HELP},
         )
     _, gait = robot_and_gait(args)  # the workers load the robot from its file

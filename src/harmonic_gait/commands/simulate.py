@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harmonic_gait.commands.common import (
+    add_cop_bound_argument,
     add_feedforward_argument,
     add_gait_arguments,
     add_output_folder,
@@ -142,6 +143,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "the planned angles; open loop either way; off: the planned angles, the paper's "
         "detailed model",
     )
+    add_cop_bound_argument(p, "plan the walk's CoM through the dynamics filter")
     add_as_robot_arguments(p)
     p.set_defaults(func=run)
 
@@ -268,13 +270,22 @@ def run(args: argparse.Namespace) -> int:
             "on",
             "not with --as-robot: the robot is commanded by the streamer's frames",
         )
+    if args.as_robot is not None and args.cop_bound is not None:
+        raise ConfigError(
+            "--cop-bound",
+            "cop_bound",
+            args.cop_bound,
+            "not with --as-robot: the robot is commanded by the streamer's frames",
+        )
     if args.as_robot is not None and args.push:
         raise HarmonicGaitError(
             "--push: not with --as-robot (the robot played over UDP takes no push yet; "
             "--slope, --mass-scale, --com-offset and --drive-scale act on it)"
         )
     robot = load_robot(args.robot)
-    options = stabiliser_options(args, robot, feedforward=feedforward_flag(args))
+    options = stabiliser_options(
+        args, robot, feedforward=feedforward_flag(args), cop_bound=args.cop_bound
+    )
     out = check_output_folder(args.out, source="--out")
     gait = gait_on_robot(args, gait_from_args(args), robot)
     walk = plan_walk(gait)

@@ -127,6 +127,11 @@ class StabiliserConfig(BaseModel):
         swing_bias_time: time constant :math:`T_c` in [s] of the slowly tracked attitude
             error the swing-foot terms leave out (a slope, a sagging heavy body: not a
             push); 0 uses the DCM term's error (less ``attitude_bias_time``'s bias).
+        feedforward_dcm_gain, feedforward_cop_weight: :math:`k_\\xi` and :math:`w_p` when
+            the drives have the compliance feedforward (docs/method.md §16.9,
+            :meth:`with_feedforward`): the planned CoPs are then those of the planned
+            motion's inverse dynamics, which the robot does stand on, and the feet aim
+            at them in full.
     """
 
     model_config = _STRICT
@@ -156,6 +161,19 @@ class StabiliserConfig(BaseModel):
     step_rate: float = Field(default=0.5, gt=0.0)
     swing_bias_time: float = Field(default=5.0, ge=0.0)
     land_gain: float = Field(default=15.0, ge=0.0)
+    feedforward_dcm_gain: float = Field(default=1.5, ge=0.0)
+    feedforward_cop_weight: float = Field(default=1.0, ge=0.0, le=1.0)
+
+    def with_feedforward(self) -> StabiliserConfig:
+        """The gains of a loop whose drives have the compliance feedforward: ``dcm_gain``
+        and ``planned_cop_weight`` replaced by ``feedforward_dcm_gain`` and
+        ``feedforward_cop_weight`` (docs/method.md §16.9)."""
+        return self.model_copy(
+            update={
+                "dcm_gain": self.feedforward_dcm_gain,
+                "planned_cop_weight": self.feedforward_cop_weight,
+            }
+        )
 
     @classmethod
     def from_table(cls, table: dict[str, Any], source: str = "<robot file>") -> StabiliserConfig:

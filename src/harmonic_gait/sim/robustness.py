@@ -100,6 +100,8 @@ class RobustnessSettings:
             others are ``null`` in ``robustness.json``.
         feedforward: command the drives of both modes with the compliance feedforward
             (docs/method.md §7.10); ``None``: what the gait says (``gait.feedforward``).
+        cop_bound: plan the walk of both modes through the dynamics filter with this
+            bound in [m] (docs/method.md §7.11); ``None``: the frames' CoM.
     """
 
     steps: int = 5
@@ -113,6 +115,7 @@ class RobustnessSettings:
     scale_tolerance: float = 0.02
     limits: tuple[str, ...] = tuple(LIMITS)
     feedforward: bool | None = None
+    cop_bound: float | None = None
 
     def __post_init__(self) -> None:
         unknown = [name for name in self.limits if name not in LIMITS]
@@ -418,15 +421,18 @@ _WORKER: _Case | None = None
 
 
 def _prepare(gait: Gait, robot_file: str | None, settings: RobustnessSettings) -> _Case:
-    from harmonic_gait.gait.walk import plan_walk
-    from harmonic_gait.robot.ik import WholeBodyIK
     from harmonic_gait.robot.robotfile import load_robot
+    from harmonic_gait.sim.simulation import plan_trajectory
 
     robot = load_robot(robot_file)
-    walk = plan_walk(gait, settings.steps)
-    frames = walk.frames()
-    trajectory = WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
-    return _Case(walk, frames, trajectory, robot, push_times(walk, frames), settings)
+    nominal = Simulator(robot)
+    planned = plan_trajectory(
+        gait, robot, steps=settings.steps, cop_bound=settings.cop_bound, model=nominal.model
+    )
+    walk, frames = planned.walk, planned.frames
+    case = _Case(walk, frames, planned.trajectory, robot, push_times(walk, frames), settings)
+    case.simulators[Perturbations()] = nominal
+    return case
 
 
 def _init_worker(gait: Gait, robot_file: str | None, settings: RobustnessSettings) -> None:
@@ -538,6 +544,12 @@ class RobustnessReport:
                 "Both modes command the drives with the compliance feedforward "
                 "(docs/method.md §7.10). "
                 if self.feedforward
+                else ""
+            )
+            + (
+                f"Both modes walk the plan of the dynamics filter, CoP bound "
+                f"{1000 * s.cop_bound:g} mm (docs/method.md §7.11). "
+                if s.cop_bound is not None
                 else ""
             )
             + f"Wall time {self.wall_time:.0f} s.",

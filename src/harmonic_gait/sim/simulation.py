@@ -76,6 +76,7 @@ from harmonic_gait.sim.drives import (
     slew_limit,
     slew_rows,
 )
+from harmonic_gait.sim.dynamics_filter import filter_cop
 from harmonic_gait.sim.feedforward import PlannedDynamics, compensated, planned_dynamics, sole_cops
 from harmonic_gait.sim.perturbations import WRENCH_SIZE, Perturbations, base_wrench
 from harmonic_gait.sim.series import SimSeries
@@ -166,6 +167,11 @@ class SimOptions:
             planned joint angles, as the paper's detailed model does; ``None``: what the
             gait says (``gait.feedforward``) when :func:`simulate_walk` plans it, else
             ``False``.
+        cop_bound: plan the CoM by the dynamics filter of
+            :mod:`~harmonic_gait.sim.dynamics_filter` so that every loaded foot's planned
+            CoP stays within this distance in [m] of its sole centre (docs/method.md
+            §7.11); ``None``: the frames' CoM. Read by :func:`simulate_walk` when it plans
+            (:meth:`Simulator.run` replays the trajectory it is given).
     """
 
     config: SimulationConfig | None = None
@@ -181,6 +187,7 @@ class SimOptions:
     sensor_seed: int = 0
     perturbations: Perturbations = field(default_factory=Perturbations)
     feedforward: bool | None = None
+    cop_bound: float | None = None
 
 
 @dataclass(frozen=True)
@@ -225,6 +232,8 @@ class SimulationResult:
         perturbations: what was perturbed (docs/method.md §17).
         feedforward: the drives were commanded with the compliance feedforward
             (docs/method.md §7.10).
+        cop_bound: the bound in [m] of the dynamics filter the trajectory was planned
+            with (docs/method.md §7.11), ``None`` when it was not.
     """
 
     status: Literal["completed", "fell"]
@@ -245,11 +254,15 @@ class SimulationResult:
     sensor_latency: int = 0
     perturbations: Perturbations = field(default_factory=Perturbations)
     feedforward: bool = False
+    cop_bound: float | None = None
 
     def loop_description(self) -> str:
         """``open loop`` or ``stabilised (500 Hz, sensor noise ..., latency 2 ticks)``, with
-        ``, compliance feedforward`` when the drives had it."""
+        ``, compliance feedforward`` when the drives had it and ``, CoP bound 30 mm`` when
+        the plan was filtered."""
         ff = ", compliance feedforward" if self.feedforward else ""
+        if self.cop_bound is not None:
+            ff += f", CoP bound {1000 * self.cop_bound:g} mm"
         if self.stabiliser is None:
             return "open loop" + ff
         parts = [f"{self.stabiliser.rate:g} Hz"]
@@ -316,6 +329,7 @@ class SimulationResult:
             "realtime_factor": self.realtime_factor,
             "stabilised": self.stabiliser is not None,
             "feedforward": self.feedforward,
+            "cop_bound_m": self.cop_bound,
             "wall_time_s": dict(self.wall_time),
             "velocity_limit_hits": self.velocity_limit_hits,
             "perturbations": self.perturbations.as_dict(),
@@ -341,6 +355,8 @@ class SimulationResult:
             return "open loop (no stabiliser)"
         if key == "sensor_noise":
             return "open loop (no sensors read)"
+        if key == "cop_bound_m":
+            return "no dynamics filter (the frames' CoM)"
         return self.criteria.null_reasons.get(_SUMMARY_SOURCES.get(key, key), "not computed")
 
     def headline(self) -> list[str]:
@@ -810,7 +826,11 @@ class Simulator:
         if opts.stabiliser is None:
             series, fall = self._walk(state, warm, ctrl, plan, opts, duration, wrench)
         else:
-            every = self._steps_per_tick(opts.stabiliser)
+            cfg = opts.stabiliser
+            if opts.feedforward:  # the loop's gains on feedforward drives (§16.9)
+                cfg = cfg.with_feedforward()
+                opts = replace(opts, stabiliser=cfg)
+            every = self._steps_per_tick(cfg)
             control = ControlPlan.build(  # the plan at the ticks only: steps 0, every, ...
                 trajectory,
                 frames,
@@ -921,6 +941,7 @@ class Simulator:
             sensor_latency=opts.sensor_latency if opts.stabiliser else 0,
             perturbations=opts.perturbations,
             feedforward=bool(opts.feedforward),
+            cop_bound=_cop_bound_of(trajectory),
         )
 
     def measure_recording(
@@ -1750,7 +1771,8 @@ def simulate_walk(
         robot: a loaded robot, a robot file, or ``None`` for the laboratory biped.
         steps: steady steps when planning from a gait (default: the gait's).
         options: run options (physics from the robot file unless ``options.config``;
-            the gait's ``feedforward`` unless ``options.feedforward`` is set).
+            the gait's ``feedforward`` unless ``options.feedforward`` is set; the CoM
+            planned through the dynamics filter when ``options.cop_bound`` is set).
         simulator: a prebuilt :class:`Simulator` to reuse in a loop (its robot and
             config win over ``robot`` and ``options.config``; its model perturbations must
             be ``options.perturbations`` without the pushes).
@@ -1761,7 +1783,14 @@ def simulate_walk(
     """
     opts = options or SimOptions()
     sim = simulator or Simulator(_as_robot(robot), opts.config, opts.perturbations)
-    planned = plan_trajectory(gait_or_walk, sim.robot, steps=steps, rate=opts.rate)
+    planned = plan_trajectory(
+        gait_or_walk,
+        sim.robot,
+        steps=steps,
+        rate=opts.rate,
+        cop_bound=opts.cop_bound,
+        model=sim.nominal_model,
+    )
     if opts.feedforward is None:
         opts = replace(opts, feedforward=bool(planned.walk.gait.gait.feedforward))
     return sim.run(
@@ -1792,7 +1821,13 @@ class PlannedWalk:
 
 
 def plan_trajectory(
-    gait_or_walk: Gait | Walk, robot: Robot, *, steps: int | None = None, rate: float | None = None
+    gait_or_walk: Gait | Walk,
+    robot: Robot,
+    *,
+    steps: int | None = None,
+    rate: float | None = None,
+    cop_bound: float | None = None,
+    model: mujoco.MjModel | None = None,
 ) -> PlannedWalk:
     """Plan (if given a gait) and solve IK of a walk on ``robot`` (docs/method.md §6).
 
@@ -1801,10 +1836,14 @@ def plan_trajectory(
         robot: the loaded robot.
         steps: steady steps when planning from a gait (default: the gait's).
         rate: frame rate in [Hz] (default: the gait's).
+        cop_bound: run the dynamics filter with this bound in [m] (docs/method.md §7.11):
+            the frames and trajectory returned are the filtered ones.
+        model: the model of the filter's inverse dynamics (default: the robot's own; a
+            :class:`Simulator`'s ``nominal_model`` to match its feedforward).
 
     Raises:
         UnreachablePoseError: IK cannot reach a frame.
-        ConfigError, GaitError: the gait cannot be planned.
+        ConfigError, GaitError: the gait cannot be planned; ``cop_bound`` not > 0.
     """
     from harmonic_gait.gait.walk import Walk, plan_walk
     from harmonic_gait.robot.ik import WholeBodyIK
@@ -1812,8 +1851,20 @@ def plan_trajectory(
     walk = gait_or_walk if isinstance(gait_or_walk, Walk) else plan_walk(gait_or_walk, steps)
     frames = walk.frames(rate)
     t_ik = time.perf_counter()
-    trajectory = WholeBodyIK(robot).solve_frames(frames, walk.gait.gait.k_h)
+    k_h = walk.gait.gait.k_h
+    trajectory = WholeBodyIK(robot).solve_frames(frames, k_h)
+    if cop_bound is not None:
+        filtered = filter_cop(
+            robot.model if model is None else model, robot, frames, trajectory, k_h, cop_bound
+        )
+        frames, trajectory = filtered.frames, filtered.trajectory
     return PlannedWalk(walk, frames, trajectory, time.perf_counter() - t_ik)
+
+
+def _cop_bound_of(trajectory: JointTrajectory) -> float | None:
+    """The dynamics filter's bound a trajectory was planned with, [m] (``None``: none)."""
+    bound = trajectory.meta.get("cop_bound")
+    return float(bound) if isinstance(bound, float | int) else None
 
 
 __all__ = [

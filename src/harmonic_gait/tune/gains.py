@@ -187,7 +187,16 @@ def score_gains(
         if not case.prepared:
             raise ConfigError("<library call>", "GainCase", case.label, "prepare() it first")
         opts = SimOptions(
-            stabiliser=config,
+            # with the feedforward the loop runs feedforward_dcm_gain and _cop_weight
+            # (StabiliserConfig.with_feedforward): the searched values go there
+            stabiliser=config.model_copy(
+                update={
+                    "feedforward_dcm_gain": config.dcm_gain,
+                    "feedforward_cop_weight": config.planned_cop_weight,
+                }
+            )
+            if case.feedforward
+            else config,
             perturbations=case.perturbations or Perturbations(),
             feedforward=case.feedforward,
         )
