@@ -153,15 +153,10 @@ _STEPPED_DOWN = False
 """In the checking worker: its priority has been lowered (:func:`_worker_trial`)."""
 
 
-def _worker_trial(
-    checker: ModuleChecker | None,
-    gait: Gait,
-    overrides: dict[str, Any],
-    state: WalkState,
-    kind: ModuleKind,
-) -> TrialVerdict:
-    """:func:`trial_module` in the checking worker; after it, the worker steps down once
-    to the lowest CPU priority there is: ``SCHED_IDLE`` on Linux, else ``nice`` 19.
+def _worker_trial(*trial: Any) -> TrialVerdict:
+    """:func:`trial_module` of the arguments ``trial`` in the checking worker; after it,
+    the worker steps down once to the lowest CPU priority there is: ``SCHED_IDLE`` on
+    Linux, else ``nice`` 19.
 
     A check during a stream then uses only CPU time that nothing else needs, and a
     streamer waking up for its next tick takes the core from it at once instead of
@@ -175,7 +170,7 @@ def _worker_trial(
     """
     global _STEPPED_DOWN
     try:
-        return trial_module(checker, gait, overrides, state, kind)
+        return trial_module(*trial)
     finally:
         if not _STEPPED_DOWN:
             _STEPPED_DOWN = True

@@ -427,7 +427,11 @@ def _prepare(gait: Gait, robot_file: str | None, settings: RobustnessSettings) -
     robot = load_robot(robot_file)
     nominal = Simulator(robot)
     planned = plan_trajectory(
-        gait, robot, steps=settings.steps, cop_bound=settings.cop_bound, model=nominal.model
+        gait,
+        robot,
+        steps=settings.steps,
+        cop_bound=settings.cop_bound,
+        model=nominal.nominal_model,
     )
     walk, frames = planned.walk, planned.frames
     case = _Case(walk, frames, planned.trajectory, robot, push_times(walk, frames), settings)
