@@ -9,7 +9,11 @@ Measures, on the laboratory biped and the paper walk (10 steady steps by default
   (``SimulationResult.realtime_factor``: the feedforward's inverse dynamics is part of
   the simulation's wall time), interleaved run by run;
 * the dynamics filter (:func:`~harmonic_gait.sim.dynamics_filter.filter_cop`, ``--bound``,
-  3 cm by default) of the whole walk: its passes and wall time, median of ``--repeat``.
+  3 cm by default) of the whole walk: its passes and wall time, median of ``--repeat``;
+* the stream's feedforward, tick by tick
+  (:class:`~harmonic_gait.realtime.compliance.TickFeedforward`, docs/streaming.md §6.4):
+  the online generator's tick at 500 Hz with its IK, without and with the feedforward's
+  :meth:`update`, median per tick over the start of the walk, and the update alone.
 
 No target is set by an issue; the figure to watch is the inverse dynamics' share of a
 run (it is computed once per walk, not per step).
@@ -84,7 +88,39 @@ def main() -> None:
         f"dynamics filter at {1000 * args.bound:g} mm: {filtered.passes} passes, median "
         f"{np.median(filter_wall):.2f} s wall for the walk's {n} frames"
     )
+    tick_costs(robot, args.repeat)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+def tick_costs(robot: object, repeat: int, ticks: int = 3000) -> None:
+    """Median cost per tick of the online generator (with IK) and of the feedforward."""
+    from harmonic_gait.realtime.compliance import TickFeedforward
+    from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
+
+    gait = load_preset("paper")
+    per_tick: dict[str, list[float]] = {"generator": [], "with feedforward": [], "update": []}
+    for _ in range(repeat):
+        for ff in (False, True):
+            gen = OnlineGenerator(gait, rate=500.0, solver=JointSolver(robot, gait.gait.k_h))
+            compliance = TickFeedforward(gen, robot) if ff else None
+            gen.request("start")
+            spent = 0.0
+            w0 = time.perf_counter()
+            for _ in range(ticks):
+                gen.tick()
+                if compliance is not None:
+                    u0 = time.perf_counter()
+                    compliance.update()
+                    spent += time.perf_counter() - u0
+            wall = time.perf_counter() - w0
+            per_tick["with feedforward" if ff else "generator"].append(wall / ticks)
+            if ff:
+                per_tick["update"].append(spent / ticks)
+    g, f, u = (1e6 * float(np.median(per_tick[k])) for k in per_tick)
+    print(
+        f"stream tick at 500 Hz: generator + IK {g:.0f} us, with the feedforward {f:.0f} us "
+        f"(TickFeedforward.update {u:.0f} us), median of {repeat} x {ticks} ticks"
+    )
 
 
 if __name__ == "__main__":

@@ -222,6 +222,7 @@ CASES: list[Case] = [
     case("ik-feedforward", "--feedforward", "ik --feedforward yes -o j.csv"),
     case("simulate-cop-bound-zero", "--cop-bound", "simulate --cop-bound 0 --out s"),
     case("simulate-cop-bound-text", "--cop-bound", "simulate --cop-bound wide --out s"),
+    case("robustness-cop-bound-text", "--cop-bound", "robustness --cop-bound automatic --out r"),
     case("robustness-cop-bound", "--cop-bound", "robustness --cop-bound -0.01 --out r"),
     case(
         "simulate-as-robot-cop-bound",
@@ -364,6 +365,16 @@ CASES: list[Case] = [
         "stream-stabiliser-without-joints",
         "--stabiliser",
         "stream --to 127.0.0.1:9 --stabiliser on --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-feedforward-without-joints",
+        "--feedforward",
+        "stream --to 127.0.0.1:9 --feedforward on --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-feedforward-value",
+        "--feedforward",
+        "stream --to 127.0.0.1:9 --joints --feedforward yes --duration 0.5 --command-port 0",
     ),
     case(
         "stream-sensor-port",

@@ -9,6 +9,8 @@ ground moments on a rigid robot are then bounded by the normal force times the b
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,12 @@ from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.frames import Frames
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import INDEX, N_COMPONENTS
-from harmonic_gait.sim.dynamics_filter import com_shift, filter_cop, zmp_correction
+from harmonic_gait.sim.dynamics_filter import (
+    com_shift,
+    default_cop_bound,
+    filter_cop,
+    zmp_correction,
+)
 from harmonic_gait.sim.feedforward import PlannedDynamics, planned_dynamics
 from harmonic_gait.sim.robustness import RobustnessSettings, _prepare
 from harmonic_gait.sim.simulation import SimOptions, plan_trajectory, simulate_walk
@@ -302,3 +309,29 @@ def test_the_filter_reads_the_frames_step_not_their_clock(lab_simulator, paper_o
         max_passes=1,
     )
     np.testing.assert_allclose(late.com_shift, one.com_shift, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [
+        ({}, 0.18 / 6),  # the laboratory biped's 0.32 x 0.18 m sole: 3 cm
+        ({"foot_width": 0.12}, 0.12 / 6),
+        ({"foot_length": 0.15, "foot_width": 0.2}, 0.15 / 6),  # the nearer edge is the toe
+    ],
+)
+def test_the_default_bound_is_a_third_of_the_way_to_the_nearer_sole_edge(overrides, expected):
+    assert default_cop_bound(load_preset("paper", overrides)) == pytest.approx(expected, abs=1e-15)
+
+
+def test_simulate_cop_bound_auto_takes_the_gaits_sole(tmp_path):
+    """``hgait simulate --cop-bound auto``: the bound of the gait's own sole reaches the
+    walk (``cop_bound_m`` in its summary), a sole changed by ``--set`` included."""
+    from harmonic_gait.cli import main
+
+    for width, out in ((None, "paper"), (0.15, "narrow")):
+        extra = ["--set", f"foot_width={width}"] if width else []
+        args = ["simulate", "--preset", "paper", "--steps", "1", "--cop-bound", "auto"]
+        assert main([*args, *extra, "--out", str(tmp_path / out)]) == 0
+    for out, width in (("paper", 0.18), ("narrow", 0.15)):
+        summary = json.loads((tmp_path / out / "summary.json").read_text())
+        assert summary["cop_bound_m"] == pytest.approx(width / 6, abs=1e-12)

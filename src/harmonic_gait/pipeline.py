@@ -23,15 +23,10 @@ from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.io import check_output_folder, write_text_atomic
 from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import Robot, load_robot
-from harmonic_gait.sim.dynamics_filter import filter_cop
+from harmonic_gait.sim.dynamics_filter import default_cop_bound, filter_cop
 from harmonic_gait.sim.simulation import Simulator, stabilised_options
 from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
 from harmonic_gait.viz.sim_plots import plot_fig9_comparison, plot_foot_loads, plot_zmp_paths
-
-COP_BOUND = 0.03
-"""The dynamics filter's bound of the main job's closed loop in [m] (docs/method.md §7.11):
-every loaded sole's planned CoP within 3 cm of its centre, a third of the way to the
-edge of the laboratory biped's 0.32 x 0.18 m sole across, a fifth along."""
 
 
 @dataclass
@@ -64,7 +59,8 @@ def run_paper_job(
     ``simulation_feedforward``, figures ``*_feedforward.png``), with the robot file's
     stabiliser in the loop (docs/method.md §16, ``simulation_stabilised``, figures
     ``*_stabilised.png``), and the whole closed loop: the stabiliser on feedforward drives,
-    on the plan of the dynamics filter with the bound :data:`COP_BOUND` (§7.11, §16.9,
+    on the plan of the dynamics filter with the bound of the gait's sole
+    (:func:`~harmonic_gait.sim.dynamics_filter.default_cop_bound`, 3 cm) (§7.11, §16.9,
     ``simulation_closed_loop``, figures ``*_closed_loop.png``). Their figures in
     ``summary.json`` and on the console are
     :meth:`~harmonic_gait.sim.simulation.SimulationResult.summary`'s: the whole walk and
@@ -127,7 +123,8 @@ def run_paper_job(
     )
 
     sim = Simulator(robot_model)
-    filtered = filter_cop(sim.nominal_model, robot_model, frames, traj, gait.gait.k_h, COP_BOUND)
+    bound = default_cop_bound(gait)
+    filtered = filter_cop(sim.nominal_model, robot_model, frames, traj, gait.gait.k_h, bound)
     for key, suffix, options, (plan_traj, plan_frames) in (
         ("simulation", "", stabilised_options(robot_model, stabiliser=False), (traj, frames)),
         (

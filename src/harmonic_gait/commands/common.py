@@ -353,14 +353,32 @@ def feedforward_flag(args: argparse.Namespace) -> bool | None:
     return None if args.feedforward is None else args.feedforward == "on"
 
 
+AUTO = "auto"
+"""``--cop-bound auto``: the bound scaled from the gait's sole (:func:`cop_bound_of`)."""
+
+
+def cop_bound_value(text: str) -> float | str:
+    """``--cop-bound``'s value: a length > 0 in [m], or ``auto``."""
+    return AUTO if text == AUTO else positive_float(text)
+
+
 def add_cop_bound_argument(parser: argparse.ArgumentParser, what: str) -> None:
-    """``--cop-bound M`` (docs/method.md §7.11): ``what`` says what it plans."""
+    """``--cop-bound M|auto`` (docs/method.md §7.11): ``what`` says what it plans."""
     parser.add_argument(
         "--cop-bound",
-        type=positive_float,
+        type=cop_bound_value,
         default=None,
-        metavar="M",
+        metavar="M|auto",
         help=f"{what}: the dynamics filter moves the planned CoM so that the planned "
         "motion's centre of pressure (its inverse dynamics) stays within M metres of each "
-        "loaded sole's centre, e.g. 0.03 (docs/method.md §7.11) (default: the gait's CoM)",
+        "loaded sole's centre, e.g. 0.03; auto: a third of the way to the sole's nearer "
+        "edge, from the gait's foot_length and foot_width (docs/method.md §7.11) "
+        "(default: the gait's CoM)",
     )
+
+
+def cop_bound_of(value: float | str | None, gait: Gait) -> float | None:
+    """The bound in [m] of a ``--cop-bound`` value for ``gait`` (``None``: no filter)."""
+    from harmonic_gait.sim.dynamics_filter import default_cop_bound
+
+    return default_cop_bound(gait) if value == AUTO else value  # type: ignore[return-value]

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from typing import Annotated
 
 from pydantic import Field
@@ -15,6 +16,7 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     blame_flags,
+    cop_bound_of,
     feedforward_flag,
     positive_float,
     positive_int,
@@ -127,10 +129,10 @@ def run(args: argparse.Namespace) -> int:
             steps=args.steps,
             limits=tuple(dict.fromkeys(args.limits)),
             feedforward=feedforward_flag(args),
-            cop_bound=args.cop_bound,
             **{name: getattr(args, name) for name in _HELP},
         )
     _, gait = robot_and_gait(args)  # the workers load the robot from its file
+    settings = replace(settings, cop_bound=cop_bound_of(args.cop_bound, gait))
     bar = progress_bar(unit="bisection", desc="robustness", leave=False)
 
     def progress(done: int, total: int) -> None:

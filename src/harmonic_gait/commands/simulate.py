@@ -21,6 +21,7 @@ from harmonic_gait.commands.common import (
     add_output_folder,
     add_robot_argument,
     blame_flags,
+    cop_bound_of,
     feedforward_flag,
     gait_from_args,
     gait_on_robot,
@@ -283,11 +284,10 @@ def run(args: argparse.Namespace) -> int:
             "--slope, --mass-scale, --com-offset and --drive-scale act on it)"
         )
     robot = load_robot(args.robot)
-    options = stabiliser_options(
-        args, robot, feedforward=feedforward_flag(args), cop_bound=args.cop_bound
-    )
+    options = stabiliser_options(args, robot, feedforward=feedforward_flag(args))
     out = check_output_folder(args.out, source="--out")
     gait = gait_on_robot(args, gait_from_args(args), robot)
+    options = replace(options, cop_bound=cop_bound_of(args.cop_bound, gait))
     walk = plan_walk(gait)
     perturbations = perturbations_from_args(args)
     sim = Simulator(robot, perturbations=perturbations)

@@ -15,9 +15,11 @@ from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING
 
 from harmonic_gait.commands.common import (
+    add_feedforward_argument,
     add_gait_arguments,
     add_robot_argument,
     blame_flags,
+    feedforward_flag,
     host_name,
     nonnegative_float,
     port_or_any,
@@ -113,6 +115,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run the loop under SCHED_FIFO; warns and goes on without the privilege (default: off)",
     )
     add_stabiliser_arguments(p)
+    add_feedforward_argument(
+        p,
+        "add to the joints the planned motion's torques over the drives' kp (the robot "
+        "file's [simulation] drive kp), computed tick by tick; needs --joints",
+    )
     p.set_defaults(func=run_stream)
 
     summary = (
@@ -193,6 +200,7 @@ SENSOR_PORT = 9872
 
 
 def run_stream(args: argparse.Namespace) -> int:
+    from harmonic_gait.realtime.compliance import FeedforwardSource
     from harmonic_gait.realtime.online import JointSolver, OnlineGenerator, end_checks
     from harmonic_gait.realtime.streaming import check_port, check_rate, check_seconds, stream
 
@@ -208,6 +216,13 @@ def run_stream(args: argparse.Namespace) -> int:
             "--stabiliser", "stabiliser", "on", "needs --joints (it corrects the joint angles)"
         )
     robot, gait = robot_and_gait(args)
+    feedforward = feedforward_flag(args)
+    if feedforward is None:
+        feedforward = bool(gait.gait.feedforward) and args.joints
+    if feedforward and not args.joints:
+        raise ConfigError(
+            "--feedforward", "feedforward", "on", "needs --joints (it offsets the joint angles)"
+        )
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
@@ -224,8 +239,12 @@ def run_stream(args: argparse.Namespace) -> int:
         source: FrameSource = gen
         stabilised_source = None
         if stabilised:
-            stabilised_source = stack.enter_context(stabilised_stream(gen, robot, args))
+            stabilised_source = stack.enter_context(
+                stabilised_stream(gen, robot, args, feedforward=feedforward)
+            )
             source = stabilised_source
+        elif feedforward:
+            source = FeedforwardSource(gen, robot)
         stack.enter_context(flags_named(STREAM_FLAGS))
         stack.enter_context(realtime_warnings_to_stderr())
         gen.prepare_checks()  # start the checking worker before the first tick
@@ -238,7 +257,9 @@ def run_stream(args: argparse.Namespace) -> int:
         )
         print(
             f"streaming '{gait.gait.name}' at {args.rate:g} Hz to {host}:{port}"
-            f"{' with joints' if args.joints else ''}; commands on UDP {args.command_port}"
+            f"{' with joints' if args.joints else ''}"
+            f"{' and the compliance feedforward' if feedforward else ''}; "
+            f"commands on UDP {args.command_port}"
             f"{sensors}",
             flush=True,
         )
@@ -258,14 +279,19 @@ def run_stream(args: argparse.Namespace) -> int:
 
 
 def stabilised_stream(
-    gen: OnlineGenerator, robot: Robot, args: argparse.Namespace
+    gen: OnlineGenerator, robot: Robot, args: argparse.Namespace, *, feedforward: bool = False
 ) -> StabilisedSource:
     """The generator corrected by the robot file's stabiliser, run at the stream rate, fed
-    by the sensor socket of the flags (a context manager closing the socket)."""
+    by the sensor socket of the flags (a context manager closing the socket); with the
+    feedforward gains when the drives have the compliance feedforward (docs/method.md
+    §16.9)."""
     from harmonic_gait.control.stabiliser import Stabiliser, stabiliser_config
+    from harmonic_gait.realtime.compliance import TickFeedforward
     from harmonic_gait.realtime.sensing import StabilisedSource
 
     config = stabiliser_config(robot).model_copy(update={"rate": float(args.rate)})
+    if feedforward:
+        config = config.with_feedforward()
     with blame_flags(SENSOR_FLAGS):
         return StabilisedSource(
             gen,
@@ -274,6 +300,7 @@ def stabilised_stream(
             max_age_s=args.sensor_max_age,
             hold_s=args.sensor_hold,
             decay_s=args.sensor_decay,
+            feedforward=TickFeedforward(gen, robot) if feedforward else None,
         )
 
 

@@ -470,6 +470,11 @@ class OnlineGenerator:
         """Time of the next tick in [s]."""
         return self._tick / self.rate
 
+    @property
+    def frame(self) -> OnlineFrame:
+        """The last tick's frame (the one :meth:`tick` returned; reused between ticks)."""
+        return self._frame
+
     def tick(self) -> OnlineFrame:
         """Advance one tick and return its frame (arrays reused between calls)."""
         t = self._tick / self.rate

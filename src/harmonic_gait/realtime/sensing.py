@@ -60,6 +60,7 @@ from harmonic_gait.realtime.protocol import (
 
 if TYPE_CHECKING:
     from harmonic_gait.control.stabiliser import PlanTick
+    from harmonic_gait.realtime.compliance import TickFeedforward
     from harmonic_gait.realtime.online import OnlineFrame, OnlineGenerator
     from harmonic_gait.realtime.streaming import FrameTuple
 
@@ -425,6 +426,10 @@ class StabilisedSource:
         listen: ``(host, port)`` the sensor socket binds to (port 0: any free one).
         max_age_s, drift: the :class:`SensorGate`'s limits.
         hold_s, decay_s: the :class:`CorrectionHold`'s times.
+        feedforward: the compliance feedforward of the generator's ticks
+            (:class:`~harmonic_gait.realtime.compliance.TickFeedforward`, docs/streaming.md
+            §6.4): its offset is added to the joints, and its planned CoPs replace the
+            cart-table ones of the plan the stabiliser reads.
 
     Raises:
         ConfigError: a bad option, a generator without joints, or a sensor port that
@@ -441,6 +446,7 @@ class StabilisedSource:
         drift: float = CLOCK_DRIFT,
         hold_s: float = HOLD_S,
         decay_s: float = DECAY_S,
+        feedforward: TickFeedforward | None = None,
     ) -> None:
         from harmonic_gait.realtime.streaming import bind_udp, check_port, resolve_host
 
@@ -451,6 +457,7 @@ class StabilisedSource:
         self.gate = SensorGate(max_age_s=max_age_s, drift=drift)
         self.hold = CorrectionHold(hold_s=hold_s, decay_s=decay_s)
         self.plan = OnlinePlan(generator)
+        self.feedforward = feedforward
         self._joints = np.zeros(N_JOINTS)
         self._buf = bytearray(SENSOR_SIZE + 1)
         self._view = memoryview(self._buf)
@@ -507,6 +514,10 @@ class StabilisedSource:
         assert frame.joints is not None  # checked in __init__: the generator has a solver
         self._ticks += 1
         plan = self.plan.fill(frame)
+        compliance = self.feedforward
+        if compliance is not None:  # the CoPs the compensated drives stand on (§16.9)
+            compliance.update()
+            plan.cop[:] = compliance.cop
         if reading is not None:
             correction = self.hold.fresh(self.corrector.update(reading.reading, plan), frame.t)
             self._corrected += 1
@@ -520,6 +531,8 @@ class StabilisedSource:
             else:
                 self._open += 1
         np.add(frame.joints, correction, out=self._joints)
+        if compliance is not None:
+            self._joints += compliance.offset
         return frame.t, frame.module, frame.swing_side, frame.pose, self._joints
 
     def command(self, cmd: Command) -> str | Future[str] | None:

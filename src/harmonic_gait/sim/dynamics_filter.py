@@ -36,7 +36,7 @@ approximately, so one pass leaves a few millimetres).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,8 +49,24 @@ if TYPE_CHECKING:
     import mujoco
 
     from harmonic_gait.gait.frames import Frames
+    from harmonic_gait.gait.gaitfile import Gait
     from harmonic_gait.robot.ik import JointTrajectory
     from harmonic_gait.robot.robotfile import Robot
+
+
+SOLE_SHARE: Final[float] = 1.0 / 3.0
+"""The default bound's share of the way from the sole centre to its nearer edge."""
+
+
+def default_cop_bound(gait: Gait) -> float:
+    """The filter's bound for ``gait``'s feet in [m] (docs/method.md §7.11): a third of
+    the way from the sole centre to its nearer edge,
+    :math:`r = \\min(l, w) / 6` for the sole's ``foot_length`` :math:`l` and
+    ``foot_width`` :math:`w` (the laboratory biped's 0.32 x 0.18 m sole: 3 cm; G1's
+    0.18 x 0.07 m: 1.17 cm). The CoP then keeps two thirds of the half width as margin
+    for what the plan does not know."""
+    g = gait.gait
+    return SOLE_SHARE * 0.5 * min(g.foot_length, g.foot_width)
 
 
 @dataclass(frozen=True)
@@ -181,4 +197,4 @@ def filter_cop(
     )
 
 
-__all__ = ["FilteredPlan", "com_shift", "filter_cop", "zmp_correction"]
+__all__ = ["FilteredPlan", "com_shift", "default_cop_bound", "filter_cop", "zmp_correction"]

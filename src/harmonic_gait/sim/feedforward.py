@@ -35,6 +35,9 @@ planned share of each foot: where the cart-table ZMP of the frames,
 
 from __future__ import annotations
 
+import contextlib
+import copy
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -85,6 +88,84 @@ def left_share(frames: Frames, gravity: float) -> NDArray[np.float64]:
     return np.where(single, (frames.swing_side < 0).astype(float), share)
 
 
+class FrameDynamics:
+    """The inverse dynamics of one planned instant (module docstring): the joint torques
+    and the two sole wrenches that give the motion :math:`(q, \\dot q, \\ddot q)` with
+    the load split by the left foot's share. Buffers are allocated once; :meth:`solve`
+    reuses them (the per-tick path of the stream, :class:`OnlineFeedforward`).
+
+    Args:
+        model: the model the torques are for (module docstring of :func:`planned_dynamics`).
+        robot: the robot (joints, free base, sole sites).
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot: Robot) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        base_joint = int(model.body_jntadr[model.body(robot.base_body).id])
+        b0 = int(model.jnt_dofadr[base_joint])
+        self._base = slice(b0, b0 + 6)
+        self._dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
+        self._sites = [int(model.site(SOLE_SITE[s]).id) for s in ("left", "right")]
+        self._bodies = [int(model.site_bodyid[s]) for s in self._sites]
+        self._jac = np.zeros((2, 6, model.nv))
+        self._jac12 = self._jac.reshape(12, model.nv)  # a view: the two feet's rows
+        self._a = np.zeros((6, 12))
+        self._aw = np.zeros((6, 12))
+        self._m = np.zeros((6, 6))
+        self._y = np.zeros(6)
+        self._w = np.zeros(12)
+        self._wrench = self._w.reshape(2, 6)  # a view
+        self._ground = np.zeros(model.nv)
+        self._torques = np.zeros(len(self._dofs))
+
+    @contextlib.contextmanager
+    def without_contacts(self) -> Iterator[None]:
+        """Within: the model's constraints (contacts, limits) disabled, as the split needs."""
+        model = self.model
+        flags = model.opt.disableflags
+        model.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        try:
+            yield
+        finally:
+            model.opt.disableflags = flags
+
+    def solve(
+        self,
+        qpos: NDArray[np.float64],
+        qvel: NDArray[np.float64],
+        qacc: NDArray[np.float64],
+        share: float,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Joint torques [N m] (12,) and sole wrenches (2, 6) of one instant, the left foot
+        carrying ``share`` of the load; call inside :meth:`without_contacts`. The
+        returned arrays are buffers, overwritten by the next call (copy to keep them)."""
+        model, data, jac, base = self.model, self.data, self._jac, self._base
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+        data.qacc[:] = qacc
+        mujoco.mj_inverse(model, data)
+        for k in range(2):
+            site = self._sites[k]
+            mujoco.mj_jac(
+                model, data, jac[k, :3], jac[k, 3:], data.site_xpos[site], self._bodies[k]
+            )
+        # w = S A^T (A S A^T)^{-1} f_base, A the base rows of [J_1^T J_2^T] (6 x 12)
+        a, aw, m = self._a, self._aw, self._m
+        a[:, :6] = jac[0][:, base].T
+        a[:, 6:] = jac[1][:, base].T
+        aw[:, :6] = a[:, :6] * share
+        aw[:, 6:] = a[:, 6:] * (1.0 - share)
+        np.dot(aw, a.T, out=m)
+        mujoco.mju_cholFactor(m, 0.0)
+        mujoco.mju_cholSolve(self._y, m, data.qfrc_inverse[base])
+        np.dot(self._y, aw, out=self._w)
+        np.dot(self._w, self._jac12, out=self._ground)
+        np.subtract(data.qfrc_inverse, self._ground, out=self._ground)
+        np.take(self._ground, self._dofs, out=self._torques)
+        return self._torques, self._wrench
+
+
 def planned_dynamics(
     model: mujoco.MjModel, robot: Robot, trajectory: JointTrajectory, frames: Frames
 ) -> PlannedDynamics:
@@ -117,39 +198,12 @@ def planned_dynamics(
         mujoco.mj_differentiatePos(model, qvel[i], (b - a) * dt, qpos[a], qpos[b])
     qacc = np.gradient(qvel, dt, axis=0)
     share = left_share(frames, float(np.linalg.norm(model.opt.gravity)))
-    base_joint = int(model.body_jntadr[model.body(robot.base_body).id])
-    b0 = int(model.jnt_dofadr[base_joint])
-    base = slice(b0, b0 + 6)
-    dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
-    sites = [int(model.site(SOLE_SITE[s]).id) for s in ("left", "right")]
-    bodies = [int(model.site_bodyid[s]) for s in sites]
-
-    data = mujoco.MjData(model)
-    flags = model.opt.disableflags
-    model.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    torques = np.empty((n, len(dofs)))
+    solver = FrameDynamics(model, robot)
+    torques = np.empty((n, len(robot.joint_names)))
     wrenches = np.zeros((n, 2, 6))
-    jac = np.zeros((2, 6, model.nv))
-    try:
+    with solver.without_contacts():
         for i in range(n):
-            data.qpos[:] = qpos[i]
-            data.qvel[:] = qvel[i]
-            data.qacc[:] = qacc[i]
-            mujoco.mj_inverse(model, data)
-            for k in range(2):
-                mujoco.mj_jac(
-                    model, data, jac[k, :3], jac[k, 3:], data.site_xpos[sites[k]], bodies[k]
-                )
-            weights = np.repeat([share[i], 1.0 - share[i]], 6)
-            a_base = np.concatenate([jac[0][:, base], jac[1][:, base]]).T  # 6 x 12
-            w = weights * (
-                a_base.T @ np.linalg.solve((a_base * weights) @ a_base.T, data.qfrc_inverse[base])
-            )
-            wrenches[i] = w.reshape(2, 6)
-            ground = jac[0].T @ w[:6] + jac[1].T @ w[6:]
-            torques[i] = (data.qfrc_inverse - ground)[dofs]
-    finally:
-        model.opt.disableflags = flags
+            torques[i], wrenches[i] = solver.solve(qpos[i], qvel[i], qacc[i], float(share[i]))
     return PlannedDynamics(trajectory.t.copy(), torques, wrenches, share)
 
 
@@ -173,6 +227,97 @@ def sole_cops(
     return out
 
 
+def share_between(
+    zmp: tuple[float, float],
+    left: tuple[float, float],
+    right: tuple[float, float],
+) -> float:
+    """One instant of :func:`left_share` in double support: the place of the ZMP (x, y)
+    on the segment from the right sole centre (0) to the left (1), clipped to it; all in
+    [m], world frame (the per-tick path: Python floats)."""
+    ex, ey = left[0] - right[0], left[1] - right[1]
+    share = ((zmp[0] - right[0]) * ex + (zmp[1] - right[1]) * ey) / (ex * ex + ey * ey)
+    return 0.0 if share < 0.0 else 1.0 if share > 1.0 else share
+
+
+class OnlineFeedforward:
+    """The compliance feedforward one tick at a time, for a plan produced online (the
+    stream, docs/streaming.md §6.4): the offset :math:`\\tau / k_p` of the drive commands
+    (module docstring).
+
+    Each :meth:`update` takes the tick's planned whole-body pose (the IK's ``qpos``, base
+    included) and the left foot's planned share of the load. The velocities and
+    accelerations are central differences over the last three ticks, so the torque is
+    that of the tick before, one period late (2 ms at 500 Hz); before three ticks the
+    first pose counts as held still (a walk starts from standing). The batch
+    :func:`planned_dynamics` differs only in its difference stencils.
+
+    Args:
+        model: the model the torques are for (the robot's own, level gravity).
+        robot: the robot.
+        kp: the drives' position gain :math:`k_p` in [N m/rad].
+        rate: the tick rate in [Hz].
+
+    Raises:
+        ConfigError: ``kp`` or ``rate`` not a finite number > 0.
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot: Robot, kp: float, rate: float) -> None:
+        for name, value in (("kp", kp), ("rate", rate)):
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError("<library call>", name, value, "a finite number > 0")
+        self.kp = float(kp)
+        self.dt = 1.0 / float(rate)
+        own = copy.deepcopy(model)  # its constraints off for good: no toggle per tick
+        own.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        self.dynamics = FrameDynamics(own, robot)
+        self.offset = np.zeros(len(robot.joint_names))
+        """The last offset of the joint commands [rad] (reused between ticks)."""
+        self.torques = np.zeros(len(robot.joint_names))
+        """The torques [N m] that offset delivers (the tick before's planned motion)."""
+        self.wrenches = np.zeros((2, 6))
+        """The ground's wrench on each sole of that motion (force, moment about the sole
+        centre; world frame), left then right, as in :class:`PlannedDynamics`."""
+        self._q = np.zeros((3, model.nq))  # q_{k-2}, q_{k-1}, q_k
+        self._shares = [0.5, 0.5]  # the shares of ticks k-1 and k
+        self._v = np.zeros((2, model.nv))
+        self._qvel = np.zeros(model.nv)
+        self._qacc = np.zeros(model.nv)
+        self._ticks = 0
+
+    def reset(self) -> None:
+        """Forget the history (a new walk)."""
+        self._ticks = 0
+
+    def update(self, qpos: NDArray[np.float64], share: float) -> NDArray[np.float64]:
+        """The offset [rad] for this tick, whose planned pose is ``qpos`` and in which the
+        left foot carries ``share`` of the load (1: it alone, 0: the right alone)."""
+        q, model = self._q, self.dynamics.model
+        if self._ticks == 0:
+            q[:] = qpos
+            self._shares[:] = (share, share)
+        else:
+            q[0] = q[1]
+            q[1] = q[2]
+            q[2] = qpos
+            self._shares[0] = self._shares[1]
+            self._shares[1] = share
+        self._ticks += 1
+        dt = self.dt
+        v = self._v  # the rates over (k-2, k-1) and (k-1, k)
+        mujoco.mj_differentiatePos(model, v[0], dt, q[0], q[1])
+        mujoco.mj_differentiatePos(model, v[1], dt, q[1], q[2])
+        np.add(v[0], v[1], out=self._qvel)
+        self._qvel *= 0.5
+        np.subtract(v[1], v[0], out=self._qacc)
+        self._qacc /= dt
+        torques, wrenches = self.dynamics.solve(q[1], self._qvel, self._qacc, self._shares[0])
+        self.torques[:] = torques
+        self.wrenches[:] = wrenches
+        np.divide(torques, self.kp, out=self.offset)
+        return self.offset
+
+
 def compensated(
     trajectory: JointTrajectory, torques: NDArray[np.float64], kp: float
 ) -> JointTrajectory:
@@ -188,4 +333,13 @@ def compensated(
     )
 
 
-__all__ = ["PlannedDynamics", "compensated", "left_share", "planned_dynamics", "sole_cops"]
+__all__ = [
+    "FrameDynamics",
+    "OnlineFeedforward",
+    "PlannedDynamics",
+    "compensated",
+    "left_share",
+    "planned_dynamics",
+    "share_between",
+    "sole_cops",
+]
