@@ -8,11 +8,14 @@ here with MuJoCo; the open loop is compared with the rollout path bit for bit.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
+import harmonic_gait
 from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
 from harmonic_gait.control.stabiliser import (
     PlanTick,
@@ -494,8 +497,11 @@ def _sole_in_base(robot, side: str, correction: np.ndarray) -> tuple[np.ndarray,
 
 def _swinging_left(robot, offset: tuple[float, float], height: float = 0.0) -> PlanTick:
     """A plan tick of single support on the right foot, the left sole at ``offset``
-    from the right one and ``height`` above it."""
+    from the right one and ``height`` above it; its joints those of the nominal pose
+    (the pose :func:`_sole_in_base` corrects)."""
     plan = PlanTick.empty(len(robot.joint_names))
+    plan.joints[:] = robot.joints_of(robot.nominal_qpos)
+    plan.base_quaternion[:] = robot.nominal_qpos[robot.base_qpos_adr + 3 : robot.base_qpos_adr + 7]
     plan.contact[:] = (False, True)
     plan.swing_offset[:] = (*offset, height)
     return plan
@@ -1083,3 +1089,119 @@ def test_stepping_loop_is_the_plain_reference_loop(
         expected = np.stack([sensordata[:, c] for c in cols], axis=1)
         np.testing.assert_allclose(getattr(series, key), expected, rtol=0.0, atol=1e-6)
     assert result.velocity_limit_hits == hits > 10  # the limit acted, at ticks and after
+
+
+# -- exact sole moves and the touchdown hold (docs/method.md §16.2) ------------------------
+
+
+def _world_sole(robot, qpos: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
+    kin = robot.forward(qpos)
+    return kin.sole_position(side) - kin.base_position, kin.sole_rotation(side)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.5])
+def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, yaw):
+    """The closed-form move of a swing leg: forward kinematics (a second method) of the
+    planned pose plus the correction puts the sole at the planned one moved by the shift
+    turned by the heading, R_z(psi) (s_x, s_y) + (0, 0, u), its attitude unchanged; the
+    nominal-pose maps (exact_swing off) only to first order."""
+    stab = Stabiliser(robot, _swing_term_only())
+    assert stab._exact is not None  # the laboratory biped's legs have the closed form
+    plan = _swinging_left(robot, (0.0, 0.35))
+    base = robot.nominal_qpos.copy()
+    a = robot.base_qpos_adr
+    base[a + 3 : a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    plan.base_quaternion[:] = base[a + 3 : a + 7]
+    sx, sy, lift = 0.12, 0.05, 0.03
+    out = np.zeros(len(robot.joint_names))
+    assert stab._exact.move(0, lift, sx, sy, plan, out)
+    moved = base.copy()
+    moved[robot.qpos_adr] += out
+    p0, r0 = _world_sole(robot, base, "left")
+    p1, r1 = _world_sole(robot, moved, "left")
+    c, s = math.cos(yaw), math.sin(yaw)
+    np.testing.assert_allclose(p1 - p0, [c * sx - s * sy, s * sx + c * sy, lift], atol=1e-9)
+    np.testing.assert_allclose(r1, r0, atol=1e-9)
+    assert np.all(out[6:] == 0.0)  # the other leg is not touched
+    # out of reach (a metre down): refused, the correction untouched
+    assert not stab._exact.move(0, -1.0, 0.0, 0.0, plan, out)
+    np.testing.assert_array_equal(out[6:], 0.0)
+
+
+def test_a_robot_without_the_closed_form_moves_its_soles_by_the_nominal_maps():
+    g1 = load_robot(Path(harmonic_gait.__file__).parent / "robots" / "g1.toml")
+    assert Stabiliser(g1)._exact is None
+
+
+def test_an_early_landed_swing_foot_stays_where_it_touched_until_the_plan_lands(robot):
+    """Pitched forward, the left foot steps toward a shift s_0; loaded while still planned
+    in the air (down early), its sole stays where the first loaded tick commands it,
+    d_1 + s_0 and h_1 + u_0: the shift becomes (d_1 + s_0) - d and the rise
+    (h_1 + u_0) - h as the plan's swing offset d and height h go on, and its admittance
+    acts; once the plan puts it down the hold ends and the shift is held. Without the
+    hold the loaded foot keeps s_0 and the plan's height."""
+    delta, height = 0.1, 0.02
+    reading = _loaded_reading(robot, 0.0)
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    for hold in (True, False):
+        cfg = _swing_term_only(swing_clearance=0.0, land_gain=0.0, touchdown_hold=hold)
+        stab = Stabiliser(robot, cfg)
+        reading.foot_force[0, 2] = 0.0
+        reading.foot_torque[0] = 0.0
+        for _ in range(10):
+            stab.update(reading, _swinging_left(robot, (0.0, 0.35), height))
+        s0 = float(stab.step_shift[0, 0])
+        assert s0 > 0.005
+        reading.foot_force[0, 2] = 2 * cfg.contact_force
+        reading.foot_torque[0] = (0.0, 50.0, 0.0)
+        for dx, h in ((0.05, 0.01), (0.08, 0.005)):
+            stab.update(reading, _swinging_left(robot, (dx, 0.35), h))
+            if hold:
+                np.testing.assert_allclose(stab.step_shift[0], [s0 + 0.05 - dx, 0.0], atol=1e-12)
+                assert stab.swing_lift[0] == pytest.approx(0.01 - h, abs=1e-12)
+            else:
+                np.testing.assert_allclose(stab.step_shift[0], [s0, 0.0], atol=1e-12)
+                assert stab.swing_lift[0] == 0.0
+        # the admittance of a landed foot: the pitch moment turns its ankle (no lean)
+        turned = stab.ankle_rotation[0, 1]
+        assert (turned > 0.0) if hold else (turned == 0.0)
+        landed = _swinging_left(robot, (0.1, 0.35))
+        landed.contact[:] = True
+        held = stab.step_shift[0].copy()
+        stab.update(reading, landed)
+        assert stab._touchdown[0] is None
+        np.testing.assert_array_equal(stab.step_shift[0], held)
+
+
+def test_the_touchdown_hold_is_the_feedforward_loops(robot):
+    """Off on the planned angles, on with the feedforward (docs/method.md §16.9)."""
+    cfg = StabiliserConfig()
+    assert not cfg.touchdown_hold and cfg.with_feedforward().touchdown_hold
+    assert (
+        not cfg.model_copy(update={"feedforward_touchdown_hold": False})
+        .with_feedforward()
+        .touchdown_hold
+    )
+
+
+def test_the_closed_loop_survives_a_right_push_with_the_touchdown_hold_and_falls_without():
+    """The whole closed loop (feedforward drives, the dynamics filter at 3 cm), an 85 N s
+    push to the right at mid single support of the third steady step (5 steps): the
+    right foot lands early under the robot and stays; without the hold it chatters on
+    the ground as the plan's swing goes on, and the robot falls (docs/method.md §16.9)."""
+    from harmonic_gait.sim import robustness as rb
+
+    settings = rb.RobustnessSettings(steps=5, feedforward=True, cop_bound=0.03)
+    case = rb._prepare(load_preset("paper"), None, settings)
+    ux, uy = rb.direction_vector("right", case.times.heading_single)
+    push = Push(t=case.times.single_support - 0.05, fx=850 * ux, fy=850 * uy, duration=0.1)
+    perturbations = Perturbations(pushes=(push,))
+    fell = {}
+    for name, table in {"hold": {}, "no hold": {"feedforward_touchdown_hold": False}}.items():
+        options = rb.mode_options("stabilised", perturbations, case.robot, feedforward=True)
+        options = replace(options, stabiliser=options.stabiliser.model_copy(update=table))
+        sim = case.simulators[Perturbations()]
+        fell[name] = sim.run(
+            case.trajectory, frames=case.frames, walk=case.walk, options=options
+        ).fell
+    assert fell == {"hold": False, "no hold": True}

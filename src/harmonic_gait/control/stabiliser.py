@@ -52,7 +52,10 @@ The law, five parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019)
    across) by :math:`k_s` times the DCM error beyond a deadband, rate-limited; the leg
    turns about the hip and the ankle turns the foot back level. The shift is held once
    the foot is loaded, until its next swing. A DCM error outward of the swing foot
-   also brings it down early, by :math:`\\min(k_l e, 1)` of its planned height.
+   also brings it down early, by :math:`\\min(k_l e, 1)` of its planned height. Where
+   the legs have the closed-form IK the sole moves exactly (the planned sole, moved,
+   solved again); a swing foot loaded before its time can be held where it touched
+   (``touchdown_hold``).
 
 Every array is preallocated; :meth:`Stabiliser.update` allocates no array per tick (the
 law is scalar arithmetic on the buffers).
@@ -64,6 +67,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -132,6 +136,14 @@ class StabiliserConfig(BaseModel):
             :meth:`with_feedforward`): the planned CoPs are then those of the planned
             motion's inverse dynamics, which the robot does stand on, and the feet aim
             at them in full.
+        exact_swing: move the swing foot (rise, early landing, foothold shift) by the
+            closed-form leg IK where the robot's legs have one (docs/method.md §16.2);
+            otherwise, or off, by the nominal-pose maps.
+        touchdown_hold: a swing foot loaded while still planned in the air stays where
+            it touched, in place and height, with its admittance on, until the plan puts
+            it down (docs/method.md §16.2).
+        feedforward_touchdown_hold: ``touchdown_hold`` when the drives have the
+            compliance feedforward (:meth:`with_feedforward`).
     """
 
     model_config = _STRICT
@@ -163,15 +175,20 @@ class StabiliserConfig(BaseModel):
     land_gain: float = Field(default=15.0, ge=0.0)
     feedforward_dcm_gain: float = Field(default=1.5, ge=0.0)
     feedforward_cop_weight: float = Field(default=1.0, ge=0.0, le=1.0)
+    exact_swing: bool = True
+    touchdown_hold: bool = False
+    feedforward_touchdown_hold: bool = True
 
     def with_feedforward(self) -> StabiliserConfig:
-        """The gains of a loop whose drives have the compliance feedforward: ``dcm_gain``
-        and ``planned_cop_weight`` replaced by ``feedforward_dcm_gain`` and
-        ``feedforward_cop_weight`` (docs/method.md §16.9)."""
+        """The gains of a loop whose drives have the compliance feedforward: ``dcm_gain``,
+        ``planned_cop_weight`` and ``touchdown_hold`` replaced by ``feedforward_dcm_gain``,
+        ``feedforward_cop_weight`` and ``feedforward_touchdown_hold`` (docs/method.md
+        §16.9)."""
         return self.model_copy(
             update={
                 "dcm_gain": self.feedforward_dcm_gain,
                 "planned_cop_weight": self.feedforward_cop_weight,
+                "touchdown_hold": self.feedforward_touchdown_hold,
             }
         )
 
@@ -376,6 +393,7 @@ class Stabiliser:
             )
             offset += len(leg.joints)
         self._legs = tuple(maps)
+        self._exact = _ExactLegs.of(robot, tuple(maps)) if cfg.exact_swing else None
         self.correction = np.zeros(self.n_joints)
         self.ankle_rotation = np.zeros((2, 2))
         self.cop_shift = np.zeros(2)
@@ -385,6 +403,7 @@ class Stabiliser:
         self.swing_bias = [0.0, 0.0]
         self._swing_idle = True
         self._started = False
+        self._touchdown: list[tuple[float, float, float] | None] = [None, None]
 
     def reset(self) -> None:
         """Zero the integrated corrections (a new walk)."""
@@ -397,6 +416,7 @@ class Stabiliser:
         self.swing_bias[:] = (0.0, 0.0)
         self._swing_idle = True
         self._started = False
+        self._touchdown = [None, None]
 
     def update(self, reading: SensorReading, plan: PlanTick) -> NDArray[np.float64]:
         """One control tick: corrections of the leg-joint commands in [rad].
@@ -447,7 +467,8 @@ class Stabiliser:
         for i, leg in enumerate(self._legs):
             tx, ty = th[i]
             fz = force[i][2]
-            if contact[i] and fz > contact_force:
+            landed = self._touchdown[i] is not None  # a swing foot down early (part 5)
+            if (contact[i] or landed) and fz > contact_force:
                 px_des = _clip(wc * cop[i][0] + dpx, cx)
                 py_des = _clip(wc * cop[i][1] + dpy, cy)
                 e_roll = torque[i][0] - fz * py_des
@@ -509,6 +530,9 @@ class Stabiliser:
         db_x, db_y = cfg.step_deadband
         ks, kl = cfg.step_gain, cfg.land_gain
         beyond = (ks > 0.0 or kl > 0.0) and (xi_x > db_x or xi_y > db_y or -xi_y > db_y)
+        for i in range(2):
+            if contact[i]:
+                self._touchdown[i] = None  # planned down: the hold ends
         if self._swing_idle and rise == 0.0 and not beyond:
             return  # nothing to correct, nothing held (the usual tick)
         lim_x, lim_y = cfg.step_limit
@@ -525,7 +549,18 @@ class Stabiliser:
                 out_y = xi_y if i == 0 else -xi_y
                 # pushed outward, the foot lands early: down by a share of its height
                 lifts[i] = rise - min(kl * max(out_y - db_y, 0.0), 1.0) * dz
-                if force[i][2] <= cfg.contact_force and ks > 0.0:
+                loaded = force[i][2] > cfg.contact_force
+                if loaded and cfg.touchdown_hold:
+                    # down before its time: the sole stays where it touched, in height and
+                    # in place, while the plan's swing goes on (planned offset + correction)
+                    touched = self._touchdown[i]
+                    if touched is None:
+                        touched = (dx + sx, dy + sy, dz + float(self.swing_lift[i]))
+                        self._touchdown[i] = touched
+                    hx, hy, hz = touched
+                    lifts[i] = hz - dz
+                    shifts[i] = [hx - dx, hy - dy]
+                elif not loaded and ks > 0.0:
                     # the foothold: forward, and outward
                     tx = min(max(ks * (xi_x - db_x), 0.0), lim_x)
                     ty = min(max(ks * (out_y - db_y), 0.0), lim_y)
@@ -533,6 +568,10 @@ class Stabiliser:
                     sx += _clip(tx - sx, slew)
                     sy += _clip(ty - sy, slew)
                     shifts[i] = [sx, sy]
+            if self._exact is not None and self._exact.move(
+                i, lifts[i], shifts[i][0], shifts[i][1], plan, out
+            ):
+                continue  # the closed form moved the sole; else the nominal-pose maps
             # the leg's lift map: hip pitch, knee, ankle pitch per metre of rise
             (j_hip, j_knee, j_ankle), (g_hip, g_knee, g_ankle) = leg.lift
             u = lifts[i]
@@ -550,6 +589,95 @@ class Stabiliser:
         self.swing_lift[...] = lifts
         self.step_shift[...] = shifts
         self._swing_idle = lifts == [0.0, 0.0] and shifts == [[0.0, 0.0], [0.0, 0.0]]
+
+
+class _ExactLegs:
+    """Part 5's sole displacements by the closed-form leg IK (docs/method.md §16.2): the
+    planned sole of a leg, moved by a shift along the heading and a rise, and its joints
+    again, on robots whose legs have the closed form
+    (:class:`~harmonic_gait.robot.ik.AnalyticLegs`)."""
+
+    def __init__(self, robot: Robot, legs: Any, maps: tuple[_LegMap, ...]) -> None:
+        self.robot = robot
+        self.legs = legs
+        self.data = robot.make_data()
+        self.base = robot.base_qpos_adr
+        self.data.qpos[self.base : self.base + 3] = 0.0  # the base at the origin
+        self.qpos_adr = np.asarray(robot.qpos_adr)
+        self.base_body = robot.base_body_id
+        self.sites = robot.sole_site_ids
+        self.origin = np.zeros(3)
+        self.target = np.zeros(3)
+        spans, kept = [], []
+        offset = 0
+        for side, leg in zip(SIDES, maps, strict=True):
+            n = len(robot.legs[side].joints)
+            spans.append(range(offset, offset + n))
+            kept.append(frozenset((*leg.ankle, *leg.hip)))
+            offset += n
+        self.spans = tuple(spans)
+        self.kept = tuple(kept)
+        """Per leg, the joints parts 2 and 3 have set this tick (the move adds to them;
+        it sets the others)."""
+
+    @classmethod
+    def of(cls, robot: Robot, maps: tuple[_LegMap, ...]) -> _ExactLegs | None:
+        """The exact moves of ``robot``, or ``None`` when its legs have no closed form."""
+        from harmonic_gait.robot.ik import AnalyticLegs
+
+        legs = AnalyticLegs.from_robot(robot)
+        return None if legs is None else cls(robot, legs, maps)
+
+    def move(
+        self,
+        i: int,
+        lift: float,
+        sx: float,
+        sy: float,
+        plan: PlanTick,
+        out: NDArray[np.float64],
+    ) -> bool:
+        """Write into ``out`` the correction of leg ``i`` that moves its planned sole by
+        ``sx`` forward and ``sy`` left along the planned heading and ``lift`` up [m], its
+        planned attitude kept; False (``out`` untouched) if that is out of the leg's reach.
+
+        .. math::
+
+            q_i = \\mathrm{IK}_i\\big(p_i(q^{plan}) + R_z(\\psi)(s_x, s_y, 0) + (0, 0, u),\\;
+            R_i(q^{plan})\\big), \\qquad \\Delta q_i = q_i - q^{plan}_i
+        """
+        span, kept = self.spans[i], self.kept[i]
+        if lift == 0.0 and sx == 0.0 and sy == 0.0:
+            for j in span:
+                if j not in kept:
+                    out[j] = 0.0
+            return True
+        d = self.data
+        d.qpos[self.base + 3 : self.base + 7] = plan.base_quaternion
+        d.qpos[self.qpos_adr] = plan.joints
+        mujoco.mj_kinematics(self.robot.model, d)
+        w, x, y, z = plan.base_quaternion.tolist()
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        c, s = math.cos(yaw), math.sin(yaw)
+        target = self.target
+        target[:] = d.site_xpos[self.sites[i]]
+        target[0] += c * sx - s * sy
+        target[1] += s * sx + c * sy
+        target[2] += lift
+        q = self.legs.leg(
+            i,
+            self.origin,
+            d.xmat[self.base_body].reshape(3, 3),
+            target,
+            d.site_xmat[self.sites[i]].reshape(3, 3),
+        )
+        if q is None:
+            return False
+        planned = plan.joints.tolist()
+        for k, j in enumerate(span):
+            dq = q[k] - planned[j]
+            out[j] = out[j] + dq if j in kept else dq
+        return True
 
 
 def _tipping(rx: float, ry: float, wx: float, wy: float, omega: float) -> tuple[float, float]:
