@@ -594,6 +594,11 @@ def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot
     xi = 1.2 * 2.0 * math.sin(delta / 2)
     assert cfg.step_gain * (xi - cfg.step_deadband[0]) > shift  # still on its way
     np.testing.assert_allclose(stab.step_shift[0], [shift, 0.0], atol=1e-12)
+    settled = Stabiliser(robot, cfg)
+    for _ in range(200):  # 0.4 s at 0.5 m/s: the shift reaches its target
+        settled.update(reading, plan)
+    target = cfg.step_gain * (xi - cfg.step_deadband[0])
+    np.testing.assert_allclose(settled.step_shift[0], [target, 0.0], atol=1e-12)
     np.testing.assert_array_equal(stab.step_shift[1], 0.0)  # the support foot stays
     p0, pitch0 = _sole_in_base(robot, "left", np.zeros_like(out))
     p1, pitch1 = _sole_in_base(robot, "left", out)
@@ -1099,8 +1104,8 @@ def _world_sole(robot, qpos: np.ndarray, side: str) -> tuple[np.ndarray, np.ndar
     return kin.sole_position(side) - kin.base_position, kin.sole_rotation(side)
 
 
-@pytest.mark.parametrize("yaw", [0.0, 0.5])
-def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, yaw):
+@pytest.mark.parametrize(("yaw", "roll"), [(0.0, 0.0), (0.5, 0.0), (0.5, 0.1)])
+def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, yaw, roll):
     """The closed-form move of a swing leg: forward kinematics (a second method) of the
     planned pose plus the correction puts the sole at the planned one moved by the shift
     turned by the heading, R_z(psi) (s_x, s_y) + (0, 0, u), its attitude unchanged; the
@@ -1110,7 +1115,10 @@ def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, ya
     plan = _swinging_left(robot, (0.0, 0.35))
     base = robot.nominal_qpos.copy()
     a = robot.base_qpos_adr
-    base[a + 3 : a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    # R = R_z(yaw) R_x(roll): the heading is the yaw whatever the roll
+    qz = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    qx = np.array([math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0])
+    mujoco.mju_mulQuat(base[a + 3 : a + 7], qz, qx)
     plan.base_quaternion[:] = base[a + 3 : a + 7]
     sx, sy, lift = 0.12, 0.05, 0.03
     out = np.zeros(len(robot.joint_names))
@@ -1124,8 +1132,15 @@ def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, ya
     np.testing.assert_allclose(r1, r0, atol=1e-9)
     assert np.all(out[6:] == 0.0)  # the other leg is not touched
     # out of reach (a metre down): refused, the correction untouched
+    before = out.copy()
     assert not stab._exact.move(0, -1.0, 0.0, 0.0, plan, out)
-    np.testing.assert_array_equal(out[6:], 0.0)
+    np.testing.assert_array_equal(out, before)
+    # nothing to move: the joints it sets (hip yaw, knee) back to zero, the others kept
+    out[:6] = 0.3
+    assert stab._exact.move(0, 0.0, 0.0, 0.0, plan, out)
+    kept = {*stab._legs[0].ankle, *stab._legs[0].hip}
+    for j in range(6):
+        assert out[j] == (0.3 if j in kept else 0.0)
 
 
 def test_a_robot_without_the_closed_form_moves_its_soles_by_the_nominal_maps():

@@ -108,6 +108,10 @@ class TickFeedforward:
         frame = self.generator.frame
         share = planned_left_share(frame, self.generator, self.gravity)
         offset = self.feedforward.update(self._ik.qpos, share)
+        swing, support = float(frame.pose[5]), float(frame.support[5])
+        yaws = (swing, support) if frame.swing_side > 0 else (support, swing)
+        if self.feedforward.ticks == 1:  # the first pose, held still: its own yaws
+            self._yaws[:] = yaws
         # the wrenches are the tick before's: turn them by that tick's sole yaws
         w = self.feedforward.wrenches.tolist()
         for k in range(2):
@@ -118,8 +122,7 @@ class TickFeedforward:
                 self.cop[k, 1] = (c * mx + s * my) / fz
             else:
                 self.cop[k] = 0.0
-        swing, support = frame.pose[5], frame.support[5]
-        self._yaws[:] = (swing, support) if frame.swing_side > 0 else (support, swing)
+        self._yaws[:] = yaws
         return offset
 
 

@@ -285,6 +285,11 @@ class OnlineFeedforward:
         self._qacc = np.zeros(model.nv)
         self._ticks = 0
 
+    @property
+    def ticks(self) -> int:
+        """Ticks since the start (or the last :meth:`reset`)."""
+        return self._ticks
+
     def reset(self) -> None:
         """Forget the history (a new walk)."""
         self._ticks = 0
