@@ -1131,16 +1131,14 @@ def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, ya
     np.testing.assert_allclose(p1 - p0, [c * sx - s * sy, s * sx + c * sy, lift], atol=1e-9)
     np.testing.assert_allclose(r1, r0, atol=1e-9)
     assert np.all(out[6:] == 0.0)  # the other leg is not touched
-    # out of reach (a metre down): refused, the correction untouched
-    before = out.copy()
-    assert not stab._exact.move(0, -1.0, 0.0, 0.0, plan, out)
-    np.testing.assert_array_equal(out, before)
-    # nothing to move: the joints it sets (hip yaw, knee) back to zero, the others kept
-    out[:6] = 0.3
-    assert stab._exact.move(0, 0.0, 0.0, 0.0, plan, out)
+    # out of reach (a metre down): refused; nothing to move: done. Either way the joints
+    # the move sets (hip yaw, knee) go back to zero and those of parts 2 and 3 are kept
     kept = {*stab._legs[0].ankle, *stab._legs[0].hip}
-    for j in range(6):
-        assert out[j] == (0.3 if j in kept else 0.0)
+    for lift, done in ((-1.0, False), (0.0, True)):
+        out[:] = 0.3
+        assert stab._exact.move(0, lift, 0.0, 0.0, plan, out) is done
+        for j in range(12):
+            assert out[j] == (0.0 if j < 6 and j not in kept else 0.3)
 
 
 def test_a_robot_without_the_closed_form_moves_its_soles_by_the_nominal_maps():

@@ -639,7 +639,8 @@ class _ExactLegs:
     ) -> bool:
         """Write into ``out`` the correction of leg ``i`` that moves its planned sole by
         ``sx`` forward and ``sy`` left along the planned heading and ``lift`` up [m], its
-        planned attitude kept; False (``out`` untouched) if that is out of the leg's reach.
+        planned attitude kept; False if that is out of the leg's reach (then only the
+        joints the move sets, not those parts 2 and 3 set, are zeroed in ``out``).
 
         .. math::
 
@@ -671,7 +672,10 @@ class _ExactLegs:
             target,
             d.site_xmat[self.sites[i]].reshape(3, 3),
         )
-        if q is None:
+        if q is None:  # the maps take over: what the move set must not linger
+            for j in span:
+                if j not in kept:
+                    out[j] = 0.0
             return False
         planned = plan.joints.tolist()
         for k, j in enumerate(span):
