@@ -169,6 +169,7 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
             "--as-robot", f"127.0.0.1:{robot_port}",
             "--sensors-to", f"127.0.0.1:{sensor_port}", "--sensor-rate", "100",
             "--first-frame-timeout", "120", "--out", str(out),
+            "--push", f"t={PUSH_T},fx={PUSH_FX},fy=0,duration=0.1",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -207,8 +208,35 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fell"] is False
     assert summary["simulated_s"] > 3.5
+    _check_push_momentum(out / "series.npz")
     for figure in ("foot_loads.png", "zmp_top.png", "fig9_comparison.png"):
         assert (out / figure).is_file()
+
+
+PUSH_T, PUSH_FX = 1.0, 300.0
+"""The push on the robot played over UDP: 300 N forward for 0.1 s at 1 s (double support
+of the start module), 30 N s."""
+
+
+def _check_push_momentum(series_file: Path) -> None:
+    """The push reached the robot: over a window around it, the CoM momentum gained is
+    the push's impulse plus the ground's (the feet's horizontal forces, as measured),
+    m Δv_x = J + ∫ ΣF_x dt; a window without the push balances with J = 0."""
+    from harmonic_gait.robot.robotfile import load_robot
+
+    z = np.load(series_file)
+    t, com_x, fx = z["t"], z["com"][:, 0], z["foot_force"][:, :, 0].sum(axis=1)
+    mass = float(load_robot().model.body_mass.sum())
+    v = np.gradient(com_x, t)
+
+    def balance(t0: float, t1: float) -> float:
+        inside = (t >= t0) & (t <= t1)
+        ground = float(np.sum(fx[inside][:-1] * np.diff(t[inside])))
+        return mass * float(v[inside][-1] - v[inside][0]) - ground
+
+    impulse = PUSH_FX * 0.1
+    assert balance(PUSH_T - 0.05, PUSH_T + 0.15) == pytest.approx(impulse, rel=0.1)
+    assert abs(balance(PUSH_T + 0.5, PUSH_T + 0.7)) < 0.1 * impulse
 
 
 def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(

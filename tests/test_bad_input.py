@@ -199,11 +199,6 @@ CASES: list[Case] = [
         "simulate --stabiliser off --sensor-latency 3 --out s",
     ),
     case(
-        "simulate-as-robot-push",
-        "--push",
-        "simulate --as-robot 127.0.0.1:9 --push t=1,fx=100,fy=0 --out s",
-    ),
-    case(
         "simulate-as-robot-stabiliser",
         "--stabiliser",
         "simulate --as-robot 127.0.0.1:9 --stabiliser on --out s",

@@ -19,7 +19,7 @@ from harmonic_gait.commands.simulate import perturbations_from_args
 from harmonic_gait.control.sensors import SensorReading
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.sim.perturbations import Perturbations, Push, base_wrench
+from harmonic_gait.sim.perturbations import Perturbations, Push, base_wrench, push_force
 from harmonic_gait.sim.robustness import (
     DIRECTIONS,
     PARTS,
@@ -101,6 +101,23 @@ def test_base_wrench_counts_whole_steps():
     assert np.count_nonzero(w[:, 0]) == 100  # 0.1 s of 1 ms steps
     assert w[:, 0].sum() * dt == pytest.approx(5.0)  # the impulse, 50 N x 0.1 s
     assert not w[:, 1:].any()
+
+
+def test_the_step_by_step_push_force_is_the_tabulated_one():
+    """``push_force`` (one step at a time, the robot played over UDP) against
+    ``base_wrench`` (the whole walk's table): two overlapping pushes, steps of 1 ms from
+    a clock that does not start at a whole step."""
+    dt = 0.001
+    t = 0.0003 + dt * np.arange(-100, 1500)
+    pushes = (
+        Push(t=0.2, fx=50.0, fy=-20.0, duration=0.1),
+        Push(t=0.25, fx=-10.0, fy=5.0, duration=0.5),
+    )
+    table = base_wrench(pushes, t, dt)
+    steps = np.array([push_force(pushes, float(tk), dt) for tk in t])
+    np.testing.assert_array_equal(steps, table[:, :2])
+    assert push_force((), 0.25, dt) == (0.0, 0.0)
+    assert push_force(pushes, -math.inf, dt) == (0.0, 0.0)  # before the walk starts
 
 
 def test_push_text_is_parsed_and_checked():

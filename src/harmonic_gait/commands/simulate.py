@@ -32,7 +32,7 @@ from harmonic_gait.commands.common import (
     positive_int,
 )
 from harmonic_gait.commands.stream import SENSOR_PORT, realtime_warnings_to_stderr
-from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.io import check_output_folder
 from harmonic_gait.realtime.sensing import FIRST_FRAME_TIMEOUT_S, IDLE_TIMEOUT_S, SENSOR_RATE_HZ
 from harmonic_gait.sim.perturbations import MAX_SLOPE_DEG, Perturbations, Push, parse_field
@@ -277,11 +277,6 @@ def run(args: argparse.Namespace) -> int:
             "cop_bound",
             args.cop_bound,
             "not with --as-robot: the robot is commanded by the streamer's frames",
-        )
-    if args.as_robot is not None and args.push:
-        raise HarmonicGaitError(
-            "--push: not with --as-robot (the robot played over UDP takes no push yet; "
-            "--slope, --mass-scale, --com-offset and --drive-scale act on it)"
         )
     robot = load_robot(args.robot)
     options = stabiliser_options(args, robot, feedforward=feedforward_flag(args))

@@ -67,6 +67,7 @@ from harmonic_gait.realtime.streaming import (
     resolve_host,
 )
 from harmonic_gait.sim.drives import slew_step
+from harmonic_gait.sim.perturbations import push_force
 from harmonic_gait.sim.simulation import (
     PlannedWalk,
     Recording,
@@ -416,6 +417,8 @@ class _PlayLoop:
         dt_ns = dt * 1e9
         idle_ns = int(robot.idle_timeout * 1e9)
         hits = 0
+        pushes = robot.options.perturbations.pushes
+        push_row = data.xfrc_applied[sim.robot.base_body_id]
 
         self._wait_first_frame()
         wall0 = time.perf_counter()
@@ -445,6 +448,8 @@ class _PlayLoop:
             self.lateness_max = max(self.lateness_max, late)
             hits += slew_step(command, self.target, du)
             data.ctrl[: self.n_legs] = command
+            if pushes:  # on the walk's clock, as in the batch simulation (§17)
+                push_row[0], push_row[1] = push_force(pushes, walk_t, dt)
             mujoco.mj_step(model, data)
             st, sd, u = blocks.row()
             mujoco.mj_getState(model, data, st, spec)

@@ -260,6 +260,19 @@ def base_wrench(
     return wrench
 
 
+def push_force(pushes: tuple[Push, ...], t: float, dt: float) -> tuple[float, float]:
+    """The horizontal force (x, y) [N] on the base during the step that starts at walk
+    time ``t`` [s] and lasts ``dt`` [s]: the rule of :func:`base_wrench`, one step at a
+    time, for a loop that cannot tabulate its steps ahead (the robot played over UDP)."""
+    eps = 1e-6 * dt
+    fx = fy = 0.0
+    for push in pushes:
+        if push.t - eps <= t < push.t + push.duration - eps:
+            fx += push.fx
+            fy += push.fy
+    return fx, fy
+
+
 def parse_field(name: str, text: str) -> Any:
     """The value of the :class:`Perturbations` field ``name`` from text (``com_offset``:
     ``X,Y``), validated as the field is.
