@@ -171,9 +171,8 @@ def test_a_still_pose_gets_its_statics(lab):
     ff = OnlineFeedforward(lab.model, lab, kp=1000.0, rate=500.0)
     q = lab.nominal_qpos.copy()
     dyn = FrameDynamics(lab.model, lab)
-    with dyn.without_contacts():
-        expected, wrench = dyn.solve(q, np.zeros(lab.model.nv), np.zeros(lab.model.nv), 0.3)
-        expected, wrench = expected.copy(), wrench.copy()
+    expected, wrench = dyn.solve(q, np.zeros(lab.model.nv), np.zeros(lab.model.nv), 0.3)
+    expected, wrench = expected.copy(), wrench.copy()
     for _ in range(3):  # from the first tick on: the first pose counts as held still
         ff.update(q, 0.3)
         np.testing.assert_allclose(ff.torques, expected, atol=1e-9)
@@ -246,8 +245,7 @@ def test_the_rates_are_central_differences_of_the_last_three_ticks(lab):
     qvel[dof] = 0.03 / (2 * dt)
     qacc[dof] = (0.02 - 0.01) / dt**2
     dyn = FrameDynamics(lab.model, lab)
-    with dyn.without_contacts():
-        expected, _ = dyn.solve(poses[1], qvel, qacc, 0.4)
+    expected, _ = dyn.solve(poses[1], qvel, qacc, 0.4)
     np.testing.assert_allclose(ff.torques, expected, atol=1e-9)
     assert abs(expected[lab.joint_names.index("left_knee")]) > 1.0  # the motion shows
     np.testing.assert_allclose(ff.offset, expected / 1000.0, atol=1e-12)

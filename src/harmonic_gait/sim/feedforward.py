@@ -35,9 +35,7 @@ planned share of each foot: where the cart-table ZMP of the frames,
 
 from __future__ import annotations
 
-import contextlib
 import copy
-from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -91,8 +89,10 @@ def left_share(frames: Frames, gravity: float) -> NDArray[np.float64]:
 class FrameDynamics:
     """The inverse dynamics of one planned instant (module docstring): the joint torques
     and the two sole wrenches that give the motion :math:`(q, \\dot q, \\ddot q)` with
-    the load split by the left foot's share. Buffers are allocated once; :meth:`solve`
-    reuses them (the per-tick path of the stream, :class:`OnlineFeedforward`).
+    the load split by the left foot's share. It works on its own copy of ``model`` with
+    the constraints (contacts, limits) off, as the split needs, so the caller's model is
+    left as it is; buffers are allocated once and :meth:`solve` reuses them (the per-tick
+    path of the stream, :class:`OnlineFeedforward`).
 
     Args:
         model: the model the torques are for (module docstring of :func:`planned_dynamics`).
@@ -100,35 +100,26 @@ class FrameDynamics:
     """
 
     def __init__(self, model: mujoco.MjModel, robot: Robot) -> None:
-        self.model = model
-        self.data = mujoco.MjData(model)
-        base_joint = int(model.body_jntadr[model.body(robot.base_body).id])
-        b0 = int(model.jnt_dofadr[base_joint])
+        own = copy.deepcopy(model)
+        own.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        self.model = own
+        self.data = mujoco.MjData(own)
+        base_joint = int(own.body_jntadr[own.body(robot.base_body).id])
+        b0 = int(own.jnt_dofadr[base_joint])
         self._base = slice(b0, b0 + 6)
-        self._dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
-        self._sites = [int(model.site(SOLE_SITE[s]).id) for s in ("left", "right")]
-        self._bodies = [int(model.site_bodyid[s]) for s in self._sites]
-        self._jac = np.zeros((2, 6, model.nv))
-        self._jac12 = self._jac.reshape(12, model.nv)  # a view: the two feet's rows
+        self._dofs = np.array([own.jnt_dofadr[own.joint(j).id] for j in robot.joint_names])
+        self._sites = [int(own.site(SOLE_SITE[s]).id) for s in ("left", "right")]
+        self._bodies = [int(own.site_bodyid[s]) for s in self._sites]
+        self._jac = np.zeros((2, 6, own.nv))
+        self._jac12 = self._jac.reshape(12, own.nv)  # a view: the two feet's rows
         self._a = np.zeros((6, 12))
         self._aw = np.zeros((6, 12))
         self._m = np.zeros((6, 6))
         self._y = np.zeros(6)
         self._w = np.zeros(12)
         self._wrench = self._w.reshape(2, 6)  # a view
-        self._ground = np.zeros(model.nv)
+        self._ground = np.zeros(own.nv)
         self._torques = np.zeros(len(self._dofs))
-
-    @contextlib.contextmanager
-    def without_contacts(self) -> Iterator[None]:
-        """Within: the model's constraints (contacts, limits) disabled, as the split needs."""
-        model = self.model
-        flags = model.opt.disableflags
-        model.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-        try:
-            yield
-        finally:
-            model.opt.disableflags = flags
 
     def solve(
         self,
@@ -138,8 +129,8 @@ class FrameDynamics:
         share: float,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Joint torques [N m] (12,) and sole wrenches (2, 6) of one instant, the left foot
-        carrying ``share`` of the load; call inside :meth:`without_contacts`. The
-        returned arrays are buffers, overwritten by the next call (copy to keep them)."""
+        carrying ``share`` of the load. The returned arrays are buffers, overwritten by
+        the next call (copy to keep them)."""
         model, data, jac, base = self.model, self.data, self._jac, self._base
         data.qpos[:] = qpos
         data.qvel[:] = qvel
@@ -201,9 +192,8 @@ def planned_dynamics(
     solver = FrameDynamics(model, robot)
     torques = np.empty((n, len(robot.joint_names)))
     wrenches = np.zeros((n, 2, 6))
-    with solver.without_contacts():
-        for i in range(n):
-            torques[i], wrenches[i] = solver.solve(qpos[i], qvel[i], qacc[i], float(share[i]))
+    for i in range(n):
+        torques[i], wrenches[i] = solver.solve(qpos[i], qvel[i], qacc[i], float(share[i]))
     return PlannedDynamics(trajectory.t.copy(), torques, wrenches, share)
 
 
@@ -268,9 +258,7 @@ class OnlineFeedforward:
                 raise ConfigError("<library call>", name, value, "a finite number > 0")
         self.kp = float(kp)
         self.dt = 1.0 / float(rate)
-        own = copy.deepcopy(model)  # its constraints off for good: no toggle per tick
-        own.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-        self.dynamics = FrameDynamics(own, robot)
+        self.dynamics = FrameDynamics(model, robot)
         self.offset = np.zeros(len(robot.joint_names))
         """The last offset of the joint commands [rad] (reused between ticks)."""
         self.torques = np.zeros(len(robot.joint_names))
