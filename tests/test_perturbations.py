@@ -375,8 +375,13 @@ def test_robustness_command_writes_the_report(tmp_path):
     )
     assert code == 0
     report = json.loads((out / "robustness.json").read_text())
-    assert set(report) == {"open_loop", "stabilised"}
+    assert set(report) == {"open_loop", "stabilised", "capture_bound"}
     assert report["stabilised"] is None  # not asked for
+    bound = report["capture_bound"]["push_impulse_Ns"]
+    assert set(bound) == set(DIRECTIONS) and min(bound.values()) > 0.0
+    table = (out / "robustness.md").read_text()
+    for d in DIRECTIONS:  # every push fell: 0 % of the bound, the stabilised part not run
+        assert f"| {d} | {bound[d]:.3g} | 0% | n/a |" in table
     part = report["open_loop"]
     assert set(part) == set(PARTS)
     assert set(part["push_impulse_Ns"]) == set(DIRECTIONS)
@@ -425,6 +430,8 @@ def test_robustness_limits_flag_leaves_the_other_parts_null(tmp_path):
     assert part["slope_deg"] == {"up": 0.0, "down": 0.0}  # 20 deg topples it both ways
     for key in ("push_impulse_Ns", "push_impulse_double_support_Ns", "mass_scale", "drive_scale"):
         assert set(part[key].values()) == {None}
+    report = json.loads((out / "robustness.json").read_text())
+    assert report["capture_bound"] is None  # no push searched, no bound
     searched = json.loads((out / "robustness_cases.json").read_text())["searches"]["open_loop"]
     assert set(searched) == {"slope_deg"}
     assert "| mass_scale min | not searched | not run |" in (out / "robustness.md").read_text()
@@ -499,7 +506,12 @@ def test_the_robustness_figure_labels_every_bar_and_marks_a_survived_bound():
         times=PushTimes(1.0, 0.5, 0.0, 0.0),
         gait="hand-made",
         robot="none",
+        capture_bound={"forward": 400.0, "backward": 300.0, "left": 86.0, "right": 12.5},
     )
+    table = report.markdown()  # each mode's limit, 10 N s, as a share of the bound
+    for d, share in (("forward", "2%"), ("backward", "3%"), ("left", "12%"), ("right", "80%")):
+        bound = report.capture_bound[d]
+        assert f"| {d} | {bound:.3g} | {share} | {share} |" in table
     fig = robustness_figure(report)
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
@@ -512,6 +524,11 @@ def test_the_robustness_figure_labels_every_bar_and_marks_a_survived_bound():
         for i, a in enumerate(boxes):
             assert not any(a.overlaps(b) for b in boxes[i + 1 :]), key
         texts = sorted(t.get_text() for t in labels)
+        ticks = [t.get_text() for t in ax.get_xticklabels()]
+        if key == "push_impulse_Ns":  # the capture bound under each direction
+            assert ticks == ["forward\n≤ 400", "backward\n≤ 300", "left\n≤ 86", "right\n≤ 12.5"]
+        else:
+            assert ticks == list(subs)
         if key == "push_impulse_double_support_Ns":
             assert texts.count("≥150") == 2 and texts.count("10") == 6
             hatched = [p for p in ax.patches if p.get_hatch()]

@@ -30,6 +30,7 @@ of the others are ``null``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import multiprocessing
@@ -40,9 +41,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.frames import INDEX
 from harmonic_gait.io import write_text_atomic
+from harmonic_gait.sim.capturability import CaptureModel, CaptureState, StepReach
 from harmonic_gait.sim.perturbations import Perturbations, Push
 from harmonic_gait.sim.simulation import SimOptions, Simulator, stabilised_options
 
@@ -357,6 +361,136 @@ def case_perturbations(
 
 
 # ---------------------------------------------------------------------------------------
+# the capture bound
+# ---------------------------------------------------------------------------------------
+
+
+def capture_problem(
+    gait: Gait,
+    frames: Frames,
+    trajectory: JointTrajectory,
+    robot: Robot,
+    t: float,
+) -> tuple[CaptureModel, CaptureState]:
+    """The pendulum of the capture bound (docs/method.md §17.7) for a push that starts
+    at ``t`` [s] in single support, from the plan and the robot:
+
+    - :math:`\\omega = \\sqrt{g / z_c}` with the gait's CoM height, the robot's mass, the
+      gait's sole (``foot_length``, ``foot_width``);
+    - the DCM :math:`c + \\dot c / \\omega` of the planned CoM, the planned swing sole
+      and the yaw of its planned landing, in the support sole's frame;
+    - the reach (generous on purpose, so that the bound stays an upper bound): a leg
+      reaches :math:`r = \\sqrt{l^2 - z_h^2}` horizontally from its hip, with
+      :math:`l` the sum of its thigh (hip to knee), shank (knee to ankle) and foot
+      (ankle to sole) and
+      :math:`z_h` the planned height of the swing hip above the support sole; the soles'
+      centres at most :math:`2r` apart along the walk and :math:`y_h + 2r` across it
+      (:math:`y_h` the planned lateral distance of the hips), at least the sole width
+      across it (no step across or onto the support foot); the swing sole moving at
+      most at :math:`v_{max}\\,l` along each axis, the drives' flow limit
+      :math:`v_{max}` turning the whole leg.
+
+    Raises:
+        ConfigError: ``t`` is not in single support.
+    """
+    import mujoco
+
+    from harmonic_gait.sim.simulation import simulation_config
+
+    ft = frames.t
+    i = int(np.clip(np.searchsorted(ft, t, side="right") - 1, 0, len(ft) - 1))
+    if not frames.single_support[i]:
+        raise ConfigError(LIBRARY, "t", t, "a time in single support")
+    support, swing = frames.support[i], frames.swing_foot[i]
+    side = int(frames.swing_side[i])
+    landed = np.flatnonzero(~frames.single_support[i:])
+    swing_yaw = frames.swing_foot[i + int(landed[0]) if landed.size else -1, 5]
+    c, s = math.cos(support[5]), math.sin(support[5])
+    to_sole = np.array([[c, s], [-s, c]])
+    com = np.array([np.interp(t, ft, frames["com_x"]), np.interp(t, ft, frames["com_y"])])
+    idx = [INDEX["com_x"], INDEX["com_y"]]
+    vel = np.array([np.interp(t, ft, frames.velocity[:, k]) for k in idx])
+    gravity = float(np.linalg.norm(robot.model.opt.gravity))
+    omega = math.sqrt(gravity / float(frames.com_z))
+    dcm = to_sole @ (com + vel / omega - support[:2])
+    swing_xy = to_sole @ (swing[:2] - support[:2])
+    # the legs in the planned pose at t
+    j = int(np.clip(np.searchsorted(trajectory.t, t, side="right") - 1, 0, len(trajectory.t) - 1))
+    d = robot.make_data()
+    d.qpos[:] = robot.qpos(
+        trajectory.base_position[j], trajectory.base_quaternion[j], trajectory.joints[j]
+    )
+    mujoco.mj_kinematics(robot.model, d)
+    swing_leg = robot.legs["left" if side > 0 else "right"]
+    support_leg = robot.legs["right" if side > 0 else "left"]
+
+    def anchor(leg: Any, role: str) -> NDArray[np.float64]:
+        return np.asarray(d.xanchor[leg.joint_ids[leg.index(role)]])
+
+    chain = [anchor(swing_leg, role) for role in ("hip_pitch", "knee", "ankle_pitch")]
+    chain.append(np.asarray(d.site_xpos[swing_leg.sole_site_id]))
+    hip = chain[0]
+    length = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(chain)))
+    support_sole = np.asarray(d.site_xpos[support_leg.sole_site_id])
+    height = float(hip[2] - support_sole[2])
+    r = math.sqrt(max(length**2 - height**2, 0.0))
+    hips = to_sole @ (hip[:2] - anchor(support_leg, "hip_pitch")[:2])
+    sim_cfg = simulation_config(robot)
+    half = (0.5 * gait.gait.foot_length, 0.5 * gait.gait.foot_width)
+    reach = StepReach(
+        forward=2.0 * r,
+        inner=gait.gait.foot_width,
+        outer=max(abs(float(hips[1])) + 2.0 * r, gait.gait.foot_width),
+        speed=sim_cfg.drive.velocity_limit * length,
+    )
+    model = CaptureModel(omega=omega, mass=robot.total_mass, sole_half=half, reach=reach)
+    state = CaptureState(
+        dcm=(float(dcm[0]), float(dcm[1])),
+        swing=(float(swing_xy[0]), float(swing_xy[1])),
+        swing_side=side,
+        swing_yaw=float(
+            np.arctan2(np.sin(swing_yaw - support[5]), np.cos(swing_yaw - support[5]))
+        ),
+    )
+    return model, state
+
+
+def capture_bounds(
+    gait: Gait,
+    frames: Frames,
+    trajectory: JointTrajectory,
+    robot: Robot,
+    times: PushTimes,
+    settings: RobustnessSettings,
+) -> dict[str, float]:
+    """The capture bound [N s] of the single-support push of each direction of
+    :data:`DIRECTIONS` (docs/method.md §17.7): the largest push of
+    ``settings.push_duration``, centred where the robustness search pushes, that the
+    pendulum of :func:`capture_problem` captures with one step, to
+    :data:`CAPTURE_TOLERANCE` (a search of a fraction of a second)."""
+    d = settings.push_duration
+    t0 = times.single_support - 0.5 * d
+    model, state = capture_problem(gait, frames, trajectory, robot, t0)
+    heading = times.heading_single
+    i = int(np.clip(np.searchsorted(frames.t, t0, side="right") - 1, 0, len(frames.t) - 1))
+    yaw = float(frames.support[i, 5])
+    out = {}
+    for direction in DIRECTIONS:
+        ux, uy = direction_vector(direction, heading - yaw)  # in the support sole frame
+        out[direction] = model.limit(
+            state, (ux, uy), d, upper=CAPTURE_UPPER, tolerance=CAPTURE_TOLERANCE
+        )
+    return out
+
+
+CAPTURE_UPPER = 2000.0
+"""The largest capture bound searched in [N s]."""
+
+CAPTURE_TOLERANCE = 0.5
+"""Bisection tolerance of the capture bound in [N s]."""
+
+
+# ---------------------------------------------------------------------------------------
 # running them
 # ---------------------------------------------------------------------------------------
 
@@ -471,6 +605,9 @@ class RobustnessReport:
         times: when the pushes were applied.
         gait, robot: names; ``wall_time``: seconds of the whole search.
         feedforward: both modes commanded the drives with the compliance feedforward.
+        capture_bound: per direction of :data:`DIRECTIONS`, the capture bound of the
+            single-support push in [N s] (:func:`capture_bounds`, docs/method.md §17.7);
+            ``None`` when the pushes were not searched.
     """
 
     parts: dict[str, dict[str, dict[str, Bisection]] | None]
@@ -482,11 +619,15 @@ class RobustnessReport:
     robot: str
     wall_time: float = 0.0
     feedforward: bool = False
+    capture_bound: dict[str, float] | None = None
 
     def as_json(self) -> dict[str, Any]:
-        """``robustness.json``: ``{"open_loop": {...}, "stabilised": {...}}``, each part
-        with the keys of :data:`PARTS` (``null`` for a mode not run, and for every value
-        of a mode whose nominal walk fell)."""
+        """``robustness.json``: ``{"open_loop": {...}, "stabilised": {...},
+        "capture_bound": {...}}``, each mode's part with the keys of :data:`PARTS`
+        (``null`` for a mode not run, and for every value of a mode whose nominal walk
+        fell); ``capture_bound`` is ``{"push_impulse_Ns": {direction: N s}}``, the
+        pendulum's one-step bound on the single-support pushes (``null`` when the pushes
+        were not searched)."""
         out: dict[str, Any] = {}
         for mode in MODES:
             part = self.parts.get(mode)
@@ -496,6 +637,11 @@ class RobustnessReport:
             out[mode] = {
                 key: {sub: _value(part, key, sub) for sub in subs} for key, subs in PARTS.items()
             }
+        out["capture_bound"] = (
+            None
+            if self.capture_bound is None
+            else {"push_impulse_Ns": {d: float(self.capture_bound[d]) for d in DIRECTIONS}}
+        )
         return out
 
     def cases(self) -> dict[str, Any]:
@@ -575,6 +721,25 @@ class RobustnessReport:
                     )
                 lines.append(f"| {key} {sub} | " + " | ".join(cells) + " |")
         lines.append("")
+        if self.capture_bound is not None:
+            bound = self.capture_bound
+            lines += [
+                "The pendulum's capture bound on the single-support pushes (one step, the "
+                "robot's soles and reach, no angular momentum; docs/method.md §17.7), and "
+                "each mode's limit as a share of it:",
+                "",
+                "| push, single support | capture bound [N s] | " + " | ".join(MODES) + " |",
+                "|---|---|" + "---|" * len(MODES),
+            ]
+            for d in DIRECTIONS:
+                shares = []
+                for mode in MODES:
+                    got = _value(self.parts.get(mode) or {}, "push_impulse_Ns", d)
+                    shares.append(
+                        "n/a" if got is None or bound[d] <= 0.0 else f"{got / bound[d]:.0%}"
+                    )
+                lines.append(f"| {d} | {bound[d]:.3g} | " + " | ".join(shares) + " |")
+            lines.append("")
         if len(wanted) < len(PARTS):
             lines.append(
                 f"- limits searched: {', '.join(s.limits)} (`--limits`); the others are "
@@ -665,6 +830,11 @@ def robustness(
         if part is not None:
             part.setdefault(search.part, {})[search.key] = bisection
     missing = {mode: "not asked for" for mode in MODES if mode not in run_modes}
+    capture = (
+        capture_bounds(gait, main.frames, main.trajectory, main.robot, main.times, settings)
+        if "push_impulse_Ns" in searched_parts(settings)
+        else None
+    )
     return RobustnessReport(
         parts=parts,
         nominal=nominal,
@@ -675,6 +845,7 @@ def robustness(
         robot=main.robot.name,
         wall_time=time.perf_counter() - t0,
         feedforward=main.feedforward,
+        capture_bound=capture,
     )
 
 
@@ -716,6 +887,8 @@ def _map_searches(
 
 
 __all__ = [
+    "CAPTURE_TOLERANCE",
+    "CAPTURE_UPPER",
     "DIRECTIONS",
     "LIMITS",
     "MODES",
@@ -729,6 +902,8 @@ __all__ = [
     "RobustnessSettings",
     "Search",
     "bisect_limit",
+    "capture_bounds",
+    "capture_problem",
     "case_perturbations",
     "direction_vector",
     "mode_options",
