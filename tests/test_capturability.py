@@ -69,6 +69,24 @@ def test_without_a_useful_step_the_bound_is_the_soles_closed_form():
     assert got == pytest.approx(_ankle_bound(HALF[0], 0.0), abs=0.02)
 
 
+def test_without_a_step_each_axis_is_the_soles_closed_form():
+    """``reach=None``: only the support sole holds the DCM; along each axis of the sole
+    the bound is the closed form, from the DCM to that edge (here the DCM 2 cm ahead and
+    3 cm inside: 14 cm to the toe, 18 to the heel, 12 to the left edge, 6 to the
+    right)."""
+    model = CaptureModel(OMEGA, MASS, HALF, None)
+    state = CaptureState(dcm=(0.02, -0.03), swing=(0.05, -0.35), swing_side=-1)
+    for u, gap in (
+        ((1.0, 0.0), 0.14),
+        ((-1.0, 0.0), 0.18),
+        ((0.0, 1.0), 0.12),
+        ((0.0, -1.0), 0.06),
+    ):
+        got = model.limit(state, u, DURATION, tolerance=0.01)
+        assert got == pytest.approx(_ankle_bound(gap, 0.0), abs=0.02)
+    assert model.landing_box(state, 1.0) is None
+
+
 def _captured_on_a_grid(
     model: CaptureModel,
     state: CaptureState,
@@ -230,11 +248,14 @@ def test_the_landing_times_and_the_landing_box_by_hand():
     lo, hi = model.landing_box(left, 0.2)  # travel 0.1 m
     np.testing.assert_allclose(lo, [0.4, 0.2])
     np.testing.assert_allclose(hi, [0.6, 0.35])
-    # a swing foot inside the support side's gap that cannot move lands nowhere
+    # a swing foot inside the support side's gap that cannot move lands nowhere: the
+    # support sole alone holds a DCM on its centre, not one 20 cm off it
     stuck = CaptureState((0.0, 0.0), (0.0, -0.1), -1)
     still = _model(StepReach(0.6, 0.2, 0.5, 0.0))
     assert still.landing_box(stuck, 0.5) is None
-    assert not still.captured_at(stuck, (0.0, 0.0), DURATION, 0.5)
+    assert still.captured_at(stuck, (0.0, 0.0), DURATION, 0.5)
+    off = CaptureState((0.0, 0.2), (0.0, -0.1), -1)
+    assert not still.captured_at(off, (0.0, 0.0), DURATION, 0.5)
 
 
 def _hull_meets_box(
@@ -405,7 +426,17 @@ def test_the_lab_biped_problem_from_the_plan_and_its_documented_dimensions():
     assert model.reach.inner == pytest.approx(0.18)
     assert model.reach.speed == pytest.approx(3.0 * 1.12, abs=1e-6)
     bounds = capture_bounds(gait, f, case.trajectory, case.robot, case.times, settings)
-    assert bounds["left"] == pytest.approx(_ankle_bound(0.09, state.dcm[1]), abs=2.0)
-    assert min(bounds["forward"], bounds["backward"], bounds["right"]) > 2.0 * bounds["left"]
+    step, sole = bounds["push_impulse_Ns"], bounds["push_impulse_no_step_Ns"]
+    # without a step, each direction is the closed form to the sole's edge from the DCM
+    for d, gap in (
+        ("forward", 0.16 - state.dcm[0]),
+        ("backward", 0.16 + state.dcm[0]),
+        ("left", 0.09 - state.dcm[1]),
+        ("right", 0.09 + state.dcm[1]),
+    ):
+        assert sole[d] == pytest.approx(_ankle_bound(gap, 0.0), abs=0.6)
+    # the step adds nothing toward the support foot's outer edge, much elsewhere
+    assert step["left"] == pytest.approx(sole["left"], abs=0.6)
+    assert min(step["forward"], step["backward"], step["right"]) > 2.0 * step["left"]
     with pytest.raises(ConfigError, match="single support"):
         capture_problem(gait, f, case.trajectory, case.robot, case.times.double_support)

@@ -377,11 +377,14 @@ def test_robustness_command_writes_the_report(tmp_path):
     report = json.loads((out / "robustness.json").read_text())
     assert set(report) == {"open_loop", "stabilised", "capture_bound"}
     assert report["stabilised"] is None  # not asked for
-    bound = report["capture_bound"]["push_impulse_Ns"]
-    assert set(bound) == set(DIRECTIONS) and min(bound.values()) > 0.0
+    bounds = report["capture_bound"]
+    assert set(bounds) == {"push_impulse_Ns", "push_impulse_no_step_Ns"}
+    step, sole = bounds["push_impulse_Ns"], bounds["push_impulse_no_step_Ns"]
+    assert set(step) == set(sole) == set(DIRECTIONS)
+    assert all(step[d] >= sole[d] > 0.0 for d in DIRECTIONS)  # a step only adds support
     table = (out / "robustness.md").read_text()
-    for d in DIRECTIONS:  # every push fell: 0 % of the bound, the stabilised part not run
-        assert f"| {d} | {bound[d]:.3g} | 0% | n/a |" in table
+    for d in DIRECTIONS:  # every push fell: 0 % of the bounds, the stabilised part not run
+        assert f"| {d} | {step[d]:.3g} | {sole[d]:.3g} | 0 (0% / 0%) | n/a |" in table
     part = report["open_loop"]
     assert set(part) == set(PARTS)
     assert set(part["push_impulse_Ns"]) == set(DIRECTIONS)
@@ -506,12 +509,27 @@ def test_the_robustness_figure_labels_every_bar_and_marks_a_survived_bound():
         times=PushTimes(1.0, 0.5, 0.0, 0.0),
         gait="hand-made",
         robot="none",
-        capture_bound={"forward": 400.0, "backward": 300.0, "left": 86.0, "right": 12.5},
+        capture_bound={
+            "push_impulse_Ns": {"forward": 400.0, "backward": 300.0, "left": 86.0, "right": 12.5},
+            "push_impulse_no_step_Ns": {
+                "forward": 100.0,
+                "backward": 50.0,
+                "left": 86.0,
+                "right": 10.0,
+            },
+        },
     )
-    table = report.markdown()  # each mode's limit, 10 N s, as a share of the bound
-    for d, share in (("forward", "2%"), ("backward", "3%"), ("left", "12%"), ("right", "80%")):
-        bound = report.capture_bound[d]
-        assert f"| {d} | {bound:.3g} | {share} | {share} |" in table
+    table = report.markdown()  # each mode's limit, 10 N s, as a share of each bound
+    for d, shares in (
+        ("forward", "2% / 10%"),
+        ("backward", "3% / 20%"),
+        ("left", "12% / 12%"),
+        ("right", "80% / 100%"),
+    ):
+        step = report.capture_bound["push_impulse_Ns"][d]
+        sole = report.capture_bound["push_impulse_no_step_Ns"][d]
+        row = f"| {d} | {step:.3g} | {sole:.3g} | 10 ({shares}) | 10 ({shares}) |"
+        assert row in table
     fig = robustness_figure(report)
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
@@ -526,7 +544,16 @@ def test_the_robustness_figure_labels_every_bar_and_marks_a_survived_bound():
         texts = sorted(t.get_text() for t in labels)
         ticks = [t.get_text() for t in ax.get_xticklabels()]
         if key == "push_impulse_Ns":  # the capture bound under each direction
-            assert ticks == ["forward\n≤ 400", "backward\n≤ 300", "left\n≤ 86", "right\n≤ 12.5"]
+            assert ticks == [
+                "forward\n≤ 400\n(100)",
+                "backward\n≤ 300\n(50)",
+                "left\n≤ 86\n(86)",
+                "right\n≤ 12.5\n(10)",
+            ]
+            assert ax.get_xlabel() == "≤ capture bound, one step (no step)"
+            tick_boxes = [t.get_window_extent(renderer) for t in ax.get_xticklabels()]
+            for i, a in enumerate(tick_boxes):  # the bounds under the bars never overprint
+                assert not any(a.overlaps(b) for b in tick_boxes[i + 1 :])
         else:
             assert ticks == list(subs)
         if key == "push_impulse_double_support_Ns":

@@ -40,6 +40,12 @@ the hull of the support sole (at the origin) and the landed one written in homog
 form (:math:`w = (1 - \\lambda) q`), linear in :math:`(z, \\lambda, s, w, b)`. The largest
 :math:`J` captured in a direction is then bisected.
 
+Without a step (``reach=None``, or no landing point within reach at :math:`T`) the
+support sole alone holds the push when the DCM box meets the sole; the bound without a
+step is then the closed form
+:math:`J = (a - \\xi_0)\\, m\\, d\\, \\omega^2 / (1 - e^{-\\omega d})`
+along an axis of the sole.
+
 The bound leaves out what the pendulum does not have: the angular momentum of the upper
 body about the CoM (the hip strategy), the legs' own dynamics and any second step. It is
 an upper bound for a controller that keeps the CoM height and steps once; it shows which
@@ -118,7 +124,8 @@ class CaptureModel:
         omega: :math:`\\omega = \\sqrt{g/h}` in [1/s].
         mass: robot mass :math:`m` in [kg].
         sole_half: sole half length and half width :math:`a` (x, y) in [m].
-        reach: where and how fast the swing foot can land.
+        reach: where and how fast the swing foot can land; ``None``: it does not (the
+            support sole alone, the bound without a step).
         horizon: latest landing time searched, from the push's start, in [s].
         time_step: spacing of the landing times searched in [s].
     """
@@ -126,7 +133,7 @@ class CaptureModel:
     omega: float
     mass: float
     sole_half: tuple[float, float]
-    reach: StepReach
+    reach: StepReach | None
     horizon: float = 2.0
     time_step: float = 0.02
 
@@ -155,8 +162,10 @@ class CaptureModel:
         self, state: CaptureState, t: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Lower and upper corners (x, y) in [m] of the landing centres reachable at
-        ``t`` [s], or ``None`` when none is."""
+        ``t`` [s], or ``None`` when none is (or the model has no step)."""
         r = self.reach
+        if r is None:
+            return None
         side = state.swing_side
         lo = np.array([-r.forward, r.inner if side > 0 else -r.outer])
         hi = np.array([r.forward, r.outer if side > 0 else -r.inner])
@@ -172,13 +181,14 @@ class CaptureModel:
         self, state: CaptureState, impulse: ArrayLike, duration: float, t: float
     ) -> bool:
         """Whether a step landing at ``t`` [s] can capture the push: the linear program
-        of the module docstring (variables z, lambda, s, w, b)."""
-        landing = self.landing_box(state, t)
-        if landing is None:
-            return False
-        lo, hi = landing
+        of the module docstring (variables z, lambda, s, w, b); where no step can land
+        at ``t``, whether the support sole alone holds the DCM (the DCM box meets it)."""
         centre, half = self.dcm_box(state, impulse, duration, t)
         a = np.asarray(self.sole_half)
+        landing = self.landing_box(state, t)
+        if landing is None:  # no step: the support sole alone
+            return bool((np.abs(centre) <= a + half).all())
+        lo, hi = landing
         c, s = math.cos(state.swing_yaw), math.sin(state.swing_yaw)
         rot = np.array([[c, -s], [s, c]])
         # the hull lies in the box around both soles: a DCM box outside it is not captured

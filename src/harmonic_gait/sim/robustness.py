@@ -30,6 +30,7 @@ of the others are ``null``.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -462,26 +463,34 @@ def capture_bounds(
     robot: Robot,
     times: PushTimes,
     settings: RobustnessSettings,
-) -> dict[str, float]:
-    """The capture bound [N s] of the single-support push of each direction of
+) -> dict[str, dict[str, float]]:
+    """The capture bounds [N s] of the single-support push of each direction of
     :data:`DIRECTIONS` (docs/method.md §17.7): the largest push of
     ``settings.push_duration``, centred where the robustness search pushes, that the
-    pendulum of :func:`capture_problem` captures with one step, to
-    :data:`CAPTURE_TOLERANCE` (a search of a fraction of a second)."""
+    pendulum of :func:`capture_problem` captures with one step
+    (``"push_impulse_Ns"``) and with its support sole alone
+    (``"push_impulse_no_step_Ns"``), each to :data:`CAPTURE_TOLERANCE` (a search of a
+    fraction of a second)."""
     d = settings.push_duration
     t0 = times.single_support - 0.5 * d
     model, state = capture_problem(gait, frames, trajectory, robot, t0)
+    sole_only = dataclasses.replace(model, reach=None)
     heading = times.heading_single
     i = int(np.clip(np.searchsorted(frames.t, t0, side="right") - 1, 0, len(frames.t) - 1))
     yaw = float(frames.support[i, 5])
-    out = {}
+    out: dict[str, dict[str, float]] = {key: {} for key in CAPTURE_KEYS}
     for direction in DIRECTIONS:
-        ux, uy = direction_vector(direction, heading - yaw)  # in the support sole frame
-        out[direction] = model.limit(
-            state, (ux, uy), d, upper=CAPTURE_UPPER, tolerance=CAPTURE_TOLERANCE
-        )
+        u = direction_vector(direction, heading - yaw)  # in the support sole frame
+        for key, m in zip(CAPTURE_KEYS, (model, sole_only), strict=True):
+            out[key][direction] = m.limit(
+                state, u, d, upper=CAPTURE_UPPER, tolerance=CAPTURE_TOLERANCE
+            )
     return out
 
+
+CAPTURE_KEYS = ("push_impulse_Ns", "push_impulse_no_step_Ns")
+"""The keys of ``capture_bound`` in ``robustness.json``: the bound with one step and the
+bound of the support sole alone."""
 
 CAPTURE_UPPER = 2000.0
 """The largest capture bound searched in [N s]."""
@@ -605,9 +614,10 @@ class RobustnessReport:
         times: when the pushes were applied.
         gait, robot: names; ``wall_time``: seconds of the whole search.
         feedforward: both modes commanded the drives with the compliance feedforward.
-        capture_bound: per direction of :data:`DIRECTIONS`, the capture bound of the
-            single-support push in [N s] (:func:`capture_bounds`, docs/method.md §17.7);
-            ``None`` when the pushes were not searched.
+        capture_bound: per key of :data:`CAPTURE_KEYS` (one step, no step), per direction
+            of :data:`DIRECTIONS`, the capture bound of the single-support push in [N s]
+            (:func:`capture_bounds`, docs/method.md §17.7); ``None`` when the pushes were
+            not searched.
     """
 
     parts: dict[str, dict[str, dict[str, Bisection]] | None]
@@ -619,15 +629,15 @@ class RobustnessReport:
     robot: str
     wall_time: float = 0.0
     feedforward: bool = False
-    capture_bound: dict[str, float] | None = None
+    capture_bound: dict[str, dict[str, float]] | None = None
 
     def as_json(self) -> dict[str, Any]:
         """``robustness.json``: ``{"open_loop": {...}, "stabilised": {...},
         "capture_bound": {...}}``, each mode's part with the keys of :data:`PARTS`
         (``null`` for a mode not run, and for every value of a mode whose nominal walk
-        fell); ``capture_bound`` is ``{"push_impulse_Ns": {direction: N s}}``, the
-        pendulum's one-step bound on the single-support pushes (``null`` when the pushes
-        were not searched)."""
+        fell); ``capture_bound`` is ``{"push_impulse_Ns": {direction: N s},
+        "push_impulse_no_step_Ns": {...}}``, the pendulum's bounds on the single-support
+        pushes with one step and without (``null`` when the pushes were not searched)."""
         out: dict[str, Any] = {}
         for mode in MODES:
             part = self.parts.get(mode)
@@ -637,10 +647,11 @@ class RobustnessReport:
             out[mode] = {
                 key: {sub: _value(part, key, sub) for sub in subs} for key, subs in PARTS.items()
             }
+        bound = self.capture_bound
         out["capture_bound"] = (
             None
-            if self.capture_bound is None
-            else {"push_impulse_Ns": {d: float(self.capture_bound[d]) for d in DIRECTIONS}}
+            if bound is None
+            else {key: {d: float(bound[key][d]) for d in DIRECTIONS} for key in CAPTURE_KEYS}
         )
         return out
 
@@ -722,23 +733,29 @@ class RobustnessReport:
                 lines.append(f"| {key} {sub} | " + " | ".join(cells) + " |")
         lines.append("")
         if self.capture_bound is not None:
-            bound = self.capture_bound
+            step, sole = (self.capture_bound[key] for key in CAPTURE_KEYS)
             lines += [
-                "The pendulum's capture bound on the single-support pushes (one step, the "
-                "robot's soles and reach, no angular momentum; docs/method.md §17.7), and "
-                "each mode's limit as a share of it:",
+                "The pendulum's capture bounds on the single-support pushes (the robot's "
+                "soles and reach, no angular momentum; docs/method.md §17.7): with one step, "
+                "and with the support sole alone; each mode's limit, and its share of each:",
                 "",
-                "| push, single support | capture bound [N s] | " + " | ".join(MODES) + " |",
-                "|---|---|" + "---|" * len(MODES),
+                "| push, single support | bound, one step [N s] | bound, no step [N s] | "
+                + " | ".join(MODES)
+                + " |",
+                "|---|---|---|" + "---|" * len(MODES),
             ]
             for d in DIRECTIONS:
-                shares = []
+                cells = []
                 for mode in MODES:
                     got = _value(self.parts.get(mode) or {}, "push_impulse_Ns", d)
-                    shares.append(
-                        "n/a" if got is None or bound[d] <= 0.0 else f"{got / bound[d]:.0%}"
+                    cells.append(
+                        "n/a"
+                        if got is None
+                        else f"{got:.3g} ({_share(got, step[d])} / {_share(got, sole[d])})"
                     )
-                lines.append(f"| {d} | {bound[d]:.3g} | " + " | ".join(shares) + " |")
+                lines.append(
+                    f"| {d} | {step[d]:.3g} | {sole[d]:.3g} | " + " | ".join(cells) + " |"
+                )
             lines.append("")
         if len(wanted) < len(PARTS):
             lines.append(
@@ -762,6 +779,10 @@ class RobustnessReport:
             write_text_atomic(out / "robustness_cases.json", json.dumps(self.cases(), indent=2)),
             write_text_atomic(out / "robustness.md", self.markdown()),
         ]
+
+
+def _share(value: float, bound: float) -> str:
+    return "n/a" if bound <= 0.0 else f"{value / bound:.0%}"
 
 
 def _value(part: dict[str, dict[str, Bisection]], key: str, sub: str) -> float | None:
@@ -887,6 +908,7 @@ def _map_searches(
 
 
 __all__ = [
+    "CAPTURE_KEYS",
     "CAPTURE_TOLERANCE",
     "CAPTURE_UPPER",
     "DIRECTIONS",

@@ -355,8 +355,9 @@ def robustness_figure(report: RobustnessReport) -> Figure:
     open-loop and the stabilised bar side by side, each labelled with its value; a hatched
     bar, labelled with a ``≥``, is a survived bound, a missing one a mode not run; a panel
     the search left out (``--limits``) says so. The factor panels draw the range
-    ``min..max`` around 1. Under each single-support push direction, ``≤ B`` gives the
-    pendulum's capture bound (§17.7), as text: it can be several times the bars."""
+    ``min..max`` around 1. Under each single-support push direction, ``≤ B (S)`` gives
+    the pendulum's capture bound with one step and without (§17.7), as text: they can
+    be several times the bars."""
     from harmonic_gait.sim.robustness import MODES, PARTS, searched_parts
 
     values = report.as_json()
@@ -366,7 +367,17 @@ def robustness_figure(report: RobustnessReport) -> Figure:
     for ax, (key, subs) in zip(axes, PARTS.items(), strict=True):
         x = np.arange(len(subs))
         bound = report.capture_bound if key == "push_impulse_Ns" else None
-        labels = list(subs) if bound is None else [f"{sub}\n≤ {bound[sub]:.3g}" for sub in subs]
+        labels = (
+            list(subs)
+            if bound is None
+            else [
+                f"{sub}\n≤ {bound['push_impulse_Ns'][sub]:.3g}"
+                f"\n({bound['push_impulse_no_step_Ns'][sub]:.3g})"
+                for sub in subs
+            ]
+        )
+        if bound is not None:
+            ax.set_xlabel("≤ capture bound, one step (no step)", fontsize=LEGEND_FONTSIZE)
         ax.set_xticks(x, labels, fontsize=LEGEND_FONTSIZE)
         ax.set_title(_ROBUSTNESS_UNITS[key], fontsize="medium")
         if key not in searched:
