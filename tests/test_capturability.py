@@ -23,11 +23,11 @@ def _model(reach: StepReach, **kw: float) -> CaptureModel:
     return CaptureModel(omega=OMEGA, mass=MASS, sole_half=HALF, reach=reach, **kw)
 
 
-def _ankle_bound(edge: float, dcm: float) -> float:
+def _ankle_bound(edge: float, dcm: float, omega: float = OMEGA, mass: float = MASS) -> float:
     """The largest push the sole alone holds: with the CoP on the edge from the push's
     start, the DCM stays inside iff dcm + P (1 - exp(-w d)) <= edge, P = J / (m d w^2)
     (the box of the module docstring, divided by exp(w T))."""
-    return (edge - dcm) * MASS * DURATION * OMEGA**2 / (1.0 - math.exp(-OMEGA * DURATION))
+    return (edge - dcm) * mass * DURATION * omega**2 / (1.0 - math.exp(-omega * DURATION))
 
 
 def test_the_dcm_box_ends_are_the_pendulum_with_its_cop_on_an_edge():
@@ -434,9 +434,9 @@ def test_the_lab_biped_problem_from_the_plan_and_its_documented_dimensions():
         ("left", 0.09 - state.dcm[1]),
         ("right", 0.09 + state.dcm[1]),
     ):
-        assert sole[d] == pytest.approx(_ankle_bound(gap, 0.0), abs=0.6)
+        assert sole[d] == pytest.approx(_ankle_bound(gap, 0.0, omega, 220.0), abs=0.02)
     # the step adds nothing toward the support foot's outer edge, much elsewhere
-    assert step["left"] == pytest.approx(sole["left"], abs=0.6)
+    assert step["left"] == pytest.approx(sole["left"], abs=0.02)
     assert min(step["forward"], step["backward"], step["right"]) > 2.0 * step["left"]
     with pytest.raises(ConfigError, match="single support"):
         capture_problem(gait, f, case.trajectory, case.robot, case.times.double_support)

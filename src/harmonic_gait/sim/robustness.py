@@ -495,8 +495,9 @@ bound of the support sole alone."""
 CAPTURE_UPPER = 2000.0
 """The largest capture bound searched in [N s]."""
 
-CAPTURE_TOLERANCE = 0.5
-"""Bisection tolerance of the capture bound in [N s]."""
+CAPTURE_TOLERANCE = 0.01
+"""Bisection tolerance of the capture bound in [N s]: small against a light robot's pushes
+(G1's are a few N s), and the search still takes a fraction of a second."""
 
 
 # ---------------------------------------------------------------------------------------
