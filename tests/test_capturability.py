@@ -7,6 +7,7 @@ robustness search builds from the plan against the robot's documented dimensions
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -258,6 +259,25 @@ def test_the_landing_times_and_the_landing_box_by_hand():
     assert not still.captured_at(off, (0.0, 0.0), DURATION, 0.5)
 
 
+def _fixed_foothold_case(
+    rng: np.random.Generator, draw_yaw: Callable[[], float]
+) -> tuple[np.ndarray, CaptureState, np.ndarray, float]:
+    """A random case of a swing foot that cannot move (speed 0 in the tests' reach: its
+    landing box is the point itself): its landing point q (either foot), the state with
+    the landed sole's yaw from ``draw_yaw``, an impulse [N s] and a landing time [s]."""
+    side = int(rng.choice([-1, 1]))
+    q = np.array([rng.uniform(-0.6, 0.6), side * rng.uniform(0.2, 0.5)])
+    yaw = draw_yaw()
+    state = CaptureState(
+        dcm=(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)),
+        swing=(float(q[0]), float(q[1])),
+        swing_side=side,
+        swing_yaw=yaw,
+    )
+    impulse = rng.uniform(-120.0, 120.0, size=2)
+    return q, state, impulse, float(rng.uniform(DURATION, 0.6))
+
+
 def _hull_meets_box(
     q: np.ndarray, a: np.ndarray, landed: np.ndarray, centre: np.ndarray, half: np.ndarray
 ) -> tuple[bool, bool]:
@@ -280,20 +300,12 @@ def test_the_linear_program_against_the_hull_of_fixed_footholds():
     rng = np.random.default_rng(7)
     a = np.asarray(HALF)
     checked = {True: 0, False: 0}
+    model = _model(StepReach(0.6, 0.2, 0.5, 0.0))
     for _ in range(400):
-        side = int(rng.choice([-1, 1]))
-        q = np.array([rng.uniform(-0.6, 0.6), side * rng.uniform(0.2, 0.5)])
-        yaw = float(rng.choice([0.0, math.pi / 2]))
-        landed = a[::-1] if yaw else a
-        model = _model(StepReach(0.6, 0.2, 0.5, 0.0))
-        state = CaptureState(
-            dcm=(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)),
-            swing=(float(q[0]), float(q[1])),
-            swing_side=side,
-            swing_yaw=yaw,
+        q, state, impulse, t = _fixed_foothold_case(
+            rng, lambda: float(rng.choice([0.0, math.pi / 2]))
         )
-        impulse = rng.uniform(-120.0, 120.0, size=2)
-        t = float(rng.uniform(DURATION, 0.6))
+        landed = a[::-1] if state.swing_yaw else a
         centre, half = model.dcm_box(state, impulse, DURATION, t)
         surely, maybe = _hull_meets_box(q, a, landed, centre, half)
         if surely != maybe:
@@ -326,21 +338,11 @@ def test_the_linear_program_against_the_separating_axes_of_turned_soles():
     a = np.asarray(HALF)
     square = a * np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]])
     checked = {True: 0, False: 0}
+    model = _model(StepReach(0.6, 0.2, 0.5, 0.0))
     for _ in range(300):
-        side = int(rng.choice([-1, 1]))
-        q = np.array([rng.uniform(-0.6, 0.6), side * rng.uniform(0.2, 0.5)])
-        yaw = float(rng.uniform(-0.6, 0.6))
-        c, s_ = math.cos(yaw), math.sin(yaw)
+        q, state, impulse, t = _fixed_foothold_case(rng, lambda: float(rng.uniform(-0.6, 0.6)))
+        c, s_ = math.cos(state.swing_yaw), math.sin(state.swing_yaw)
         landed = q + square @ np.array([[c, s_], [-s_, c]])  # corners turned by yaw
-        model = _model(StepReach(0.6, 0.2, 0.5, 0.0))
-        state = CaptureState(
-            dcm=(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)),
-            swing=(float(q[0]), float(q[1])),
-            swing_side=side,
-            swing_yaw=yaw,
-        )
-        impulse = rng.uniform(-120.0, 120.0, size=2)
-        t = float(rng.uniform(DURATION, 0.6))
         centre, half = model.dcm_box(state, impulse, DURATION, t)
         gap = _separation(np.vstack([square, landed]), centre, half)
         if abs(gap) < 1e-3:

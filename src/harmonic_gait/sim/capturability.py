@@ -215,15 +215,15 @@ class CaptureModel:
             at_most({7 + i: -1.0, 2: a[i]}, a[i])
             at_most({5 + i: 1.0, 2: hi[i]}, hi[i])  # w_i <= (1 - lam) hi_i
             at_most({5 + i: -1.0, 2: -lo[i]}, -lo[i])  # w_i >= (1 - lam) lo_i
-            at_most({i: 1.0}, centre[i] + half[i])  # z in the DCM box
-            at_most({i: -1.0}, half[i] - centre[i])
         equal = np.zeros((2, 9))
         for i in range(2):  # z = s + w + R b
             equal[i, i] = 1.0
             equal[i, 3 + i] = -1.0
             equal[i, 5 + i] = -1.0
             equal[i, 7:9] = -rot[i]
-        bounds = [(None, None)] * 2 + [(0.0, 1.0)] + [(None, None)] * 6
+        # z in the DCM box, 0 <= lam <= 1, the others free
+        box = [(float(c_ - h_), float(c_ + h_)) for c_, h_ in zip(centre, half, strict=True)]
+        bounds = [*box, (0.0, 1.0)] + [(None, None)] * 6
         result = linprog(
             np.zeros(9),
             A_ub=np.array(rows),
@@ -260,7 +260,8 @@ class CaptureModel:
         tolerance: float = 0.5,
     ) -> float:
         """The largest impulse [N s] along the unit ``direction`` (x, y; support sole
-        frame), lasting ``duration`` [s], that one step can capture, bisected to
+        frame), lasting ``duration`` [s], that the model captures (with one step, or with
+        the support sole alone when :attr:`reach` is ``None``), bisected to
         ``tolerance`` [N s] within ``[0, upper]`` (``upper`` when that is captured, 0
         when even the unpushed pendulum is not).
 

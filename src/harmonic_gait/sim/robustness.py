@@ -449,9 +449,7 @@ def capture_problem(
         dcm=(float(dcm[0]), float(dcm[1])),
         swing=(float(swing_xy[0]), float(swing_xy[1])),
         swing_side=side,
-        swing_yaw=float(
-            np.arctan2(np.sin(swing_yaw - support[5]), np.cos(swing_yaw - support[5]))
-        ),
+        swing_yaw=float(swing_yaw - support[5]),  # the model reads only its cos and sin
     )
     return model, state
 
