@@ -180,8 +180,21 @@ def test_main_job_writes_figures_and_summary(tmp_path: Path) -> None:
         "simulation_stabilised/series.npz",
         "foot_loads_feedforward.png",
         "simulation_feedforward/series.npz",
+        "stabiliser_stabilised.png",
+        "stabiliser_closed_loop.png",
     ):
         assert (tmp_path / name).stat().st_size > 1000
+    # the closed loops' stabiliser logs (docs/method.md §16.10): a row a tick, 500 Hz
+    for key in ("simulation_stabilised", "simulation_closed_loop"):
+        lines = (tmp_path / key / "stabiliser.csv").read_text().splitlines()
+        assert lines[0].split(",")[:3] == ["t", "dcm_error_x", "dcm_error_y"]
+        t = np.array([float(row.split(",", 1)[0]) for row in lines[1:]])
+        assert (
+            np.allclose(np.diff(t), 0.002)
+            and len(t) == round(summary[key]["duration_s"] * 500) + 1
+        )
+    assert not (tmp_path / "simulation" / "stabiliser.csv").exists()
+    assert not (tmp_path / "stabiliser.png").exists()
 
 
 def test_ik_command_header(tmp_path: Path) -> None:

@@ -40,6 +40,7 @@ from harmonic_gait.viz.plotting import (
 from harmonic_gait.viz.sim_plots import (
     fig9_comparison_figure,
     foot_loads_figure,
+    stabiliser_figure,
     zmp_paths_figure,
 )
 
@@ -248,6 +249,49 @@ def test_foot_loads_figure(table: ComparisonTable, tmp_path: Path) -> None:
     assert_no_band_under_title(fig)
     assert_legends_clear_of_data(fig)
     assert_saved_png(fig, tmp_path / "foot_loads.png")
+
+
+def test_stabiliser_figure_draws_the_log(lab_simulator, tmp_path: Path) -> None:
+    """Every term of the stabiliser's log is a line of its panel, with its data; open
+    loop there is no log and the figure says so (docs/method.md §16.10)."""
+    from harmonic_gait.exceptions import HarmonicGaitError
+    from harmonic_gait.robot.ik import WholeBodyIK
+    from harmonic_gait.sim.simulation import stabilised_options
+
+    sim = lab_simulator
+    walk = plan_walk(load_preset("paper"), 0)
+    frames = walk.frames()
+    frames = frames.slice(frames.t <= 4.0)  # the weight shift and the first lift-off
+    traj = WholeBodyIK(sim.robot).solve_frames(frames, walk.gait.gait.k_h)
+    result = sim.run(traj, frames=frames, walk=walk, options=stabilised_options(sim.robot))
+    log = result.stabiliser_log
+    assert log is not None and len(log) == 2001
+    fig = stabiliser_figure(result)
+    axes = fig.axes
+    assert_time_axes(fig, axes)
+    lines = [{ln.get_label(): ln for ln in ax.get_lines()} for ax in axes]
+    expected = {
+        0: {
+            "DCM error x (forward)": log.dcm_error[:, 0],
+            "CoP shift y (left)": log.cop_shift[:, 1],
+        },
+        1: {"left measured": log.measured_cop[:, 0, 0], "right desired": log.desired_cop[:, 1, 0]},
+        2: {"right measured": log.measured_cop[:, 1, 1], "left desired": log.desired_cop[:, 0, 1]},
+        3: {"left roll": log.ankle_rotation[:, 0, 0], "right pitch": log.ankle_rotation[:, 1, 1]},
+        4: {"left rise": log.swing_lift[:, 0], "right forward": log.step_shift[:, 1, 0]},
+    }
+    for k, wanted in expected.items():
+        for label, y in wanted.items():
+            np.testing.assert_array_equal(lines[k][label].get_xdata(), log.t)
+            np.testing.assert_array_equal(lines[k][label].get_ydata(), y)
+    # the left foot lifts within the 4 s: its CoP is measured, then not (NaN gaps)
+    assert np.isfinite(log.measured_cop[:, 0, 0]).any() and np.isnan(log.measured_cop[:, 0]).any()
+    assert_no_band_under_title(fig)
+    assert_legends_clear_of_data(fig)
+    assert_saved_png(fig, tmp_path / "stabiliser.png")
+    open_loop = dataclasses.replace(result, stabiliser_log=None)
+    with pytest.raises(HarmonicGaitError, match="open loop"):
+        stabiliser_figure(open_loop)
 
 
 def test_zmp_paths_figure(table: ComparisonTable, tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import harmonic_gait
 from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
@@ -201,6 +202,44 @@ def test_pitched_imu_shifts_the_desired_cop_by_the_dcm_law(robot):
     high = Stabiliser(robot, cfg.model_copy(update={"com_height": 0.9}))
     high.update(reading, PlanTick.empty(len(robot.joint_names)))
     assert high.cop_shift[0] == pytest.approx(2.0 * 0.9 * (r_y + w / math.sqrt(g / 0.9)), rel=1e-9)
+
+
+def test_the_logged_dcm_error_and_desired_cops_are_the_laws(robot):
+    """The attributes the log reads (docs/method.md §16.10): the DCM error before the
+    gain and limit, h (r_y + w_y / omega0, -(r_x + w_x / omega0)), and each foot's
+    desired CoP, clip(w_p p^plan + clip(k dxi)) on the foot loaded and planned down,
+    NaN on the other (planned in the air) and on an unloaded one."""
+    cfg = StabiliserConfig(
+        dcm_gain=4.0, attitude_bias_time=0.0, planned_cop_weight=0.5, cop_shift_limit=(0.1, 0.02)
+    )
+    stab = Stabiliser(robot, cfg)
+    a, b, wx, wy = 0.01, -0.006, 0.02, -0.03  # roll, pitch [rad] and their rates
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[0, 2] = 800.0  # the left foot loaded, the right not
+    rot = Rotation.from_rotvec([a, b, 0.0]).as_quat()  # (x, y, z, w)
+    reading.imu_quaternion[:] = (rot[3], rot[0], rot[1], rot[2])
+    reading.imu_angular_velocity[:2] = (wx, wy)
+    plan = PlanTick.empty(len(robot.joint_names))
+    plan.cop[0] = (0.03, -0.01)
+    stab.update(reading, plan)
+    h = robot.com_height
+    omega = math.sqrt(float(np.linalg.norm(robot.model.opt.gravity)) / h)
+    # the law's small rotation is 2 vec(q_err): 2 sin(|r|/2) r/|r| for the rotation r
+    norm = math.hypot(a, b)
+    rx, ry = (2.0 * math.sin(norm / 2) / norm) * np.array([a, b])
+    expected = (h * (ry + wy / omega), -h * (rx + wx / omega))
+    assert stab.dcm_estimate == pytest.approx(expected, rel=1e-12)
+    shift = np.clip(4.0 * np.array(expected), [-0.1, -0.02], [0.1, 0.02])
+    assert abs(4.0 * expected[1]) > 0.02  # the y shift is at its limit
+    want = np.clip(0.5 * np.array([0.03, -0.01]) + shift, -np.array(cfg.cop_limit), cfg.cop_limit)
+    assert stab.desired_cop[0] == pytest.approx(tuple(want), rel=1e-12)
+    assert all(math.isnan(v) for v in stab.desired_cop[1])
+    plan.contact[0] = False  # planned in the air, though loaded: the admittance is off
+    stab.update(reading, plan)
+    assert all(math.isnan(v) for foot in stab.desired_cop for v in foot)
+    stab.reset()
+    assert stab.dcm_estimate == (0.0, 0.0)
+    assert all(math.isnan(v) for foot in stab.desired_cop for v in foot)
 
 
 def test_attitude_bias_starts_at_the_first_error_and_follows_slowly(robot):
@@ -1012,7 +1051,7 @@ def _reference_closed_loop(sim, trajectory, frames, options):
     step's command is the planned one plus the held correction, limited to the flow
     limit at a tick and on every step after one the limit acted on. Returns the qpos
     before each step, the command of each step, the sensordata after each step and the
-    steps where the limit acted."""
+    steps where the limit acted, and the stabiliser's terms at each tick."""
     robot, m, d = sim.robot, sim.model, sim.data
     n, dt, cfg = len(robot.joint_names), sim.config.timestep, options.stabiliser
     duration = float(trajectory.t[-1] - trajectory.t[0])
@@ -1032,12 +1071,24 @@ def _reference_closed_loop(sim, trajectory, frames, options):
     mujoco.mj_forward(m, d)
     d.ctrl[:] = ctrl[0]
     u, corr, limited, hits = ctrl[0, :n].copy(), np.zeros(n), False, 0
-    qpos, command, sensordata = [], [], []
+    qpos, command, sensordata, ticks = [], [], [], []
     for k in range(len(t_sim)):
         if k % every == 0:
             reading = sim.sensor_reading(SensorReading.empty(n), d.sensordata)
             tick = control.fill(PlanTick.empty(n), k)
             corr = stab.update(sensors.apply(reading), tick).copy()
+            ticks.append(
+                (
+                    t_sim[k],
+                    stab.dcm_estimate,
+                    stab.cop_shift.copy(),
+                    stab.desired_cop,
+                    stab.ankle_rotation.copy(),
+                    stab.swing_lift.copy(),
+                    stab.step_shift.copy(),
+                    corr,
+                )
+            )
         target = ctrl[k, :n] + corr
         if k % every == 0 or limited:
             step = target - u
@@ -1053,7 +1104,22 @@ def _reference_closed_loop(sim, trajectory, frames, options):
         mujoco.mj_step(m, d)
         sensordata.append(d.sensordata.copy())
     d.xfrc_applied[:] = 0.0
-    return np.array(qpos), np.array(command), np.array(sensordata), hits
+    log = {
+        name: np.array([row[i] for row in ticks], dtype=float)
+        for i, name in enumerate(
+            (
+                "t",
+                "dcm_error",
+                "cop_shift",
+                "desired_cop",
+                "ankle_rotation",
+                "swing_lift",
+                "step_shift",
+                "correction",
+            )
+        )
+    }
+    return np.array(qpos), np.array(command), np.array(sensordata), hits, log
 
 
 @pytest.mark.parametrize(
@@ -1084,7 +1150,7 @@ def test_stepping_loop_is_the_plain_reference_loop(
         perturbations=Perturbations(pushes=(push,) if push else ()),
     )
     result = sim.run(traj, frames=frames, options=options)
-    qpos, command, sensordata, hits = _reference_closed_loop(sim, traj, frames, options)
+    qpos, command, sensordata, hits, ticks = _reference_closed_loop(sim, traj, frames, options)
     series = result.series
     assert not result.fell and len(series) == len(qpos) == 3001
     np.testing.assert_allclose(series.qpos, qpos, rtol=0.0, atol=1e-9)
@@ -1094,6 +1160,38 @@ def test_stepping_loop_is_the_plain_reference_loop(
         expected = np.stack([sensordata[:, c] for c in cols], axis=1)
         np.testing.assert_allclose(getattr(series, key), expected, rtol=0.0, atol=1e-6)
     assert result.velocity_limit_hits == hits > 10  # the limit acted, at ticks and after
+    # the log (docs/method.md §16.10): the plain loop's stabiliser state at every tick
+    log = result.stabiliser_log
+    assert log is not None and len(log) == len(ticks["t"]) == -(-3001 // round(1000 / rate))
+    for name, expected in ticks.items():
+        np.testing.assert_allclose(getattr(log, name), expected, rtol=0.0, atol=1e-12)
+    assert np.isfinite(log.desired_cop).any() and np.isnan(log.desired_cop).any()
+    if not noise:
+        # the measured CoP, from the feet's F/T sensors, against the series' CoP from the
+        # contact forces of the step before the tick (the reading is one step old)
+        every = round(1000 / rate)
+        rows = np.arange(1, len(log)) * every - 1
+        loaded = series.foot_force[rows, :, 2] > 300.0
+        assert loaded.sum() > 0.8 * loaded.size
+        got, want = log.measured_cop[1:][loaded], series.cop[rows][loaded]
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=2e-3)
+        assert np.isnan(log.measured_cop[1:][series.foot_force[rows, :, 2] < 40.0]).all()
+
+
+def test_the_log_can_be_left_out_and_changes_nothing_of_the_walk(sim, short_walk):
+    """``stabiliser_log=False`` (the searches' setting) records no log; the walk is the
+    logged one, step for step (docs/method.md §16.10)."""
+    walk, frames, _ = short_walk
+    frames = frames.slice(frames.t <= 1.5)
+    traj = WholeBodyIK(sim.robot).solve_frames(frames, walk.gait.gait.k_h)
+    logged = sim.run(traj, frames=frames, options=stabilised_options(sim.robot))
+    bare = sim.run(
+        traj, frames=frames, options=stabilised_options(sim.robot, stabiliser_log=False)
+    )
+    assert bare.stabiliser_log is None and logged.stabiliser_log is not None
+    assert len(logged.stabiliser_log) == 751  # 1.5 s at 500 Hz, both ends
+    np.testing.assert_array_equal(bare.series.qpos, logged.series.qpos)
+    np.testing.assert_array_equal(bare.series.command, logged.series.command)
 
 
 # -- exact sole moves and the touchdown hold (docs/method.md §16.2) ------------------------

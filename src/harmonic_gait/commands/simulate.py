@@ -362,11 +362,13 @@ AS_ROBOT_FLAGS = {
 def write_outputs(
     args: argparse.Namespace, result: SimulationResult, walk: Walk, sim: Simulator, out: Path
 ) -> list[Path]:
-    """``summary.json``, the series, the figures and (``--video``) the video, into ``out``."""
+    """``summary.json``, the series, the figures (in closed loop also the stabiliser's log
+    and figure) and (``--video``) the video, into ``out``."""
     from harmonic_gait.viz.progress import progress_bar
     from harmonic_gait.viz.sim_plots import (
         plot_fig9_comparison,
         plot_foot_loads,
+        plot_stabiliser,
         plot_zmp_paths,
         render_video,
     )
@@ -378,6 +380,8 @@ def write_outputs(
         plot_zmp_paths(result, out / f"zmp_top.{ext}"),
         plot_fig9_comparison(result, out / f"fig9_comparison.{ext}"),
     ]
+    if result.stabiliser_log is not None:
+        written.append(plot_stabiliser(result, out / f"stabiliser.{ext}"))
     if args.video:
         vbar = progress_bar(unit="frame", desc="video", leave=False)
 

@@ -354,6 +354,11 @@ class Stabiliser:
             :meth:`update` returns; overwritten by the next call).
         ankle_rotation: each foot's admittance rotation (x, y) in [rad], (2, 2).
         cop_shift: the last DCM shift of the desired CoP (x, y) in [m].
+        dcm_estimate: the last DCM error the DCM term read, :math:`\\Delta\\xi` (x, y) of
+            part 1 in [m] before its gain and limit, a tuple of floats.
+        desired_cop: the last desired CoP of each foot (sole frame, x, y) in [m], a
+            tuple of two ``(x, y)`` tuples; ``(nan, nan)`` for a foot whose admittance
+            was off (unloaded, or planned in the air).
         attitude_bias, swing_bias: the slowly tracked attitude errors :math:`b` and
             :math:`b_c` (x, y) in [rad], Python floats (the per-tick path reads and
             writes them as floats).
@@ -397,6 +402,8 @@ class Stabiliser:
         self.correction = np.zeros(self.n_joints)
         self.ankle_rotation = np.zeros((2, 2))
         self.cop_shift = np.zeros(2)
+        self.dcm_estimate = (0.0, 0.0)
+        self.desired_cop = (_NO_COP, _NO_COP)
         self.attitude_bias = [0.0, 0.0]
         self.swing_lift = np.zeros(2)
         self.step_shift = np.zeros((2, 2))
@@ -410,6 +417,8 @@ class Stabiliser:
         self.correction[:] = 0.0
         self.ankle_rotation[:] = 0.0
         self.cop_shift[:] = 0.0
+        self.dcm_estimate = (0.0, 0.0)
+        self.desired_cop = (_NO_COP, _NO_COP)
         self.attitude_bias[:] = (0.0, 0.0)
         self.swing_lift[:] = 0.0
         self.step_shift[:] = 0.0
@@ -450,6 +459,7 @@ class Stabiliser:
         h, w0, k = self.com_height, self.omega, cfg.dcm_gain
         lim_x, lim_y = cfg.cop_shift_limit
         tx, ty = _tipping(rx - bx0, ry - by0, wx, wy, w0)
+        self.dcm_estimate = (h * tx, h * ty)
         dpx = _clip(k * h * tx, lim_x)
         dpy = _clip(k * h * ty, lim_y)
         self.cop_shift[0] = dpx
@@ -464,6 +474,7 @@ class Stabiliser:
         force, torque = reading.foot_force.tolist(), reading.foot_torque.tolist()
         cop, contact = plan.cop.tolist(), plan.contact.tolist()
         th = self.ankle_rotation.tolist()
+        desired = [_NO_COP, _NO_COP]
         for i, leg in enumerate(self._legs):
             tx, ty = th[i]
             fz = force[i][2]
@@ -471,6 +482,7 @@ class Stabiliser:
             if (contact[i] or landed) and fz > contact_force:
                 px_des = _clip(wc * cop[i][0] + dpx, cx)
                 py_des = _clip(wc * cop[i][1] + dpy, cy)
+                desired[i] = (px_des, py_des)
                 e_roll = torque[i][0] - fz * py_des
                 e_pitch = torque[i][1] + fz * px_des
                 tx += dt * (e_roll / d_roll - (tx - lean_x) / leak)
@@ -484,6 +496,7 @@ class Stabiliser:
             out[leg.ankle[0]] = a00 * tx + a01 * ty
             out[leg.ankle[1]] = a10 * tx + a11 * ty
         self.ankle_rotation[...] = th
+        self.desired_cop = (desired[0], desired[1])
         # 3. body attitude through the hips (thigh rotation = -body rotation wanted)
         ka, kw, hip_max = cfg.attitude_gain, cfg.attitude_rate_gain, cfg.hip_limit
         bx = ka * rx + kw * wx
@@ -709,6 +722,9 @@ def _follow(
     bias[1] = by
     return bx, by
 
+
+_NO_COP = (math.nan, math.nan)
+"""The desired CoP of a foot whose admittance is off this tick."""
 
 _NEGLIGIBLE = 1e-9
 """A swing-foot rise in [m] below which it counts as gone (it leaks away exponentially)."""

@@ -556,6 +556,7 @@ def mode_options(
         stabiliser=mode == "stabilised",
         perturbations=perturbations,
         feedforward=feedforward,
+        stabiliser_log=False,  # a search reads only whether the walk fell
     )
 
 

@@ -64,6 +64,7 @@ from harmonic_gait.control.stabiliser import (
     StabiliserConfig,
     stabiliser_config,
 )
+from harmonic_gait.control.telemetry import StabiliserLog, StabiliserRecorder
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.pose import INDEX, SIDES, rpy_from_rotation
 from harmonic_gait.io import write_csv, write_npz, write_text_atomic
@@ -172,6 +173,9 @@ class SimOptions:
             CoP stays within this distance in [m] of its sole centre (docs/method.md
             §7.11); ``None``: the frames' CoM. Read by :func:`simulate_walk` when it plans
             (:meth:`Simulator.run` replays the trajectory it is given).
+        stabiliser_log: in closed loop, record the stabiliser's terms at every tick
+            (:attr:`SimulationResult.stabiliser_log`, docs/method.md §16.10); the
+            searches that read only a walk's outcome (tuning, robustness) turn it off.
     """
 
     config: SimulationConfig | None = None
@@ -188,6 +192,7 @@ class SimOptions:
     perturbations: Perturbations = field(default_factory=Perturbations)
     feedforward: bool | None = None
     cop_bound: float | None = None
+    stabiliser_log: bool = True
 
 
 @dataclass(frozen=True)
@@ -234,6 +239,8 @@ class SimulationResult:
             (docs/method.md §7.10).
         cop_bound: the bound in [m] of the dynamics filter the trajectory was planned
             with (docs/method.md §7.11), ``None`` when it was not.
+        stabiliser_log: the stabiliser's terms at every tick up to the fall
+            (docs/method.md §16.10), ``None`` open loop.
     """
 
     status: Literal["completed", "fell"]
@@ -255,6 +262,7 @@ class SimulationResult:
     perturbations: Perturbations = field(default_factory=Perturbations)
     feedforward: bool = False
     cop_bound: float | None = None
+    stabiliser_log: StabiliserLog | None = None
 
     def loop_description(self) -> str:
         """``open loop`` or ``stabilised (500 Hz, sensor noise ..., latency 2 ticks)``, with
@@ -387,7 +395,9 @@ class SimulationResult:
 
     def save(self, out: str | Path, *, decimation: int = 5) -> list[Path]:
         """Write ``summary.json`` and the time series (``series.npz``, ``series.csv``,
-        every ``decimation``-th logged step) into ``out``; each file whole or not at all.
+        every ``decimation``-th logged step) into ``out``, and in closed loop the
+        stabiliser's log of every tick (``stabiliser.csv``, docs/method.md §16.10); each
+        file whole or not at all.
 
         The criteria in the summary are computed from every logged step, not the files.
         """
@@ -400,6 +410,8 @@ class SimulationResult:
         written.append(
             write_csv(out / "series.csv", kept.columns(), kept.to_table().T, float_format="%.7g")
         )
+        if self.stabiliser_log is not None:
+            written.append(self.stabiliser_log.save(out / "stabiliser.csv"))
         return written
 
 
@@ -823,6 +835,7 @@ class Simulator:
         plan = _Plan.build(trajectory, frames, t_sim)
         state, warm = self.settled_state(trajectory, ctrl[0])
         wrench = base_wrench(opts.perturbations.pushes, t_sim, dt)
+        log = None
         if opts.stabiliser is None:
             series, fall = self._walk(state, warm, ctrl, plan, opts, duration, wrench)
         else:
@@ -841,7 +854,7 @@ class Simulator:
                 if dynamics is None or frames is None
                 else sole_cops(dynamics, frames),
             )
-            series, fall, hits = self._walk_closed_loop(
+            series, fall, hits, log = self._walk_closed_loop(
                 state, warm, ctrl, plan, control, opts, duration, wrench
             )
         return self._result(
@@ -854,6 +867,7 @@ class Simulator:
             wall_time={"simulation": time.perf_counter() - t_wall, "ik": ik_seconds},
             gait_name=gait_name,
             velocity_limit_hits=hits,
+            stabiliser_log=log,
         )
 
     def _commanded(
@@ -909,6 +923,7 @@ class Simulator:
         wall_time: dict[str, float],
         gait_name: str,
         velocity_limit_hits: int,
+        stabiliser_log: StabiliserLog | None = None,
     ) -> SimulationResult:
         """The result of a walk measured as ``series`` (criteria of docs/method.md §8)."""
         duration = float(trajectory.t[-1] - trajectory.t[0])
@@ -942,6 +957,7 @@ class Simulator:
             perturbations=opts.perturbations,
             feedforward=bool(opts.feedforward),
             cop_bound=_cop_bound_of(trajectory),
+            stabiliser_log=stabiliser_log,
         )
 
     def measure_recording(
@@ -1080,7 +1096,7 @@ class Simulator:
         opts: SimOptions,
         duration: float,
         wrench: NDArray[np.float64],
-    ) -> tuple[SimSeries, FallEvent | None, int]:
+    ) -> tuple[SimSeries, FallEvent | None, int, StabiliserLog | None]:
         """The walk with the stabiliser in the loop (docs/method.md §16.4).
 
         Every ``1 / rate`` (a tick, every ``e`` time steps) the stabiliser reads the
@@ -1101,8 +1117,9 @@ class Simulator:
         world frame [N], [N m], is applied to the base body during step ``k``. Every
         step is recorded as the open-loop rollout records it (into buffers of one
         measured chunk), and measured and checked for falls every
-        ``opts.chunk_duration`` by the same code. Returns the series, the first fall and
-        the steps where the flow limit acted.
+        ``opts.chunk_duration`` by the same code. Returns the series, the first fall,
+        the steps where the flow limit acted and the stabiliser's log of every tick up
+        to the fall (§16.10; ``None`` when ``opts.stabiliser_log`` is off).
         """
         cfg = opts.stabiliser
         if cfg is None:
@@ -1117,6 +1134,13 @@ class Simulator:
             n_legs, noise=opts.sensor_noise, latency=opts.sensor_latency, seed=opts.sensor_seed
         )
         tick = PlanTick.empty(n_legs)
+        recorder = (
+            StabiliserRecorder(
+                -(-ctrl.shape[0] // every), self.robot.joint_names, cfg.contact_force
+            )
+            if opts.stabiliser_log
+            else None
+        )
         noisy = opts.sensor_noise is not None or opts.sensor_latency > 0
         n_walk = ctrl.shape[0]
         chunk = max(1, round(opts.chunk_duration / dt))
@@ -1152,7 +1176,10 @@ class Simulator:
             if tick_now:
                 reading = gather.read(sensordata)
                 control.fill(tick, k // every)
-                corr = stab.update(sensors.apply(reading) if noisy else reading, tick)
+                seen = sensors.apply(reading) if noisy else reading
+                corr = stab.update(seen, tick)
+                if recorder is not None:
+                    recorder.record(tick.t, stab, seen)
             # the plan moves every step, the correction is held between ticks
             rows = commands[k - k0 : end - k0]
             np.add(legs[k:end], corr, out=rows)
@@ -1179,7 +1206,8 @@ class Simulator:
                     opts.progress(float(plan.t[k - 1] - plan.t[0]), duration)
         if pushed:
             push_row[:] = 0.0
-        return measured.series(self.robot.joint_names), measured.fall, hits
+        log = None if recorder is None else recorder.log()
+        return measured.series(self.robot.joint_names), measured.fall, hits, log
 
     def _sensor_to_sole(self) -> NDArray[np.float64] | None:
         """Rotation of each foot's force-torque sensor frame into its sole frame, (2, 3, 3)

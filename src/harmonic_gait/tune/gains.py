@@ -199,6 +199,7 @@ def score_gains(
             else config,
             perturbations=case.perturbations or Perturbations(),
             feedforward=case.feedforward,
+            stabiliser_log=False,  # a trial reads only the criteria
         )
         res = case.run(opts)
         c = res.criteria

@@ -286,7 +286,10 @@ def simulate_study_walk(gait: Gait, study: StudySpec) -> SimulationResult:
 
     sim = _simulator(str(study.robot) if study.robot else None)
     options = stabilised_options(
-        sim.robot, stabiliser=study.stabiliser, feedforward=study.feedforward
+        sim.robot,
+        stabiliser=study.stabiliser,
+        feedforward=study.feedforward,
+        stabiliser_log=False,  # a trial reads only the criteria
     )
     return simulate_walk(gait, steps=study.steps, options=options, simulator=sim)
 

@@ -5,6 +5,8 @@
 * :func:`plot_zmp_paths`: ZMP and CoP paths over the footprints, seen from above.
 * :func:`plot_fig9_comparison`: the paper's Fig. 9 (the planned walk) beside the
   simulated one.
+* :func:`plot_stabiliser`: the stabiliser's terms against time, measured CoPs against
+  desired ones (closed loop only, docs/method.md §16.10).
 * :func:`plot_robustness`: the limits of ``hgait robustness``, open loop against
   stabilised (docs/method.md §17).
 * :func:`render_video`: MP4 of the simulated walk (offscreen MuJoCo rendering; needs
@@ -73,6 +75,15 @@ def shade_single_support(ax: Axes, result: SimulationResult) -> None:
         ax.axvspan(s.t[a], s.t[b - 1], color=_FOOT_COLORS[support], alpha=_SHADE_ALPHA, lw=0)
 
 
+def _walk_title(result: SimulationResult, what: str, sections: str) -> str:
+    """A time figure's title: robot, what is drawn, the gait, the fall if any, and the
+    method sections it draws."""
+    title = f"{result.robot}: {what}, gait '{result.gait}'"
+    if result.fall:
+        title += f" (fell at {result.fall.time:.2f} s: {result.fall.cause})"
+    return f"{title} (method {sections})"
+
+
 def foot_loads_figure(result: SimulationResult) -> Figure:
     """Vertical force, M_x, M_y and horizontal moment of each foot against time.
 
@@ -82,10 +93,7 @@ def foot_loads_figure(result: SimulationResult) -> Figure:
     """
     s = result.series
     fig, axes = new_figure(4, 1, figsize=(12, 9.5), sharex=True)
-    title = f"{result.robot}: foot loads, gait '{result.gait}'"
-    if result.fall:
-        title += f" (fell at {result.fall.time:.2f} s: {result.fall.cause})"
-    fig.suptitle(title + " (method §§7, 8)")
+    fig.suptitle(_walk_title(result, "foot loads", "§§7, 8"))
     hm = s.horizontal_moment
     panels = (
         (s.foot_force[:, :, 2], "F_z [N]"),
@@ -132,6 +140,59 @@ def foot_loads_figure(result: SimulationResult) -> Figure:
 def plot_foot_loads(result: SimulationResult, path: str | Path) -> Path:
     """Write :func:`foot_loads_figure` to ``path`` (``.png`` or ``.svg``)."""
     return save_figure(foot_loads_figure(result), path)
+
+
+def stabiliser_figure(result: SimulationResult) -> Figure:
+    """The stabiliser's terms at every tick (docs/method.md §16.10): the DCM error it
+    read and the CoP shift it made of it; each foot's measured CoP (solid) against the
+    desired one (dashed), along and across the sole; the feet's admittance rotations;
+    and the swing-foot terms (rise, foothold shift). Planned single support shaded.
+
+    Raises:
+        HarmonicGaitError: the walk ran open loop (no log).
+    """
+    log = result.stabiliser_log
+    if log is None:
+        raise HarmonicGaitError("no stabiliser log: the walk ran open loop (--stabiliser off)")
+    fig, axes = new_figure(5, 1, figsize=(12, 12), sharex=True)
+    fig.suptitle(_walk_title(result, "stabiliser", "§16.10"))
+    t = log.t
+    ax = axes[0]
+    for k, (axis, color) in enumerate((("x (forward)", "C0"), ("y (left)", "C3"))):
+        ax.plot(t, log.dcm_error[:, k], color=color, lw=0.8, label=f"DCM error {axis}")
+        ax.plot(t, log.cop_shift[:, k], color=color, lw=0.8, ls="--", label=f"CoP shift {axis}")
+    ax.set_ylabel("[m]")
+    for ax, k, axis in ((axes[1], 0, "x, along"), (axes[2], 1, "y, across")):
+        for i, side in enumerate(SIDES):
+            c = _FOOT_COLORS[i]
+            ax.plot(t, log.measured_cop[:, i, k], color=c, lw=0.8, label=f"{side} measured")
+            ax.plot(t, log.desired_cop[:, i, k], color=c, lw=0.8, ls="--", label=f"{side} desired")
+        ax.set_ylabel(f"CoP {axis} [m]")
+    ax = axes[3]
+    for i, side in enumerate(SIDES):
+        c = _FOOT_COLORS[i]
+        ax.plot(t, log.ankle_rotation[:, i, 0], color=c, lw=0.8, label=f"{side} roll")
+        ax.plot(t, log.ankle_rotation[:, i, 1], color=c, lw=0.8, ls="--", label=f"{side} pitch")
+    ax.set_ylabel("ankle admittance [rad]")
+    ax = axes[4]
+    for i, side in enumerate(SIDES):
+        c = _FOOT_COLORS[i]
+        ax.plot(t, log.swing_lift[:, i], color=c, lw=0.8, label=f"{side} rise")
+        ax.plot(t, log.step_shift[:, i, 0], color=c, lw=0.8, ls="--", label=f"{side} forward")
+        ax.plot(t, log.step_shift[:, i, 1], color=c, lw=0.8, ls=":", label=f"{side} left")
+    ax.set_ylabel("swing foot [m]")
+    for k, ax in enumerate(axes):
+        shade_single_support(ax, result)
+        mark_modules(ax, _module_bounds(result), label=k == 0)
+        ax.grid(alpha=0.3)
+        legend_beside(ax, fontsize=LEGEND_FONTSIZE - 1)
+    axes[-1].set_xlabel("t [s]")
+    return fig
+
+
+def plot_stabiliser(result: SimulationResult, path: str | Path) -> Path:
+    """Write :func:`stabiliser_figure` to ``path`` (``.png`` or ``.svg``)."""
+    return save_figure(stabiliser_figure(result), path)
 
 
 def _zoom_window(footholds: NDArray[np.float64], foot_length: float) -> tuple[float, float]:
