@@ -21,6 +21,8 @@ import pytest
 from harmonic_gait.cli import main
 from harmonic_gait.control.sensors import SensorReading
 from harmonic_gait.control.stabiliser import PlanTick
+from harmonic_gait.control.telemetry import StabiliserRecorder
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.realtime.online import JointSolver, OnlineGenerator
 from harmonic_gait.realtime.protocol import SensorDatagram, encode_sensors
@@ -134,6 +136,14 @@ def test_the_last_good_correction_is_held_then_decays_to_the_plan() -> None:
     assert stats.held == sum(t - first_good - HOLD <= 0.0 for t in quiet)  # 25 ticks of 2 ms
     assert stats.held in (HOLD * RATE - 1, HOLD * RATE)
     assert stats.open_loop == 1
+    # a recorder needs the stabiliser's terms: another corrector is refused, by name
+    with pytest.raises(ConfigError, match=r"recorder.*ConstantCorrector.*Stabiliser"):
+        StabilisedSource(
+            gen,
+            corrector,
+            listen=("127.0.0.1", 0),
+            recorder=StabiliserRecorder(10, robot.joint_names, 50.0),
+        )
 
 
 def _lines(stream: object, into: queue.Queue[str]) -> None:
@@ -185,7 +195,7 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
                 "stream", *gait, "--joints", "--rate", "100", "--duration", "4",
                 "--to", f"127.0.0.1:{robot_port}", "--command-port", "0",
                 "--stabiliser", "on", "--sensor-port", str(sensor_port),
-                "--sensor-max-age", "0.5",
+                "--sensor-max-age", "0.5", "--stabiliser-log", str(tmp_path / "stabiliser.csv"),
             ]
         )  # fmt: skip
         assert robot.wait(timeout=120) == 0
@@ -199,6 +209,17 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
     assert ticks == 400
     stab = dict(re.findall(r"(\w+)=(-?\d+)\b", printed.split("stabiliser: ")[1]))
     assert int(stab["accepted"]) > 100 and int(stab["corrected"]) > 10, printed
+    # the stabiliser's log (docs/method.md §16.10): a row for each tick it corrected, on
+    # the plan's 100-Hz clock, a measured CoP on the sole of each loaded foot
+    log = np.genfromtxt(tmp_path / "stabiliser.csv", delimiter=",", names=True)
+    assert f"wrote {tmp_path / 'stabiliser.csv'} ({int(stab['corrected'])} ticks)" in printed
+    assert log.shape == (int(stab["corrected"]),)
+    steps = np.diff(log["t"]) / 0.01
+    assert np.all(steps >= 0.999) and np.allclose(steps, np.round(steps), atol=1e-6)
+    cops = np.stack([log[f"{side}_cop_{a}"] for side in ("left", "right") for a in "xy"])
+    assert np.isfinite(cops).any(axis=1).all()  # each foot loaded at some tick
+    assert np.nanmax(np.abs(cops[[0, 2]])) < 0.17 and np.nanmax(np.abs(cops[[1, 3]])) < 0.1
+    assert np.isfinite(log["dq_left_knee"]).all()
     played = json.loads((out / "as_robot.json").read_text())
     robot_line = next(line for line in seen if line.startswith("robot: frames_received"))
     assert f"frames_applied={played['frames_applied']} " in robot_line
@@ -246,7 +267,6 @@ def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(
     unfrozen again when it ends, here by the error."""
     import gc
 
-    from harmonic_gait.exceptions import ConfigError
     from harmonic_gait.realtime import asrobot
     from harmonic_gait.realtime.asrobot import NoFramesError, SimulatedRobot
     from harmonic_gait.realtime.streaming import frozen_loops

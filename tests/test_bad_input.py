@@ -319,6 +319,21 @@ CASES: list[Case] = [
         "tune --robot {lab_toml} --speed 0.1 --storage redis://x --out o0",
     ),
     # stream
+    case(
+        "stream-log-open-loop",
+        "--stabiliser-log",
+        "stream --to 127.0.0.1:9 --joints --stabiliser-log s.csv --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-log-suffix",
+        "--stabiliser-log",
+        "stream --to 127.0.0.1:9 --joints --stabiliser on --stabiliser-log s.txt --duration 0.5",
+    ),
+    case(
+        "stream-log-no-folder",
+        "--stabiliser-log",
+        "stream --to 127.0.0.1:9 --joints --stabiliser on --stabiliser-log no/dir/s.csv",
+    ),
     case("stream-unresolvable", "--to", "stream --to nohost:9870 --duration 0.5 --command-port 0"),
     case("stream-port", "--to", "stream --to 127.0.0.1:99999 --duration 0.5 --command-port 0"),
     case(

@@ -8,6 +8,8 @@ here with MuJoCo; the open loop is compared with the rollout path bit for bit.
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from harmonic_gait.control.stabiliser import (
     StabiliserConfig,
     stabiliser_config,
 )
+from harmonic_gait.control.telemetry import StabiliserRecorder
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import SIDES
@@ -1178,7 +1181,74 @@ def test_stepping_loop_is_the_plain_reference_loop(
         assert np.isnan(log.measured_cop[1:][series.foot_force[rows, :, 2] < 40.0]).all()
 
 
-def test_the_log_can_be_left_out_and_changes_nothing_of_the_walk(sim, short_walk):
+def test_the_recorder_keeps_the_ticks_it_was_given_and_measures_loaded_feet_only(robot):
+    """A log of 2 ticks in room for 5 (a walk that fell), and of 3 ticks in blocks of 2 (a
+    stream): one row a tick, each the stabiliser's state of its tick (copies, not views);
+    a foot's CoP is -tau_y / F_z, tau_x / F_z above the contact force only (a foot at it
+    exactly, or unloaded, is NaN, with no warning of a division by zero)."""
+    cfg = StabiliserConfig(dcm_gain=1.0, attitude_bias_time=0.0)
+    stab = Stabiliser(robot, cfg)
+    empty = StabiliserRecorder(5, robot.joint_names, cfg.contact_force).log()
+    n = len(robot.joint_names)
+    shapes = {
+        "t": (0,),
+        "dcm_error": (0, 2),
+        "cop_shift": (0, 2),
+        "measured_cop": (0, 2, 2),
+        "desired_cop": (0, 2, 2),
+        "ankle_rotation": (0, 2, 2),
+        "swing_lift": (0, 2),
+        "step_shift": (0, 2, 2),
+        "correction": (0, n),
+    }
+    assert {name: getattr(empty, name).shape for name in shapes} == shapes
+    with pytest.raises(ConfigError) as error:
+        StabiliserRecorder(0, robot.joint_names, cfg.contact_force)
+    assert str(error.value) == "<library call>: block = 0: an integer >= 1"
+    recorder = StabiliserRecorder(5, robot.joint_names, cfg.contact_force)
+    blocks = StabiliserRecorder(2, robot.joint_names, cfg.contact_force)
+    singles = StabiliserRecorder(1, robot.joint_names, cfg.contact_force)
+    assert len(recorder) == len(blocks) == len(singles) == 0
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[:, 2] = (1000.0, cfg.contact_force)
+    reading.foot_torque[0, :2] = (-10.0, -20.0)  # CoP (0.02, -0.01)
+    reading.imu_quaternion[:] = (math.cos(0.005), 0.0, math.sin(0.005), 0.0)
+    plan = PlanTick.empty(len(robot.joint_names))
+    stab.update(reading, plan)
+    first = (stab.dcm_estimate, stab.cop_shift.copy(), stab.correction.copy())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recorder.record(0.25, stab, reading)
+        blocks.record(0.25, stab, reading)
+        singles.record(0.25, stab, reading)
+        reading.foot_force[:, 2] = 0.0
+        reading.foot_torque[0] = 0.0  # 0 / 0 on the left,
+        reading.foot_torque[1] = 1.0  # 1 / 0 on the right (a sensor's offset)
+        stab.update(reading, plan)
+        recorder.record(0.252, stab, reading)
+        blocks.record(0.252, stab, reading)
+        blocks.record(0.254, stab, reading)
+        singles.record(0.252, stab, reading)
+        log, streamed = recorder.log(), blocks.log()
+    assert (len(recorder), len(blocks), len(singles)) == (2, 3, 2)
+    assert len(streamed) == 3 and len(blocks._blocks) == 2
+    np.testing.assert_array_equal(singles.log().correction, log.correction)
+    np.testing.assert_array_equal(streamed.t, [0.25, 0.252, 0.254])
+    np.testing.assert_array_equal(streamed.correction[:2], log.correction)
+    np.testing.assert_array_equal(streamed.measured_cop[:2], log.measured_cop)
+    np.testing.assert_array_equal(streamed.desired_cop[2], log.desired_cop[1])
+    assert len(log) == 2 and log.joint_names == robot.joint_names
+    np.testing.assert_array_equal(log.t, [0.25, 0.252])
+    np.testing.assert_array_equal(log.dcm_error[0], first[0])
+    np.testing.assert_array_equal(log.cop_shift[0], first[1])
+    np.testing.assert_array_equal(log.correction[0], first[2])
+    np.testing.assert_array_equal(log.correction[1], stab.correction)
+    assert log.measured_cop[0, 0] == pytest.approx((0.02, -0.01), rel=1e-12)
+    assert np.isnan(log.measured_cop[0, 1]).all() and np.isnan(log.measured_cop[1]).all()
+    assert np.isfinite(log.desired_cop[0, 0]).all() and np.isnan(log.desired_cop[1]).all()
+
+
+def test_the_log_can_be_left_out_and_changes_nothing_of_the_walk(sim, short_walk, tmp_path):
     """``stabiliser_log=False`` (the searches' setting) records no log; the walk is the
     logged one, step for step (docs/method.md §16.10)."""
     walk, frames, _ = short_walk
@@ -1192,6 +1262,36 @@ def test_the_log_can_be_left_out_and_changes_nothing_of_the_walk(sim, short_walk
     assert len(logged.stabiliser_log) == 751  # 1.5 s at 500 Hz, both ends
     np.testing.assert_array_equal(bare.series.qpos, logged.series.qpos)
     np.testing.assert_array_equal(bare.series.command, logged.series.command)
+    # stabiliser.csv: every term under its documented column name, to 7 digits
+    log = logged.stabiliser_log
+    path = log.save(tmp_path / "stabiliser.csv")
+    table = np.genfromtxt(path, delimiter=",", names=True)
+    expected = {
+        "t": log.t,
+        "dcm_error_x": log.dcm_error[:, 0],
+        "dcm_error_y": log.dcm_error[:, 1],
+        "cop_shift_x": log.cop_shift[:, 0],
+        "cop_shift_y": log.cop_shift[:, 1],
+    }
+    for i, side in enumerate(SIDES):
+        for k, axis in enumerate("xy"):
+            expected[f"{side}_cop_{axis}"] = log.measured_cop[:, i, k]
+        for k, axis in enumerate("xy"):
+            expected[f"{side}_desired_cop_{axis}"] = log.desired_cop[:, i, k]
+        expected[f"{side}_ankle_roll"] = log.ankle_rotation[:, i, 0]
+        expected[f"{side}_ankle_pitch"] = log.ankle_rotation[:, i, 1]
+        expected[f"{side}_swing_lift"] = log.swing_lift[:, i]
+        expected[f"{side}_step_forward"] = log.step_shift[:, i, 0]
+        expected[f"{side}_step_left"] = log.step_shift[:, i, 1]
+    for j, name in enumerate(sim.robot.joint_names):
+        expected[f"dq_{name}"] = log.correction[:, j]
+    assert list(table.dtype.names) == list(expected) == log.columns()
+    for name, values in expected.items():
+        np.testing.assert_allclose(table[name], values, rtol=1e-6, atol=1e-12, err_msg=name)
+    # written to 7 significant digits, as series.csv (an exponent in lower case)
+    cells = [c for row in path.read_text().splitlines()[1:] for c in row.split(",")]
+    digits = [len(re.sub(r"[^0-9]", "", c.split("e")[0]).lstrip("0")) for c in cells]
+    assert max(digits) == 7 and not any("E" in c for c in cells)
 
 
 # -- exact sole moves and the touchdown hold (docs/method.md §16.2) ------------------------

@@ -22,6 +22,7 @@ from harmonic_gait.commands.common import (
     feedforward_flag,
     host_name,
     nonnegative_float,
+    output_file,
     port_or_any,
     positive_float,
     robot_and_gait,
@@ -29,6 +30,8 @@ from harmonic_gait.commands.common import (
 from harmonic_gait.exceptions import ConfigError
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from harmonic_gait.realtime.online import OnlineGenerator
     from harmonic_gait.realtime.sensing import StabilisedSource
     from harmonic_gait.realtime.streaming import FrameSource
@@ -144,7 +147,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_stabiliser_arguments(p: argparse.ArgumentParser) -> None:
-    """``--stabiliser on|off`` and the sensor socket's flags (docs/streaming.md section 6)."""
+    """``--stabiliser on|off``, the sensor socket's flags (docs/streaming.md section 6) and
+    ``--stabiliser-log``."""
     from harmonic_gait.realtime.sensing import DECAY_S, HOLD_S, MAX_AGE_S
 
     g = p.add_argument_group("stabiliser (docs/streaming.md section 6)")
@@ -193,6 +197,13 @@ def add_stabiliser_arguments(p: argparse.ArgumentParser) -> None:
         help="then decay it to the open-loop plan with this time constant [s] "
         f"(default: {DECAY_S:g})",
     )
+    g.add_argument(
+        "--stabiliser-log",
+        type=output_file((".csv",)),
+        metavar="FILE.csv",
+        help="write the stabiliser's terms at every tick it ran (docs/method.md §16.10) "
+        "when the stream ends; needs --stabiliser on (default: not written)",
+    )
 
 
 SENSOR_PORT = 9872
@@ -211,6 +222,10 @@ def run_stream(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 0:
         raise ConfigError("--steps", "steps", args.steps, ">= 0")
     stabilised = args.stabiliser == "on"
+    if args.stabiliser_log is not None and not stabilised:
+        raise ConfigError(
+            "--stabiliser-log", "stabiliser_log", str(args.stabiliser_log), "needs --stabiliser on"
+        )
     if stabilised and not args.joints:
         raise ConfigError(
             "--stabiliser", "stabiliser", "on", "needs --joints (it corrects the joint angles)"
@@ -243,6 +258,9 @@ def run_stream(args: argparse.Namespace) -> int:
                 stabilised_stream(gen, robot, args, feedforward=feedforward)
             )
             source = stabilised_source
+            if args.stabiliser_log is not None:
+                # written as the stream ends, however it ends (Ctrl-C included)
+                stack.callback(write_stabiliser_log, stabilised_source, args.stabiliser_log)
         elif feedforward:
             source = FeedforwardSource(gen, robot)
         stack.enter_context(flags_named(STREAM_FLAGS))
@@ -292,16 +310,34 @@ def stabilised_stream(
     config = stabiliser_config(robot).model_copy(update={"rate": float(args.rate)})
     if feedforward:
         config = config.with_feedforward()
+    recorder = None
+    if getattr(args, "stabiliser_log", None) is not None:
+        from harmonic_gait.control.telemetry import StabiliserRecorder
+
+        block = round(LOG_BLOCK_S * float(args.rate))
+        recorder = StabiliserRecorder(block, robot.joint_names, config.contact_force)
     with blame_flags(SENSOR_FLAGS):
         return StabilisedSource(
             gen,
             Stabiliser(robot, config),
+            recorder=recorder,
             listen=(args.sensor_host, args.sensor_port),
             max_age_s=args.sensor_max_age,
             hold_s=args.sensor_hold,
             decay_s=args.sensor_decay,
             feedforward=TickFeedforward(gen, robot) if feedforward else None,
         )
+
+
+LOG_BLOCK_S = 10.0
+"""Seconds of stream per block of the stabiliser's log (allocated when the last fills)."""
+
+
+def write_stabiliser_log(source: StabilisedSource, path: Path) -> None:
+    """Write ``source``'s stabiliser log to ``path`` (whole or not at all) and say so."""
+    log = source.stabiliser_log()
+    if log is not None:
+        print(f"wrote {log.save(path)} ({len(log)} ticks)", flush=True)
 
 
 SENSOR_FLAGS = {"sensor_port": "--sensor-port", "sensor_host": "--sensor-host"}

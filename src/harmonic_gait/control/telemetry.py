@@ -3,9 +3,11 @@
 A :class:`StabiliserRecorder` takes, after each :meth:`Stabiliser.update
 <harmonic_gait.control.stabiliser.Stabiliser.update>`, the law's terms (the DCM error it
 read, the CoP shift, each foot's desired CoP and admittance rotation, the swing foot's
-rise and foothold shift, the joint corrections) and the CoP each foot's force-torque
-sensor measured, into arrays allocated once for the whole walk; :meth:`~StabiliserRecorder.log`
-returns them as a :class:`StabiliserLog`, which writes ``stabiliser.csv``. The measured
+rise and foothold shift, the joint corrections) and each foot's force-torque reading,
+into blocks of arrays allocated once each (one block for a simulated walk, one every few
+seconds for a stream, which never copies what it has recorded);
+:meth:`~StabiliserRecorder.log` returns them as a :class:`StabiliserLog`, which writes
+``stabiliser.csv``. The measured
 CoP is the one the admittance (part 2 of the law) drives toward the desired one,
 
 .. math:: p^{meas} = (-\\tau_y / F_z,\\; \\tau_x / F_z) \\quad (F_z > F_{contact}),
@@ -23,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.pose import SIDES
 from harmonic_gait.io import write_csv
 
@@ -94,38 +97,70 @@ class StabiliserLog:
         return write_csv(path, self.columns(), self.to_table().T, float_format="%.7g")
 
 
+_JOINTS = -1
+"""A row dimension of :data:`_FIELDS` that is the robot's number of leg joints."""
+
+_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("t", ()),
+    ("dcm_error", (2,)),
+    ("cop_shift", (2,)),
+    ("desired_cop", (2, 2)),
+    ("ankle_rotation", (2, 2)),
+    ("swing_lift", (2,)),
+    ("step_shift", (2, 2)),
+    ("correction", (_JOINTS,)),
+    ("force", (2, 3)),
+    ("torque", (2, 3)),
+)
+"""What a recorder keeps per tick, with each row's shape."""
+
+
 class StabiliserRecorder:
-    """Records a :class:`StabiliserLog` of up to ``capacity`` ticks into arrays
-    allocated once (module docstring).
+    """Records a :class:`StabiliserLog` into blocks of ``block`` ticks, each allocated
+    once when the one before is full (nothing is copied while recording, module
+    docstring).
 
     Args:
-        capacity: the most ticks the walk has.
+        block: ticks per block: a walk's whole length (one block, as the simulation
+            does), or a few seconds of an open-ended stream.
         joint_names: the leg joints, in the correction's order.
         contact_force: normal force in [N] above which a foot's CoP is measured (the
             stabiliser's ``contact_force``).
+
+    Raises:
+        ConfigError: ``block`` below 1.
     """
 
-    def __init__(self, capacity: int, joint_names: tuple[str, ...], contact_force: float) -> None:
-        n, j = int(capacity), len(joint_names)
+    def __init__(self, block: int, joint_names: tuple[str, ...], contact_force: float) -> None:
+        if int(block) < 1:
+            raise ConfigError("<library call>", "block", block, "an integer >= 1")
+        self.block = int(block)
         self.joint_names = tuple(joint_names)
         self.contact_force = float(contact_force)
-        self.count = 0
-        self._t = np.empty(n)
-        self._dcm = np.empty((n, 2))
-        self._shift = np.empty((n, 2))
-        self._desired = np.empty((n, 2, 2))
-        self._ankle = np.empty((n, 2, 2))
-        self._lift = np.empty((n, 2))
-        self._step = np.empty((n, 2, 2))
-        self._correction = np.empty((n, j))
-        self._force = np.empty((n, 2, 3))
-        self._torque = np.empty((n, 2, 3))
+        self._blocks: list[dict[str, NDArray[np.float64]]] = []
+        self._filled = self.block  # no block yet: the first record allocates one
+
+    def _new_block(self) -> None:
+        j = len(self.joint_names)
+        arrays = {
+            name: np.empty((self.block, *(j if n == _JOINTS else n for n in shape)))
+            for name, shape in _FIELDS
+        }
+        self._blocks.append(arrays)
+        self._t, self._dcm, self._shift = arrays["t"], arrays["dcm_error"], arrays["cop_shift"]
+        self._desired, self._ankle = arrays["desired_cop"], arrays["ankle_rotation"]
+        self._lift, self._step = arrays["swing_lift"], arrays["step_shift"]
+        self._correction = arrays["correction"]
+        self._force, self._torque = arrays["force"], arrays["torque"]
+        self._filled = 0
 
     def record(self, t: float, stabiliser: Stabiliser, reading: SensorReading) -> None:
         """Append the tick at planned time ``t`` [s]: ``stabiliser``'s terms after its
         update on ``reading`` (the reading it was given; its CoPs are computed by
         :meth:`log`, for all ticks at once)."""
-        k = self.count
+        if self._filled == self.block:
+            self._new_block()
+        k = self._filled
         self._t[k] = t
         self._dcm[k] = stabiliser.dcm_estimate
         self._shift[k] = stabiliser.cop_shift
@@ -136,26 +171,41 @@ class StabiliserRecorder:
         self._correction[k] = stabiliser.correction
         self._force[k] = reading.foot_force
         self._torque[k] = reading.foot_torque
-        self.count = k + 1
+        self._filled = k + 1
+
+    def __len__(self) -> int:
+        """Ticks recorded so far."""
+        return 0 if not self._blocks else (len(self._blocks) - 1) * self.block + self._filled
 
     def log(self) -> StabiliserLog:
         """The ticks recorded so far (copies)."""
-        n = self.count
-        fz, torque = self._force[:n, :, 2], self._torque[:n]
+        parts = [
+            {name: a if i + 1 < len(self._blocks) else a[: self._filled] for name, a in b.items()}
+            for i, b in enumerate(self._blocks)
+        ]
+        j = len(self.joint_names)
+
+        def joined(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
+            if not parts:
+                return np.empty((0, *(j if n == _JOINTS else n for n in shape)))
+            return np.concatenate([p[name] for p in parts])
+
+        rows = {name: joined(name, shape) for name, shape in _FIELDS}
+        fz, torque = rows["force"][:, :, 2], rows["torque"]
         loaded = fz > self.contact_force
         with np.errstate(divide="ignore", invalid="ignore"):
             measured = np.stack([-torque[..., 1] / fz, torque[..., 0] / fz], axis=-1)
         measured[~loaded] = np.nan
         return StabiliserLog(
-            t=self._t[:n].copy(),
-            dcm_error=self._dcm[:n].copy(),
-            cop_shift=self._shift[:n].copy(),
+            t=rows["t"],
+            dcm_error=rows["dcm_error"],
+            cop_shift=rows["cop_shift"],
             measured_cop=measured,
-            desired_cop=self._desired[:n].copy(),
-            ankle_rotation=self._ankle[:n].copy(),
-            swing_lift=self._lift[:n].copy(),
-            step_shift=self._step[:n].copy(),
-            correction=self._correction[:n].copy(),
+            desired_cop=rows["desired_cop"],
+            ankle_rotation=rows["ankle_rotation"],
+            swing_lift=rows["swing_lift"],
+            step_shift=rows["step_shift"],
+            correction=rows["correction"],
             joint_names=self.joint_names,
         )
 

@@ -59,7 +59,8 @@ from harmonic_gait.realtime.protocol import (
 )
 
 if TYPE_CHECKING:
-    from harmonic_gait.control.stabiliser import PlanTick
+    from harmonic_gait.control.stabiliser import PlanTick, Stabiliser
+    from harmonic_gait.control.telemetry import StabiliserLog, StabiliserRecorder
     from harmonic_gait.realtime.compliance import TickFeedforward
     from harmonic_gait.realtime.online import OnlineFrame, OnlineGenerator
     from harmonic_gait.realtime.streaming import FrameTuple
@@ -430,6 +431,10 @@ class StabilisedSource:
             (:class:`~harmonic_gait.realtime.compliance.TickFeedforward`, docs/streaming.md
             §6.4): its offset is added to the joints, and its planned CoPs replace the
             cart-table ones of the plan the stabiliser reads.
+        recorder: record the stabiliser's terms at every tick it runs (a fresh sample)
+            (:class:`~harmonic_gait.control.telemetry.StabiliserRecorder`, docs/method.md
+            §16.10; :meth:`stabiliser_log`); ``corrector`` must then be a
+            :class:`~harmonic_gait.control.stabiliser.Stabiliser`.
 
     Raises:
         ConfigError: a bad option, a generator without joints, or a sensor port that
@@ -447,8 +452,18 @@ class StabilisedSource:
         hold_s: float = HOLD_S,
         decay_s: float = DECAY_S,
         feedforward: TickFeedforward | None = None,
+        recorder: StabiliserRecorder | None = None,
     ) -> None:
+        from harmonic_gait.control.stabiliser import Stabiliser
         from harmonic_gait.realtime.streaming import bind_udp, check_port, resolve_host
+
+        self._logging: tuple[StabiliserRecorder, Stabiliser] | None = None
+        if recorder is not None:
+            if not isinstance(corrector, Stabiliser):
+                raise ConfigError(
+                    _WHERE, "recorder", type(corrector).__name__, "a Stabiliser as the corrector"
+                )
+            self._logging = (recorder, corrector)
 
         check_port(listen[1], field="sensor_port", allow_zero=True)
         address = resolve_host(listen[0], field="sensor_host")
@@ -458,6 +473,7 @@ class StabilisedSource:
         self.hold = CorrectionHold(hold_s=hold_s, decay_s=decay_s)
         self.plan = OnlinePlan(generator)
         self.feedforward = feedforward
+        self.recorder = recorder
         self._joints = np.zeros(N_JOINTS)
         self._buf = bytearray(SENSOR_SIZE + 1)
         self._view = memoryview(self._buf)
@@ -521,6 +537,9 @@ class StabilisedSource:
         if reading is not None:
             correction = self.hold.fresh(self.corrector.update(reading.reading, plan), frame.t)
             self._corrected += 1
+            if self._logging is not None:
+                recorder, stabiliser = self._logging
+                recorder.record(frame.t, stabiliser, reading.reading)
         else:
             factor = self.hold.factor(frame.t)
             correction = self.hold.held(frame.t)
@@ -543,6 +562,11 @@ class StabilisedSource:
     def finished(self) -> bool:
         """The generator's walk has ended."""
         return self.generator.finished
+
+    def stabiliser_log(self) -> StabiliserLog | None:
+        """The stabiliser's terms at the ticks it ran so far (docs/method.md §16.10), or
+        ``None`` without a recorder."""
+        return None if self.recorder is None else self.recorder.log()
 
     def stats(self) -> StabilisedStats:
         """The tick and sensor counts so far."""
