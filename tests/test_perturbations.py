@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -385,6 +386,7 @@ def test_robustness_command_writes_the_report(tmp_path):
     table = (out / "robustness.md").read_text()
     for d in DIRECTIONS:  # every push fell: 0 % of the bounds, the stabilised part not run
         assert f"| {d} | {step[d]:.3g} | {sole[d]:.3g} | 0 (0% / 0%) | n/a |" in table
+    assert re.search(r"^\| mass_scale min \| [^|]+ \| not run \|$", table, re.M), table
     part = report["open_loop"]
     assert set(part) == set(PARTS)
     assert set(part["push_impulse_Ns"]) == set(DIRECTIONS)
@@ -422,12 +424,31 @@ def test_limits_choose_the_searches():
             RobustnessSettings(limits=bad)
 
 
-def test_robustness_limits_flag_leaves_the_other_parts_null(tmp_path):
+def test_robustness_limits_flag_leaves_the_other_parts_null(tmp_path, capsys):
     """``--limits slope``: only the two slope searches run (one simulation each, the
-    tolerance as wide as the range); every other value of the part is null."""
+    tolerance as wide as the range); every other value of the part is null. With
+    ``--falls`` each search's first fall is simulated again and written: the same fall
+    as the search's evaluation, and in closed loop the stabiliser's log."""
     out = tmp_path / "rob"
-    args = "robustness --steps 3 --mode open_loop --limits slope --slope-max 20 --slope-tol 20"
-    assert main([*args.split(), "--out", str(out)]) == 0
+    args = "robustness --steps 3 --mode both --limits slope --slope-max 20 --slope-tol 20"
+    assert main([*args.split(), "--falls", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    cases = json.loads((out / "robustness_cases.json").read_text())["searches"]
+    for mode in ("open_loop", "stabilised"):
+        for key in ("up", "down"):
+            (evaluation,) = cases[mode]["slope_deg"][key]["evaluations"]
+            assert evaluation["value"] == 20.0 and not evaluation["survived"]
+            folder = out / "falls" / mode / f"slope_deg-{key}"
+            summary = json.loads((folder / "summary.json").read_text())
+            assert summary["fell"] is True
+            assert evaluation["fall"].startswith(f"fell at t = {summary['fall_time_s']:.2f} s")
+            assert f"({summary['fall_cause']}: {summary['fall_detail']})" in evaluation["fall"]
+            assert summary["perturbations"]["slope_deg"] == (20.0 if key == "up" else -20.0)
+            assert (folder / "series.npz").is_file() and (folder / "foot_loads.png").is_file()
+            closed = mode == "stabilised"
+            assert (folder / "stabiliser.csv").is_file() == closed
+            assert (folder / "stabiliser.png").is_file() == closed
+            assert f"wrote {folder} ({key} 20: {evaluation['fall']})" in printed
     part = json.loads((out / "robustness.json").read_text())["open_loop"]
     assert set(part) == set(PARTS)
     assert part["slope_deg"] == {"up": 0.0, "down": 0.0}  # 20 deg topples it both ways
@@ -437,7 +458,9 @@ def test_robustness_limits_flag_leaves_the_other_parts_null(tmp_path):
     assert report["capture_bound"] is None  # no push searched, no bound
     searched = json.loads((out / "robustness_cases.json").read_text())["searches"]["open_loop"]
     assert set(searched) == {"slope_deg"}
-    assert "| mass_scale min | not searched | not run |" in (out / "robustness.md").read_text()
+    assert (
+        "| mass_scale min | not searched | not searched |" in (out / "robustness.md").read_text()
+    )
 
 
 def test_simulate_flags_become_the_perturbations_in_the_summary(robot):

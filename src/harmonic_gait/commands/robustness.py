@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 from pydantic import Field
 
@@ -24,6 +24,12 @@ from harmonic_gait.commands.common import (
     value_type,
 )
 from harmonic_gait.sim.robustness import LIMITS, MODES, PUSHED_STEP, RobustnessSettings
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from harmonic_gait.gait.gaitfile import Gait
+    from harmonic_gait.sim.robustness import RobustnessReport
 
 _DEFAULTS = RobustnessSettings()
 
@@ -114,6 +120,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             help=f"{text} (default: {getattr(_DEFAULTS, name):g})",
         )
     p.add_argument(
+        "--falls",
+        action="store_true",
+        help="simulate each search's first failed value again and write that walk into "
+        "--out/falls/MODE/PART-KEY/ (summary, series, foot loads; the stabiliser's log and "
+        "figure in closed loop, docs/method.md §16.10) (default: off)",
+    )
+    p.add_argument(
         "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
     )
     p.set_defaults(func=run)
@@ -155,4 +168,26 @@ def run(args: argparse.Namespace) -> int:
     print(report.markdown().rstrip())
     for path in written:
         print(f"wrote {path}")
+    if args.falls:
+        write_falls(gait, args.robot, report, args.out / "falls", args.format)
     return 0
+
+
+def write_falls(
+    gait: Gait, robot: Path | None, report: RobustnessReport, out: Path, ext: str
+) -> None:
+    """Each search's first fall, simulated again (:func:`replay_falls`), into
+    ``out/MODE/PART-KEY/``: ``summary.json``, the series, ``foot_loads`` and in closed loop
+    ``stabiliser.csv`` and the ``stabiliser`` figure; one line printed each."""
+    from harmonic_gait.sim.robustness import replay_falls
+    from harmonic_gait.viz.sim_plots import plot_foot_loads, plot_stabiliser
+
+    for fall in replay_falls(gait, robot, report):
+        folder = out / fall.name
+        folder.mkdir(parents=True, exist_ok=True)
+        files = fall.result.save(folder)
+        files.append(plot_foot_loads(fall.result, folder / f"foot_loads.{ext}"))
+        if fall.result.stabiliser_log is not None:
+            files.append(plot_stabiliser(fall.result, folder / f"stabiliser.{ext}"))
+        what = str(fall.result.fall) if fall.result.fall else "no fall (not repeatable?)"
+        print(f"wrote {folder} ({fall.search.key} {fall.value:g}: {what})")

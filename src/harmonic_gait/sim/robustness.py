@@ -49,7 +49,12 @@ from harmonic_gait.gait.frames import INDEX
 from harmonic_gait.io import write_text_atomic
 from harmonic_gait.sim.capturability import CaptureModel, CaptureState, StepReach
 from harmonic_gait.sim.perturbations import Perturbations, Push
-from harmonic_gait.sim.simulation import SimOptions, Simulator, stabilised_options
+from harmonic_gait.sim.simulation import (
+    SimOptions,
+    SimulationResult,
+    Simulator,
+    stabilised_options,
+)
 
 if TYPE_CHECKING:
     from harmonic_gait.gait.frames import Frames
@@ -522,20 +527,29 @@ class _Case:
             return self.settings.feedforward
         return bool(self.walk.gait.gait.feedforward)
 
-    def simulate(self, mode: str, perturbations: Perturbations) -> Evaluation:
-        """One short walk with ``perturbations`` in ``mode``: survived or the fall."""
+    def run(
+        self, mode: str, perturbations: Perturbations, *, log: bool = False
+    ) -> SimulationResult:
+        """One short walk with ``perturbations`` in ``mode``; with ``log``, the
+        stabiliser's log recorded (docs/method.md §16.10)."""
         model = perturbations.model_part()
         sim = self.simulators.get(model)
         if sim is None:
             sim = Simulator(self.robot, perturbations=model)
             if not model.changes_model:  # the nominal scene serves every push
                 self.simulators[model] = sim
-        result = sim.run(
+        options = mode_options(mode, perturbations, self.robot, feedforward=self.feedforward)
+        return sim.run(
             self.trajectory,
             frames=self.frames,
             walk=self.walk,
-            options=mode_options(mode, perturbations, self.robot, feedforward=self.feedforward),
+            options=dataclasses.replace(options, stabiliser_log=log),
+            gait_name=self.walk.gait.gait.name,
         )
+
+    def simulate(self, mode: str, perturbations: Perturbations) -> Evaluation:
+        """One short walk with ``perturbations`` in ``mode``: survived or the fall."""
+        result = self.run(mode, perturbations)
         return Evaluation(0.0, not result.fell, str(result.fall) if result.fall else "")
 
 
@@ -870,6 +884,56 @@ def robustness(
     )
 
 
+@dataclass(frozen=True)
+class Fall:
+    """The first failed value of one search, simulated again (:func:`replay_falls`).
+
+    Attributes:
+        mode: the mode (:data:`MODES`).
+        search: the search.
+        value: its first value that fell (in the search's unit).
+        result: the walk at that value, with the stabiliser's log in closed loop.
+    """
+
+    mode: str
+    search: Search
+    value: float
+    result: SimulationResult
+
+    @property
+    def name(self) -> str:
+        """``<mode>/<part>-<key>``: where ``hgait robustness --falls`` writes it."""
+        return f"{self.mode}/{self.search.part}-{self.search.key}"
+
+
+def replay_falls(
+    gait: Gait, robot_file: str | Path | None, report: RobustnessReport
+) -> Iterator[Fall]:
+    """Each search of ``report`` that found a fall, simulated again at its first failed
+    value, in report order, with the stabiliser's log in closed loop (docs/method.md
+    §16.10, §17.5): the walks to read why the limit is where it is. Every simulation is
+    repeatable, so each replay falls as its search's evaluation did.
+
+    Args:
+        gait: the gait of the report.
+        robot_file: its robot file (``None``: the laboratory biped).
+        report: the report, with its settings.
+    """
+    settings = report.settings
+    case = _prepare(gait, None if robot_file is None else str(robot_file), settings)
+    for mode in MODES:
+        part = report.parts.get(mode)
+        if part is None:
+            continue
+        for search in searches(settings):
+            bisection = part.get(search.part, {}).get(search.key)
+            if bisection is None or bisection.failed is None:
+                continue
+            p = case_perturbations(search, bisection.failed, case.times, settings)
+            result = case.run(mode, p, log=mode == "stabilised")
+            yield Fall(mode, search, float(bisection.failed), result)
+
+
 def _map_searches(
     todo: list[tuple[str, Search]],
     jobs: int,
@@ -919,6 +983,7 @@ __all__ = [
     "SCAN_DOUBLINGS",
     "Bisection",
     "Evaluation",
+    "Fall",
     "PushTimes",
     "RobustnessReport",
     "RobustnessSettings",
@@ -930,6 +995,7 @@ __all__ = [
     "direction_vector",
     "mode_options",
     "push_times",
+    "replay_falls",
     "robustness",
     "searched_parts",
     "searches",
