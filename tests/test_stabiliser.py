@@ -1384,6 +1384,37 @@ def test_an_early_landed_swing_foot_stays_where_it_touched_until_the_plan_lands(
         np.testing.assert_array_equal(stab.step_shift[0], held)
 
 
+def test_a_foot_that_touched_down_and_bounced_off_gets_no_clearance_rise(robot):
+    """Pitched forward by delta, the left foot planned 0.3 m ahead in the air rises by the
+    clearance, k_c (r_y d_x - deadband) (docs/method.md §16.2); loaded, it is held; off
+    the ground again while still planned in the air (a bounce), it gets no rise until the
+    plan has put it down; on its next swing the clearance acts again."""
+    delta, dx = 0.1, 0.3
+    cfg = _swing_term_only(swing_clearance=2.0, land_gain=0.0, step_gain=0.0, touchdown_hold=True)
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, 0.0)
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    rise = 2.0 * (2.0 * math.sin(delta / 2) * dx - cfg.clearance_deadband)
+    assert 0.0 < rise < cfg.clearance_limit
+    swinging = _swinging_left(robot, (dx, 0.35), 0.03)
+    stab.update(reading, swinging)
+    assert stab.swing_lift[0] == pytest.approx(rise, rel=1e-9)
+    reading.foot_force[0, 2] = 2 * cfg.contact_force  # down early: held where it touched
+    stab.update(reading, _swinging_left(robot, (dx, 0.35), 0.02))  # at 0.02 m + the rise
+    stab.update(reading, _swinging_left(robot, (dx, 0.35), 0.015))
+    assert stab.swing_lift[0] == pytest.approx(0.02 + rise - 0.015, rel=1e-9)
+    reading.foot_force[0, 2] = cfg.contact_force  # bounced off: no clearance any more
+    stab.update(reading, _swinging_left(robot, (dx, 0.35), 0.01))
+    assert stab.swing_lift[0] == 0.0
+    assert stab._touchdown[0] is not None  # the hold waits for the plan's landing
+    landed = _swinging_left(robot, (dx, 0.35))
+    landed.contact[:] = True
+    stab.update(reading, landed)
+    assert stab._touchdown[0] is None
+    stab.update(reading, swinging)  # the next swing: the clearance is back
+    assert stab.swing_lift[0] == pytest.approx(rise, rel=1e-9)
+
+
 def test_the_touchdown_hold_is_the_feedforward_loops(robot):
     """Off on the planned angles, on with the feedforward (docs/method.md §16.9)."""
     cfg = StabiliserConfig()

@@ -55,7 +55,8 @@ The law, five parts (docs/method.md §16; Kajita et al. 2010, Caron et al. 2019)
    also brings it down early, by :math:`\\min(k_l e, 1)` of its planned height. Where
    the legs have the closed-form IK the sole moves exactly (the planned sole, moved,
    solved again); a swing foot loaded before its time can be held where it touched
-   (``touchdown_hold``).
+   (``touchdown_hold``), and once it has touched it gets no clearance rise (part 4)
+   until the plan puts it down.
 
 Every array is preallocated; :meth:`Stabiliser.update` allocates no array per tick (the
 law is scalar arithmetic on the buffers).
@@ -141,7 +142,8 @@ class StabiliserConfig(BaseModel):
             otherwise, or off, by the nominal-pose maps.
         touchdown_hold: a swing foot loaded while still planned in the air stays where
             it touched, in place and height, with its admittance on, until the plan puts
-            it down (docs/method.md §16.2).
+            it down; if it bounces off meanwhile, its swing terms act again but for the
+            clearance rise (docs/method.md §16.2).
         feedforward_touchdown_hold: ``touchdown_hold`` when the drives have the
             compliance feedforward (:meth:`with_feedforward`).
     """
@@ -560,8 +562,10 @@ class Stabiliser:
             else:
                 # the DCM error outward of this swing foot: +y for the left (0), -y right
                 out_y = xi_y if i == 0 else -xi_y
-                # pushed outward, the foot lands early: down by a share of its height
-                lifts[i] = rise - min(kl * max(out_y - db_y, 0.0), 1.0) * dz
+                # pushed outward, the foot lands early: down by a share of its height; a
+                # foot that has touched down (the hold) gets no clearance rise any more
+                up = rise if self._touchdown[i] is None else 0.0
+                lifts[i] = up - min(kl * max(out_y - db_y, 0.0), 1.0) * dz
                 loaded = force[i][2] > cfg.contact_force
                 if loaded and cfg.touchdown_hold:
                     # down before its time: the sole stays where it touched, in height and
