@@ -25,9 +25,9 @@ def test_stream_command_reaches_listener_with_joints(capsys: pytest.CaptureFixtu
     port = listener.address[1]
     box = {}
 
-    def receive() -> None:  # 1 s at 200 Hz is 200 frames; the deadline is generous
-        with listener:
-            box["stats"] = listener.run(duration=60.0, max_frames=200, report_every=None)
+    def receive() -> None:  # 1 s at 200 Hz is 200 frames: they end the run, not a clock
+        with listener:  # (a loaded machine may take a minute to load the robot first)
+            box["stats"] = listener.run(max_frames=200, report_every=None)
 
     thread = threading.Thread(target=receive, daemon=True)
     thread.start()
@@ -69,20 +69,26 @@ def test_stream_refuses_an_unreachable_step_and_keeps_streaming(
     replies: list[str] = []
     box = {}
 
-    def receive() -> None:  # 4 s at 200 Hz is 800 frames
+    def receive() -> None:  # 4 s at 200 Hz is 800 frames: they end the run, not a clock
         with listener:
-            box["stats"] = listener.run(duration=60.0, max_frames=800, report_every=None)
+            box["stats"] = listener.run(max_frames=800, report_every=None)
+
+    streamed = threading.Event()  # set when the stream command has returned
 
     def command() -> None:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(0.2)
-            deadline = time.monotonic() + 30.0
-            while True:  # the command socket opens after the robot loads: ping until it does
+            # the command socket opens once the robot is loaded, which a machine whose
+            # cores are taken may need a minute for: ping until it answers, or the stream
+            # has ended without answering
+            deadline = time.monotonic() + 600.0
+            while True:
                 s.sendto(b"ping", ("127.0.0.1", command_port))
                 try:
                     if s.recv(4096) == b"ok pong\n":
                         break
                 except OSError:  # no reply yet, or ICMP port unreachable
+                    assert not streamed.is_set(), "the stream ended and never answered"
                     assert time.monotonic() < deadline, "the stream never answered"
             s.settimeout(30.0)
             for line in (b"step_length 1.2", b"speed 0.1", b"jump"):
@@ -105,6 +111,7 @@ def test_stream_refuses_an_unreachable_step_and_keeps_streaming(
             str(command_port),
         ]
     )
+    streamed.set()
     for th in threads:
         th.join(timeout=10)
     assert rc == 0
