@@ -26,12 +26,7 @@ from harmonic_gait.robot.robotfile import Robot, load_robot
 from harmonic_gait.sim.dynamics_filter import default_cop_bound, filter_cop
 from harmonic_gait.sim.simulation import Simulator, stabilised_options
 from harmonic_gait.viz.plotting import plot_footprints, plot_joints, plot_timing, plot_walk
-from harmonic_gait.viz.sim_plots import (
-    plot_fig9_comparison,
-    plot_foot_loads,
-    plot_stabiliser,
-    plot_zmp_paths,
-)
+from harmonic_gait.viz.sim_plots import plot_walk_figures
 
 
 @dataclass
@@ -160,13 +155,7 @@ def run_paper_job(
             ik_seconds=ik_s,
         )
         result.files += sim_result.save(out / key)
-        result.files += [
-            plot_foot_loads(sim_result, out / f"foot_loads{suffix}.png"),
-            plot_zmp_paths(sim_result, out / f"zmp_top{suffix}.png"),
-            plot_fig9_comparison(sim_result, out / f"fig9_comparison{suffix}.png"),
-        ]
-        if sim_result.stabiliser_log is not None:
-            result.files.append(plot_stabiliser(sim_result, out / f"stabiliser{suffix}.png"))
+        result.files += plot_walk_figures(sim_result, out, suffix=suffix)
         result.summary[key] = sim_result.summary()
         label = f"{key.replace('_', ' (', 1).replace('_', ' ')}{')' if suffix else ''}"
         first, *rest = sim_result.headline()

@@ -123,8 +123,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--falls",
         action="store_true",
         help="simulate each search's first failed value again and write that walk into "
-        "--out/falls/MODE/PART-KEY/ (summary, series, foot loads; the stabiliser's log and "
-        "figure in closed loop, docs/method.md §16.10) (default: off)",
+        "--out/falls/MODE/PART-KEY/ as hgait simulate does (summary, series, figures; the "
+        "stabiliser's log and figure in closed loop, docs/method.md §16.10) (default: off)",
     )
     p.add_argument(
         "--format", choices=("png", "svg"), default="png", help="figure format (default: png)"
@@ -177,17 +177,15 @@ def write_falls(
     gait: Gait, robot: Path | None, report: RobustnessReport, out: Path, ext: str
 ) -> None:
     """Each search's first fall, simulated again (:func:`replay_falls`), into
-    ``out/MODE/PART-KEY/``: ``summary.json``, the series, ``foot_loads`` and in closed loop
-    ``stabiliser.csv`` and the ``stabiliser`` figure; one line printed each."""
+    ``out/MODE/PART-KEY/``: what ``hgait simulate`` writes (``summary.json``, the series,
+    the figures; in closed loop ``stabiliser.csv`` and its figure); one line printed each."""
     from harmonic_gait.sim.robustness import replay_falls
-    from harmonic_gait.viz.sim_plots import plot_foot_loads, plot_stabiliser
+    from harmonic_gait.viz.sim_plots import plot_walk_figures
 
     for fall in replay_falls(gait, robot, report):
         folder = out / fall.name
         folder.mkdir(parents=True, exist_ok=True)
-        files = fall.result.save(folder)
-        files.append(plot_foot_loads(fall.result, folder / f"foot_loads.{ext}"))
-        if fall.result.stabiliser_log is not None:
-            files.append(plot_stabiliser(fall.result, folder / f"stabiliser.{ext}"))
+        fall.result.save(folder)
+        plot_walk_figures(fall.result, folder, ext=ext)
         what = str(fall.result.fall) if fall.result.fall else "no fall (not repeatable?)"
         print(f"wrote {folder} ({fall.search.key} {fall.value:g}: {what})")

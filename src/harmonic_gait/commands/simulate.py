@@ -365,23 +365,10 @@ def write_outputs(
     """``summary.json``, the series, the figures (in closed loop also the stabiliser's log
     and figure) and (``--video``) the video, into ``out``."""
     from harmonic_gait.viz.progress import progress_bar
-    from harmonic_gait.viz.sim_plots import (
-        plot_fig9_comparison,
-        plot_foot_loads,
-        plot_stabiliser,
-        plot_zmp_paths,
-        render_video,
-    )
+    from harmonic_gait.viz.sim_plots import plot_walk_figures, render_video
 
-    ext = args.format
     written = result.save(out, decimation=args.decimation)
-    written += [
-        plot_foot_loads(result, out / f"foot_loads.{ext}"),
-        plot_zmp_paths(result, out / f"zmp_top.{ext}"),
-        plot_fig9_comparison(result, out / f"fig9_comparison.{ext}"),
-    ]
-    if result.stabiliser_log is not None:
-        written.append(plot_stabiliser(result, out / f"stabiliser.{ext}"))
+    written += plot_walk_figures(result, out, ext=args.format)
     if args.video:
         vbar = progress_bar(unit="frame", desc="video", leave=False)
 

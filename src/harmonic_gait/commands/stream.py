@@ -311,7 +311,7 @@ def stabilised_stream(
     if feedforward:
         config = config.with_feedforward()
     recorder = None
-    if getattr(args, "stabiliser_log", None) is not None:
+    if args.stabiliser_log is not None:
         from harmonic_gait.control.telemetry import StabiliserRecorder
 
         block = round(LOG_BLOCK_S * float(args.rate))

@@ -140,12 +140,16 @@ class StabiliserRecorder:
         self._blocks: list[dict[str, NDArray[np.float64]]] = []
         self._filled = self.block  # no block yet: the first record allocates one
 
-    def _new_block(self) -> None:
+    def _allocate(self, rows: int) -> dict[str, NDArray[np.float64]]:
+        """Uninitialised arrays of ``rows`` ticks, one per field of :data:`_FIELDS`."""
         j = len(self.joint_names)
-        arrays = {
-            name: np.empty((self.block, *(j if n == _JOINTS else n for n in shape)))
+        return {
+            name: np.empty((rows, *(j if n == _JOINTS else n for n in shape)))
             for name, shape in _FIELDS
         }
+
+    def _new_block(self) -> None:
+        arrays = self._allocate(self.block)
         self._blocks.append(arrays)
         self._t, self._dcm, self._shift = arrays["t"], arrays["dcm_error"], arrays["cop_shift"]
         self._desired, self._ankle = arrays["desired_cop"], arrays["ankle_rotation"]
@@ -182,32 +186,14 @@ class StabiliserRecorder:
         parts = [
             {name: a if i + 1 < len(self._blocks) else a[: self._filled] for name, a in b.items()}
             for i, b in enumerate(self._blocks)
-        ]
-        j = len(self.joint_names)
-
-        def joined(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
-            if not parts:
-                return np.empty((0, *(j if n == _JOINTS else n for n in shape)))
-            return np.concatenate([p[name] for p in parts])
-
-        rows = {name: joined(name, shape) for name, shape in _FIELDS}
-        fz, torque = rows["force"][:, :, 2], rows["torque"]
-        loaded = fz > self.contact_force
+        ] or [self._allocate(0)]
+        rows = {name: np.concatenate([p[name] for p in parts]) for name, _ in _FIELDS}
+        force, torque = rows.pop("force"), rows.pop("torque")
+        fz = force[:, :, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             measured = np.stack([-torque[..., 1] / fz, torque[..., 0] / fz], axis=-1)
-        measured[~loaded] = np.nan
-        return StabiliserLog(
-            t=rows["t"],
-            dcm_error=rows["dcm_error"],
-            cop_shift=rows["cop_shift"],
-            measured_cop=measured,
-            desired_cop=rows["desired_cop"],
-            ankle_rotation=rows["ankle_rotation"],
-            swing_lift=rows["swing_lift"],
-            step_shift=rows["step_shift"],
-            correction=rows["correction"],
-            joint_names=self.joint_names,
-        )
+        measured[~(fz > self.contact_force)] = np.nan
+        return StabiliserLog(**rows, measured_cop=measured, joint_names=self.joint_names)
 
 
 __all__ = ["StabiliserLog", "StabiliserRecorder"]

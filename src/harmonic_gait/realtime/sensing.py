@@ -473,7 +473,6 @@ class StabilisedSource:
         self.hold = CorrectionHold(hold_s=hold_s, decay_s=decay_s)
         self.plan = OnlinePlan(generator)
         self.feedforward = feedforward
-        self.recorder = recorder
         self._joints = np.zeros(N_JOINTS)
         self._buf = bytearray(SENSOR_SIZE + 1)
         self._view = memoryview(self._buf)
@@ -566,7 +565,7 @@ class StabilisedSource:
     def stabiliser_log(self) -> StabiliserLog | None:
         """The stabiliser's terms at the ticks it ran so far (docs/method.md §16.10), or
         ``None`` without a recorder."""
-        return None if self.recorder is None else self.recorder.log()
+        return None if self._logging is None else self._logging[0].log()
 
     def stats(self) -> StabilisedStats:
         """The tick and sensor counts so far."""

@@ -195,6 +195,24 @@ def plot_stabiliser(result: SimulationResult, path: str | Path) -> Path:
     return save_figure(stabiliser_figure(result), path)
 
 
+def plot_walk_figures(
+    result: SimulationResult, folder: str | Path, *, suffix: str = "", ext: str = "png"
+) -> list[Path]:
+    """The figures of a simulated walk into ``folder``: ``foot_loads``, ``zmp_top`` and
+    ``fig9_comparison``, and in closed loop ``stabiliser`` (each name + ``suffix`` +
+    ``.ext``); what ``hgait simulate``, ``hgait run`` and ``hgait robustness --falls``
+    write."""
+    folder = Path(folder)
+    written = [
+        plot_foot_loads(result, folder / f"foot_loads{suffix}.{ext}"),
+        plot_zmp_paths(result, folder / f"zmp_top{suffix}.{ext}"),
+        plot_fig9_comparison(result, folder / f"fig9_comparison{suffix}.{ext}"),
+    ]
+    if result.stabiliser_log is not None:
+        written.append(plot_stabiliser(result, folder / f"stabiliser{suffix}.{ext}"))
+    return written
+
+
 def _zoom_window(footholds: NDArray[np.float64], foot_length: float) -> tuple[float, float]:
     """x range [m] of one stride in the middle of the walk: three footholds, their soles."""
     x = np.sort(footholds[:, 1])
