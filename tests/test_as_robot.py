@@ -20,7 +20,7 @@ import pytest
 
 from harmonic_gait.cli import main
 from harmonic_gait.control.sensors import SensorReading
-from harmonic_gait.control.stabiliser import PlanTick
+from harmonic_gait.control.stabiliser import PlanTick, stabiliser_config
 from harmonic_gait.control.telemetry import StabiliserRecorder
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
@@ -218,7 +218,6 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
     assert np.all(steps >= 0.999) and np.allclose(steps, np.round(steps), atol=1e-6)
     cops = np.stack([log[f"{side}_cop_{a}"] for side in ("left", "right") for a in "xy"])
     assert np.isfinite(cops).any(axis=1).all()  # each foot loaded at some tick
-    assert np.nanmax(np.abs(cops[[0, 2]])) < 0.17 and np.nanmax(np.abs(cops[[1, 3]])) < 0.1
     assert np.isfinite(log["dq_left_knee"]).all()
     played = json.loads((out / "as_robot.json").read_text())
     robot_line = next(line for line in seen if line.startswith("robot: frames_received"))
@@ -230,6 +229,7 @@ def test_stabilised_stream_to_the_simulation_playing_the_robot(
     assert summary["fell"] is False
     assert summary["simulated_s"] > 3.5
     _check_push_momentum(out / "series.npz")
+    _check_logged_cops_were_measured(cops.T.reshape(-1, 2, 2), log["t"], out / "series.npz")
     for figure in ("foot_loads.png", "zmp_top.png", "fig9_comparison.png"):
         assert (out / figure).is_file()
 
@@ -258,6 +258,31 @@ def _check_push_momentum(series_file: Path) -> None:
     impulse = PUSH_FX * 0.1
     assert balance(PUSH_T - 0.05, PUSH_T + 0.15) == pytest.approx(impulse, rel=0.1)
     assert abs(balance(PUSH_T + 0.5, PUSH_T + 0.7)) < 0.1 * impulse
+
+
+def _check_logged_cops_were_measured(
+    logged: np.ndarray, log_t: np.ndarray, series_file: Path
+) -> None:
+    """Each CoP the stream's stabiliser logged (shape (n, 2, 2), NaN for an unloaded
+    foot) is the CoP of a sensor reading the robot took, to the CSV's 7 digits:
+    -tau_y / F_z, tau_x / F_z of its feet's six-axis sensors (whose frame is the sole's
+    on the laboratory biped) at one of its logged steps. Those steps are in time order,
+    and within the age limit (0.5 s) of the tick, give or take 0.1 s for the offset of
+    the two clocks (the robot's starts when the first frame reaches it, and either side
+    may run late on a busy machine)."""
+    z = np.load(series_file)
+    t, force, torque = z["t"], -z["ft_force"], -z["ft_torque"]  # ground on the foot
+    fz = force[:, :, 2]
+    contact_force = stabiliser_config(load_robot(None)).contact_force
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ft_cop = np.stack([-torque[:, :, 1] / fz, torque[:, :, 0] / fz], axis=-1)
+    ft_cop[~(fz > contact_force)] = np.nan
+    previous = -np.inf
+    for cop, when in zip(logged, log_t, strict=True):
+        same = np.isclose(ft_cop, cop, rtol=1e-6, atol=1e-9, equal_nan=True).all(axis=(1, 2))
+        rows = np.flatnonzero(same & (t >= previous) & (np.abs(t - when) <= 0.6))
+        assert rows.size, f"the CoP logged at {when:.2f} s, {cop.tolist()}, was not measured"
+        previous = t[rows[0]]
 
 
 def test_a_port_in_use_names_the_socket_and_a_silent_streamer_ends_the_wait(
