@@ -142,6 +142,12 @@ def test_reset_forgets_the_walk_and_the_next_ticks_are_a_new_stabilisers(robot):
         assert np.abs(state).max() > 0.0
     assert np.abs(used.swing_lift[1]) > 0.0 and np.abs(used.step_shift[1]).max() > 0.0
     used.reset()
+    fresh = Stabiliser(robot)  # and its state is a new one's before the first tick
+    for name in (
+        "correction", "ankle_rotation", "cop_shift", "attitude_bias", "swing_lift",
+        "step_shift", "swing_bias", "dcm_estimate", "desired_cop",
+    ):  # fmt: skip
+        np.testing.assert_array_equal(getattr(used, name), getattr(fresh, name), err_msg=name)
     for a, b in zip(ticks(used, 40, swing=0), ticks(Stabiliser(robot), 40, swing=0), strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -563,15 +569,16 @@ def _swing_term_only(**keys):
     return StabiliserConfig(**{**base, **keys})
 
 
-def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(robot):
+@pytest.mark.parametrize("exact", [True, False])
+def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(robot, exact):
     """Body pitched forward by 0.02 rad and rolled by -0.01 rad (its left side down) over
     the right foot, the left sole 0.4 m ahead and 0.35 m to the left: turned about the
     support foot, the swing sole falls by r_y d_x - r_x d_y = 11.5 mm; the law raises it
     by k_c (11.5 mm - deadband). Forward kinematics of the corrected nominal pose (a
     second method) puts the sole that much higher, its forward position and pitch kept;
     the support leg is not touched; tilted the other way (the sole rises by itself)
-    nothing moves."""
-    cfg = _swing_term_only(step_gain=0.0, com_height=None)
+    nothing moves. The same by the closed form and by the nominal-pose maps."""
+    cfg = _swing_term_only(step_gain=0.0, com_height=None, exact_swing=exact)
     stab = Stabiliser(robot, cfg)
     rotation = np.array([-0.01, 0.02, 0.0])  # rotation vector, base frame
     angle = float(np.linalg.norm(rotation))
@@ -593,6 +600,34 @@ def test_swing_clearance_lifts_the_swing_sole_by_the_height_the_tilt_lowered_it(
     assert abs(pitch1 - pitch0) < 1e-3
     reading.imu_quaternion[:] = np.r_[quaternion[0], -quaternion[1:]]
     assert np.all(stab.update(reading, _swinging_left(robot, (0.4, 0.35))) == 0.0)
+
+
+@pytest.mark.parametrize("exact", [True, False])
+def test_the_swing_sole_moves_add_to_the_hip_attitude_correction(robot, exact):
+    """Pitched and rolled over the right foot with the body attitude term on: the swing
+    leg's correction is the clearance rise's (attitude term off) plus the attitude
+    term's (clearance off), joint by joint; by the closed form and by the maps."""
+    rotation = np.array([-0.01, 0.03, 0.0])
+    angle = float(np.linalg.norm(rotation))
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[1, 2] = 2000.0
+    reading.imu_quaternion[:] = np.r_[math.cos(angle / 2), math.sin(angle / 2) * rotation / angle]
+
+    def correction(attitude_gain: float, swing_clearance: float) -> np.ndarray:
+        cfg = _swing_term_only(
+            step_gain=0.0,
+            land_gain=0.0,
+            attitude_gain=attitude_gain,
+            swing_clearance=swing_clearance,
+            exact_swing=exact,
+        )
+        return Stabiliser(robot, cfg).update(reading, _swinging_left(robot, (0.4, 0.35))).copy()
+
+    both, rise, attitude = correction(0.5, 2.0), correction(0.0, 2.0), correction(0.5, 0.0)
+    hip = robot.legs["left"]
+    assert np.abs(rise[: len(hip.joints)]).max() > 0.005
+    assert np.abs(attitude[: len(hip.joints)]).max() > 0.005
+    np.testing.assert_allclose(both, rise + attitude, rtol=0.0, atol=1e-12)
 
 
 def test_the_swing_terms_leave_out_the_slow_part_of_the_attitude_error(robot):
@@ -617,13 +652,15 @@ def test_the_swing_terms_leave_out_the_slow_part_of_the_attitude_error(robot):
     np.testing.assert_array_equal(stab.correction, 0.0)  # and the leg is back on its plan
 
 
-def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot):
+@pytest.mark.parametrize("exact", [True, False])
+def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot, exact):
     """Body pitched forward by 0.1 rad: the DCM error h r_y is 0.12 m, 0.07 m beyond the
     deadband, so the left foot's foothold moves toward k_s 0.07 m ahead at step_rate;
     after 10 ticks it is 10 dt step_rate ahead, which forward kinematics of the corrected
     pose confirms (the leg turned about its hip, the sole kept level). Loaded, the foot
-    keeps its shift; pitched backward, a swing foot never steps back."""
-    cfg = _swing_term_only(swing_clearance=0.0)
+    keeps its shift; pitched backward, a swing foot never steps back. The same by the
+    closed form and by the nominal-pose maps."""
+    cfg = _swing_term_only(swing_clearance=0.0, exact_swing=exact)
     stab = Stabiliser(robot, cfg)
     delta = 0.1
     reading = _loaded_reading(robot, 0.0)
@@ -667,6 +704,10 @@ def test_stepping_moves_a_swing_foot_forward_by_the_dcm_error_and_holds_it(robot
             p1, _ = _sole_in_base(robot, "left", out)
             assert p1[1] - p0[1] == pytest.approx(shift, rel=0.05)
             assert abs(p1[0] - p0[0]) < 0.01 * shift
+            for _ in range(200):  # settled: k_s times the error beyond the deadband
+                side.update(reading, plan)
+            target = cfg.step_gain * (xi - cfg.step_deadband[1])
+            np.testing.assert_allclose(side.step_shift[0], [0.0, target], atol=1e-12)
         else:
             np.testing.assert_array_equal(side.step_shift, 0.0)
 
@@ -822,6 +863,10 @@ def test_stabiliser_table_is_validated(robot):
     with pytest.raises(ConfigError, match=r"stabiliser\.ankle_lean.*attitude_bias_time > 0") as e:
         StabiliserConfig.from_table({"ankle_lean": 1.0, "attitude_bias_time": 0.0}, "r.toml")
     assert "\n" not in str(e.value)
+    assert e.value.allowed == (  # what is allowed, and how to get the lean
+        "0 while attitude_bias_time is 0 (the lean follows the attitude bias; "
+        "set attitude_bias_time > 0 s, e.g. 5)"
+    )
     # the default lean with the bias turned off is no lean, not an error
     assert StabiliserConfig.from_table({"attitude_bias_time": 0.0}, "r.toml").ankle_lean == 1.5
     with pytest.raises(ConfigError, match=r"stabiliser\.step_limit"):
@@ -1332,6 +1377,13 @@ def test_exact_moves_put_the_planned_sole_where_the_shift_and_lift_say(robot, ya
     # out of reach (a metre down): refused; nothing to move: done. Either way the joints
     # the move sets (hip yaw, knee) go back to zero and those of parts 2 and 3 are kept
     kept = {*stab._legs[0].ankle, *stab._legs[0].hip}
+    # a move adds its joints' change to what parts 2 and 3 set on those joints, and sets
+    # the others (hip yaw, knee) to it; the other leg keeps its corrections
+    added = np.full(12, 0.3)
+    assert stab._exact.move(0, lift, sx, sy, plan, added)
+    for j in range(12):
+        want = out[j] + 0.3 if j in kept or j >= 6 else out[j]
+        assert added[j] == pytest.approx(want, abs=1e-15), j
     for lift, done in ((-1.0, False), (0.0, True)):
         out[:] = 0.3
         assert stab._exact.move(0, lift, 0.0, 0.0, plan, out) is done
@@ -1413,6 +1465,41 @@ def test_a_foot_that_touched_down_and_bounced_off_gets_no_clearance_rise(robot):
     assert stab._touchdown[0] is None
     stab.update(reading, swinging)  # the next swing: the clearance is back
     assert stab.swing_lift[0] == pytest.approx(rise, rel=1e-9)
+
+
+def test_without_stepping_a_shift_the_hold_left_goes_back_to_the_plan_next_swing(robot):
+    """Stepping off (k_s = 0, as on G1) and the early landing on, the robot pitched
+    forward by 0.1 rad (a DCM error beyond the deadband, but not outward: no early
+    landing): the left foot, down early at d_x = 0.30 m while the plan carries it on to
+    0.34 m, is held there, a shift of -0.04 m; the shift stays while the foot is planned
+    on the ground, and its next swing takes it back to the plan at ``step_rate``
+    (docs/method.md §16.2), as the foothold term does with k_s > 0 within the deadband."""
+    delta = 0.1
+    cfg = _swing_term_only(swing_clearance=0.0, step_gain=0.0, touchdown_hold=True)
+    assert cfg.land_gain > 0.0 and cfg.com_height * delta > cfg.step_deadband[0]
+    stab = Stabiliser(robot, cfg)
+    reading = _loaded_reading(robot, 0.0)
+    reading.foot_force[1, 2] = 600.0  # standing on the right foot
+    reading.imu_quaternion[:] = (math.cos(delta / 2), 0.0, math.sin(delta / 2), 0.0)
+    stab.update(reading, _swinging_left(robot, (0.28, 0.35), 0.02))
+    assert stab.step_shift[0].tolist() == [0.0, 0.0]
+    reading.foot_force[0, 2] = 2 * cfg.contact_force  # down early
+    stab.update(reading, _swinging_left(robot, (0.30, 0.35), 0.01))
+    stab.update(reading, _swinging_left(robot, (0.34, 0.35), 0.005))
+    np.testing.assert_allclose(stab.step_shift[0], [-0.04, 0.0], atol=1e-12)
+    landed = _swinging_left(robot, (0.34, 0.35))
+    landed.contact[:] = True
+    for _ in range(5):
+        stab.update(reading, landed)
+    np.testing.assert_allclose(stab.step_shift[0], [-0.04, 0.0], atol=1e-12)
+    reading.foot_force[0, 2] = 0.0  # the next swing
+    per_tick = cfg.step_rate / cfg.rate
+    ticks = math.ceil(0.04 / per_tick)
+    for k in range(1, ticks + 2):
+        stab.update(reading, _swinging_left(robot, (-0.3, 0.35), 0.02))
+        want = min(-0.04 + k * per_tick, 0.0)
+        assert stab.step_shift[0, 0] == pytest.approx(want, abs=1e-12), k
+    assert stab.step_shift[0].tolist() == [0.0, 0.0]
 
 
 def test_the_touchdown_hold_is_the_feedforward_loops(robot):

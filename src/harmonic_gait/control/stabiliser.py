@@ -577,8 +577,9 @@ class Stabiliser:
                     hx, hy, hz = touched
                     lifts[i] = hz - dz
                     shifts[i] = [hx - dx, hy - dy]
-                elif not loaded and ks > 0.0:
-                    # the foothold: forward, and outward
+                elif not loaded:
+                    # the foothold: forward, and outward (with k_s = 0 a shift the hold
+                    # left goes back to the plan on the next swing)
                     tx = min(max(ks * (xi_x - db_x), 0.0), lim_x)
                     ty = min(max(ks * (out_y - db_y), 0.0), lim_y)
                     ty = ty if i == 0 else -ty
