@@ -24,10 +24,11 @@ from harmonic_gait.control.stabiliser import (
     PlanTick,
     Stabiliser,
     StabiliserConfig,
+    _axis_map,
     stabiliser_config,
 )
 from harmonic_gait.control.telemetry import StabiliserRecorder
-from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.exceptions import ConfigError, RobotModelError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import SIDES
 from harmonic_gait.gait.walk import plan_walk
@@ -855,6 +856,28 @@ def test_the_robot_files_stabiliser_table_is_read_and_its_errors_name_the_file(t
         "stabiliser.dcm_gain",
         -2.0,
     )
+
+
+def test_a_robot_the_law_cannot_move_is_refused_by_a_one_line_error(tmp_path):
+    """Legs straight in the nominal pose: hip pitch, knee and ankle pitch cannot lift the
+    sole (their Jacobian is singular), and the error names the file, the leg and the key
+    to set; two joint axes that span no horizontal plane are refused, named."""
+    shipped = load_robot()
+    model = (shipped.path.parent / "lab_biped.xml").as_posix()
+    text = shipped.path.read_text().replace('model = "lab_biped.xml"', f'model = "{model}"')
+    assert "\nknee = 1.0\n" in text
+    straight = tmp_path / "straight.toml"
+    straight.write_text(text.replace("\nknee = 1.0\n", "\nknee = 0.0\n"))
+    with pytest.raises(RobotModelError) as e:
+        Stabiliser(load_robot(straight))
+    assert str(e.value) == (
+        f"{straight}: left leg: hip pitch, knee and ankle pitch cannot lift the sole in the "
+        "nominal pose (a straight knee? set [nominal].knee)"
+    )
+    parallel = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 1e-9]])
+    with pytest.raises(RobotModelError) as e:
+        _axis_map(parallel, np.eye(3), "r.toml: left ankle")
+    assert str(e.value) == "r.toml: left ankle: the two joint axes span no horizontal plane"
 
 
 def test_stabiliser_table_is_validated(robot):
