@@ -17,7 +17,11 @@ Measures, on the laboratory biped:
 
   each as walk time over wall-clock time (settling included in the work, as in
   ``realtime_factor`` of the summary) and over the process's CPU time (what it would
-  be on an idle core), with the load average before and after.
+  be on an idle core), with the load average before and after;
+* where the stabilised walk's time goes (log off): ``update`` timed inside the walk,
+  between the physics steps (median, mean, its share of the walk), and the same loop
+  with the law replaced by a constant correction, the floor of a Python loop that
+  calls a law every tick (docs/method.md §16.4).
 
 Targets: median <= 20 us per tick, the stabilised simulation >= 30x real time.
 
@@ -27,9 +31,11 @@ Run: ``python benchmarks/bench_stabiliser.py [--steps N] [--ticks N] [--repeat R
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import mujoco
 import numpy as np
@@ -58,6 +64,40 @@ def update_cost(sim: Simulator, result_series_sd: np.ndarray, control: ControlPl
         stab.update(reading, tick)
         cost[k] = clock() - t0
     return cost
+
+
+@contextlib.contextmanager
+def law_replaced(law: Callable[..., np.ndarray]) -> Iterator[None]:
+    """``Stabiliser.update`` replaced by ``law(stabiliser, reading, plan)`` inside."""
+    original = Stabiliser.update
+    Stabiliser.update = law  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Stabiliser.update = original  # type: ignore[method-assign]
+
+
+def where_the_time_goes(
+    run: Callable[[], object], n_joints: int
+) -> tuple[np.ndarray, float, float]:
+    """Seconds of each ``update`` call inside the walk ``run``, and the wall seconds of
+    ``run`` with the law timed and with it replaced by a constant (zero) correction."""
+    original = Stabiliser.update
+    cost: list[float] = []
+    clock = time.perf_counter
+
+    def timed_update(self: Stabiliser, reading: SensorReading, plan: PlanTick) -> np.ndarray:
+        t0 = clock()
+        out = original(self, reading, plan)
+        cost.append(clock() - t0)
+        return out
+
+    with law_replaced(timed_update):
+        wall_timed, _ = timed(run)
+    zero = np.zeros(n_joints)
+    with law_replaced(lambda self, reading, plan: zero):
+        wall_constant, _ = timed(run)
+    return np.array(cost), wall_timed, wall_constant
 
 
 def timed(work: Callable[[], object]) -> tuple[float, float]:
@@ -137,6 +177,22 @@ def main() -> None:
             f"  {label:40s} {walk_time / wall:5.1f}x wall, {walk_time / cpu:5.1f}x CPU "
             f"({wall / bare_wall:.2f}x / {cpu / bare_cpu:.2f}x the bare loop's time)"
         )
+
+    unlogged = dataclasses.replace(stabilised, stabiliser_log=False)
+    inside, wall_timed, wall_constant = where_the_time_goes(
+        lambda: sim.run(traj, frames=frames, walk=walk, options=unlogged),
+        len(robot.joint_names),
+    )
+    inside *= 1e6
+    print(
+        f"inside the stabilised walk (log off; {walk_time / wall_timed:.1f}x wall with the law "
+        f"timed): update median {np.median(inside):.1f} us, mean {inside.mean():.1f} us, "
+        f"{inside.sum() * 1e-6:.2f} s of {wall_timed:.2f} s"
+    )
+    print(
+        f"  the same loop with a constant correction instead of the law: "
+        f"{walk_time / wall_constant:.1f}x wall (the floor of a law called from Python)"
+    )
 
 
 if __name__ == "__main__":
