@@ -20,7 +20,7 @@ import pytest
 
 from harmonic_gait.cli import main
 from harmonic_gait.control.sensors import SensorReading
-from harmonic_gait.control.stabiliser import PlanTick, stabiliser_config
+from harmonic_gait.control.stabiliser import PlanTick, Stabiliser, stabiliser_config
 from harmonic_gait.control.telemetry import StabiliserRecorder
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
@@ -137,13 +137,60 @@ def test_the_last_good_correction_is_held_then_decays_to_the_plan() -> None:
     assert stats.held in (HOLD * RATE - 1, HOLD * RATE)
     assert stats.open_loop == 1
     # a recorder needs the stabiliser's terms: another corrector is refused, by name
-    with pytest.raises(ConfigError, match=r"recorder.*ConstantCorrector.*Stabiliser"):
+    with pytest.raises(ConfigError, match=r"recorder.*ConstantCorrector.*Stabiliser") as e:
         StabilisedSource(
             gen,
             corrector,
             listen=("127.0.0.1", 0),
             recorder=StabiliserRecorder(10, robot.joint_names, 50.0),
         )
+    assert (e.value.field, e.value.allowed) == ("recorder", "a Stabiliser as the corrector")
+
+
+def test_the_streamed_stabiliser_logs_each_tick_it_corrected_and_no_other() -> None:
+    """With a recorder (blocks of 2 ticks), the stream's log has one row per tick the
+    stabiliser corrected, across blocks: its plan time, the law's DCM estimate and
+    correction of that tick, and each foot's CoP from the datagram's wrench,
+    -tau_y / F_z, tau_x / F_z; the tick before any reading is not logged, and a source
+    without a recorder has no log (docs/method.md §16.10)."""
+    robot = load_robot(None)
+    gait = scale_gait(load_preset("paper"), robot).gait
+    gen = OnlineGenerator(gait, rate=RATE, solver=JointSolver(robot, gait.gait.k_h))
+    stab = Stabiliser(robot)
+    recorder = StabiliserRecorder(2, robot.joint_names, stab.config.contact_force)
+    wrenches = [(800.0, 40.0, -16.0), (900.0, -27.0, 9.0), (700.0, 14.0, 21.0)]
+    ticks: list[tuple[float, tuple[float, float], np.ndarray]] = []
+    with (
+        StabilisedSource(gen, stab, listen=("127.0.0.1", 0), recorder=recorder) as source,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as robot_side,
+    ):
+        robot_side.connect(source.address)
+        for _ in range(2):  # no reading yet: the open-loop plan, no row
+            source.next_frame()
+        for seq, (fz, tau_y, tau_x) in enumerate(wrenches):
+            s = SensorDatagram.empty()
+            s.seq, s.robot_ns = seq, time.monotonic_ns()
+            s.reading.foot_force[:, 2] = fz
+            s.reading.foot_torque[0, :2] = (tau_x, tau_y)
+            robot_side.send(encode_sensors(s))
+            readable, _, _ = select.select([source], [], [], 30.0)
+            assert readable, "the sensor datagram did not arrive"
+            t = source.next_frame()[0]
+            ticks.append((t, stab.dcm_estimate, stab.correction.copy()))
+        log = source.stabiliser_log()
+        stats = source.stats()
+    assert log is not None and len(log) == stats.corrected == len(wrenches)
+    assert stats.open_loop == 2
+    np.testing.assert_array_equal(log.t, [t for t, _, _ in ticks])
+    np.testing.assert_array_equal(log.dcm_error, [dcm for _, dcm, _ in ticks])
+    np.testing.assert_array_equal(log.correction, [c for _, _, c in ticks])
+    assert np.abs(log.correction).max() > 0.0
+    want_left = [(-tau_y / fz, tau_x / fz) for fz, tau_y, tau_x in wrenches]
+    np.testing.assert_allclose(log.measured_cop[:, 0], want_left, rtol=1e-12)
+    np.testing.assert_array_equal(log.measured_cop[:, 1], 0.0)  # no moment on the right
+    plain = StabilisedSource(gen, stab, listen=("127.0.0.1", 0))
+    with plain:
+        assert plain.stabiliser_log() is None
 
 
 def _lines(stream: object, into: queue.Queue[str]) -> None:

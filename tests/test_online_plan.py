@@ -96,10 +96,11 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     n = len(frames)
     contact = np.empty((n, 2), dtype=bool)
     cop, quat, omega = np.empty((n, 2, 2)), np.empty((n, 4)), np.empty((n, 3))
-    offset = np.empty((n, 3))
+    offset, joints = np.empty((n, 3)), np.empty((n, len(robot.joint_names)))
     for k in range(n):
         tick = plan.fill(gen.tick())
         assert tick.t == frames.t[k]
+        joints[k] = tick.joints
         contact[k], cop[k], quat[k], omega[k], offset[k] = (
             tick.contact,
             tick.cop,
@@ -121,7 +122,9 @@ def test_online_plan_ticks_are_the_batch_plan_of_the_simulation() -> None:
     assert offset[single, 2].max() == pytest.approx(gait.gait.lift_height, rel=0.05)
     np.testing.assert_allclose(quat, batch.base_quaternion, atol=1e-8)
     np.testing.assert_allclose(omega[1:], batch.base_angular_velocity[:-1], atol=1e-6)
+    assert omega[0].tolist() == [0.0, 0.0, 0.0]  # no attitude before the first tick
     assert np.abs(omega).max() > 1e-3
+    np.testing.assert_allclose(joints, batch.joints, atol=1e-8)  # the same IK, online
 
 
 @pytest.mark.parametrize(
