@@ -32,6 +32,11 @@ from harmonic_gait.robot.scaling import scale_gait
 
 RATE = 500.0
 HOLD, DECAY = 0.05, 0.2
+AGE = 5.0
+"""The sensor age limit of the loopback tests [s]: a datagram waits for the source's
+next tick, which a busy machine can delay past the 20-ms default; these tests are not of
+the age (tests/test_sensor_datagrams.py is), and a stale datagram here is one by its
+sequence number."""
 CORRECTION = np.linspace(-0.012, 0.011, 12)
 
 
@@ -78,7 +83,7 @@ def test_the_last_good_correction_is_held_then_decays_to_the_plan() -> None:
     gen = OnlineGenerator(gait, rate=RATE, solver=JointSolver(robot, gait.gait.k_h))
     with (
         StabilisedSource(
-            gen, corrector, listen=("127.0.0.1", 0), hold_s=HOLD, decay_s=DECAY
+            gen, corrector, listen=("127.0.0.1", 0), max_age_s=AGE, hold_s=HOLD, decay_s=DECAY
         ) as source,
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as robot_side,
     ):
@@ -161,7 +166,9 @@ def test_the_streamed_stabiliser_logs_each_tick_it_corrected_and_no_other() -> N
     wrenches = [(800.0, 40.0, -16.0), (900.0, -27.0, 9.0), (700.0, 14.0, 21.0)]
     ticks: list[tuple[float, tuple[float, float], np.ndarray]] = []
     with (
-        StabilisedSource(gen, stab, listen=("127.0.0.1", 0), recorder=recorder) as source,
+        StabilisedSource(
+            gen, stab, listen=("127.0.0.1", 0), max_age_s=AGE, recorder=recorder
+        ) as source,
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as robot_side,
     ):
         robot_side.connect(source.address)
