@@ -59,10 +59,13 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _datagram(seq: int, fz: float) -> bytes:
+def _datagram(seq: int, fz: float, left_moment: tuple[float, float] = (0.0, 0.0)) -> bytes:
+    """A sensor datagram stamped now: ``fz`` [N] on both feet, the left foot's moment
+    ``(tau_x, tau_y)`` [N m]."""
     s = SensorDatagram.empty()
     s.seq, s.robot_ns = seq, time.monotonic_ns()
     s.reading.foot_force[:, 2] = fz
+    s.reading.foot_torque[0, :2] = left_moment
     return encode_sensors(s)
 
 
@@ -175,11 +178,7 @@ def test_the_streamed_stabiliser_logs_each_tick_it_corrected_and_no_other() -> N
         for _ in range(2):  # no reading yet: the open-loop plan, no row
             source.next_frame()
         for seq, (fz, tau_y, tau_x) in enumerate(wrenches):
-            s = SensorDatagram.empty()
-            s.seq, s.robot_ns = seq, time.monotonic_ns()
-            s.reading.foot_force[:, 2] = fz
-            s.reading.foot_torque[0, :2] = (tau_x, tau_y)
-            robot_side.send(encode_sensors(s))
+            robot_side.send(_datagram(seq, fz, (tau_x, tau_y)))
             readable, _, _ = select.select([source], [], [], 30.0)
             assert readable, "the sensor datagram did not arrive"
             t = source.next_frame()[0]
