@@ -316,13 +316,52 @@ def test_save_and_load_round_trip_field_by_field(lab, frames, tmp_path, suffix):
         assert header[32:] == ["iterations", "residual", "method"]
 
 
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_a_trajectory_without_methods_or_roles_round_trips_without_them(
+    lab, frames, tmp_path, suffix
+):
+    """A trajectory built without per-frame methods (and an NPZ of a version without
+    joint roles) loads with none, not with empty strings; ``meta`` values JSON cannot
+    hold are kept as their text."""
+    import dataclasses
+
+    traj = WholeBodyIK(lab).solve_frames(frames.slice(np.arange(len(frames)) < 5), K_H)
+    bare = dataclasses.replace(traj, method=(), meta={"source": tmp_path / "g.toml"})
+    back = JointTrajectory.load(bare.save(tmp_path / f"bare{suffix}"))
+    assert back.method == () and len(back) == 5
+    if suffix == ".npz":
+        assert back.meta == {"source": str(tmp_path / "g.toml")}
+        with np.load(tmp_path / "bare.npz") as z:
+            older = {k: z[k] for k in z.files if k != "joint_roles"}
+        np.savez(tmp_path / "older.npz", **older)
+        old = JointTrajectory.load(tmp_path / "older.npz")
+        assert old.joint_roles == () and old.joint_names == lab.joint_names
+
+
 def test_loading_a_csv_without_the_diagnostics_names_the_file(lab, frames, tmp_path):
     from harmonic_gait.exceptions import ConfigError
 
-    path = tmp_path / "old.csv"
-    path.write_text("t,base_x\n0.0,1.0\n")
-    with pytest.raises(ConfigError, match=r"old\.csv.*header.*iterations, residual, method"):
-        JointTrajectory.load(path)
+    allowed = (
+        "a joint trajectory CSV written by hgait ik: t, 7 base columns, 12 joints, "
+        "12 joint velocities, iterations, residual, method"
+    )
+    traj = WholeBodyIK(lab).solve_frames(frames.slice(np.arange(len(frames)) < 3), K_H)
+    good = traj.save(tmp_path / "good.csv").read_text()
+    renamed = good.replace(",residual,", ",res,", 1)  # as many columns, one misnamed
+    header = good.splitlines()[0].split(",")
+    short = ",".join(header[:28] + header[32:]) + "\n"  # the diagnostics, 4 columns short
+    for name, text, value in [
+        ("old.csv", "t,base_x\n0.0,1.0\n", "t,base_x,..."),
+        ("empty.csv", "", "(empty file)"),
+        ("renamed.csv", renamed, "t,base_x,base_y,..."),
+        ("short.csv", short, "t,base_x,base_y,..."),
+    ]:
+        path = tmp_path / name
+        path.write_text(text)
+        with pytest.raises(ConfigError) as err:
+            JointTrajectory.load(path)
+        got = (err.value.source, err.value.field, err.value.value, err.value.allowed)
+        assert got == (str(path), "header", value, allowed), name
 
 
 def mirrored_knee_robot(tmp_path):
@@ -443,3 +482,131 @@ def test_talos_round_trip_on_a_generated_walk_scaled_to_it(talos):
     frames = plan_walk(gait, steps=3).frames(rate=25)
     traj = WholeBodyIK(talos).solve_frames(frames, gait.gait.k_h)
     check_round_trip(talos, frames, traj, gait.gait.k_h)
+
+
+def _targets_of_pose(robot, q: np.ndarray, shift=(0.0, 0.0, 0.0)) -> FrameTargets:
+    """The targets that the pose ``q`` (full qpos) meets, moved by ``shift`` [m]."""
+    kin = robot.forward(q)
+    d = np.asarray(shift)
+    return FrameTargets(
+        left_position=kin.left_sole_position + d,
+        left_rotation=kin.left_sole_rotation,
+        right_position=kin.right_sole_position + d,
+        right_rotation=kin.right_sole_rotation,
+        com=kin.com + d,
+        body_rotation=kin.base_rotation,
+    )
+
+
+def _bent_pose(lab) -> np.ndarray:
+    q = lab.nominal_qpos.copy()
+    q[lab.qpos_adr] += np.random.default_rng(5).uniform(-0.15, 0.15, 12)
+    return q
+
+
+def test_newton_warm_start_moves_the_base_with_the_com_target(lab):
+    """Newton from the last solution, its base moved by the CoM target's change: the same
+    frame again, and then that frame translated as a whole, start on their exact
+    solutions and take no iteration; from the nominal stance the frame takes several."""
+    targets = _targets_of_pose(lab, _bent_pose(lab))
+    ik = WholeBodyIK(lab, method="newton")
+    first = ik.solve_frame(0.0, targets)
+    assert first.iterations >= 3
+    assert ik.solve_frame(0.01, targets).iterations == 0
+    q_before = ik.qpos.copy()
+    moved = ik.solve_frame(0.02, _targets_of_pose(lab, q_before, (0.1, -0.05, 0.02)))
+    assert moved.iterations == 0 and moved.residual < ik.tol
+    a = lab.base_qpos_adr
+    np.testing.assert_allclose(ik.qpos[a : a + 3] - q_before[a : a + 3], [0.1, -0.05, 0.02])
+
+
+def test_newton_gets_exactly_max_iterations(lab):
+    """A frame that needs k Newton iterations from the nominal stance converges with
+    ``max_iterations = k`` and is refused with k - 1, the error naming the frame's time,
+    its targets and the count."""
+    targets = _targets_of_pose(lab, _bent_pose(lab))
+    k = WholeBodyIK(lab, method="newton").solve_frame(0.0, targets).iterations
+    assert k >= 3
+    sol = WholeBodyIK(lab, method="newton", max_iterations=k).solve_frame(0.0, targets)
+    assert sol.iterations == k and sol.residual < 1e-10
+    short = WholeBodyIK(lab, method="newton", max_iterations=k - 1)
+    with pytest.raises(UnreachablePoseError) as err:
+        short.solve_frame(1.25, targets)
+    assert err.value.time == 1.25 and err.value.target == targets.describe()
+    assert err.value.residual > 1e-10
+    assert str(err.value).endswith(
+        f": Newton IK did not converge in {k - 1} iterations (tol 1e-10)"
+    )
+    # the failed solve left no warm start behind: the next call starts from the stance
+    np.testing.assert_array_equal(short.qpos, lab.nominal_qpos)
+
+
+def test_targets_are_described_coordinate_by_coordinate():
+    targets = FrameTargets(
+        left_position=np.array([0.1, 0.2, 0.3]),
+        left_rotation=np.eye(3),
+        right_position=np.array([-0.4, -0.5, -0.6]),
+        right_rotation=np.eye(3),
+        com=np.array([0.7, 0.8, 1.2345]),
+        body_rotation=np.eye(3),
+    )
+    assert targets.describe() == (
+        "left sole (0.100, 0.200, 0.300) m, right sole (-0.400, -0.500, -0.600) m, "
+        "CoM (0.700, 0.800, 1.234) m"
+    )
+
+
+def test_rotation_angle_is_the_geodesic_distance_scipy_gives():
+    """Batched over (n, 3, 3): the angle of R_a R_b^T against SciPy's rotation
+    magnitude, on random pairs, a pair at 0, one at 3 rad and one half a turn apart."""
+    from scipy.spatial.transform import Rotation
+
+    from harmonic_gait.robot.ik import rotation_angle
+
+    rng = np.random.default_rng(11)
+    rb = Rotation.random(6, random_state=rng)
+    axes = rng.normal(size=(6, 3))
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    angles = np.array([0.3, 1.0, 2.0, 0.0, 3.0, math.pi])
+    ra = Rotation.from_rotvec(axes * angles[:, None]) * rb
+    got = rotation_angle(ra.as_matrix(), rb.as_matrix())
+    assert got.shape == (6,)
+    np.testing.assert_allclose(got, angles, atol=1e-7)
+    np.testing.assert_allclose(got, (ra * rb.inv()).magnitude(), atol=1e-7)
+    assert rotation_angle(np.eye(3), np.eye(3)) == 0.0
+
+
+def test_solve_ik_is_the_solver_in_one_call(lab, frames):
+    from harmonic_gait.robot.ik import solve_ik
+
+    few = frames.slice(np.arange(len(frames)) < 4)
+    one = solve_ik(lab, few, K_H, method="newton")
+    ref = WholeBodyIK(lab, method="newton").solve_frames(few, K_H)
+    np.testing.assert_array_equal(one.joints, ref.joints)
+    assert one.method == ("newton",) * 4
+
+
+@pytest.mark.parametrize(("spread", "limited"), [(0.02, False), (0.5, True)])
+def test_a_newton_step_is_the_jacobian_step_cut_to_max_step(lab, spread, limited):
+    """One Newton iteration against the same step built by hand from the public residual
+    and Jacobian at the start (the nominal stance turned to the body target): the step
+    J^-1 e, scaled so that no unknown moves more than ``max_step`` when one would; the
+    refused solve reports the residual after it."""
+    q = lab.nominal_qpos.copy()
+    q[lab.qpos_adr] += np.random.default_rng(8).uniform(-spread, spread, 12)
+    targets = _targets_of_pose(lab, q, (0.03, -0.02, 0.01))
+    ref = WholeBodyIK(lab, method="newton")
+    q0 = lab.nominal_qpos.copy()
+    a = lab.base_qpos_adr
+    mujoco.mju_mat2Quat(q0[a + 3 : a + 7], targets.body_rotation.reshape(-1))
+    step = np.linalg.solve(ref.jacobian(q0), ref.residual(q0, targets))
+    big = np.max(np.abs(step))
+    assert (big > ref.max_step) == limited
+    dq = np.zeros(lab.model.nv)
+    dq[ref.columns] = step * min(1.0, ref.max_step / big)
+    q1 = q0.copy()
+    mujoco.mj_integratePos(lab.model, q1, dq, 1.0)
+    expected = np.max(np.abs(ref.residual(q1, targets)))
+    with pytest.raises(UnreachablePoseError) as err:
+        WholeBodyIK(lab, method="newton", max_iterations=1).solve_frame(0.0, targets)
+    assert err.value.residual == pytest.approx(expected, rel=1e-9)

@@ -20,7 +20,15 @@ from harmonic_gait.commands.simulate import perturbations_from_args
 from harmonic_gait.control.sensors import SensorReading
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.robot.robotfile import load_robot
-from harmonic_gait.sim.perturbations import Perturbations, Push, base_wrench, push_force
+from harmonic_gait.sim.perturbations import (
+    PUSH_KEYS,
+    Perturbations,
+    Push,
+    base_wrench,
+    parse_field,
+    parse_pair,
+    push_force,
+)
 from harmonic_gait.sim.robustness import (
     DIRECTIONS,
     PARTS,
@@ -121,6 +129,23 @@ def test_the_step_by_step_push_force_is_the_tabulated_one():
     assert push_force(pushes, -math.inf, dt) == (0.0, 0.0)  # before the walk starts
 
 
+def test_a_push_acts_on_the_steps_that_start_in_its_window():
+    """The window ``[t_p, t_p + d)`` to a millionth of a step, by hand: a step starting
+    half that tolerance early is in, twice it early is out, at either end, in both the
+    tabulated and the step-by-step rule."""
+    dt = 0.001
+    eps = 1e-6 * dt
+    push = Push(t=0.25, fx=40.0, fy=-8.0, duration=0.5)
+    on = {0.25 - 2 * eps: False, 0.25 - 0.5 * eps: True, 0.25: True, 0.5: True}
+    on |= {0.75 - 2 * eps: True, 0.75 - 0.5 * eps: False, 0.75: False, 0.76: False}
+    on |= {0.25 - eps: True, 0.75 - eps: False}  # the window's ends as the rule computes them
+    t = np.array(list(on))
+    expected = np.array([[40.0, -8.0] if v else [0.0, 0.0] for v in on.values()])
+    np.testing.assert_array_equal(base_wrench((push,), t, dt)[:, :2], expected)
+    steps = [push_force((push,), float(tk), dt) for tk in t]
+    np.testing.assert_array_equal(steps, expected)
+
+
 def test_push_text_is_parsed_and_checked():
     assert Push.parse("t=2.5, fx=300, fy=-20, duration=0.2") == Push(2.5, 300.0, -20.0, 0.2)
     assert Push.parse("fy=1,t=1,fx=0").duration == 0.1
@@ -135,6 +160,54 @@ def test_push_text_is_parsed_and_checked():
         with pytest.raises(ConfigError) as err:
             Push.parse(bad)
         assert err.value.field == name and err.value.source == "--push"
+
+
+def _error(call, *args, **kwargs) -> tuple:
+    with pytest.raises(ConfigError) as err:
+        call(*args, **kwargs)
+    return err.value.source, err.value.field, err.value.value, err.value.allowed
+
+
+def test_push_errors_name_the_source_field_value_and_what_is_allowed():
+    """Every error of a push, from text and from Python, whole: the one line a user reads
+    (ConfigError's source, field, value, allowed)."""
+    for text, field, allowed in [
+        ("t=1,fx=2", "push.fy", "t, fx and fy are required, e.g. t=2.5,fx=300,fy=0,duration=0.1"),
+        ("t=1,t=2,fx=2,fy=0", "push.t", "each key once"),
+        ("t=1,fx=2,fy=0,mass=3", "push", f"KEY=VALUE pairs with keys {PUSH_KEYS}"),
+        ("t=1,fx,fy=0", "push", f"KEY=VALUE pairs with keys {PUSH_KEYS}"),
+    ]:
+        assert _error(Push.parse, text, "gait.toml") == ("gait.toml", field, text, allowed)
+    # the value of a key is all that follows its first '=': "=1" is no number
+    assert _error(Push.parse, "t==1,fx=2,fy=0") == ("--push", "push.t", "=1", "a finite number")
+    # a range error of the parsed push names the source it came from
+    assert _error(Push.parse, "t=-1,fx=2,fy=0", "f") == ("f", "push.t", -1.0, ">= 0 s")
+    assert _error(Push.parse, "t=1,fx=2,fy=0,duration=0", "f") == (
+        "f",
+        "push.duration",
+        0.0,
+        "> 0 s",
+    )
+    lib = "<library call>"
+    for kwargs, field, value, allowed in [
+        ({"t": -0.5}, "push.t", -0.5, ">= 0 s"),
+        ({"t": math.nan}, "push.t", math.nan, ">= 0 s"),
+        ({"t": "soon"}, "push.t", "soon", ">= 0 s"),
+        ({"fx": math.inf}, "push.fx", math.inf, "a finite force in N"),
+        ({"fy": None}, "push.fy", None, "a finite force in N"),
+        ({"duration": 0.0}, "push.duration", 0.0, "> 0 s"),
+        ({"duration": -math.inf}, "push.duration", -math.inf, "> 0 s"),
+    ]:
+        push = {"t": 0.0, "fx": 1.0, "fy": 1.0, "duration": 0.1, **kwargs}
+        source, name, got, text = _error(Push, **push)
+        assert (source, name, text) == (lib, field, allowed), kwargs
+        assert got is value or got == value, kwargs
+    assert Push(t=0.0, fx=0.0, fy=0.0).t == 0.0  # a push at the walk's start is allowed
+    push = Push(t=1.0, fx=1.0, fy=1.0)
+    object.__setattr__(push, "fy", math.nan)
+    source, name, got, text = _error(push.check, "f", "pushes[2]")
+    assert (source, name, text) == ("f", "pushes[2].fy", "a finite force in N")
+    assert math.isnan(got)
 
 
 # -- model changes -----------------------------------------------------------------------
@@ -256,13 +329,31 @@ def test_com_offset_moves_the_whole_robot_com(robot, nominal):
     np.testing.assert_allclose(coms[1] - coms[0], expected, atol=1e-12)
 
 
-def test_drive_scale_scales_kp_and_kv(robot, nominal):
-    sim = Simulator(robot, perturbations=Perturbations(drive_scale=0.7))
+@pytest.mark.parametrize("scale", [0.7, 2.0])
+def test_drive_scale_scales_kp_and_kv(robot, nominal, scale):
+    sim = Simulator(robot, perturbations=Perturbations(drive_scale=scale))
     kp, kv = nominal.config.drive.kp, nominal.config.drive.kv
-    np.testing.assert_allclose(sim.model.actuator_gainprm[:, 0], 0.7 * kp)
-    np.testing.assert_allclose(sim.model.actuator_biasprm[:, 1], -0.7 * kp)
-    np.testing.assert_allclose(sim.model.actuator_biasprm[:, 2], -0.7 * kv)
+    np.testing.assert_allclose(sim.model.actuator_gainprm[:, 0], scale * kp)
+    np.testing.assert_allclose(sim.model.actuator_biasprm[:, 1], -scale * kp)
+    np.testing.assert_allclose(sim.model.actuator_biasprm[:, 2], -scale * kv)
     np.testing.assert_allclose(sim.model.actuator_forcerange, nominal.model.actuator_forcerange)
+    assert Perturbations(drive_scale=1.0).drive(nominal.config.drive) is nominal.config.drive
+
+
+def test_the_com_offset_adds_to_a_base_com_off_its_origin():
+    """A hand-made model whose base body's CoM is not at its origin: the offset moves it
+    from where it was (the laboratory biped's base CoM is at its origin)."""
+    model = mujoco.MjModel.from_xml_string(
+        """<mujoco><worldbody><body name="base"><freejoint/>
+        <inertial pos="0.1 0.05 0.2" mass="2" diaginertia="1 1 1"/>
+        <body name="leg"><inertial pos="0 0 -0.3" mass="1" diaginertia="1 1 1"/>
+        <joint type="hinge"/></body></body></worldbody></mujoco>"""
+    )
+    Perturbations(com_offset=(0.02, -0.01), mass_scale=1.5).apply_to_model(
+        model, base_body=1, robot_bodies=np.array([1, 2])
+    )
+    np.testing.assert_allclose(model.body_ipos[1], [0.12, 0.04, 0.2], atol=1e-15)
+    np.testing.assert_allclose(model.body_mass[1:], [3.0, 1.5])
 
 
 def test_model_perturbations_must_be_the_scenes(robot, nominal):
@@ -275,20 +366,73 @@ def test_model_perturbations_must_be_the_scenes(robot, nominal):
 
 
 @pytest.mark.parametrize(
-    ("changes", "name"),
+    ("changes", "name", "value", "allowed"),
     [
-        ({"slope_deg": 90.0}, "slope_deg"),
-        ({"slope_deg": math.nan}, "slope_deg"),
-        ({"mass_scale": 0.0}, "mass_scale"),
-        ({"drive_scale": -1.0}, "drive_scale"),
-        ({"com_offset": (0.0, math.inf)}, "com_offset.y"),
-        ({"com_offset": (0.0,)}, "com_offset"),
+        ({"slope_deg": 90.0}, "slope_deg", 90.0, "-90 < deg < 90"),
+        ({"slope_deg": -90.0}, "slope_deg", -90.0, "-90 < deg < 90"),
+        ({"slope_deg": "up"}, "slope_deg", "up", "a finite number"),
+        ({"mass_scale": 0.0}, "mass_scale", 0.0, "a finite factor > 0"),
+        ({"mass_scale": math.inf}, "mass_scale", math.inf, "a finite factor > 0"),
+        ({"drive_scale": -1.0}, "drive_scale", -1.0, "a finite factor > 0"),
+        ({"com_offset": (0.0, math.inf)}, "com_offset.y", math.inf, "a finite offset in m"),
+        ({"com_offset": ("a", 0.0)}, "com_offset.x", "a", "a finite offset in m"),
+        ({"com_offset": (0.0,)}, "com_offset", (0.0,), "two values X,Y in m"),
+        ({"pushes": ((1.0, 2.0),)}, "pushes[0]", (1.0, 2.0), "a Push(t, fx, fy, duration)"),
+        ({"pushes": 3}, "pushes", 3, "a sequence of Push"),
+        ({"com_offset": 0.1}, "com_offset", 0.1, "two values X,Y in m"),
     ],
 )
-def test_perturbations_are_validated(changes, name):
+def test_perturbations_are_validated(changes, name, value, allowed):
     with pytest.raises(ConfigError) as err:
         Perturbations(**changes)
-    assert err.value.field == name
+    assert (err.value.source, err.value.field, err.value.allowed) == (
+        "<library call>",
+        name,
+        allowed,
+    )
+    assert err.value.value == value
+
+
+def test_a_nan_slope_is_refused_as_no_number():
+    with pytest.raises(ConfigError) as err:
+        Perturbations(slope_deg=math.nan)
+    assert (err.value.field, err.value.allowed) == ("slope_deg", "a finite number")
+    assert math.isnan(err.value.value)
+    assert Perturbations(slope_deg=89.9, pushes=[Push(1.0, 2.0, 3.0)]).pushes == (
+        Push(1.0, 2.0, 3.0),
+    )
+
+
+def test_field_texts_are_parsed_and_checked_as_the_field_is():
+    assert parse_field("slope_deg", " -2.5 ") == -2.5
+    assert parse_field("com_offset", "0.02, -0.01") == (0.02, -0.01)
+    assert parse_pair("1,2", "f", "n") == (1.0, 2.0)
+    lib = "<library call>"
+    for name, text, expected in [
+        ("slope_deg", "steep", (lib, "slope_deg", "steep", "a finite number")),
+        ("slope_deg", "95", (lib, "slope_deg", 95.0, "-90 < deg < 90")),
+        ("mass_scale", "0", (lib, "mass_scale", 0.0, "a finite factor > 0")),
+        (
+            "com_offset",
+            "0.1",
+            (lib, "com_offset", "0.1", "two numbers X,Y in m, e.g. 0.02,-0.01"),
+        ),
+        ("com_offset", "0.1,y", (lib, "com_offset", "y", "two finite numbers X,Y in m")),
+        ("com_offset", "0.1,inf", (lib, "com_offset", "inf", "two finite numbers X,Y in m")),
+    ]:
+        assert _error(parse_field, name, text) == expected, (name, text)
+    assert _error(parse_pair, "1,2,3", "--com-offset", "com_offset") == (
+        "--com-offset",
+        "com_offset",
+        "1,2,3",
+        "two numbers X,Y in m, e.g. 0.02,-0.01",
+    )
+    assert _error(parse_pair, "1,nan", "--com-offset", "offset") == (
+        "--com-offset",
+        "offset",
+        "nan",
+        "two finite numbers X,Y in m",
+    )
 
 
 # -- the robustness search ---------------------------------------------------------------

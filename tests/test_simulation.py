@@ -18,7 +18,15 @@ from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
 from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot
-from harmonic_gait.sim.drives import SimulationConfig, hermite, slew_limit
+from harmonic_gait.sim.drives import (
+    ContactConfig,
+    DriveConfig,
+    SimulationConfig,
+    hermite,
+    slew_limit,
+    slew_rows,
+    slew_step,
+)
 from harmonic_gait.sim.simulation import (
     FLOOR,
     SimOptions,
@@ -89,14 +97,58 @@ def test_slew_limit_bounds_the_command_rate():
     assert none == 0 and same is not None
 
 
+def test_one_slew_step_moves_each_joint_by_at_most_the_limit_both_ways():
+    """By hand, steps of 0.25 rad (exact in binary): a joint 1 rad up and one 1 rad down
+    move 0.25 each way, one within the limit reaches its target, and a step of exactly
+    the limit is not a hit."""
+    prev = np.array([0.0, 0.5, 2.0])
+    assert slew_step(prev, np.array([1.0, 0.625, 1.0]), 0.25)
+    np.testing.assert_array_equal(prev, [0.25, 0.625, 1.75])
+    assert not slew_step(prev, np.array([0.5, 0.375, 1.5]), 0.25)  # each exactly 0.25
+    np.testing.assert_array_equal(prev, [0.5, 0.375, 1.5])
+
+
+@pytest.mark.parametrize("jump", [1.0, -1.0])
+def test_a_stretch_is_limited_like_the_whole_command_array(jump):
+    """``slew_rows`` (a stretch after the command ``prev``, the closed loop's path)
+    against ``slew_limit`` of ``prev`` and the stretch as one array: a jump of ``jump``
+    rad on one joint and ``-jump`` on another at the stretch's first row, rows that then
+    move as a ramp within the limit; rows limited, the counts, and ``prev`` kept."""
+    du = 0.25
+    prev = np.array([0.0, 0.0, 0.5])
+    ramp = 0.0625 * np.arange(5)[:, None] * np.array([jump, -jump, 0.0])  # away from prev
+    for n_rows in (2, 5):  # the limit acts on every row, then on the first 4 only
+        rows = (ramp + np.array([jump, -jump, 0.5]))[:n_rows].copy()
+        whole, hits = slew_limit(np.vstack([prev, rows]), 1.0, du)
+        prev_kept = prev.copy()
+        n_hit, last_hit = slew_rows(rows, prev, du, np.zeros(3))
+        np.testing.assert_allclose(rows, whole[1:], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(prev, prev_kept)
+        # 1 rad at 0.25 a row against the ramp's 0.0625: rows 0-3 limited, row 4 exact
+        assert hits == min(4, n_rows)
+        assert (n_hit, last_hit) == (hits, n_rows == 2), n_rows
+    calm = ramp + prev  # a stretch within the limit from its first row on
+    assert slew_rows(calm, prev, du, np.zeros(3)) == (0, False)
+    np.testing.assert_array_equal(calm, ramp + prev)
+    edge = np.array([[du, -du, 0.5]])  # exactly the limit: kept
+    assert slew_rows(edge, prev, du, np.zeros(3)) == (0, False)
+
+
 # -- configuration ---------------------------------------------------------------------
 
 
 def test_simulation_table_is_validated():
     with pytest.raises(ConfigError, match=r"simulation\.drive\.kp"):
         SimulationConfig.from_table({"drive": {"kp": -1.0}}, "robot.toml")
-    with pytest.raises(ConfigError, match=r"simulation\.drive\.stiffness.*valid keys"):
-        SimulationConfig.from_table({"drive": {"stiffness": 1.0}}, "robot.toml")
+    for table, model, field in [
+        ({"drive": {"stiffness": 1.0}}, DriveConfig, "simulation.drive.stiffness"),
+        ({"contact": {"stiffness": 1.0}}, ContactConfig, "simulation.contact.stiffness"),
+        ({"stiffness": 1.0}, SimulationConfig, "simulation.stiffness"),
+    ]:
+        with pytest.raises(ConfigError) as err:
+            SimulationConfig.from_table(table, "robot.toml")
+        assert (err.value.source, err.value.field, err.value.value) == ("robot.toml", field, 1.0)
+        assert err.value.allowed == f"unknown key; valid keys: {list(model.model_fields)}"
     cfg = SimulationConfig.from_table({"contact": {"solref": [0.01, 0.8]}})
     assert cfg.contact.solref == (0.01, 0.8) and cfg.drive.kp == 3.0e4
 

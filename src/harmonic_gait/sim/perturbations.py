@@ -53,6 +53,15 @@ PUSH_KEYS = ("t", "fx", "fy", "duration")
 """The keys of a push written as text, ``t=...,fx=...,fy=...,duration=...``."""
 
 
+def _iterable(value: Any) -> bool:
+    """``value`` can be iterated (a tuple, list, array...)."""
+    try:
+        iter(value)
+    except TypeError:
+        return False
+    return True
+
+
 def _finite(source: str, name: str, value: Any, allowed: str = "a finite number") -> float:
     try:
         v = float(value)
@@ -147,9 +156,13 @@ class Perturbations:
     drive_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pushes", tuple(self.pushes))
-        object.__setattr__(self, "com_offset", tuple(float(v) for v in self.com_offset))
         src = LIBRARY
+        if not _iterable(self.pushes):
+            raise ConfigError(src, "pushes", self.pushes, "a sequence of Push")
+        if not _iterable(self.com_offset):
+            raise ConfigError(src, "com_offset", self.com_offset, "two values X,Y in m")
+        pushes, offset = tuple(self.pushes), tuple(self.com_offset)
+        object.__setattr__(self, "pushes", pushes)
         for i, push in enumerate(self.pushes):
             if not isinstance(push, Push):
                 raise ConfigError(src, f"pushes[{i}]", push, "a Push(t, fx, fy, duration)")
@@ -162,10 +175,16 @@ class Perturbations:
             value = getattr(self, name)
             if not _finite(src, name, value, "a finite factor > 0") > 0.0:
                 raise ConfigError(src, name, value, "a finite factor > 0")
-        if len(self.com_offset) != 2:
+        if len(offset) != 2:
             raise ConfigError(src, "com_offset", self.com_offset, "two values X,Y in m")
-        for axis, value in zip("xy", self.com_offset, strict=True):
-            _finite(src, f"com_offset.{axis}", value, "a finite offset in m")
+        object.__setattr__(
+            self,
+            "com_offset",
+            tuple(
+                _finite(src, f"com_offset.{axis}", value, "a finite offset in m")
+                for axis, value in zip("xy", offset, strict=True)
+            ),
+        )
 
     @property
     def changes_model(self) -> bool:
