@@ -452,6 +452,24 @@ def test_an_empty_run_has_reasons_and_no_drive_activity() -> None:
     assert c.null_reasons["whole_walk"] == "no foot in contact during the whole walk"
 
 
+def test_a_run_without_leg_joints_has_no_drive_peaks() -> None:
+    """Samples but no leg joint measured: the torque and speed peaks are undefined (NaN,
+    null with the same reason), not 0, and no flow limit is exceeded."""
+    import dataclasses
+
+    full = synthetic_series()
+    n = len(full)
+    series = dataclasses.replace(
+        full, joint_names=(), torque=np.zeros((n, 0)), joint_velocities=np.zeros((n, 0))
+    )
+    c = quiet_criteria(series, PLAN, end_time=float(series.t[-1]))
+    assert c.torque_peak == {}
+    assert math.isnan(c.torque_peak_max) and math.isnan(c.joint_speed_peak)
+    assert not c.velocity_limit_exceeded
+    assert c.null_reasons["torque_peak_max"] == "no leg joint was measured"
+    assert c.null_reasons["joint_speed_peak"] == "no leg joint was measured"
+
+
 def test_a_run_of_one_sample_lasted_no_time() -> None:
     """One sample in single support: the whole walk is that sample, so no distance."""
     series = synthetic_series().rows(np.array([10]))  # t = 1.0 s, single support

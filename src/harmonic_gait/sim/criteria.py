@@ -290,7 +290,9 @@ def _drive_figures(
         for name, v in zip(series.joint_names, tau.max(axis=0, initial=0.0), strict=False)
     }
     saturated = np.any(tau >= torque_limit * SATURATION_FRACTION, axis=1)
-    speed_peak = float(np.max(np.abs(series.joint_velocities), initial=0.0))
+    # no sample: no drive moved (0); no leg joint at all: undefined, as the torque peak
+    speeds = np.abs(series.joint_velocities)
+    speed_peak = float(np.max(speeds, initial=0.0)) if speeds.shape[-1] else math.nan
     return {
         "torque_peak": torque_peak,
         "torque_peak_max": max(torque_peak.values(), default=math.nan),
