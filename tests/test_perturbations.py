@@ -393,6 +393,13 @@ def test_perturbations_are_validated(changes, name, value, allowed):
     assert err.value.value == value
 
 
+def test_perturbations_keep_their_values_as_float_tuples():
+    p = Perturbations(pushes=[Push(1.0, 2.0, 3.0)], com_offset=[1, -2], slope_deg=2)
+    assert p.com_offset == (1.0, -2.0) and type(p.com_offset) is tuple
+    assert all(type(v) is float for v in p.com_offset)
+    assert p.pushes == (Push(1.0, 2.0, 3.0),) and type(p.pushes) is tuple
+
+
 def test_a_nan_slope_is_refused_as_no_number():
     with pytest.raises(ConfigError) as err:
         Perturbations(slope_deg=math.nan)

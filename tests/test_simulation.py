@@ -86,6 +86,24 @@ def test_hermite_reproduces_a_cubic_and_clamps():
     assert y[0] == pytest.approx(f(0.0)) and y[-1] == pytest.approx(f(1.0))
 
 
+def test_hermite_follows_scipys_cubic_hermite_spline_on_every_interval():
+    """On a non-cubic (where any interval's cubic would not do for another's) against
+    SciPy's ``CubicHermiteSpline`` of the same values and slopes, uneven frames, times on
+    the frames themselves and between; two frames make one cubic, one frame a constant."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    tf = np.array([0.0, 0.1, 0.25, 0.3, 0.6, 1.0])
+    y = np.stack([np.sin(3 * tf), np.exp(tf)], axis=1)
+    dy = np.stack([3 * np.cos(3 * tf), np.exp(tf)], axis=1)
+    t = np.sort(np.concatenate([tf, np.linspace(0.0, 1.0, 37)]))
+    expected = CubicHermiteSpline(tf, y, dy)(t)
+    np.testing.assert_allclose(hermite(tf, y, dy, t), expected, rtol=0, atol=1e-13)
+    two = CubicHermiteSpline(tf[:2], y[:2], dy[:2])(t[t <= 0.1])
+    np.testing.assert_allclose(hermite(tf[:2], y[:2], dy[:2], t[t <= 0.1]), two, atol=1e-13)
+    one = hermite(tf[:1], y[:1], dy[:1], t)
+    np.testing.assert_array_equal(one, np.repeat(y[:1], t.size, axis=0))
+
+
 def test_slew_limit_bounds_the_command_rate():
     u = np.zeros((10, 2))
     u[3:, 0] = 1.0  # a step
@@ -138,8 +156,14 @@ def test_a_stretch_is_limited_like_the_whole_command_array(jump):
 
 
 def test_simulation_table_is_validated():
-    with pytest.raises(ConfigError, match=r"simulation\.drive\.kp"):
+    with pytest.raises(ConfigError) as err:
         SimulationConfig.from_table({"drive": {"kp": -1.0}}, "robot.toml")
+    assert (err.value.source, err.value.field, err.value.value) == (
+        "robot.toml",
+        "simulation.drive.kp",
+        -1.0,
+    )
+    assert err.value.allowed == "Input should be greater than 0"
     for table, model, field in [
         ({"drive": {"stiffness": 1.0}}, DriveConfig, "simulation.drive.stiffness"),
         ({"contact": {"stiffness": 1.0}}, ContactConfig, "simulation.contact.stiffness"),
