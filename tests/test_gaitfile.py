@@ -103,6 +103,81 @@ def test_bad_gait_file_is_one_clear_line(
     assert allowed in err
 
 
+def test_gait_file_errors_are_whole(tmp_path: Path) -> None:
+    """The error of a bad gait file field by field: the file, the dotted field, the value
+    (tables and lists shown as ``{...}`` and ``[...]``, a missing key as ``None``) and
+    what is allowed, the valid keys of an unknown one listed from the schema itself."""
+    from harmonic_gait.gait.gaitfile import ExtraElement, GaitParams, load_gait
+
+    def keys(model: type) -> str:
+        return ", ".join(k for k in model.model_fields if k != "source")
+
+    cases = [
+        (
+            "[gait]\nstep_lenght = 0.4",
+            ("gait.step_lenght", 0.4, f"unknown key; valid keys here: {keys(GaitParams)}"),
+        ),
+        (
+            "[[element]]\ncomponent = 'com_x'\nt_b = 1.0\nT = 1.0\nH = 0.01\ncolour = 1",
+            ("element.0.colour", 1, f"unknown key; valid keys here: {keys(ExtraElement)}"),
+        ),
+        (
+            "[extra]\nx = 1",
+            ("extra", "{...}", "unknown key; valid keys here: gait, timing, element"),
+        ),
+        ("[gait]\nspeed = { a = 1 }", ("gait.speed", "{...}", "Input should be a valid number")),
+        ("[gait]\nspeed = [1, 2]", ("gait.speed", "[...]", "Input should be a valid number")),
+        (
+            "[[element]]\nt_b = 1.0\nT = 1.0\nH = 0.1",
+            ("element.0.component", None, "required key is missing"),
+        ),
+    ]
+    for edit, expected in cases:
+        path = _paper_with(tmp_path, edit)
+        with pytest.raises(ConfigError) as err:
+            load_gait(path)
+        got = (err.value.source, err.value.field, err.value.value, err.value.allowed)
+        assert got == (str(path), *expected), edit
+    # a validator's own message, without pydantic's "Value error, " before it
+    path = _paper_with(tmp_path, "[gait]\nturns = [0.1, 2.0]")
+    with pytest.raises(ConfigError) as err:
+        load_gait(path)
+    got = (err.value.field, err.value.value, err.value.allowed)
+    assert got == ("gait.turns", "[...]", "turns[1] = 2.0: each turn must be in [-1, 1] rad")
+
+
+def test_overrides_and_reading_from_python(tmp_path: Path) -> None:
+    """``--set`` text splits at its first ``=``; a gait file read with overrides has them;
+    a missing file says it was the gait file; a literal other than the component keeps
+    pydantic's text; a gait written and read back keeps the file it came from."""
+    from harmonic_gait.gait.gaitfile import _rounded, load_gait, parse_override
+    from harmonic_gait.gait.pose import COMPONENTS
+
+    assert parse_override("gait.name = a=b") == ("gait.name", "a=b")
+    assert parse_override("gait.speed=0.1") == ("gait.speed", 0.1)
+    with pytest.raises(ConfigError) as err:
+        parse_override("nonsense")
+    got = (err.value.source, err.value.field, err.value.value, err.value.allowed)
+    assert got == ("--set", "nonsense", "nonsense", "expected KEY=VALUE, e.g. --set speed=0.1")
+    path = _paper_with(tmp_path, "[gait]\nspeed = 0.08")
+    assert load_gait(path, {"gait.speed": 0.1}).gait.speed == 0.1
+    assert load_gait(path).as_written().source == str(path)
+    with pytest.raises(ConfigError) as err:
+        load_gait(tmp_path / "none.toml")
+    assert err.value.allowed.startswith("cannot read gait file: ")
+    kind = "[[element]]\ncomponent = 'com_x'\nt_b = 1.0\nT = 1.0\nH = 0.01\nkind = 'wobble'"
+    with pytest.raises(ConfigError) as err:
+        load_gait(_paper_with(tmp_path, kind))
+    assert err.value.field == "element.0.kind"
+    assert err.value.allowed == "Input should be 'harmonic', 'linear' or 'bump'"
+    with pytest.raises(ConfigError) as err:
+        load_gait(_paper_with(tmp_path, "[[element]]\ncomponent = 'tail'\nt_b = 1.0\nT = 1.0"))
+    assert err.value.allowed == f"unknown component; valid: {', '.join(COMPONENTS)}"
+    # a window rounds by its ends, and never to no length
+    assert _rounded({"t_b": 1.0000004, "T": 1e-9}) == {"t_b": 1.0, "T": 1e-6}
+    assert _rounded({"t_b": 0.1234564, "T": 0.2}) == {"t_b": 0.123456, "T": 0.2}
+
+
 def test_bad_override_on_command_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["frames", "--set", "speed=-1", "-o", "x.csv"]) == 2
     err = capsys.readouterr().err

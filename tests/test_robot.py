@@ -205,6 +205,45 @@ def test_unknown_key_in_a_leg(tmp_path):
         load_robot(path)
 
 
+def test_robot_file_errors_are_whole(tmp_path):
+    """A bad robot file's error field by field: the file, the dotted field, the value and
+    what is allowed, the valid keys of an unknown one listed from the schema itself."""
+    from harmonic_gait.robot.robotfile import LegConfig, NominalConfig, RobotConfig
+
+    cases = [
+        (
+            ("com_height = 1.20", "com_height = 1.20\ncom_hieght = 1.0"),
+            ("com_hieght", 1.0, f"unknown key; valid keys: {list(RobotConfig.model_fields)}"),
+        ),
+        (
+            ('foot_body = "left_foot"', 'foot_body = "left_foot"\nfoot = 1'),
+            ("legs.left.foot", 1, f"unknown key; valid keys: {list(LegConfig.model_fields)}"),
+        ),
+        (
+            ("knee = 1.0", "knee = 1.0\nhip = 2"),
+            ("nominal.hip", 2, f"unknown key; valid keys: {list(NominalConfig.model_fields)}"),
+        ),
+        (
+            ('foot_body = "right_foot"\n', ""),
+            ("legs.right.foot_body", None, "required key is missing"),
+        ),
+        (
+            ("com_height = 1.20", 'com_height = "tall"'),
+            (
+                "com_height",
+                "tall",
+                "Input should be a valid number, unable to parse string as a number",
+            ),
+        ),
+    ]
+    for (old, new), expected in cases:
+        path = write_variant(tmp_path, old, new)
+        with pytest.raises(ConfigError) as exc:
+            load_robot(path)
+        got = (exc.value.source, exc.value.field, exc.value.value, exc.value.allowed)
+        assert got == (str(path), *expected), new
+
+
 def test_missing_files(tmp_path):
     with pytest.raises(ConfigError, match="robot file"):
         load_robot(tmp_path / "nope.toml")
@@ -301,3 +340,32 @@ def test_talos_foot_above_hip(talos, tmp_path):
     (tmp_path / "t2.toml").write_text(text)
     with pytest.raises(RobotModelError, match=r"legs\.left\.sole_position.*below the hip"):
         load_robot(tmp_path / "t2.toml")
+
+
+def test_package_paths_resolve_in_the_listed_folders_in_order(tmp_path):
+    """``package://PKG/REST`` by hand on a folder tree: a folder (relative to the robot
+    file, or absolute) holding the package folder, or being it; a ``python:``
+    distribution that does not have the file passes to the next entry; a folder of
+    another name with the bare file at its top is not the package."""
+    from harmonic_gait.robot.robotfile import _resolve_package
+
+    mesh = tmp_path / "pkgs" / "robot_pkg" / "meshes" / "a.stl"
+    mesh.parent.mkdir(parents=True)
+    mesh.write_text("solid a")
+    top = tmp_path / "pkgs" / "robot_pkg" / "b.stl"
+    top.write_text("solid b")
+    flat = tmp_path / "flat" / "b.stl"
+    flat.parent.mkdir()
+    flat.write_text("solid flat")
+    base = tmp_path
+    assert _resolve_package("robot_pkg", "meshes/a.stl", ["pkgs"], base) == mesh.resolve()
+    absolute = [str(tmp_path / "pkgs")]
+    assert _resolve_package("robot_pkg", "meshes/a.stl", absolute, base) == mesh.resolve()
+    inside = [str(tmp_path / "pkgs" / "robot_pkg")]  # the package folder itself
+    assert _resolve_package("robot_pkg", "meshes/a.stl", inside, base) == mesh.resolve()
+    assert _resolve_package("robot_pkg", "b.stl", inside, base) == top.resolve()
+    assert _resolve_package("robot_pkg", "b.stl", ["flat"], base) is None
+    assert _resolve_package("robot_pkg", "b.stl", ["flat", "pkgs"], base) == top.resolve()
+    python_first = ["python:no-such-distribution-here", "pkgs"]
+    assert _resolve_package("robot_pkg", "meshes/a.stl", python_first, base) == mesh.resolve()
+    assert _resolve_package("robot_pkg", "meshes/c.stl", ["pkgs", "flat"], base) is None
