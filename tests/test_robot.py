@@ -369,3 +369,42 @@ def test_package_paths_resolve_in_the_listed_folders_in_order(tmp_path):
     python_first = ["python:no-such-distribution-here", "pkgs"]
     assert _resolve_package("robot_pkg", "meshes/a.stl", python_first, base) == mesh.resolve()
     assert _resolve_package("robot_pkg", "meshes/c.stl", ["pkgs", "flat"], base) is None
+
+
+def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
+    """By default each leg stands at [0, 0, -k/2, k, -k/2, 0] (yaw, roll, hip pitch, knee,
+    ankle pitch, ankle roll) for the file's knee angle k, the base level at the origin
+    with the soles' midpoint under it on the floor; a leg's own ``nominal`` replaces it;
+    a list of the wrong length, or an angle outside its joint's range, is refused whole."""
+    k = 0.8
+    robot = load_robot(write_variant(tmp_path, "knee = 1.0", f"knee = {k}"))
+    legs = robot.joints_of(robot.nominal_qpos)
+    np.testing.assert_allclose(legs, [0.0, 0.0, -k / 2, k, -k / 2, 0.0] * 2, atol=0)
+    a = robot.base_qpos_adr
+    np.testing.assert_array_equal(robot.nominal_qpos[a + 3 : a + 7], [1.0, 0.0, 0.0, 0.0])
+    kin = robot.forward(robot.nominal_qpos)
+    mid = 0.5 * (kin.left_sole_position + kin.right_sole_position)
+    np.testing.assert_allclose(mid[:2], 0.0, atol=1e-12)
+    assert min(kin.left_sole_position[2], kin.right_sole_position[2]) == pytest.approx(0.0)
+    own = [0.0, 0.05, -0.3, 0.6, -0.3, -0.05]
+    anchor = 'foot_body = "right_foot"'
+    robot = load_robot(write_variant(tmp_path, anchor, f"{anchor}\nnominal = {own}"))
+    np.testing.assert_allclose(robot.joints_of(robot.nominal_qpos)[6:], own, atol=0)
+    np.testing.assert_allclose(  # the left leg: the file's knee = 1.0
+        robot.joints_of(robot.nominal_qpos)[:6], [0.0, 0.0, -0.5, 1.0, -0.5, 0.0], atol=0
+    )
+    for nominal, field, value, allowed in [
+        ([0.0] * 5, "legs.right.nominal", [0.0] * 5, "exactly 6 angles [rad]"),
+        (
+            [0.0, 0.0, 0.0, 9.0, 0.0, 0.0],
+            "legs.right.nominal (right_knee)",
+            9.0,
+            f"inside the joint range [{lab.joint_range[9][0]:.4g}, "
+            f"{lab.joint_range[9][1]:.4g}] rad",
+        ),
+    ]:
+        path = write_variant(tmp_path, anchor, f"{anchor}\nnominal = {nominal}")
+        with pytest.raises(ConfigError) as exc:
+            load_robot(path)
+        got = (exc.value.source, exc.value.field, exc.value.value, exc.value.allowed)
+        assert got == (str(path), field, value, allowed)
