@@ -400,6 +400,13 @@ def test_perturbations_keep_their_values_as_float_tuples():
     assert p.pushes == (Push(1.0, 2.0, 3.0),) and type(p.pushes) is tuple
 
 
+def test_with_pushes_replaces_only_the_pushes():
+    p = Perturbations(pushes=(Push(1.0, 2.0, 3.0),), slope_deg=2.0, com_offset=(0.01, 0.0))
+    q = p.with_pushes(Push(4.0, 5.0, 6.0), Push(7.0, 8.0, 9.0, 0.2))
+    assert q.pushes == (Push(4.0, 5.0, 6.0), Push(7.0, 8.0, 9.0, 0.2))
+    assert q.model_part() == p.model_part() and p.with_pushes().pushes == ()
+
+
 def test_a_nan_slope_is_refused_as_no_number():
     with pytest.raises(ConfigError) as err:
         Perturbations(slope_deg=math.nan)

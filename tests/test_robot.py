@@ -408,3 +408,29 @@ def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
             load_robot(path)
         got = (exc.value.source, exc.value.field, exc.value.value, exc.value.allowed)
         assert got == (str(path), field, value, allowed)
+
+
+def test_leg_roles_are_each_role_once_in_chain_order():
+    from harmonic_gait.robot.robotfile import LEG_JOINT_ROLES, check_leg_roles
+
+    assert check_leg_roles(LEG_JOINT_ROLES) is None
+    g1_order = ["hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll"]
+    assert check_leg_roles(g1_order) is None  # any order of the hips, then of the ankles
+    assert check_leg_roles(tuple(reversed(g1_order[3:])) + tuple(g1_order[:3])) == (
+        "the three hip_* roles first, then knee, then the two ankle_* roles (chain order)"
+    )
+    for bad in (g1_order[:5], [*g1_order[:5], "hip_pitch"], [*g1_order[:5], "toe"]):
+        assert check_leg_roles(bad) == f"each of {list(LEG_JOINT_ROLES)} once"
+
+
+def test_mass_summary_splits_the_robot_below_its_base(lab):
+    """The base body's own mass and each subtree hanging from it: together the robot's
+    mass; the two legs alike on the symmetric biped."""
+    from harmonic_gait.robot.robotfile import mass_summary
+
+    masses = mass_summary(lab)
+    m = lab.model
+    assert masses[lab.base_body] == pytest.approx(m.body_mass[lab.base_body_id])
+    assert sum(masses.values()) == pytest.approx(m.body_subtreemass[lab.base_body_id])
+    legs = [v for k, v in masses.items() if k != lab.base_body]
+    assert len(legs) == 2 and legs[0] == pytest.approx(legs[1])

@@ -177,6 +177,22 @@ def test_simulation_table_is_validated():
     assert cfg.contact.solref == (0.01, 0.8) and cfg.drive.kp == 3.0e4
 
 
+def test_with_drive_changes_the_named_drive_parameters_only():
+    cfg = SimulationConfig()
+    fast = cfg.with_drive(kp=2.0e4, velocity_limit=0.5)
+    assert (fast.drive.kp, fast.drive.velocity_limit) == (2.0e4, 0.5)
+    rest = fast.drive.model_dump(exclude={"kp", "velocity_limit"})
+    assert rest == cfg.drive.model_dump(exclude={"kp", "velocity_limit"})
+    assert fast.contact == cfg.contact and cfg.drive.kp == 3.0e4
+    for change, field in [
+        ({"kp": -1.0}, "simulation.drive.kp"),
+        ({"gain": 1.0}, "simulation.drive.gain"),
+    ]:
+        with pytest.raises(ConfigError) as err:
+            cfg.with_drive(**change)
+        assert (err.value.source, err.value.field) == ("<library call>", field)
+
+
 def test_drive_armature_is_set_per_joint_role(robot):
     """``drive.armature`` replaces the model's armature (0.1 kg m^2 in the MJCF) on the
     leg joints of the roles it lists, both legs; the other roles keep the model's."""

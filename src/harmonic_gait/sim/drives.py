@@ -184,9 +184,15 @@ class SimulationConfig(BaseModel):
             raise ConfigError(source, loc, err.get("input"), err["msg"]) from None
 
     def with_drive(self, **changes: float) -> SimulationConfig:
-        """A copy with drive parameters changed, e.g. ``cfg.with_drive(kp=2e4)``."""
-        drive = DriveConfig.model_validate({**self.drive.model_dump(), **changes})
-        return self.model_copy(update={"drive": drive})
+        """A copy with drive parameters changed, e.g. ``cfg.with_drive(kp=2e4)``.
+
+        Raises:
+            ConfigError: an unknown parameter or a value out of range (source
+                ``<library call>``, field ``simulation.drive.<name>``).
+        """
+        table = self.model_dump()
+        table["drive"] = {**table["drive"], **changes}
+        return type(self).from_table(table, "<library call>")
 
 
 def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
