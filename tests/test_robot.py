@@ -390,6 +390,11 @@ def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
     anchor = 'foot_body = "right_foot"'
     robot = load_robot(write_variant(tmp_path, anchor, f"{anchor}\nnominal = {own}"))
     np.testing.assert_allclose(robot.joints_of(robot.nominal_qpos)[6:], own, atol=0)
+    kin = robot.forward(robot.nominal_qpos)  # the soles now stand unevenly
+    mid = 0.5 * (kin.left_sole_position + kin.right_sole_position)
+    assert abs(robot.nominal_qpos[a + 1]) > 0.01  # so the base moved to centre them
+    np.testing.assert_allclose(mid[:2], 0.0, atol=1e-12)
+    assert min(kin.left_sole_position[2], kin.right_sole_position[2]) == pytest.approx(0.0)
     np.testing.assert_allclose(  # the left leg: the file's knee = 1.0
         robot.joints_of(robot.nominal_qpos)[:6], [0.0, 0.0, -0.5, 1.0, -0.5, 0.0], atol=0
     )
@@ -434,3 +439,18 @@ def test_mass_summary_splits_the_robot_below_its_base(lab):
     assert sum(masses.values()) == pytest.approx(m.body_subtreemass[lab.base_body_id])
     legs = [v for k, v in masses.items() if k != lab.base_body]
     assert len(legs) == 2 and legs[0] == pytest.approx(legs[1])
+
+
+def test_swapped_legs_are_named(tmp_path):
+    text = LAB_BIPED.read_text().replace(
+        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
+    )
+    swapped = text.replace("[legs.left]", "[legs.tmp]").replace("[legs.right]", "[legs.left]")
+    path = tmp_path / "swapped.toml"
+    path.write_text(swapped.replace("[legs.tmp]", "[legs.right]"))
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    assert str(exc.value).startswith(
+        f"{path}: legs.left.foot_body = 'right_foot': the left sole (y = "
+    )
+    assert str(exc.value).endswith("; legs swapped?")
