@@ -454,3 +454,82 @@ def test_swapped_legs_are_named(tmp_path):
         f"{path}: legs.left.foot_body = 'right_foot': the left sole (y = "
     )
     assert str(exc.value).endswith("; legs swapped?")
+
+
+LEFT_JOINTS = (
+    '"left_hip_yaw", "left_hip_roll", "left_hip_pitch",\n'
+    '          "left_knee", "left_ankle_pitch", "left_ankle_roll"'
+)
+
+
+def _left_joints(*names: str) -> str:
+    return ", ".join(f'"{n}"' for n in names)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            LEFT_JOINTS,
+            _left_joints(
+                "left_hip_yaw",
+                "left_hip_roll",
+                "left_knee",
+                "left_hip_pitch",
+                "left_ankle_pitch",
+                "left_ankle_roll",
+            ),
+            "legs.left.joints = ['left_hip_yaw', 'left_hip_roll', 'left_knee', "
+            "'left_hip_pitch', 'left_ankle_pitch', 'left_ankle_roll']: out of chain order; "
+            "list them from the hip to the foot: ['left_hip_yaw', 'left_hip_roll', "
+            "'left_hip_pitch', 'left_knee', 'left_ankle_pitch', 'left_ankle_roll']",
+        ),
+        (
+            LEFT_JOINTS,
+            _left_joints(
+                "left_hip_yaw",
+                "left_hip_roll",
+                "left_hip_pitch",
+                "right_knee",
+                "left_ankle_pitch",
+                "left_ankle_roll",
+            ),
+            "legs.left.joints[3] = 'right_knee': is not on the chain from 'body' to "
+            "foot_body 'left_foot'",
+        ),
+        (
+            'foot_body = "left_foot"',
+            'foot_body = "right_foot"',
+            "legs.left.joints[0] = 'left_hip_yaw': is not on the chain from 'body' to "
+            "foot_body 'right_foot'",
+        ),
+        (
+            LEFT_JOINTS,
+            _left_joints(
+                "left_hip_yaw",
+                "left_hip_roll",
+                "left_hip_pitch",
+                "left_knee",
+                "left_knee",
+                "left_ankle_roll",
+            ),
+            "legs.left.joints[4] = 'left_knee': used twice; each leg joint once",
+        ),
+    ],
+)
+def test_a_leg_off_its_chain_is_named_whole(tmp_path, old, new, message):
+    path = write_variant(tmp_path, old, new)
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    assert str(exc.value) == f"{path}: {message}"
+
+
+def test_an_unknown_nominal_joint_lists_the_model_joints(tmp_path, lab):
+    path = write_variant(tmp_path, "knee = 1.0", "knee = 1.0\njoints = { elbow = 0.5 }")
+    with pytest.raises(RobotModelError) as exc:
+        load_robot(path)
+    names = [lab.model.joint(j).name for j in range(lab.model.njnt)]
+    assert str(exc.value) == (
+        f"{path}: nominal.joints.elbow = 0.5: no such joint in lab_biped.xml; "
+        f"valid joints: {names}"
+    )
