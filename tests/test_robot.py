@@ -533,3 +533,50 @@ def test_an_unknown_nominal_joint_lists_the_model_joints(tmp_path, lab):
         f"{path}: nominal.joints.elbow = 0.5: no such joint in lab_biped.xml; "
         f"valid joints: {names}"
     )
+
+
+def _hinges(robot) -> list[str]:
+    m = robot.model
+    return [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+
+
+def test_leg_joints_that_are_no_hinges_of_the_model_are_named_whole(tmp_path, lab):
+    hinges = _hinges(lab)
+    swap = '"left_hip_yaw", "left_hip_roll"'
+    for joint, why in [
+        ("left_hip_yawn", "no such joint in lab_biped.xml"),
+        ("root", "is a mjJNT_FREE joint; leg joints must be hinges"),
+    ]:
+        path = write_variant(tmp_path, swap, f'"{joint}", "left_hip_roll"')
+        with pytest.raises(RobotModelError) as exc:
+            load_robot(path)
+        assert str(exc.value) == (
+            f"{path}: legs.left.joints[0] = '{joint}': {why}; valid hinge joints: {hinges}"
+        )
+    path = write_variant(tmp_path, swap, '"left_hip_roll"')
+    with pytest.raises(ConfigError) as err:
+        load_robot(path)
+    assert (err.value.field, len(err.value.value)) == ("legs.left.joints", 5)
+    assert err.value.allowed == (
+        "exactly 6 joints (hinges, in chain order from the hip to the foot), got 5"
+    )
+
+
+def test_roles_given_in_the_file_are_checked_whole(tmp_path):
+    anchor = 'foot_body = "left_foot"'
+    chain = ["hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"]
+    robot = load_robot(write_variant(tmp_path, anchor, f"{anchor}\nroles = {chain}"))
+    assert robot.legs["left"].roles == tuple(chain)
+    for roles, why in [
+        (chain[:5], "each of " + str(chain) + " once"),
+        (
+            ["knee", *chain[:3], *chain[4:]],
+            "the three hip_* roles first, then knee, then the two ankle_* roles (chain order)",
+        ),
+    ]:
+        path = write_variant(tmp_path, anchor, f"{anchor}\nroles = {roles}")
+        with pytest.raises(RobotModelError) as exc:
+            load_robot(path)
+        assert str(exc.value) == (
+            f"{path}: legs.left.roles = {roles}: one role per joint of legs.left.joints; {why}"
+        )
