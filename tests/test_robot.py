@@ -580,3 +580,36 @@ def test_roles_given_in_the_file_are_checked_whole(tmp_path):
         assert str(exc.value) == (
             f"{path}: legs.left.roles = {roles}: one role per joint of legs.left.joints; {why}"
         )
+
+
+def test_urdf_text_resolves_package_meshes_and_adds_the_compiler_options(tmp_path):
+    """By hand on a two-link URDF: its package mesh becomes the file's absolute path
+    (package folders relative to the robot file), the MuJoCo compiler options go right
+    after the ``<robot>`` tag and nowhere else; an unresolvable mesh and a file without
+    a robot are named whole."""
+    from harmonic_gait.robot.robotfile import _urdf_text
+
+    mesh = tmp_path / "pkgs" / "bot" / "meshes" / "foot.stl"
+    mesh.parent.mkdir(parents=True)
+    mesh.write_text("solid foot")
+    urdf = tmp_path / "urdf" / "bot.urdf"
+    urdf.parent.mkdir()
+    body = '<link name="a"><visual><geometry><mesh filename="package://bot/meshes/foot.stl"/>'
+    urdf.write_text(f'<robot name="bot">{body}</geometry></visual></link></robot>')
+    robot_file = tmp_path / "bot.toml"
+    text = _urdf_text(urdf, ["pkgs"], robot_file)
+    ext = '<mujoco><compiler strippath="false" balanceinertia="true"/></mujoco>'
+    expected_body = body.replace("package://bot/meshes/foot.stl", mesh.resolve().as_posix())
+    assert text == f'<robot name="bot">{ext}{expected_body}</geometry></visual></link></robot>'
+    with pytest.raises(RobotModelError) as exc:
+        _urdf_text(urdf, ["elsewhere"], robot_file)
+    assert str(exc.value) == (
+        f"{robot_file}: package_dirs = ['elsewhere']: cannot resolve mesh "
+        f"'package://bot/meshes/foot.stl' of bot.urdf (a folder holding the package folder "
+        "'bot', or python:<distribution>)"
+    )
+    bare = tmp_path / "urdf" / "bare.urdf"
+    bare.write_text("<robots/>")
+    with pytest.raises(RobotModelError) as exc:
+        _urdf_text(bare, [], robot_file)
+    assert str(exc.value) == f"{robot_file}: model = 'bare.urdf': no <robot> element"
