@@ -212,15 +212,7 @@ def test_jacobian_matches_finite_differences(lab):
     a = lab.base_qpos_adr
     q[a + 3 : a + 7] = [0.98, 0.05, -0.1, 0.12]
     q[a + 3 : a + 7] /= np.linalg.norm(q[a + 3 : a + 7])
-    kin = lab.forward(q)
-    targets = FrameTargets(
-        left_position=kin.left_sole_position,
-        left_rotation=kin.left_sole_rotation,
-        right_position=kin.right_sole_position,
-        right_rotation=kin.right_sole_rotation,
-        com=kin.com,
-        body_rotation=kin.base_rotation,
-    )
+    targets = _targets_of_pose(lab, q)
     J = ik.jacobian(q)
     h = 1e-6
     fd = np.empty((18, 18))

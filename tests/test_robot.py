@@ -442,11 +442,8 @@ def test_mass_summary_splits_the_robot_below_its_base(lab):
 
 
 def test_swapped_legs_are_named(tmp_path):
-    text = LAB_BIPED.read_text().replace(
-        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
-    )
-    swapped = text.replace("[legs.left]", "[legs.tmp]").replace("[legs.right]", "[legs.left]")
-    path = tmp_path / "swapped.toml"
+    path = write_variant(tmp_path, "[legs.left]", "[legs.tmp]", name="swapped.toml")
+    swapped = path.read_text().replace("[legs.right]", "[legs.left]")
     path.write_text(swapped.replace("[legs.tmp]", "[legs.right]"))
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
@@ -535,13 +532,11 @@ def test_an_unknown_nominal_joint_lists_the_model_joints(tmp_path, lab):
     )
 
 
-def _hinges(robot) -> list[str]:
-    m = robot.model
-    return [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
-
-
 def test_leg_joints_that_are_no_hinges_of_the_model_are_named_whole(tmp_path, lab):
-    hinges = _hinges(lab)
+    m = lab.model
+    hinges = [
+        m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+    ]
     swap = '"left_hip_yaw", "left_hip_roll"'
     for joint, why in [
         ("left_hip_yawn", "no such joint in lab_biped.xml"),
