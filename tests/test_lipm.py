@@ -108,6 +108,61 @@ def test_zmp_inset_moves_target_toward_midline() -> None:
     np.testing.assert_allclose(plan(t_ss), [0.0, -0.175 + 0.03])
 
 
+def test_zmp_plan_segments_by_hand_on_footholds_off_the_origin() -> None:
+    """Every segment of a three-module plan, written out from the docstring's timing: a
+    stance off the origin (so the middle of the stance is not zero), the left foot
+    swinging first, a 5 cm inset toward the midline (+y under the right foot)."""
+    fh = lipm.Footholds(
+        step_length=0.3,
+        foot_spacing=0.4,
+        left0=np.array([1.0, 0.5]),
+        right0=np.array([1.0, 0.1]),
+        kind=("start", "steady", "stop"),
+        swing_side=np.array([LEFT, RIGHT, LEFT]),
+        support=np.array([[1.0, 0.1], [1.3, 0.5], [1.6, 0.1]]),
+        swing_from=np.array([[1.0, 0.5], [1.0, 0.1], [1.3, 0.5]]),
+        swing_to=np.array([[1.3, 0.5], [1.6, 0.1], [1.6, 0.5]]),
+    )
+    plan = lipm.zmp_plan(fh, 2.0, 0.25, zmp_inset=0.05, t_pre=1.0, t_post=1.5)
+    middle, under = [1.0, 0.3], [[1.0, 0.15], [1.3, 0.45], [1.6, 0.15]]
+    final = [1.6, 0.3]
+    segments = [  # (duration, start, end, phase, module)
+        (1.0, middle, middle, "stand", -1),
+        (0.5, middle, under[0], "double", 0),
+        (1.5, under[0], under[0], "single", 0),
+        (0.5, under[0], under[1], "double", 1),
+        (1.5, under[1], under[1], "single", 1),
+        (0.5, under[1], under[2], "double", 2),
+        (1.5, under[2], under[2], "single", 2),
+        (0.5, under[2], final, "double", 2),
+        (1.5, final, final, "stand", 3),
+    ]
+    np.testing.assert_allclose(
+        plan.times, -1.0 + np.cumsum([0.0] + [d for d, *_ in segments]), atol=1e-12
+    )
+    np.testing.assert_allclose(plan.start, [a for _, a, *_ in segments], atol=1e-12)
+    np.testing.assert_allclose(plan.end, [b for _, _, b, *_ in segments], atol=1e-12)
+    assert plan.phase == tuple(ph for *_, ph, _ in segments)
+    assert plan.module.tolist() == [m for *_, m in segments]
+    assert plan.shape == "linear" and plan.duration == pytest.approx(9.0)
+    # outside the plan the ZMP holds the stances' middles
+    np.testing.assert_allclose(plan([-5.0, 20.0]), [middle, final], atol=1e-12)
+
+
+def test_zmp_plan_defaults_are_the_documented_ones() -> None:
+    """double_support 0.45, t_pre = t_post = 2 s, the linear shape, no inset."""
+    fh = lipm.plan_footholds(0.4, 0.35, 2)
+    plan = lipm.zmp_plan(fh, 5.0)
+    assert plan.times[0] == pytest.approx(-2.0)
+    assert plan.times[2] == pytest.approx(0.45 * 5.0)
+    assert plan.times[-1] == pytest.approx(4 * 5.0 + 0.45 * 5.0 + 2.0)
+    assert plan.shape == "linear"
+    np.testing.assert_allclose(plan.end[1], fh.support[0], atol=1e-12)
+    cosine = lipm.zmp_plan(fh, 5.0, shape="cosine")
+    assert cosine.shape == "cosine"
+    np.testing.assert_allclose(cosine.times, plan.times)
+
+
 # -- periodic boundary-value problem ---------------------------------------------------
 
 
@@ -226,6 +281,66 @@ def test_walk_zmp_and_rest_at_both_ends(paper_walk: lipm.LipmWalk) -> None:
     np.testing.assert_allclose(far.com_velocity, 0.0, atol=1e-12)
 
 
+def test_walk_takes_every_argument_it_is_given() -> None:
+    """A walk with no default left: its footholds and ZMP plan are the ones built from the
+    same arguments by hand, its pendulum is the one of its own gravity (the ZMP of the
+    closed form recomputed with that omega is on the plan), and its preview runs with
+    the weights it is given."""
+    kwargs = {
+        "double_support": 0.3,
+        "shape": "cosine",
+        "zmp_inset": 0.02,
+        "t_pre": 1.0,
+        "t_post": 3.0,
+    }
+    walk = lipm.solve_walk(
+        0.1, 0.3, 0.25, 0.9, 2, first_side=RIGHT, lift_height=0.05,
+        swing_shape="cycloid", gravity=9.0, **kwargs,
+    )  # fmt: skip
+    fh = lipm.plan_footholds(0.3, 0.25, 2, first_side=RIGHT)
+    plan = lipm.zmp_plan(fh, 3.0, **kwargs)
+    np.testing.assert_array_equal(walk.footholds.swing_side, fh.swing_side)
+    np.testing.assert_allclose(walk.plan.times, plan.times)
+    np.testing.assert_allclose(walk.plan.start, plan.start)
+    np.testing.assert_allclose(walk.plan.end, plan.end)
+    assert walk.plan.shape == "cosine" and walk.plan.phase == plan.phase
+    assert (walk.double_support, walk.lift_height, walk.swing_shape) == (0.3, 0.05, "cycloid")
+    assert (walk.com_height, walk.gravity) == (0.9, 9.0)
+    assert walk.omega == pytest.approx(math.sqrt(9.0 / 0.9))
+    t = walk.times(0.01)
+    sol = walk.evaluate(t)
+    assert sol.max_zmp_error() < 1e-9
+    np.testing.assert_allclose(sol.zmp_ref, plan(t), atol=1e-12)
+    preview = walk.preview(0.01, preview_time=1.0, q_e=3.0, r=2e-5)
+    ref = plan(t)
+    direct = lipm.preview_control(
+        ref[:, 0], ref[:, 1], 0.01, 0.9, preview_time=1.0, q_e=3.0, r=2e-5, gravity=9.0
+    )
+    np.testing.assert_allclose(preview.com, direct.com, atol=1e-12)
+    np.testing.assert_allclose(preview.t, t)
+    default = lipm.preview_control(ref[:, 0], ref[:, 1], 0.01, 0.9, gravity=9.0)
+    np.testing.assert_allclose(walk.preview(0.01).com, default.com, atol=1e-12)
+
+
+def test_max_zmp_error_over_a_mask() -> None:
+    """The largest |zmp - zmp_ref| of either axis, over the masked samples only, and 0 for
+    none: a hand-made solution."""
+    sol = lipm.LipmSolution(
+        t=np.arange(3.0),
+        com=np.zeros((3, 2)),
+        com_velocity=np.zeros((3, 2)),
+        com_acceleration=np.zeros((3, 2)),
+        zmp=np.array([[0.0, 0.5], [0.1, 0.0], [0.0, -0.02]]),
+        zmp_ref=np.zeros((3, 2)),
+        com_height=1.0,
+        gravity=G,
+    )
+    assert sol.max_zmp_error() == pytest.approx(0.5)
+    assert sol.max_zmp_error(np.array([False, True, True])) == pytest.approx(0.1)
+    assert sol.max_zmp_error(np.array([False, False, True])) == pytest.approx(0.02)
+    assert sol.max_zmp_error(np.zeros(3, dtype=bool)) == 0.0
+
+
 def test_walk_steady_modules_equal_periodic_solution(paper_walk: lipm.LipmWalk) -> None:
     fh = paper_walk.footholds
     T_m = paper_walk.module_duration
@@ -258,6 +373,32 @@ def test_walk_swing_foot_and_feet(paper_walk: lipm.LipmWalk) -> None:
     assert left[-1, 0] == pytest.approx(4.4) and right[-1, 0] == pytest.approx(4.4)
     # at most one foot is off the ground
     assert np.all(np.minimum(left[:, 2], right[:, 2]) == 0.0)
+
+
+@pytest.mark.parametrize("wrap_side", [LEFT, RIGHT])
+def test_periodic_swing_continues_on_the_other_foot(wrap_side: int) -> None:
+    """Past module 0 the swing foot is the other foot: in module 1 the support foot of
+    module 0, ``(L, -side s/2)``, lifts off at ``T_m + T_ds`` and lands ``2L`` ahead at
+    ``2 T_m``; module 2 is module 0 moved by ``2L``. Positions from the footholds, not from
+    the module's own pattern; the lift stays upward on every module."""
+    L, s, h = 0.4, 0.35, 0.04
+    gait = lipm.solve_periodic(0.08, L, s, 1.2, swing_side=wrap_side, lift_height=h)
+    T_m, T_ds, y = gait.module_duration, 0.45 * gait.module_duration, wrap_side * s / 2
+    t = np.array([T_m + T_ds, 1.5 * T_m + 0.5 * T_ds, 2 * T_m - 1e-9, 2 * T_m + T_ds])
+    out = gait.swing(t)
+    np.testing.assert_allclose(
+        out.position, [[L, -y, 0.0], [2 * L, -y, h], [3 * L, -y, 0.0], [2 * L, y, 0.0]], atol=1e-6
+    )
+    np.testing.assert_allclose(out.t, t)
+    # module 1 mirrors module 0's velocities in y (a time-shifted copy of it, moved by L)
+    tau = np.linspace(T_ds, T_m, 7, endpoint=False)
+    first, second = gait.swing(tau), gait.swing(tau + T_m)
+    np.testing.assert_allclose(second.position[:, 0], first.position[:, 0] + L, atol=1e-12)
+    np.testing.assert_allclose(second.velocity * [1, -1, 1], first.velocity, atol=1e-12)
+    np.testing.assert_allclose(second.acceleration * [1, -1, 1], first.acceleration, atol=1e-12)
+    # unwrapped, the module's own pattern: before lift-off the foot rests at the rear
+    np.testing.assert_allclose(gait.swing([T_m + T_ds], wrap=False).position, [[2 * L, y, 0.0]])
+    np.testing.assert_allclose(gait.swing([0.5 * T_ds], wrap=False).position, [[0.0, y, 0.0]])
 
 
 # -- preview control -------------------------------------------------------------------
@@ -294,6 +435,58 @@ def test_preview_tracks_paper_walk_within_5mm(
     # the model's ZMP of preview control is the cart-table output C x
     zmp = paper_preview.com - paper_preview.com_acceleration * 1.2 / G
     np.testing.assert_allclose(paper_preview.zmp, zmp, atol=1e-12)
+
+
+def _batch_optimum(
+    ref: np.ndarray, dt: float, z_c: float, q_e: float, r: float, g: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """ZMP and CoM of the cart-table model started at rest on ``ref[0]`` whose jerk
+    increments minimise ``sum_k q_e (p_k - ref_k)^2 + r sum_k du_k^2`` over the whole
+    reference at once: one least-squares problem, no Riccati equation, no gains."""
+    m = ref.size
+    A = np.array([[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    B = np.array([dt**3 / 6.0, dt * dt / 2.0, dt])
+    C = np.array([1.0, 0.0, -z_c / g])
+    # p_k = C A^k x_0 + sum_{i<k} C A^(k-1-i) B u_i, and u = cumsum(du)
+    free, pulse = np.empty(m), np.empty(m)
+    x, ab = np.array([ref[0], 0.0, 0.0]), B.copy()
+    for k in range(m):
+        free[k], pulse[k] = C @ x, C @ ab
+        x, ab = A @ x, A @ ab
+    from_u = np.zeros((m, m))
+    for k in range(1, m):
+        from_u[k, :k] = pulse[k - 1 :: -1]
+    from_du = from_u @ np.tril(np.ones((m, m)))
+    lhs = np.vstack([math.sqrt(q_e) * from_du[1:], math.sqrt(r) * np.eye(m)])
+    rhs = np.concatenate([math.sqrt(q_e) * (ref[1:] - free[1:]), np.zeros(m)])
+    du = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    com, x = np.empty(m), np.array([ref[0], 0.0, 0.0])
+    for k, u in enumerate(np.cumsum(du)):
+        com[k] = x[0]
+        x = A @ x + B * u
+    return free + from_du @ du, com
+
+
+@pytest.mark.parametrize(("q_e", "r", "g"), [(1.0, 1e-6, G), (3.0, 2e-5, 15.0)])
+def test_preview_control_is_the_least_squares_optimum_of_its_cost(
+    q_e: float, r: float, g: float
+) -> None:
+    """With a preview long enough for its gains to vanish, Kajita's law is the optimum of
+    its cost over the whole walk, which a batch least-squares problem gives directly: a
+    step reference on x, a sine on y, both ending constant (held 4 s more, so the batch's
+    end does not reach back)."""
+    dt, z_c, n = 0.01, 1.2, 400
+    t = dt * np.arange(n)
+    ref_x = np.select([t < 1.0, t < 2.0], [0.0, 0.1], -0.05)
+    ref_y = np.where(t < 3.0, 0.05 * np.sin(2.0 * np.pi * t / 1.5), 0.0)
+    out = lipm.preview_control(ref_x, ref_y, dt, z_c, preview_time=3.0, q_e=q_e, r=r, gravity=g)
+    for axis, ref in enumerate((ref_x, ref_y)):
+        held = np.concatenate([ref, np.full(400, ref[-1])])
+        zmp, com = _batch_optimum(held, dt, z_c, q_e, r, g)
+        np.testing.assert_allclose(out.zmp[:, axis], zmp[:n], atol=1e-9)
+        np.testing.assert_allclose(out.com[:, axis], com[:n], atol=1e-9)
+    np.testing.assert_allclose(out.zmp_ref, np.column_stack([ref_x, ref_y]))
+    np.testing.assert_allclose(out.t, t)
 
 
 def test_preview_short_horizon_fails_the_tracking_bound(paper_walk: lipm.LipmWalk) -> None:
@@ -439,6 +632,71 @@ def test_plot_lipm_writes_png_and_svg(
     with pytest.raises(ConfigError, match=r"lipm\.plot\.path"):
         lipm.plot_lipm(paper_walk, tmp_path / "walk.pdf", foot_size=sole)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["module.svg", "walk.png"]
+
+
+def _lines(fig) -> dict[str, object]:
+    """Every labelled line of a figure, by label."""
+    return {ln.get_label(): ln for ax in fig.axes for ln in ax.get_lines()}
+
+
+def _footprints(fig) -> tuple[np.ndarray, list[str]]:
+    """The centre (x, y) and the foot (by its outline's colour) of every footprint of a
+    figure, in drawing order."""
+    from matplotlib.colors import to_rgba
+
+    patches = [p for ax in fig.axes for p in ax.patches]
+    feet = {to_rgba("tab:blue"): "left", to_rgba("tab:red"): "right"}
+    centres = np.array([p.get_xy()[:4].mean(axis=0) for p in patches])
+    return centres, [feet[tuple(p.get_edgecolor())] for p in patches]
+
+
+def test_lipm_figure_draws_the_walk_it_is_given() -> None:
+    """The curves of the figure are the walk's own samples against their times: the CoM,
+    the planned ZMP, the preview's CoM on its own times, the swing foot (its lift in mm
+    on the right axis), and one footprint per foothold taken, at the footholds."""
+    walk = lipm.solve_walk(**PAPER, steps=3)
+    preview = walk.preview(0.01)
+    fig = lipm.lipm_figure(walk, dt=0.05, preview=preview, foot_size=(0.2, 0.1))
+    t = walk.t_start + 0.05 * np.arange(round((walk.t_end - walk.t_start) / 0.05) + 1)
+    sol, swing = walk.evaluate(t), walk.swing(t)
+    lines = _lines(fig)
+    for i, name in enumerate("xy"):
+        np.testing.assert_allclose(lines[f"com_{name}"].get_xdata(), t)
+        np.testing.assert_allclose(lines[f"com_{name}"].get_ydata(), sol.com[:, i])
+        np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_ydata(), sol.zmp_ref[:, i])
+        np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_xdata(), preview.t)
+        np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_ydata(), preview.com[:, i])
+    for i, name in enumerate(("swing_x", "swing_y")):
+        np.testing.assert_allclose(lines[f"{name} [m]"].get_ydata(), swing.position[:, i])
+    lift = lines["swing_z [mm], right axis"]
+    np.testing.assert_allclose(lift.get_xdata(), t)
+    np.testing.assert_allclose(lift.get_ydata(), 1e3 * swing.position[:, 2])
+    np.testing.assert_allclose(lines["CoM"].get_xydata(), sol.com)
+    np.testing.assert_allclose(lines["ZMP (plan)"].get_xydata(), sol.zmp_ref)
+    # the footholds by hand: the stance at x = 0, then every 0.4 m, the last one beside
+    hs = 0.175
+    taken = [[0, hs], [0, -hs], [0.4, hs], [0.8, -hs], [1.2, hs], [1.6, -hs], [1.6, hs]]
+    centres, feet = _footprints(fig)
+    np.testing.assert_allclose(centres, taken, atol=1e-12)
+    assert feet == ["left", "right"] * 3 + ["left"]
+    assert fig.texts[0].get_text().startswith("LIP walk, 3 steady steps, v = 0.08 m/s, L = 0.4 m")
+
+
+def test_lipm_figure_of_a_periodic_module_draws_two_modules() -> None:
+    """Two modules of the periodic gait, on [0, 2 T_m) sampled every dt, and the four
+    footholds they use (the right foot swinging here)."""
+    gait = lipm.solve_periodic(**PAPER, swing_side=RIGHT)
+    fig = lipm.lipm_figure(gait, dt=0.1, foot_size=(0.2, 0.1))
+    t = 0.1 * np.arange(100)
+    lines = _lines(fig)
+    np.testing.assert_allclose(lines["com_y"].get_xdata(), t, atol=1e-12)
+    np.testing.assert_allclose(lines["com_y"].get_ydata(), gait.evaluate(t).com[:, 1])
+    np.testing.assert_allclose(lines["swing_y [m]"].get_ydata(), gait.swing(t).position[:, 1])
+    assert "com_x (preview)" not in lines
+    hs = 0.175
+    centres, feet = _footprints(fig)
+    np.testing.assert_allclose(centres, [[0, -hs], [0.4, hs], [0.8, -hs], [1.2, hs]], atol=1e-12)
+    assert feet == ["right", "left", "right", "left"]
 
 
 def test_module_duration_is_the_decimal_quotient_of_step_and_speed() -> None:

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from harmonic_gait.gait.characteristics import measure
+from harmonic_gait.gait.characteristics import Characteristics, format_table, measure, requested
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.pose import INDEX
-from harmonic_gait.gait.walk import Walk, plan_walk
+from harmonic_gait.gait.walk import Walk, WalkState, plan_walk
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +62,74 @@ def test_table1_figures_within_one_percent(paper_walk: Walk) -> None:
         (c.body_tilt, 0.05),
     ]:
         assert measured == pytest.approx(wanted, rel=0.01)
+
+
+def test_table1_figures_do_not_depend_on_where_the_walk_starts_or_heads() -> None:
+    """Each figure is measured in the modules' own frames: the same walk started at
+    (1.5, -2) m and heading 0.7 rad gives every figure of the walk at the origin."""
+    home = measure(plan_walk(load_preset("paper"), steps=4)).as_dict()
+    gait = load_preset("paper", {"heading": 0.7})
+    moved = plan_walk(gait, steps=4, start=WalkState.standing(gait, x=1.5, y=-2.0))
+    assert moved.modules[1].heading == pytest.approx(0.7)
+    got = measure(moved).as_dict()
+    assert got.keys() == home.keys()
+    for key, value in home.items():
+        assert got[key] == pytest.approx(value, abs=1e-9), key
+
+
+def test_table1_figures_of_a_walk_without_steady_modules() -> None:
+    """Start and stop only: the figures come from both modules. By hand from the plan:
+    the CoM goes from the middle of the first stance to the middle of the last (L =
+    0.4 m ahead) in 5 + 6.5 s; both landings are at x = L (the stop foot lands beside),
+    so the step length is 0; the CoM shift of each module is read off the frames."""
+    walk = plan_walk(load_preset("paper"), steps=0)
+    c = measure(walk)
+    assert [m.kind for m in walk.modules] == ["start", "stop"]
+    assert c.distance == pytest.approx(0.4, abs=1e-12)
+    assert c.duration == pytest.approx(11.5)
+    assert c.mean_speed == pytest.approx(0.4 / 11.5, abs=1e-12)
+    assert c.step_length == pytest.approx(0.0, abs=1e-12)
+    assert c.foot_spacing == pytest.approx(0.35, abs=1e-12)
+    assert c.lift_height == pytest.approx(0.04, abs=1e-6)
+    assert c.body_tilt == pytest.approx(0.05, abs=1e-6)
+    f = walk.frames(2000.0)
+    ptp = [np.ptp(f["com_y"][f.module == m.index]) for m in walk.modules]
+    assert c.com_shift == pytest.approx(np.mean(ptp), abs=1e-5)
+
+
+def test_requested_figures_and_their_table() -> None:
+    """What the gait asks for (the tilt by its size), and the table of `hgait info`:
+    figure, requested, measured, error in % of the request (0 for a request of 0), unit;
+    the figures nobody requests have no request and no error."""
+    gait = load_preset("paper", {"body_tilt": -0.05, "speed": 0.1})
+    wanted = requested(plan_walk(gait, steps=1))
+    assert wanted == {
+        "mean_speed": 0.1,
+        "lift_height": 0.04,
+        "step_length": 0.4,
+        "foot_spacing": 0.35,
+        "com_shift": 0.29,
+        "body_tilt": 0.05,
+    }
+    measured = Characteristics(
+        mean_speed=0.101,
+        lift_height=0.039,
+        step_length=0.4,
+        foot_spacing=0.35,
+        com_shift=0.29,
+        body_tilt=0.02,
+        distance=2.5,
+        duration=30.0,
+    )
+    lines = format_table(measured, {**wanted, "body_tilt": 0.0}).splitlines()
+    assert lines[0].split() == ["figure", "requested", "measured", "error", "unit"]
+    rows = {line.split()[0]: line.split()[1:] for line in lines[1:]}
+    assert rows["mean_speed"] == ["0.1", "0.101", "1.00%", "m/s"]
+    assert rows["lift_height"] == ["0.04", "0.039", "-2.50%", "m"]
+    assert rows["body_tilt"] == ["0", "0.02", "0.00%", "rad"]
+    assert rows["distance"] == ["2.5", "m"]
+    assert rows["duration"] == ["30", "s"]
+    assert len(lines) == 1 + 8
 
 
 def test_steady_modules_periodic_with_period_two_modules(paper_walk: Walk) -> None:
