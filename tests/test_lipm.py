@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from harmonic_gait.exceptions import ConfigError
@@ -447,24 +448,23 @@ def _batch_optimum(
     A = np.array([[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     B = np.array([dt**3 / 6.0, dt * dt / 2.0, dt])
     C = np.array([1.0, 0.0, -z_c / g])
-    # p_k = C A^k x_0 + sum_{i<k} C A^(k-1-i) B u_i, and u = cumsum(du)
-    free, pulse = np.empty(m), np.empty(m)
+    # row k of each response: C A^k x_0 (free) and C A^k B (one jerk sample); the jerk
+    # is the running sum of its increments, so an increment at j moves p_k (k > j) by
+    # the sum of the pulses up to k - 1 - j: a lower-triangular Toeplitz matrix
+    free, pulse, com_free, com_pulse = (np.empty(m) for _ in range(4))
     x, ab = np.array([ref[0], 0.0, 0.0]), B.copy()
     for k in range(m):
-        free[k], pulse[k] = C @ x, C @ ab
+        free[k], pulse[k], com_free[k], com_pulse[k] = C @ x, C @ ab, x[0], ab[0]
         x, ab = A @ x, A @ ab
-    from_u = np.zeros((m, m))
-    for k in range(1, m):
-        from_u[k, :k] = pulse[k - 1 :: -1]
-    from_du = from_u @ np.tril(np.ones((m, m)))
+
+    def response(p: np.ndarray) -> np.ndarray:
+        return scipy.linalg.toeplitz(np.concatenate([[0.0], np.cumsum(p)[:-1]]), np.zeros(m))
+
+    from_du = response(pulse)
     lhs = np.vstack([math.sqrt(q_e) * from_du[1:], math.sqrt(r) * np.eye(m)])
     rhs = np.concatenate([math.sqrt(q_e) * (ref[1:] - free[1:]), np.zeros(m)])
-    du = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-    com, x = np.empty(m), np.array([ref[0], 0.0, 0.0])
-    for k, u in enumerate(np.cumsum(du)):
-        com[k] = x[0]
-        x = A @ x + B * u
-    return free + from_du @ du, com
+    du = scipy.linalg.lstsq(lhs, rhs, lapack_driver="gelsy")[0]
+    return free + from_du @ du, com_free + response(com_pulse) @ du
 
 
 @pytest.mark.parametrize(("q_e", "r", "g"), [(1.0, 1e-6, G), (3.0, 2e-5, 15.0)])
@@ -475,13 +475,13 @@ def test_preview_control_is_the_least_squares_optimum_of_its_cost(
     its cost over the whole walk, which a batch least-squares problem gives directly: a
     step reference on x, a sine on y, both ending constant (held 4 s more, so the batch's
     end does not reach back)."""
-    dt, z_c, n = 0.01, 1.2, 400
+    dt, z_c, n = 0.02, 1.2, 200
     t = dt * np.arange(n)
     ref_x = np.select([t < 1.0, t < 2.0], [0.0, 0.1], -0.05)
     ref_y = np.where(t < 3.0, 0.05 * np.sin(2.0 * np.pi * t / 1.5), 0.0)
     out = lipm.preview_control(ref_x, ref_y, dt, z_c, preview_time=3.0, q_e=q_e, r=r, gravity=g)
     for axis, ref in enumerate((ref_x, ref_y)):
-        held = np.concatenate([ref, np.full(400, ref[-1])])
+        held = np.concatenate([ref, np.full(200, ref[-1])])
         zmp, com = _batch_optimum(held, dt, z_c, q_e, r, g)
         np.testing.assert_allclose(out.zmp[:, axis], zmp[:n], atol=1e-9)
         np.testing.assert_allclose(out.com[:, axis], com[:n], atol=1e-9)
@@ -587,6 +587,53 @@ def test_invalid_periodic_input_raises_config_error(kwargs: dict, field: str) ->
             lambda: lipm.preview_gains(0.01, 1.2, r="small"),
             "<library call>: lipm.r = 'small': "
             "expected a valid number, unable to parse string as a number [s^6/m^2]",
+        ),
+        (
+            lambda: lipm.swing_trajectory([0.0], (0, 0), (1, 0), 1.0, 1.0, 0.04),
+            "<library call>: lipm.swing.t_end = 1.0: expected > t_start = 1 s",
+        ),
+        (
+            lambda: lipm.swing_trajectory([0.0], (0, 0, 0, 0), (1, 0), 0.0, 1.0, 0.04),
+            "<library call>: lipm.swing.start/end = ((0, 0, 0, 0), (1, 0)): expected (x, y[, z])",
+        ),
+        (
+            lambda: lipm.preview_gains(0.01, 1.2, preview_time=0.001),
+            "<library call>: lipm.preview_time = 0.001: expected >= dt = 0.01",
+        ),
+        (
+            lambda: lipm.preview_control([0.0, 0.0], [0.0], 0.01, 1.2),
+            "<library call>: lipm.zmp_ref = (2, 1): "
+            "expected two non-empty reference arrays of equal length",
+        ),
+        (
+            lambda: lipm.preview_control([0.0, math.nan], [0.0, 0.0], 0.01, 1.2),
+            "<library call>: lipm.zmp_ref = 'non-finite sample': expected finite [m]",
+        ),
+        (
+            lambda: lipm.preview_control(
+                [0.0], [0.0], 0.01, 1.2, gains=lipm.preview_gains(0.02, 1.2)
+            ),
+            "<library call>: lipm.gains = (0.02, 1.2): "
+            "expected gains built for dt = 0.01, com_height = 1.2",
+        ),
+        (
+            lambda: lipm.solve_walk(**PAPER, steps=1).times(0.0),
+            "<library call>: lipm.dt = 0.0: expected a finite number greater than 0 [s]",
+        ),
+        (
+            lambda: lipm.lipm_figure(
+                lipm.solve_walk(**PAPER, steps=1), dt=-1.0, foot_size=(0.2, 0.1)
+            ),
+            "<library call>: lipm.plot.dt = -1.0: expected a finite number greater than 0 [s]",
+        ),
+        (
+            lambda: lipm.plan_footholds(0.4, 0.35, -1),
+            "<library call>: lipm.steps = -1: expected an integer greater than or equal to 0",
+        ),
+        (
+            lambda: lipm.zmp_plan(lipm.plan_footholds(0.4, 0.35, 1), 5.0, zmp_inset=0.2),
+            "<library call>: lipm.zmp_inset = 0.2: "
+            "expected 0 <= zmp_inset < foot_spacing / 2 = 0.175 [m]",
         ),
     ],
 )
