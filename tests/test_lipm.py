@@ -440,8 +440,8 @@ def test_preview_tracks_paper_walk_within_5mm(
 
 def _batch_optimum(
     ref: np.ndarray, dt: float, z_c: float, q_e: float, r: float, g: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """ZMP and CoM of the cart-table model started at rest on ``ref[0]`` whose jerk
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZMP, CoM and CoM velocity of the cart-table model started at rest on ``ref[0]`` whose jerk
     increments minimise ``sum_k q_e (p_k - ref_k)^2 + r sum_k du_k^2`` over the whole
     reference at once: one least-squares problem, no Riccati equation, no gains."""
     m = ref.size
@@ -451,10 +451,11 @@ def _batch_optimum(
     # row k of each response: C A^k x_0 (free) and C A^k B (one jerk sample); the jerk
     # is the running sum of its increments, so an increment at j moves p_k (k > j) by
     # the sum of the pulses up to k - 1 - j: a lower-triangular Toeplitz matrix
-    free, pulse, com_free, com_pulse = (np.empty(m) for _ in range(4))
+    free, pulse = np.empty(m), np.empty(m)
+    state_free, state_pulse = np.empty((m, 3)), np.empty((m, 3))
     x, ab = np.array([ref[0], 0.0, 0.0]), B.copy()
     for k in range(m):
-        free[k], pulse[k], com_free[k], com_pulse[k] = C @ x, C @ ab, x[0], ab[0]
+        free[k], pulse[k], state_free[k], state_pulse[k] = C @ x, C @ ab, x, ab
         x, ab = A @ x, A @ ab
 
     def response(p: np.ndarray) -> np.ndarray:
@@ -464,34 +465,106 @@ def _batch_optimum(
     lhs = np.vstack([math.sqrt(q_e) * from_du[1:], math.sqrt(r) * np.eye(m)])
     rhs = np.concatenate([math.sqrt(q_e) * (ref[1:] - free[1:]), np.zeros(m)])
     du = scipy.linalg.lstsq(lhs, rhs, lapack_driver="gelsy")[0]
-    return free + from_du @ du, com_free + response(com_pulse) @ du
+    com, velocity = (state_free[:, i] + response(state_pulse[:, i]) @ du for i in (0, 1))
+    return free + from_du @ du, com, velocity
 
 
 @pytest.mark.parametrize(("q_e", "r", "g"), [(1.0, 1e-6, G), (3.0, 2e-5, 15.0)])
 def test_preview_control_is_the_least_squares_optimum_of_its_cost(
     q_e: float, r: float, g: float
 ) -> None:
-    """With a preview long enough for its gains to vanish, Kajita's law is the optimum of
-    its cost over the whole walk, which a batch least-squares problem gives directly: a
-    step reference on x, a sine on y, both ending constant (held 4 s more, so the batch's
-    end does not reach back)."""
+    """With a preview as long as the reference (4 s: no later sample is cut off), Kajita's
+    law is the optimum of its cost over the whole walk, which a batch least-squares problem gives directly: a
+    step reference on x, a sine on y that ends on a slope. Past its end the reference
+    holds its last value (the law's preview, and the batch's 4 s more, so that the
+    batch's end does not reach back)."""
     dt, z_c, n = 0.02, 1.2, 200
     t = dt * np.arange(n)
     ref_x = np.select([t < 1.0, t < 2.0], [0.0, 0.1], -0.05)
-    ref_y = np.where(t < 3.0, 0.05 * np.sin(2.0 * np.pi * t / 1.5), 0.0)
-    out = lipm.preview_control(ref_x, ref_y, dt, z_c, preview_time=3.0, q_e=q_e, r=r, gravity=g)
+    ref_y = 0.05 * np.sin(2.0 * np.pi * t / 1.5)
+    out = lipm.preview_control(ref_x, ref_y, dt, z_c, preview_time=4.0, q_e=q_e, r=r, gravity=g)
     for axis, ref in enumerate((ref_x, ref_y)):
         held = np.concatenate([ref, np.full(200, ref[-1])])
-        zmp, com = _batch_optimum(held, dt, z_c, q_e, r, g)
+        zmp, com, velocity = _batch_optimum(held, dt, z_c, q_e, r, g)
         np.testing.assert_allclose(out.zmp[:, axis], zmp[:n], atol=1e-9)
         np.testing.assert_allclose(out.com[:, axis], com[:n], atol=1e-9)
+        np.testing.assert_allclose(out.com_velocity[:, axis], velocity[:n], atol=1e-8)
     np.testing.assert_allclose(out.zmp_ref, np.column_stack([ref_x, ref_y]))
     np.testing.assert_allclose(out.t, t)
+    assert (out.method, out.com_height, out.gravity) == ("preview control", z_c, g)
+    # the cart-table ZMP of the solution's own CoM and acceleration, with its gravity
+    np.testing.assert_allclose(out.zmp, out.com - out.com_acceleration * z_c / g, atol=1e-12)
 
 
 def test_preview_short_horizon_fails_the_tracking_bound(paper_walk: lipm.LipmWalk) -> None:
     """The 5 mm bound is not trivial: 0.4 s of preview is far outside it."""
     assert paper_walk.preview(0.01, preview_time=0.4).max_zmp_error() > 1e-2
+
+
+def test_zmp_plan_evaluate_by_hand_inside_at_and_past_its_ends() -> None:
+    """A hand-made two-segment plan: p, dp, ddp from the docstring's formulas on each
+    segment, right-sided at a breakpoint, held (with zero rates) outside the plan, and
+    shaped like the times given."""
+    kw = {"times": np.array([0.0, 2.0, 3.0]), "phase": ("double", "single")}
+    kw |= {"start": np.array([[0.0, 0.0], [1.0, 0.0]]), "end": np.array([[1.0, 0.0], [1.0, 0.5]])}
+    kw["module"] = np.zeros(2, dtype=np.int64)
+    linear = lipm.ZmpPlan(shape="linear", **kw)
+    p, dp, ddp = linear.evaluate([-1.0, 0.0, 1.0, 2.0, 2.5, 3.0, 4.0])
+    np.testing.assert_allclose(
+        p, [[0, 0], [0, 0], [0.5, 0], [1, 0], [1, 0.25], [1, 0.5], [1, 0.5]], atol=1e-12
+    )
+    np.testing.assert_allclose(
+        dp, [[0, 0], [0.5, 0], [0.5, 0], [0, 0.5], [0, 0.5], [0, 0], [0, 0]], atol=1e-12
+    )
+    np.testing.assert_allclose(ddp, 0.0)
+    cosine = lipm.ZmpPlan(shape="cosine", **kw)
+    p, dp, ddp = cosine.evaluate([-1.0, 0.0, 0.5, 2.0, 3.0, 4.0])
+    w = math.pi / 2.0
+    np.testing.assert_allclose(p[2], [0.5 * (1 - math.cos(w * 0.5)), 0.0], atol=1e-12)
+    np.testing.assert_allclose(dp[2], [0.5 * w * math.sin(w * 0.5), 0.0], atol=1e-12)
+    # at the start of a segment the ramp accelerates, before and after the plan nothing
+    np.testing.assert_allclose(ddp[1], [0.5 * w**2, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ddp[3], [0.0, 0.25 * math.pi**2], atol=1e-12)
+    np.testing.assert_allclose(ddp[[0, 4, 5]], 0.0)
+    np.testing.assert_allclose(dp[[0, 4, 5]], 0.0)
+    np.testing.assert_allclose(p[[4, 5]], [[1.0, 0.5]] * 2)
+    grid = np.array([[0.5, 1.0, 2.5], [-1.0, 2.0, 3.5]])
+    shaped = cosine.evaluate(grid)
+    flat = cosine.evaluate(grid.ravel())
+    for a, b in zip(shaped, flat, strict=True):
+        assert a.shape == (2, 3, 2)
+        np.testing.assert_allclose(a.reshape(-1, 2), b)
+    assert cosine(1.0).shape == (2,)
+
+
+def test_periodic_zmp_plan_continues_on_the_other_foot() -> None:
+    """Past module 0 the planned ZMP is module 0's moved by L and mirrored in y."""
+    gait = lipm.solve_periodic(**PAPER)
+    T_m = gait.module_duration
+    t = np.linspace(0.0, T_m, 50, endpoint=False)
+    m0, m1 = gait.evaluate(t), gait.evaluate(t + T_m)
+    np.testing.assert_allclose(m1.zmp_ref[:, 0], m0.zmp_ref[:, 0] + 0.4, atol=1e-12)
+    np.testing.assert_allclose(m1.zmp_ref[:, 1], -m0.zmp_ref[:, 1], atol=1e-12)
+    np.testing.assert_allclose(m1.t, t + T_m)
+
+
+@pytest.mark.parametrize("walk_of", ["walk", "periodic"])
+def test_closed_form_is_continuous_at_every_breakpoint(walk_of: str) -> None:
+    """CoM and its rate are continuous across every breakpoint of the ZMP plan (and, for
+    the periodic module, every module boundary), on a walk whose segments all last
+    differently and whose gravity is not Earth's: continuity is what the coefficients'
+    rows impose; the ZMP equation alone holds for any coefficients."""
+    if walk_of == "walk":
+        sol = lipm.solve_walk(0.1, 0.3, 0.25, 0.9, 2, t_pre=1.3, t_post=2.7, gravity=9.0)
+        cuts = sol.plan.times[1:-1]
+    else:
+        sol = lipm.solve_periodic(0.1, 0.3, 0.25, 0.9, double_support=0.3, gravity=15.0)
+        cuts = np.concatenate([sol.plan.times[1:-1], sol.module_duration * np.arange(1, 4)])
+    eps = 1e-8
+    before, after = sol.evaluate(cuts - eps), sol.evaluate(cuts + eps)
+    np.testing.assert_allclose(before.com, after.com, atol=1e-7)
+    np.testing.assert_allclose(before.com_velocity, after.com_velocity, atol=1e-6)
+    assert sol.evaluate(cuts).max_zmp_error() < 1e-9
 
 
 # -- swing trajectory ------------------------------------------------------------------
@@ -517,6 +590,67 @@ def test_swing_trajectory_shape(shape: str) -> None:
     np.testing.assert_allclose(c.acceleration, (p.velocity - m.velocity) / (2 * h), atol=1e-4)
     if shape == "quintic":
         np.testing.assert_allclose(out.acceleration[[i0, i1]], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["quintic", "cycloid"])
+def test_swing_trajectory_by_hand_over_a_long_swing(shape: str) -> None:
+    """A 2.5 s swing between soles at different heights: the docstring's horizontal and
+    vertical profiles at a quarter of the swing, rates against finite differences of the
+    positions, and the standing foot (no rate) at exactly lift-off and touch-down."""
+    start, end, t0, t1, h = (0.1, 0.2, 0.05), (0.9, 0.1, 0.0), 1.0, 3.5, 0.04
+    quarter = lipm.swing_trajectory(t0 + 0.625, start, end, t0, t1, h, shape=shape)
+    s = 0.25
+    if shape == "quintic":
+        f, g = 10 * s**3 - 15 * s**4 + 6 * s**5, 64 * s**3 * (1 - s) ** 3
+    else:
+        f, g = s - math.sin(2 * math.pi * s) / (2 * math.pi), 0.5 * (1 - math.cos(2 * math.pi * s))
+    a, b = np.array(start), np.array(end)
+    np.testing.assert_allclose(quarter.position[0], a + f * (b - a) + [0, 0, h * g], atol=1e-12)
+    tt, step = np.linspace(1.01, 3.49, 125), 1e-6
+    out = lipm.swing_trajectory(tt, start, end, t0, t1, h, shape=shape)
+    plus = lipm.swing_trajectory(tt + step, start, end, t0, t1, h, shape=shape)
+    minus = lipm.swing_trajectory(tt - step, start, end, t0, t1, h, shape=shape)
+    np.testing.assert_allclose(out.velocity, (plus.position - minus.position) / 2e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        out.acceleration, (plus.velocity - minus.velocity) / 2e-6, atol=1e-6
+    )
+    edges = lipm.swing_trajectory([t0, t1], start, end, t0, t1, h, shape=shape)
+    np.testing.assert_allclose(edges.position, [start, end], atol=1e-12)
+    np.testing.assert_allclose(edges.velocity, 0.0)
+    np.testing.assert_allclose(edges.acceleration, 0.0)  # the cycloid's jump comes after
+    if shape == "cycloid":
+        lifted = lipm.swing_trajectory([t0 + 1e-9], start, end, t0, t1, h, shape=shape)
+        assert lifted.acceleration[0, 2] == pytest.approx(2 * math.pi**2 * h / 2.5**2, rel=1e-6)
+
+
+def test_walk_swing_of_a_given_module_and_its_rates(paper_walk: lipm.LipmWalk) -> None:
+    """``module=`` follows one module's swing foot at every time: the module's own times
+    give what the walk gives, earlier times its lift-off sole, later ones its landing
+    (where the walk's own swing would follow the next module's foot). The rates are the
+    positions' finite differences."""
+    m2 = paper_walk.module_start[2]
+    T_m = paper_walk.module_duration
+    inside = m2 + np.linspace(0.05, 0.95, 19) * T_m
+    np.testing.assert_allclose(
+        paper_walk.swing(inside, module=2).position, paper_walk.swing(inside).position
+    )
+    fh = paper_walk.footholds
+    held = paper_walk.swing([m2 - 1.0, m2 + T_m + 1.0], module=2)
+    np.testing.assert_allclose(held.position[:, :2], [fh.swing_from[2], fh.swing_to[2]])
+    np.testing.assert_allclose(held.position[:, 2], 0.0)
+    assert paper_walk.swing([m2 + T_m + 1.0]).position[0, :2] == pytest.approx(fh.swing_from[3])
+    step = 1e-6
+    c, p, m = (paper_walk.swing(inside + d) for d in (0.0, step, -step))
+    np.testing.assert_allclose(c.velocity, (p.position - m.position) / (2 * step), atol=1e-7)
+    np.testing.assert_allclose(c.acceleration, (p.velocity - m.velocity) / (2 * step), atol=1e-6)
+    np.testing.assert_allclose(c.t, inside)
+
+
+def test_the_shortest_preview_is_one_sample() -> None:
+    """A horizon of exactly ``dt`` is allowed: one preview gain, ``G_p(1) = -G_I``."""
+    gains = lipm.preview_gains(0.01, 1.2, preview_time=0.01)
+    assert gains.horizon == 1 and gains.G_p[0] == pytest.approx(-gains.G_i)
+    assert (gains.dt, gains.com_height, gains.gravity) == (0.01, 1.2, G)
 
 
 # -- validation and figures ------------------------------------------------------------
