@@ -537,6 +537,19 @@ def test_zmp_plan_evaluate_by_hand_inside_at_and_past_its_ends() -> None:
     assert cosine(1.0).shape == (2,)
 
 
+@pytest.mark.parametrize("side", [LEFT, RIGHT])
+def test_periodic_module_plan_by_hand(side: int) -> None:
+    """The periodic module's ZMP plan: from the rear foot onto the support foot in
+    double support, then held there; the inset moves both targets toward the midline."""
+    gait = lipm.solve_periodic(**PAPER, swing_side=side, zmp_inset=0.03, double_support=0.4)
+    plan, hs = gait.plan, 0.175
+    np.testing.assert_allclose(plan.times, [0.0, 2.0, 5.0])
+    np.testing.assert_allclose(plan.start, [[0.0, side * (hs - 0.03)], [0.4, -side * (hs - 0.03)]])
+    np.testing.assert_allclose(plan.end, [[0.4, -side * (hs - 0.03)]] * 2)
+    assert plan.phase == ("double", "single")
+    assert plan.module.tolist() == [0, 0]
+
+
 def test_periodic_zmp_plan_continues_on_the_other_foot() -> None:
     """Past module 0 the planned ZMP is module 0's moved by L and mirrored in y."""
     gait = lipm.solve_periodic(**PAPER)
@@ -644,6 +657,38 @@ def test_walk_swing_of_a_given_module_and_its_rates(paper_walk: lipm.LipmWalk) -
     np.testing.assert_allclose(c.velocity, (p.position - m.position) / (2 * step), atol=1e-7)
     np.testing.assert_allclose(c.acceleration, (p.velocity - m.velocity) / (2 * step), atol=1e-6)
     np.testing.assert_allclose(c.t, inside)
+
+
+def test_documented_defaults_of_the_walk_the_module_and_the_preview() -> None:
+    """What the docstrings promise when nothing is given: a 4 cm lift, 2 s of standing
+    before and after the walk, the preview sampled every 5 ms with Q_e = 1, R = 1e-6, and
+    solutions that carry their model's height, gravity and times."""
+    walk = lipm.solve_walk(**PAPER, steps=1)
+    periodic = lipm.solve_periodic(**PAPER)
+    assert walk.lift_height == periodic.lift_height == 0.04
+    assert (walk.plan.times[0], walk.plan.times[-1] - walk.plan.times[-2]) == (-2.0, 2.0)
+    t = np.array([1.0, 2.0])
+    for sol in (walk.evaluate(t), periodic.evaluate(t)):
+        assert (sol.com_height, sol.gravity) == (1.2, G)
+        np.testing.assert_allclose(sol.t, t)
+    preview = walk.preview()
+    np.testing.assert_allclose(np.diff(preview.t), 0.005)
+    given = lipm.preview_gains(0.01, 1.2, preview_time=1.6, q_e=1.0, r=1e-6, gravity=G)
+    default = lipm.preview_gains(0.01, 1.2)
+    np.testing.assert_allclose(default.G_p, given.G_p)
+    np.testing.assert_allclose(default.G_x, given.G_x)
+
+
+def test_gains_built_for_another_height_are_refused() -> None:
+    """Gains are checked against the call's dt and its CoM height alike."""
+    with pytest.raises(ConfigError) as info:
+        lipm.preview_control([0.0], [0.0], 0.01, 1.2, gains=lipm.preview_gains(0.01, 0.8))
+    assert str(info.value) == (
+        "<library call>: lipm.gains = (0.01, 0.8): "
+        "expected gains built for dt = 0.01, com_height = 1.2"
+    )
+    out = lipm.preview_control([0.0], [0.0], 0.01, 1.2, gains=lipm.preview_gains(0.01, 1.2))
+    np.testing.assert_allclose(out.com, [[0.0, 0.0]])
 
 
 def test_the_shortest_preview_is_one_sample() -> None:
@@ -847,7 +892,10 @@ def test_lipm_figure_draws_the_walk_it_is_given() -> None:
         np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_ydata(), sol.zmp_ref[:, i])
         np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_xdata(), preview.t)
         np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_ydata(), preview.com[:, i])
+    for name in "xy":
+        np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_xdata(), t)
     for i, name in enumerate(("swing_x", "swing_y")):
+        np.testing.assert_allclose(lines[f"{name} [m]"].get_xdata(), t)
         np.testing.assert_allclose(lines[f"{name} [m]"].get_ydata(), swing.position[:, i])
     lift = lines["swing_z [mm], right axis"]
     np.testing.assert_allclose(lift.get_xdata(), t)
@@ -861,6 +909,13 @@ def test_lipm_figure_draws_the_walk_it_is_given() -> None:
     np.testing.assert_allclose(centres, taken, atol=1e-12)
     assert feet == ["left", "right"] * 3 + ["left"]
     assert fig.texts[0].get_text().startswith("LIP walk, 3 steady steps, v = 0.08 m/s, L = 0.4 m")
+    # every curve is in a legend: the swing panel's includes the right axis's lift
+    legends = [
+        [x.get_text() for x in ax.get_legend().get_texts()] for ax in fig.axes if ax.get_legend()
+    ]
+    assert ["swing_x [m]", "swing_y [m]", "swing_z [mm], right axis"] in legends
+    assert ["left footprint", "right footprint", "CoM", "ZMP (plan)"] in legends
+    assert ["com_x", "ZMP x (plan)", "com_x (preview)"] in legends
 
 
 def test_lipm_figure_of_a_periodic_module_draws_two_modules() -> None:
