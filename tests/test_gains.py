@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import optuna
 import pytest
 
 from harmonic_gait.control.stabiliser import StabiliserConfig, stabiliser_config
@@ -48,10 +49,19 @@ def test_searched_gains_land_in_their_fields_and_nothing_else_moves():
 
 
 def test_a_gain_the_table_refuses_is_a_config_error():
-    with pytest.raises(ConfigError, match="ankle_gain"):
+    """Named whole: an unknown name with the searched names listed, and a value the
+    [stabiliser] table refuses, from the gain search."""
+    with pytest.raises(ConfigError) as info:
         config_of(StabiliserConfig(), {"ankle_gain": 1.0})
-    with pytest.raises(ConfigError, match=r"stabiliser\.ankle_damping"):
+    assert str(info.value) == (
+        f"<library call>: gains = 'ankle_gain': one of {', '.join(GAIN_SPACE)}"
+    )
+    assert list(GAIN_SPACE)[:2] == ["ankle_damping_roll", "ankle_damping_pitch"]
+    with pytest.raises(ConfigError) as info:
         config_of(StabiliserConfig(), {"ankle_damping_roll": -1.0})
+    assert info.value.source == "<gain search>"
+    assert info.value.field == "stabiliser.ankle_damping"
+    assert str(info.value).startswith("<gain search>: stabiliser.ankle_damping = [-1.0, ")
 
 
 def test_score_is_the_worse_of_the_two_target_ratios(robot):
@@ -180,3 +190,37 @@ def test_the_search_starts_at_the_given_table_and_resumes_its_study(robot, tmp_p
     assert trial.value == pytest.approx(expected)
     again = tune_gains(base, [case], trials=1, storage=storage, seed=3)
     assert len(again.trials) == 2 and again.trials[0].params == trial.params
+
+
+def test_each_trial_scores_its_own_gains_and_the_search_starts_at_the_table(robot, tmp_path):
+    """CMA-ES is centred on the given table: with a step of 1e-3 of each (log) range the
+    second trial's gains stay within 1 % of each range of the table's own. Every stored
+    score is the score of the trial's own gains, run again here closed loop with the same
+    ratio (a trial scored open loop, or with the table's gains, or with the default ratio,
+    would differ)."""
+    base = stabiliser_config(robot)
+    case = GainCase(
+        "level", load_preset("paper"), 0, open_single_support=300.0, open_whole_walk=250.0
+    )
+    case.prepare(robot)
+    storage = f"sqlite:///{tmp_path / 'gains.db'}"
+    study = tune_gains(
+        base, [case], trials=2, storage=storage, seed=5, sigma0=1e-3, single_support_ratio=0.4
+    )
+    first, second = study.trials
+    assert study.direction == optuna.study.StudyDirection.MINIMIZE
+    assert study.study_name == "stabiliser-gains"
+    table = gain_params(base)
+    for name, (low, high, log) in GAIN_SPACE.items():
+        start = min(max(table[name], low), high)
+        to = math.log if log else float
+        span = to(high) - to(low)
+        assert abs(to(second.params[name]) - to(start)) < 0.01 * span, name
+    assert second.params != first.params
+    for trial in (first, second):
+        again = score_gains(config_of(base, trial.params), [case], single_support_ratio=0.4)
+        assert trial.value == pytest.approx(again.value, rel=1e-9)
+        assert trial.user_attrs["feasible"] is again.feasible
+        assert trial.user_attrs["figures"]["level"] == pytest.approx(
+            again.figures["level"], nan_ok=True
+        )

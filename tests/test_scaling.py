@@ -23,8 +23,10 @@ from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import ROBOTS_DIR, Robot, load_robot
 from harmonic_gait.robot.roundtrip import fk_round_trip
 from harmonic_gait.robot.scaling import (
+    REACH_MARGIN,
     REFERENCE_ROBOT,
     STATIC_SAG_LIMIT,
+    ScaledField,
     check_gait_on_robot,
     scale_gait,
     stance_torques,
@@ -86,6 +88,86 @@ def test_twice_the_legs_doubles_the_lengths_and_stretches_time_by_sqrt2(tmp_path
         "com_height", "step_length", "lift_height", "foot_spacing", "foot_length",
         "foot_width", "com_shift", "speed",
     }  # fmt: skip
+
+
+def test_each_change_is_reported_with_its_old_value_and_its_rule(tmp_path):
+    """The report of the 2x robot, key by key in the rule's order, with the numbers the
+    rule used written out: legs 2.24 / 1.12 m, spacing 0.7 / 0.35 m, the 0.36 m sole
+    (the CoM target 3 cm inside the lab sole's centre doubles to 60 mm), Froude sqrt(2);
+    the one-line note and the file header list the same."""
+    scaled = scale_gait(load_preset("paper"), lab_copy(tmp_path, "big", scale=2.0))
+    legs = "leg-length ratio 2.0000 = 2.24 / 1.12 m"
+    expected = [
+        ("com_height", 1.2, 2.4, "big.toml com_height"),
+        ("step_length", 0.4, 0.8, legs),
+        ("lift_height", 0.04, 0.08, legs),
+        ("foot_spacing", 0.35, 0.7, "sole spacing 0.7 m x 0.35 / 0.35 m"),
+        ("foot_length", 0.32, 0.64, "big's soles"),
+        ("foot_width", 0.18, 0.36, "big's soles"),
+        ("com_shift", 0.29, 0.58, "CoM target 60.0 mm inside the 0.36 m wide sole's centre"),
+        ("speed", 0.08, 0.08 * math.sqrt(2), "Froude scaling, sqrt(g l / (g_ref l_ref)) = 1.4142"),
+    ]
+    assert [(c.field, c.rule) for c in scaled.changes] == [(f, r) for f, _, _, r in expected]
+    for change, (_, old, new, _) in zip(scaled.changes, expected, strict=True):
+        assert (change.old, change.new) == pytest.approx((old, new), rel=1e-9), change.field
+    assert scaled.robot == "big" and scaled.gait.gait.robot == "big"
+    # a request the gait file refuses is named as the rule's doing
+    with pytest.raises(ConfigError) as info:
+        scale_gait(load_preset("paper"), lab_copy(tmp_path, "big", scale=2.0), step_length=-0.5)
+    assert str(info.value) == (
+        "preset paper (scaled to big.toml): gait.step_length = -0.5: Input should be greater than 0"
+    )
+    assert scaled.note() == (
+        "scaled gait 'paper' to big (docs/method.md §14): com_height 1.2 -> 2.4, "
+        "step_length 0.4 -> 0.8, lift_height 0.04 -> 0.08, foot_spacing 0.35 -> 0.7, "
+        "foot_length 0.32 -> 0.64, foot_width 0.18 -> 0.36, com_shift 0.29 -> 0.58, "
+        "speed 0.08 -> 0.1131"
+    )
+    header = scaled.header("hgait gait --robot big.toml").splitlines()
+    assert header[0] == "# Gait 'paper' scaled to the robot big by the rule of docs/method.md §14:"
+    assert "leg-length ratio 2.0000 (reference: the laboratory biped, legs 1.12 m)" in header[1]
+    assert header[3].endswith(f"cut to {REACH_MARGIN} of the longest they reach.")
+    assert header[4:-1] == [f"# changed: {c.describe()}" for c in scaled.changes]
+    assert header[-1] == "# made by: hgait gait --robot big.toml"
+    assert (
+        header[-2]
+        == "# changed: speed 0.08 -> 0.113137 (Froude scaling, sqrt(g l / (g_ref l_ref)) = 1.4142)"
+    )
+    assert scaled.to_toml().startswith(scaled.header())
+    assert (
+        "# made by" not in scaled.header()
+        and "# changed: nothing" in scale_gait(load_preset("paper"), load_robot()).header()
+    )
+
+
+def test_requests_on_a_gait_used_as_designed(tmp_path):
+    """On the robot a gait was made for, a requested step and speed and the robot file's
+    CoM height are applied and reported with their old values; on a robot it was not made
+    for (and that is not the reference's gait scaled), the requests are applied but the
+    file's CoM height is not (the gait's own is kept)."""
+    lab = load_robot()
+    used = scale_gait(load_preset("paper", {"com_height": 1.1}), lab, step_length=0.3, speed=0.06)
+    assert used.changes == (
+        ScaledField("com_height", 1.1, 1.2, "lab_biped.toml com_height"),
+        ScaledField("step_length", 0.4, 0.3, "requested"),
+        ScaledField("speed", 0.08, 0.06, "requested"),
+    )
+    p = used.gait.gait
+    assert (p.com_height, p.step_length, p.speed) == (1.2, 0.3, 0.06)
+    assert used.robot == "lab_biped"
+    with pytest.raises(ConfigError) as info:
+        scale_gait(load_preset("paper"), lab, speed=-1.0)
+    assert str(info.value) == (
+        "preset paper (requested): gait.speed = -1.0: Input should be greater than 0"
+    )
+    other = lab_copy(tmp_path, "other", scale=1.5)
+    g1_walk = load_preset("g1-walk")
+    foreign = scale_gait(g1_walk, other, step_length=0.2)
+    assert foreign.changes == (
+        ScaledField("step_length", g1_walk.gait.step_length, 0.2, "requested"),
+    )
+    assert foreign.gait.gait.com_height == g1_walk.gait.com_height != other.com_height
+    assert foreign.robot == "other"
 
 
 def test_the_laboratory_biped_changes_nothing():
