@@ -224,3 +224,41 @@ def test_each_trial_scores_its_own_gains_and_the_search_starts_at_the_table(robo
         assert trial.user_attrs["figures"]["level"] == pytest.approx(
             again.figures["level"], nan_ok=True
         )
+
+
+def test_a_perturbed_feedforward_case_is_measured_and_scored_as_simulate_walk_runs_it(robot):
+    """A heavier robot (+10 %) with the compliance feedforward: its open-loop figures are
+    an open-loop run of the heavier robot without the feedforward, its trial figures a
+    stabilised run with the feedforward whose feedforward gains are the searched ones
+    (StabiliserConfig.with_feedforward's fields), both through simulate_walk."""
+    gait, pert = load_preset("paper"), Perturbations(mass_scale=1.1)
+    case = GainCase("heavy", gait, 0, pert, feedforward=True)
+    case.prepare(robot)
+    open_loop = simulate_walk(gait, robot, steps=0, options=SimOptions(perturbations=pert))
+    assert case.open_whole_walk == pytest.approx(open_loop.criteria.whole_walk.peak)
+    light = simulate_walk(gait, robot, steps=0).criteria.whole_walk.peak
+    assert abs(case.open_whole_walk - light) > 1.0  # the mass reached the model
+    cfg = stabiliser_config(robot).model_copy(update={"dcm_gain": 2.0, "planned_cop_weight": 0.7})
+    score = score_gains(cfg, [case])
+    searched = cfg.model_copy(update={"feedforward_dcm_gain": 2.0, "feedforward_cop_weight": 0.7})
+    closed = simulate_walk(
+        gait,
+        robot,
+        steps=0,
+        options=SimOptions(stabiliser=searched, perturbations=pert, feedforward=True),
+    )
+    fig = score.figures["heavy"]
+    assert fig["single_support"] == pytest.approx(closed.criteria.whole_walk_single_support.peak)
+    assert fig["whole_walk"] == pytest.approx(closed.criteria.whole_walk.peak)
+    assert math.isnan(fig["fall_time"]) and closed.fall is None
+
+
+def test_an_unprepared_case_is_named_whole():
+    case = GainCase("level", load_preset("paper"), 0)
+    message = "<library call>: GainCase = 'level': prepare() it first"
+    with pytest.raises(ConfigError) as info:
+        score_gains(StabiliserConfig(), [case])
+    assert str(info.value) == message
+    with pytest.raises(ConfigError) as info:
+        case.run(SimOptions())
+    assert str(info.value) == message
