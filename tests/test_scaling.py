@@ -28,6 +28,8 @@ from harmonic_gait.robot.scaling import (
     STATIC_SAG_LIMIT,
     ScaledField,
     check_gait_on_robot,
+    com_outside_sole,
+    robot_dimensions,
     scale_gait,
     stance_torques,
 )
@@ -403,3 +405,78 @@ def test_fit_scales_its_base_preset_to_the_robot_as_simulate_does(tmp_path, caps
     assert fitted.step_length == pytest.approx(2.0 * PAPER["step_length"], abs=1e-6)
     assert fitted.speed == pytest.approx(math.sqrt(2.0) * PAPER["speed"], abs=1e-6)
     assert fitted.com_height == pytest.approx(2.0 * 1.2, abs=1e-6)
+
+
+def test_the_dimensions_of_a_robot_whose_sole_centre_is_off_its_patch(tmp_path):
+    """The laboratory biped by hand (legs 1.12 m, soles 0.35 m apart, 0.32 x 0.18 m
+    centred on their sole points, 220 kg, g = 9.81), and a copy whose sole points sit
+    3 cm behind and 1 cm right of the patch centre: the patch's bounds move by as much,
+    its size does not."""
+    lab = robot_dimensions(load_robot())
+    assert (lab.name, lab.leg_length, lab.sole_spacing) == ("lab_biped", LAB_LEG, LAB_SPACING)
+    assert (lab.foot_length, lab.foot_width) == pytest.approx(LAB_FOOT)
+    assert (lab.mass, lab.gravity, lab.com_height) == (LAB_MASS, G, 1.2)
+    for side in ("left", "right"):
+        assert lab.sole_bounds[side] == pytest.approx((-0.16, 0.16, -0.09, 0.09))
+    moved = lab_copy(
+        tmp_path, "moved", edit=lambda t: t.replace("[0.0, 0.0, -0.12]", "[-0.03, -0.01, -0.12]")
+    )
+    dim = robot_dimensions(moved)
+    for side in ("left", "right"):
+        assert dim.sole_bounds[side] == pytest.approx((-0.13, 0.19, -0.08, 0.10)), side
+    assert (dim.foot_length, dim.foot_width) == pytest.approx(LAB_FOOT)
+
+
+def test_a_com_target_off_the_support_sole_is_named_with_its_side_and_distance():
+    """With no CoM shift the CoM target stays on the midline, 0.175 m from the support
+    sole's centre, 85 mm past the 0.09 m half width: the first single support is on the
+    right foot when the left swings first, on the left when the right does; the same walk
+    heading 0.7 rad is measured in its soles' frames and says the same."""
+    lab = robot_dimensions(load_robot())
+    for overrides, side in (
+        ({}, "right"),
+        ({"first_swing": "right"}, "left"),
+        ({"heading": 0.7}, "right"),
+    ):
+        message = com_outside_sole(load_preset("paper", {"com_shift": 0.0, **overrides}), lab)
+        assert message.startswith(
+            f"preset paper: the CoM target leaves the {side} support sole of lab_biped by 85.0 mm"
+        ), overrides
+        sign = "+" if side == "right" else "-"
+        assert (
+            f", {sign}0.175 m from the sole centre; sole 0.320 x 0.180 m); lower com_shift"
+            in message
+        )
+    assert com_outside_sole(load_preset("paper"), lab) == ""
+
+
+def test_stance_torques_by_hand_on_the_laboratory_biped():
+    """On one foot in the nominal stance (knees bent 1 rad) with the weight over the sole
+    centre: only the knee carries it, with the lever of the shank, 0.5 sin(0.5) m; the
+    hips sit above the sole and the ankle's axes pass through the vertical."""
+    torques = stance_torques(load_robot(), 140.0)
+    assert [(s.joint, s.role) for s in torques] == [
+        ("left_hip_yaw", "hip_yaw"), ("left_hip_roll", "hip_roll"),
+        ("left_hip_pitch", "hip_pitch"), ("left_knee", "knee"),
+        ("left_ankle_pitch", "ankle_pitch"), ("left_ankle_roll", "ankle_roll"),
+    ]  # fmt: skip
+    lever = LAB_SHANK * math.sin(LAB_KNEE / 2)
+    for s in torques:
+        expected = lever if s.role == "knee" else 0.0
+        assert s.lever == pytest.approx(expected, abs=1e-12), s.joint
+        assert s.torque == pytest.approx(expected * LAB_MASS * G, abs=1e-9), s.joint
+        assert s.available == 140.0
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.7])
+def test_a_com_target_ahead_of_the_support_sole_is_measured_along_the_sole(heading):
+    """A CoM lead of 0.25 m puts the target 0.25 m ahead of the support sole's centre
+    along the walk, 90 mm past its 0.16 m half length, and 3 cm inside it (the CoM target
+    of the paper, (0.35 - 0.29) / 2): the same in the soles' frames of a walk heading
+    0.7 rad."""
+    gait = load_preset("paper", {"com_lead": 0.25, "heading": heading})
+    message = com_outside_sole(gait, robot_dimensions(load_robot()))
+    assert "support sole of lab_biped by 90.0 mm" in message
+    assert "(CoM +0.250, +0.030 m from the sole centre" in message or (
+        "(CoM +0.250, -0.030 m from the sole centre" in message
+    )
