@@ -23,6 +23,7 @@ from harmonic_gait.robot.ik import WholeBodyIK
 from harmonic_gait.robot.robotfile import ROBOTS_DIR, Robot, load_robot
 from harmonic_gait.robot.roundtrip import fk_round_trip
 from harmonic_gait.robot.scaling import (
+    LENGTH_COMPONENTS,
     REACH_MARGIN,
     REFERENCE_ROBOT,
     STATIC_SAG_LIMIT,
@@ -480,3 +481,25 @@ def test_a_com_target_ahead_of_the_support_sole_is_measured_along_the_sole(headi
     assert "(CoM +0.250, +0.030 m from the sole centre" in message or (
         "(CoM +0.250, -0.030 m from the sole centre" in message
     )
+
+
+def test_a_tuned_gait_s_length_elements_and_com_lead_scale_with_the_robot(tmp_path):
+    """paper-optimised carries extra elements and a CoM lead: on the 2x robot every element
+    on a length component doubles its amplitude by the leg rule, and the lead keeps its
+    share of the sole (0.64 / 0.32: it doubles too); elements of angles keep theirs."""
+    gait = load_preset("paper-optimised")
+    scaled = scale_gait(gait, lab_copy(tmp_path, "big", scale=2.0))
+    rules = {c.field: c for c in scaled.changes}
+    legs = "leg-length ratio 2.0000 = 2.24 / 1.12 m"
+    assert any(e.component in LENGTH_COMPONENTS for e in gait.element)
+    for i, (before, after) in enumerate(zip(gait.element, scaled.gait.element, strict=True)):
+        if before.component in LENGTH_COMPONENTS:
+            amplitude = after.H
+            assert amplitude == pytest.approx(2.0 * before.H, rel=1e-12), i
+            assert rules[f"element.{i}.H"].rule == legs
+            assert rules[f"element.{i}.H"].old == before.H
+        else:
+            assert after.H == before.H and f"element.{i}.H" not in rules
+    lead = gait.gait.com_lead
+    assert scaled.gait.gait.com_lead == pytest.approx(2.0 * lead, rel=1e-9)
+    assert rules["com_lead"].rule == "same share of the 0.64 m long sole"
