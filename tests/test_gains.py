@@ -262,3 +262,21 @@ def test_an_unprepared_case_is_named_whole():
     with pytest.raises(ConfigError) as info:
         case.run(SimOptions())
     assert str(info.value) == message
+
+
+def test_a_walk_off_its_planned_speed_is_infeasible(robot):
+    """One steady step gives a Table-1 speed: within a 50 % tolerance the walk scores by
+    its peaks; with a tolerance of 1e-6 no measured speed is the planned one to that
+    precision, so the same walk is infeasible and scores FALL_SCORE + 1 (it did not fall:
+    the whole walk counts as unwalked)."""
+    cfg = stabiliser_config(robot)
+    case = GainCase("one step", load_preset("paper"), 1, scored=False)
+    case.prepare(robot)
+    loose = score_gains(cfg, [case], speed_tolerance=0.5)
+    speed = loose.figures["one step"]["mean_speed"]
+    assert loose.feasible and loose.value == 0.0  # not scored: it only has to walk
+    assert abs(speed / 0.08 - 1.0) < 0.5 and abs(speed / 0.08 - 1.0) > 1e-6
+    strict = score_gains(cfg, [case], speed_tolerance=1e-6)
+    assert not strict.feasible
+    assert strict.value == pytest.approx(FALL_SCORE + 1.0)
+    assert strict.figures["one step"]["mean_speed"] == pytest.approx(speed)
