@@ -168,16 +168,22 @@ def test_shipped_stabilised_gait_halves_the_papers_whole_walk_peak_closed_loop(r
     assert after.criteria.whole_walk.peak <= 0.5 * before.criteria.whole_walk.peak
 
 
+def _level_case(robot) -> GainCase:
+    """The paper's start and stop modules, prepared, with hand-given open-loop peaks
+    [N m] (prepare() then only solves IK)."""
+    case = GainCase(
+        "level", load_preset("paper"), 0, open_single_support=300.0, open_whole_walk=250.0
+    )
+    case.prepare(robot)
+    return case
+
+
 def test_the_search_starts_at_the_given_table_and_resumes_its_study(robot, tmp_path):
     """The first trial of a new study is the starting table itself (its stored score is
     the formula of the module docstring over its stored figures); a second call adds its
     trials to the same stored study."""
     base = stabiliser_config(robot)
-    # hand-given open-loop peaks [N m]: prepare() then only solves IK
-    case = GainCase(
-        "level", load_preset("paper"), 0, open_single_support=300.0, open_whole_walk=250.0
-    )
-    case.prepare(robot)
+    case = _level_case(robot)
     storage = f"sqlite:///{tmp_path / 'gains.db'}"
     first = tune_gains(base, [case], trials=1, storage=storage, seed=3)
     trial = first.trials[0]
@@ -199,10 +205,7 @@ def test_each_trial_scores_its_own_gains_and_the_search_starts_at_the_table(robo
     ratio (a trial scored open loop, or with the table's gains, or with the default ratio,
     would differ)."""
     base = stabiliser_config(robot)
-    case = GainCase(
-        "level", load_preset("paper"), 0, open_single_support=300.0, open_whole_walk=250.0
-    )
-    case.prepare(robot)
+    case = _level_case(robot)
     storage = f"sqlite:///{tmp_path / 'gains.db'}"
     study = tune_gains(
         base, [case], trials=2, storage=storage, seed=5, sigma0=1e-3, single_support_ratio=0.4

@@ -309,11 +309,10 @@ def test_walk_takes_every_argument_it_is_given() -> None:
     assert (walk.com_height, walk.gravity) == (0.9, 9.0)
     assert walk.omega == pytest.approx(math.sqrt(9.0 / 0.9))
     t = walk.times(0.01)
-    sol = walk.evaluate(t)
+    sol, ref = walk.evaluate(t), plan(t)
     assert sol.max_zmp_error() < 1e-9
-    np.testing.assert_allclose(sol.zmp_ref, plan(t), atol=1e-12)
+    np.testing.assert_allclose(sol.zmp_ref, ref, atol=1e-12)
     preview = walk.preview(0.01, preview_time=1.0, q_e=3.0, r=2e-5)
-    ref = plan(t)
     direct = lipm.preview_control(
         ref[:, 0], ref[:, 1], 0.01, 0.9, preview_time=1.0, q_e=3.0, r=2e-5, gravity=9.0
     )
@@ -441,8 +440,8 @@ def test_preview_tracks_paper_walk_within_5mm(
 def _batch_optimum(
     ref: np.ndarray, dt: float, z_c: float, q_e: float, r: float, g: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ZMP, CoM and CoM velocity of the cart-table model started at rest on ``ref[0]`` whose jerk
-    increments minimise ``sum_k q_e (p_k - ref_k)^2 + r sum_k du_k^2`` over the whole
+    """ZMP, CoM and CoM velocity of the cart-table model started at rest on ``ref[0]``
+    whose jerk increments minimise ``sum_k q_e (p_k - ref_k)^2 + r sum_k du_k^2`` over the whole
     reference at once: one least-squares problem, no Riccati equation, no gains."""
     m = ref.size
     A = np.array([[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
@@ -451,12 +450,12 @@ def _batch_optimum(
     # row k of each response: C A^k x_0 (free) and C A^k B (one jerk sample); the jerk
     # is the running sum of its increments, so an increment at j moves p_k (k > j) by
     # the sum of the pulses up to k - 1 - j: a lower-triangular Toeplitz matrix
-    free, pulse = np.empty(m), np.empty(m)
     state_free, state_pulse = np.empty((m, 3)), np.empty((m, 3))
     x, ab = np.array([ref[0], 0.0, 0.0]), B.copy()
     for k in range(m):
-        free[k], pulse[k], state_free[k], state_pulse[k] = C @ x, C @ ab, x, ab
+        state_free[k], state_pulse[k] = x, ab
         x, ab = A @ x, A @ ab
+    free, pulse = state_free @ C, state_pulse @ C
 
     def response(p: np.ndarray) -> np.ndarray:
         return scipy.linalg.toeplitz(np.concatenate([[0.0], np.cumsum(p)[:-1]]), np.zeros(m))
@@ -474,10 +473,10 @@ def test_preview_control_is_the_least_squares_optimum_of_its_cost(
     q_e: float, r: float, g: float
 ) -> None:
     """With a preview as long as the reference (4 s: no later sample is cut off), Kajita's
-    law is the optimum of its cost over the whole walk, which a batch least-squares problem gives directly: a
-    step reference on x, a sine on y that ends on a slope. Past its end the reference
-    holds its last value (the law's preview, and the batch's 4 s more, so that the
-    batch's end does not reach back)."""
+    law is the optimum of its cost over the whole walk, which a batch least-squares
+    problem gives directly: a step reference on x, a sine on y that ends on a slope. Past
+    its end the reference holds its last value (the law's preview, and the batch's 4 s
+    more, so that the batch's end does not reach back)."""
     dt, z_c, n = 0.02, 1.2, 200
     t = dt * np.arange(n)
     ref_x = np.select([t < 1.0, t < 2.0], [0.0, 0.1], -0.05)
@@ -583,6 +582,21 @@ def test_closed_form_is_continuous_at_every_breakpoint(walk_of: str) -> None:
 # -- swing trajectory ------------------------------------------------------------------
 
 
+def _assert_rates_are_finite_differences(
+    swing, t: np.ndarray, atol_velocity: float, atol_acceleration: float
+) -> None:
+    """The velocity and acceleration ``swing(t)`` reports are the central differences
+    (step 1e-6 s) of its positions and velocities."""
+    h = 1e-6
+    c, plus, minus = swing(t), swing(t + h), swing(t - h)
+    np.testing.assert_allclose(
+        c.velocity, (plus.position - minus.position) / (2 * h), atol=atol_velocity
+    )
+    np.testing.assert_allclose(
+        c.acceleration, (plus.velocity - minus.velocity) / (2 * h), atol=atol_acceleration
+    )
+
+
 @pytest.mark.parametrize("shape", ["quintic", "cycloid"])
 def test_swing_trajectory_shape(shape: str) -> None:
     t = np.linspace(1.0, 4.0, 3001)
@@ -594,13 +608,14 @@ def test_swing_trajectory_shape(shape: str) -> None:
     assert out.position[:, 2].min() >= 0.0 and out.position[:, 2].max() <= 0.04 + 1e-15
     assert np.all(np.diff(out.position[:, 0]) >= 0.0)
     np.testing.assert_allclose(out.velocity[[i0, i1]], 0.0, atol=1e-12)
-    h = 1e-6
-    tt = np.linspace(2.001, 2.999, 401)
-    p = lipm.swing_trajectory(tt + h, (0.0, 0.175), (0.8, 0.175), 2.0, 3.0, 0.04, shape=shape)
-    m = lipm.swing_trajectory(tt - h, (0.0, 0.175), (0.8, 0.175), 2.0, 3.0, 0.04, shape=shape)
-    c = lipm.swing_trajectory(tt, (0.0, 0.175), (0.8, 0.175), 2.0, 3.0, 0.04, shape=shape)
-    np.testing.assert_allclose(c.velocity, (p.position - m.position) / (2 * h), atol=1e-6)
-    np.testing.assert_allclose(c.acceleration, (p.velocity - m.velocity) / (2 * h), atol=1e-4)
+    _assert_rates_are_finite_differences(
+        lambda tt: lipm.swing_trajectory(
+            tt, (0.0, 0.175), (0.8, 0.175), 2.0, 3.0, 0.04, shape=shape
+        ),
+        np.linspace(2.001, 2.999, 401),
+        1e-6,
+        1e-4,
+    )
     if shape == "quintic":
         np.testing.assert_allclose(out.acceleration[[i0, i1]], 0.0, atol=1e-12)
 
@@ -619,13 +634,11 @@ def test_swing_trajectory_by_hand_over_a_long_swing(shape: str) -> None:
         f, g = s - math.sin(2 * math.pi * s) / (2 * math.pi), 0.5 * (1 - math.cos(2 * math.pi * s))
     a, b = np.array(start), np.array(end)
     np.testing.assert_allclose(quarter.position[0], a + f * (b - a) + [0, 0, h * g], atol=1e-12)
-    tt, step = np.linspace(1.01, 3.49, 125), 1e-6
-    out = lipm.swing_trajectory(tt, start, end, t0, t1, h, shape=shape)
-    plus = lipm.swing_trajectory(tt + step, start, end, t0, t1, h, shape=shape)
-    minus = lipm.swing_trajectory(tt - step, start, end, t0, t1, h, shape=shape)
-    np.testing.assert_allclose(out.velocity, (plus.position - minus.position) / 2e-6, atol=1e-7)
-    np.testing.assert_allclose(
-        out.acceleration, (plus.velocity - minus.velocity) / 2e-6, atol=1e-6
+    _assert_rates_are_finite_differences(
+        lambda tt: lipm.swing_trajectory(tt, start, end, t0, t1, h, shape=shape),
+        np.linspace(1.01, 3.49, 125),
+        1e-7,
+        1e-6,
     )
     edges = lipm.swing_trajectory([t0, t1], start, end, t0, t1, h, shape=shape)
     np.testing.assert_allclose(edges.position, [start, end], atol=1e-12)
@@ -652,11 +665,8 @@ def test_walk_swing_of_a_given_module_and_its_rates(paper_walk: lipm.LipmWalk) -
     np.testing.assert_allclose(held.position[:, :2], [fh.swing_from[2], fh.swing_to[2]])
     np.testing.assert_allclose(held.position[:, 2], 0.0)
     assert paper_walk.swing([m2 + T_m + 1.0]).position[0, :2] == pytest.approx(fh.swing_from[3])
-    step = 1e-6
-    c, p, m = (paper_walk.swing(inside + d) for d in (0.0, step, -step))
-    np.testing.assert_allclose(c.velocity, (p.position - m.position) / (2 * step), atol=1e-7)
-    np.testing.assert_allclose(c.acceleration, (p.velocity - m.velocity) / (2 * step), atol=1e-6)
-    np.testing.assert_allclose(c.t, inside)
+    _assert_rates_are_finite_differences(paper_walk.swing, inside, 1e-7, 1e-6)
+    np.testing.assert_allclose(paper_walk.swing(inside).t, inside)
 
 
 def test_documented_defaults_of_the_walk_the_module_and_the_preview() -> None:
@@ -889,11 +899,10 @@ def test_lipm_figure_draws_the_walk_it_is_given() -> None:
     for i, name in enumerate("xy"):
         np.testing.assert_allclose(lines[f"com_{name}"].get_xdata(), t)
         np.testing.assert_allclose(lines[f"com_{name}"].get_ydata(), sol.com[:, i])
+        np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_xdata(), t)
         np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_ydata(), sol.zmp_ref[:, i])
         np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_xdata(), preview.t)
         np.testing.assert_allclose(lines[f"com_{name} (preview)"].get_ydata(), preview.com[:, i])
-    for name in "xy":
-        np.testing.assert_allclose(lines[f"ZMP {name} (plan)"].get_xdata(), t)
     for i, name in enumerate(("swing_x", "swing_y")):
         np.testing.assert_allclose(lines[f"{name} [m]"].get_xdata(), t)
         np.testing.assert_allclose(lines[f"{name} [m]"].get_ydata(), swing.position[:, i])

@@ -98,7 +98,8 @@ def test_each_change_is_reported_with_its_old_value_and_its_rule(tmp_path):
     rule used written out: legs 2.24 / 1.12 m, spacing 0.7 / 0.35 m, the 0.36 m sole
     (the CoM target 3 cm inside the lab sole's centre doubles to 60 mm), Froude sqrt(2);
     the one-line note and the file header list the same."""
-    scaled = scale_gait(load_preset("paper"), lab_copy(tmp_path, "big", scale=2.0))
+    big = lab_copy(tmp_path, "big", scale=2.0)
+    scaled = scale_gait(load_preset("paper"), big)
     legs = "leg-length ratio 2.0000 = 2.24 / 1.12 m"
     expected = [
         ("com_height", 1.2, 2.4, "big.toml com_height"),
@@ -116,7 +117,7 @@ def test_each_change_is_reported_with_its_old_value_and_its_rule(tmp_path):
     assert scaled.robot == "big" and scaled.gait.gait.robot == "big"
     # a request the gait file refuses is named as the rule's doing
     with pytest.raises(ConfigError) as info:
-        scale_gait(load_preset("paper"), lab_copy(tmp_path, "big", scale=2.0), step_length=-0.5)
+        scale_gait(load_preset("paper"), big, step_length=-0.5)
     assert str(info.value) == (
         "preset paper (scaled to big.toml): gait.step_length = -0.5: Input should be greater than 0"
     )
