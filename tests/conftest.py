@@ -18,6 +18,7 @@ SERIAL_MODULES = frozenset(
         "test_design.py",
         "test_online.py",
         "test_sensor_datagrams.py",
+        "test_simulated_robot.py",
         "test_stream_cli.py",
         "test_streaming.py",
     }
@@ -25,7 +26,8 @@ SERIAL_MODULES = frozenset(
 """Test files whose tests need the machine to themselves, marked ``serial``: real-time
 streams, the online generator's parameter checks (its worker runs at idle priority once
 it has started, docs/streaming.md section 3, and gets no CPU while two other processes
-hold both cores), and ports picked free and then bound by a child process. The README's
+hold both cores), and ports picked free and then bound by a child process (or, in
+``test_simulated_robot.py``, left unbound on purpose). The README's
 test command runs them after the others, in one process (``-m serial``), and the rest
 on two workers (``-n 2 -m "not serial"``)."""
 
@@ -76,6 +78,19 @@ def paper_one_step(lab_simulator):
     from harmonic_gait.sim.simulation import plan_trajectory
 
     return plan_trajectory(load_preset("paper"), lab_simulator.robot, steps=1)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _end_the_checking_worker():
+    """End the online generator's shared checking worker with the session
+    (:func:`~harmonic_gait.realtime.online.end_checks`), as ``hgait stream`` does: at
+    idle priority on busy cores its own shutdown at exit would wait for a free CPU, and
+    a session that ends without exit handlers (a mutation-testing run's forked child)
+    would leave it behind."""
+    yield
+    from harmonic_gait.realtime.online import end_checks
+
+    end_checks()
 
 
 @pytest.fixture

@@ -56,9 +56,10 @@ def _run(gen: OnlineGenerator, on_tick=None, limit: int = 200_000) -> np.ndarray
     return np.asarray(rows)
 
 
-@pytest.mark.parametrize("steps", [0, 3])
-def test_frames_equal_batch_for_same_command_sequence(steps: int) -> None:
-    gait = load_preset("paper")
+@pytest.mark.parametrize(("steps", "turn"), [(0, 0.0), (3, 0.0), (3, 0.1)])
+def test_frames_equal_batch_for_same_command_sequence(steps: int, turn: float) -> None:
+    """...also of a turning gait, whose start and stop modules do not turn."""
+    gait = load_preset("paper").with_overrides({"turn_per_step": turn})
     gen = OnlineGenerator(gait, rate=100)
     gen.request("start")
 
@@ -75,6 +76,8 @@ def test_frames_equal_batch_for_same_command_sequence(steps: int) -> None:
     np.testing.assert_array_equal(rows[walking, 1], batch.module)
     np.testing.assert_array_equal(rows[walking, 2], batch.swing_side)
     assert len(gen.modules) == steps + 2
+    assert [m.heading for m in gen.modules] == [m.heading for m in walk.modules]
+    assert gen.modules[-1].heading == pytest.approx(steps * turn)
     # after the stop module it stands: feet side by side, module -1
     assert rows[-1, 1] == -1
 
@@ -336,3 +339,147 @@ def _alive(pid: int) -> bool:
             return stat.read().split(") ")[1][0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_start_and_stop_replies_and_a_stop_asked_before_the_walk_began() -> None:
+    """A stop asked before the first module cancels the start: the robot stands on, and a
+    later start walks. Once the walk has ended, a start is refused."""
+    gen = OnlineGenerator(load_preset("paper"), rate=20)
+    standing = gen.tick().pose.copy()
+    assert gen.request("start") == "start queued"
+    assert gen.request("stop") == "stop at the next module boundary"
+    for _ in range(5):
+        frame = gen.tick()
+        assert frame.module == -1
+        np.testing.assert_array_equal(frame.pose, standing)
+    assert gen.modules == [] and not gen.finished
+    assert gen.request("start") == "start queued"
+    assert gen.tick().module == 0
+    assert [m.kind for m in gen.modules] == ["start"]
+    gen.request("stop")
+    _run(gen)
+    assert gen.finished and [m.kind for m in gen.modules] == ["start", "stop"]
+    with pytest.raises(ConfigError) as refused:
+        gen.request("start")
+    assert str(refused.value) == "command: start = None: the walk has ended"
+
+
+def test_a_command_sent_while_standing_is_settled_by_the_ticks() -> None:
+    """Standing ticks do not move the module boundary: the trial of the start module
+    stays valid, and a tick picks its verdict up."""
+    gen = OnlineGenerator(load_preset("paper"), rate=20, checker=StepLimit())
+    with gen:
+        reply = gen.submit("step_length", 0.3)
+        deadline = time.monotonic() + 60.0
+        while not reply.done():
+            assert time.monotonic() < deadline, "no verdict"
+            assert gen.tick().module == -1
+            time.sleep(0.002)  # polling the reply, with a deadline
+        assert reply.result() == "step_length = 0.3 from the next module"
+        gen.request("start")
+        gen.tick()
+    assert gen.gait.gait.step_length == 0.3
+    assert gen.modules[0].kind == "start"
+
+
+def test_closing_refuses_the_commands_still_waiting(tmp_path: Path) -> None:
+    """The one under check and the one queued behind it both get their refusal."""
+    _, gen, first = _speed_asked_in_module_0(tmp_path)
+    second = gen.submit("step_length", 0.3)
+    try:
+        gen.close()
+        for reply, name, value in ((first, "speed", 0.1), (second, "step_length", 0.3)):
+            assert reply.done()
+            with pytest.raises(ConfigError) as refused:
+                reply.result()
+            assert str(refused.value) == f"command: {name} = {value}: not applied: the walk ended"
+        gen.close()  # idempotent
+    finally:
+        (tmp_path / "open").touch()  # the worker's check ends; it serves the next test
+    assert gen.gait.gait.speed == 0.08 and gen.gait.gait.step_length == 0.4
+
+
+def test_a_trial_plans_the_next_module_with_the_overrides_and_returns_refusals() -> None:
+    """``trial_module`` (what the worker runs): the module of the given kind planned
+    from the given state with the overrides, the checker called on it and the gait; a
+    steady module turns, a start module does not; refusals come back as text."""
+    from harmonic_gait.realtime.online import TrialVerdict, trial_module
+
+    gait = load_preset("paper")
+    state = plan_module(gait, WalkState.standing(gait), "start").end_state()
+    seen = []
+
+    def checker(module, candidate) -> None:
+        seen.append((module, candidate))
+
+    overrides = {"turn_per_step": 0.1, "speed": 0.1}
+    verdict = trial_module(checker, gait, overrides, state, "steady")
+    assert verdict.refusal == "" and verdict.gait is seen[0][1]
+    assert (verdict.gait.gait.speed, verdict.gait.gait.turn_per_step) == (0.1, 0.1)
+    trial_module(checker, gait, overrides, state, "start")
+    turned = gait.with_overrides(overrides)
+    for (module, _), kind, turn in zip(seen, ("steady", "start"), (0.1, 0.0), strict=True):
+        expected = plan_module(turned, state, kind, turn)
+        assert module.kind == kind and module.elements == expected.elements
+        assert module.heading == expected.heading
+    with pytest.raises(ConfigError) as bad:
+        gait.with_overrides({"speed": -0.1}, source="command")
+    assert trial_module(None, gait, {"speed": -0.1}, state, "steady") == TrialVerdict(
+        None, str(bad.value)
+    )
+    assert trial_module(StepLimit(), gait, {"step_length": 0.7}, state, "steady") == (
+        TrialVerdict(None, "ik: step_length = 0.7: beyond the legs")
+    )
+
+
+def test_the_ik_check_solves_the_module_at_its_rate(monkeypatch) -> None:
+    """``IKCheck`` solves the module's frames, from its start to its end at
+    ``check_rate`` (at least two), with the gait's k_h; an out-of-reach step raises."""
+    from harmonic_gait.exceptions import UnreachablePoseError
+    from harmonic_gait.realtime import online
+    from harmonic_gait.robot.robotfile import load_robot
+
+    gait = load_preset("paper")
+    module = plan_module(gait, WalkState.standing(gait), "start")
+    check = IKCheck(load_robot().path, check_rate=4.0)
+    check(module, gait)  # reachable: no error
+    far = gait.with_overrides({"step_length": 1.2})
+    with pytest.raises(UnreachablePoseError):
+        check(plan_module(far, WalkState.standing(far), "start"), far)
+    solved = []
+
+    class Recorder:
+        def solve_frames(self, frames, k_h) -> None:
+            solved.append((np.asarray(frames.t).copy(), k_h))
+
+    monkeypatch.setattr(online, "_checking_ik", lambda path: Recorder())
+    for rate, n in ((4.0, int(module.duration * 4.0) + 1), (0.01, 2)):
+        IKCheck(Path("unused.toml"), check_rate=rate)(module, gait)
+        t, k_h = solved[-1]
+        np.testing.assert_allclose(t, module.t_start + np.linspace(0.0, module.duration, n))
+        assert k_h == gait.gait.k_h
+
+
+def test_end_checks_ends_a_worker_in_the_middle_of_a_check(tmp_path: Path) -> None:
+    """A check that would not end by itself (its gate stays shut) does not hold up
+    ``end_checks``: the worker is terminated, not waited for, and the command's reply
+    is the broken worker's error."""
+    import threading
+    from concurrent.futures.process import BrokenProcessPool
+
+    from harmonic_gait.realtime import online
+
+    _, gen, reply = _speed_asked_in_module_0(tmp_path)
+    pids = list(online._shared_executor()._processes)
+    ender = threading.Thread(target=online.end_checks, daemon=True)
+    ender.start()
+    ender.join(30.0)
+    try:
+        assert not ender.is_alive(), "end_checks waited for the check"
+        _wait_for(lambda: not _alive(pids[0]), "the worker to end")
+        # the client still gets an answer: the executor's error, its worker gone
+        with pytest.raises(BrokenProcessPool):
+            gen.await_reply(reply, timeout=30.0)
+    finally:
+        (tmp_path / "open").touch()
+        gen.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import socket
 import threading
 from collections.abc import Callable
@@ -20,6 +21,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.realtime.asrobot import RobotPlayStats, SimulatedRobot
 from harmonic_gait.realtime.protocol import SensorDatagram, decode_sensors, encode_frame
 from harmonic_gait.robot.robotfile import load_robot
@@ -170,8 +172,8 @@ def _slewed(start: np.ndarray, targets: list[np.ndarray], switch: list[int], n: 
 def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     sim: Simulator, tmp_path: Path
 ) -> None:
-    """Frames: the first is applied before the clock starts; a malformed datagram and a
-    frame without joints are counted bad (the last one's message kept), a frame older by
+    """Frames: the first is applied before the clock starts; a malformed datagram, one
+    longer than a frame and a frame without joints are counted bad (the last one's message kept), a frame older by
     ``seq`` than one applied is ignored, a newer one becomes the target; silence ends
     the run. Sensors: one datagram every 4 steps, numbered from 0, stamped 4 ms apart,
     carrying the seq of the frame applied by then, and what the robot's sensors read
@@ -191,6 +193,7 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
             ctl.send(address, encode_frame(0, 5.0, -1, 1, POSE, a))
             ctl.collect(lambda: len(ctl.received) >= 3)
             ctl.send(address, b"HGFX" + bytes(220))  # bad magic
+            ctl.send(address, encode_frame(3, 5.1, -1, 1, POSE, b) + bytes(76))  # too long
             ctl.send(address, encode_frame(1, 5.1, -1, 1, POSE))  # no joints
             ctl.send(address, encode_frame(0, 5.1, -1, 1, POSE, b))  # old
             ctl.send(address, encode_frame(5, 5.2, 0, -1, POSE, b))
@@ -201,8 +204,9 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
         ctl.close()
     n = recording.ctrl.shape[0]
     assert stats.steps == n == recording.states.shape[0] == recording.sensordata.shape[0]
-    assert (stats.frames_received, stats.frames_applied) == (5, 2)
-    assert (stats.frames_bad, stats.frames_old) == (2, 1)
+    assert (stats.frames_received, stats.frames_applied) == (6, 2)
+    assert (stats.frames_bad, stats.frames_old) == (3, 1)
+    assert player.realtime_active is False  # SCHED_FIFO only when asked
     assert stats.last_error == "frame seq 1 has no joints (stream --joints)"
     assert stats.walk_start_s == 5.2
     assert stats.sensors_sent == -(-n // EVERY) and stats.send_errors == 0
@@ -254,7 +258,7 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     saved = json.loads(stats.save(tmp_path / "as_robot.json").read_text())
     assert saved == dataclasses.asdict(stats)
     assert stats.summary() == (
-        f"frames_received=5 frames_applied=2 frames_bad=2 frames_old=1 "
+        f"frames_received=6 frames_applied=2 frames_bad=3 frames_old=1 "
         f"sensors_sent={len(got)} send_errors=0 steps={n} late_steps={stats.late_steps} "
         f"lateness_max_us={stats.lateness_max_s * 1e6:.1f} walk_start_s=5.200 "
         f"last_error='frame seq 1 has no joints (stream --joints)'"
@@ -329,3 +333,44 @@ def test_sensor_datagrams_nobody_receives_are_counted_and_the_robot_plays_on(
         ctl.close()
     assert stats.sensors_sent == -(-stats.steps // EVERY) > 10
     assert 1 <= stats.send_errors < stats.sensors_sent
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"sensor_rate": 0.0}, "sensor_rate = 0.0: in (0, 1000] Hz (one per time step)"),
+        ({"sensor_rate": 1001.0}, "sensor_rate = 1001.0: in (0, 1000] Hz (one per time step)"),
+        ({"sensor_rate": math.nan}, "sensor_rate = nan: in (0, 1000] Hz (one per time step)"),
+        ({"first_frame_timeout": 0.0}, "first_frame_timeout = 0.0: > 0 s"),
+        ({"idle_timeout": -1.0}, "idle_timeout = -1.0: > 0 s"),
+        ({"duration": math.inf}, "duration = inf: > 0 s"),
+        ({"listen": ("127.0.0.1", 70000)}, "listen = 70000: an integer port in 0-65535"),
+        ({"sensors_to": ("127.0.0.1", 0)}, "sensors_to = 0: an integer port in 1-65535"),
+        ({"listen": ("no.such.host.invalid", 0)}, "listen = 'no.such.host.invalid': not a known"),
+        (
+            {"sensors_to": ("no.such.host.invalid", 9)},
+            "sensors_to = 'no.such.host.invalid': not a",
+        ),
+    ],
+)
+def test_bad_settings_name_their_field_value_and_what_is_allowed(
+    sim: Simulator, settings: dict[str, Any], message: str
+) -> None:
+    """At 1 ms steps the sensors can send at most 1000 datagrams a second."""
+    kwargs: dict[str, Any] = {"listen": ("127.0.0.1", 0), "sensors_to": ("127.0.0.1", 9)}
+    with pytest.raises(ConfigError) as caught:
+        SimulatedRobot(sim, standing_trajectory(sim.robot, 0.1), **{**kwargs, **settings})
+    assert str(caught.value).startswith(f"<library call>: {message}")
+
+
+@pytest.mark.parametrize(("rate", "every"), [(1000.0, 1), (300.0, 3), (100.0, 10), (0.4, 2500)])
+def test_a_sensor_rate_is_a_whole_number_of_steps(sim: Simulator, rate: float, every: int) -> None:
+    with SimulatedRobot(
+        sim,
+        standing_trajectory(sim.robot, 0.1),
+        listen=("127.0.0.1", 0),
+        sensors_to=("127.0.0.1", 9),
+        sensor_rate=rate,
+    ) as player:
+        assert player.sensor_every == every
+        assert player.duration is None and player.realtime is False

@@ -371,9 +371,8 @@ class OnlineGenerator:
 
         The shared worker process stays for the next generator.
         """
-        if self._trial is not None:
+        if self._trial is not None:  # its job is still the first waiting one
             self._trial.verdict.cancel()
-            self._jobs.appendleft(self._trial.job)
             self._trial = None
         while self._jobs:
             job = self._jobs.popleft()
