@@ -187,7 +187,7 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     b[9] += 0.01
     ctl = _Controller()
     try:
-        with _player(sim, ctl.port, idle_timeout=0.3) as player:
+        with _player(sim, ctl.port, idle_timeout=3.0) as player:
             address = player.address
             thread, box = _in_thread(player)
             ctl.send(address, encode_frame(0, 5.0, -1, 1, POSE, a))
