@@ -374,3 +374,69 @@ def test_a_sensor_rate_is_a_whole_number_of_steps(sim: Simulator, rate: float, e
     ) as player:
         assert player.sensor_every == every
         assert player.duration is None and player.realtime is False
+
+
+def test_play_robot_measures_what_the_streamer_made_it_walk(sim: Simulator, monkeypatch) -> None:
+    """``play_robot`` (``hgait simulate --as-robot``): it plans the streamed walk, says
+    where it listens once the robot stands, plays the frames the test sends (the plan's
+    first 0.3 s, each sent once the robot has applied the one before), ends when they
+    stop, and measures the run as a batch simulation does."""
+    from harmonic_gait.gait.gaitfile import load_preset
+    from harmonic_gait.realtime import asrobot
+    from harmonic_gait.sim.simulation import plan_trajectory
+
+    gait = load_preset("paper").with_overrides({"steps": 0})
+    planned = plan_trajectory(gait, sim.robot)
+    traj, frames = planned.trajectory, planned.frames
+    where: list[tuple[str, int]] = []
+    listening = threading.Event()
+
+    def ready(address: tuple[str, int]) -> None:
+        where.append(address)
+        listening.set()
+
+    ctl = _Controller()
+    box: dict[str, Any] = {}
+
+    def play() -> None:
+        try:
+            box["result"] = asrobot.play_robot(
+                gait,
+                sim,
+                listen=("127.0.0.1", 0),
+                sensors_to=("127.0.0.1", ctl.port),
+                sensor_rate=SENSOR_RATE,
+                first_frame_timeout=WAIT,
+                idle_timeout=0.5,
+                ready=ready,
+            )
+        except BaseException as exc:
+            box["error"] = exc
+
+    thread = threading.Thread(target=play, daemon=True)
+    thread.start()
+    try:
+        assert listening.wait(WAIT), "play_robot never said where it listens"
+        sent = 31  # 0.3 s of frames at the plan's 100 Hz
+        for k in range(sent):
+            module = int(frames.module[k])
+            side = int(frames.swing_side[k])
+            ctl.send(
+                where[0], encode_frame(k, float(traj.t[k]), module, side, POSE, traj.joints[k])
+            )
+            ctl.collect(lambda k=k: bool(ctl.received) and ctl.received[-1].frame_seq == k)
+        played = _joined(thread, box)
+    finally:
+        ctl.close()
+    assert len(where) == 1 and where[0][0] == "127.0.0.1"
+    np.testing.assert_array_equal(played.planned.trajectory.joints, traj.joints)
+    stats, summary = played.stats, played.result.summary()
+    assert (stats.frames_applied, stats.frames_bad, stats.walk_start_s) == (sent, 0, 0.0)
+    assert summary["gait"] == "paper" and summary["fell"] is False
+    assert summary["simulated_s"] == pytest.approx(stats.steps * sim.config.timestep, abs=0.01)
+    assert len(played.result.series) == stats.steps
+    # a bad sensor rate is refused before the walk is planned
+    monkeypatch.setattr(asrobot, "plan_trajectory", lambda *a, **k: pytest.fail("planned"))
+    with pytest.raises(ConfigError, match=r"sensor_rate = 5000\.0: in \(0, 1000\] Hz"):
+        asrobot.play_robot(gait, sim, listen=("127.0.0.1", 0), sensors_to=("127.0.0.1", 9),
+                           sensor_rate=5000.0)  # fmt: skip
