@@ -286,3 +286,176 @@ def test_robustness_refuses_bad_arguments_before_any_work(kwargs, message) -> No
     with pytest.raises(ConfigError) as caught:
         robustness(load_preset("paper"), **kwargs)
     assert str(caught.value).startswith(f"<library call>: {message}")
+
+
+def test_the_capture_problem_and_bounds_do_not_depend_on_the_walks_heading() -> None:
+    """The pendulum stands in the support sole's frame: the same walk heading 0.7 rad
+    gives the same DCM, swing foot, reach and bounds as heading 0 (the bounds within two
+    of their bisection tolerances)."""
+    from harmonic_gait.sim.robustness import (
+        CAPTURE_KEYS,
+        CAPTURE_TOLERANCE,
+        _prepare,
+        capture_bounds,
+        capture_problem,
+    )
+
+    settings = RobustnessSettings(steps=3)
+    got = []
+    for heading in (0.0, 0.7):
+        gait = load_preset("paper", {"heading": heading})
+        case = _prepare(gait, None, settings)
+        assert case.times.heading_single == pytest.approx(heading, abs=1e-12)
+        t0 = case.times.single_support - 0.5 * settings.push_duration
+        model, state = capture_problem(gait, case.frames, case.trajectory, case.robot, t0)
+        bounds = capture_bounds(
+            gait, case.frames, case.trajectory, case.robot, case.times, settings
+        )
+        got.append((model, state, bounds))
+    (m0, s0, b0), (m1, s1, b1) = got
+    np.testing.assert_allclose(s1.dcm, s0.dcm, atol=1e-9)
+    np.testing.assert_allclose(s1.swing, s0.swing, atol=1e-9)
+    assert s1.swing_yaw == pytest.approx(s0.swing_yaw, abs=1e-9)
+    assert s1.swing_side == s0.swing_side
+    for field in ("forward", "outer", "inner", "speed"):
+        assert getattr(m1.reach, field) == pytest.approx(getattr(m0.reach, field), abs=1e-9)
+    for key in CAPTURE_KEYS:
+        for d in DIRECTIONS:
+            assert b1[key][d] == pytest.approx(b0[key][d], abs=2 * CAPTURE_TOLERANCE)
+    assert b0["push_impulse_Ns"]["right"] > 2 * b0["push_impulse_no_step_Ns"]["right"]
+
+
+@pytest.mark.parametrize(("heading", "turn"), [(0.7, 0.0), (0.0, 0.1)])
+def test_the_pendulum_state_by_hand_with_the_com_moving(heading: float, turn: float) -> None:
+    """Early in the single supports of steady steps 2 and 3 (one per swing side), where
+    the CoM moves: the DCM c + v / omega and the swing sole turned into the support
+    sole's frame, the swing side, and the landing's yaw against the support's, which a
+    walk turning 0.1 rad a step makes 0.1 rad."""
+    from harmonic_gait.gait.frames import INDEX
+    from harmonic_gait.sim.robustness import _prepare, capture_problem
+
+    gait = load_preset("paper", {"heading": heading, "turn_per_step": turn})
+    case = _prepare(gait, None, RobustnessSettings(steps=3))
+    f = case.frames
+    sides = []
+    for module in case.walk.steady[1:3]:
+        first = int(np.flatnonzero((f.module == module.index) & f.single_support)[0])
+        t = float(f.t[first]) + 0.1
+        _, state = capture_problem(gait, f, case.trajectory, case.robot, t)
+        i = int(np.searchsorted(f.t, t, side="right") - 1)
+        yaw = f.support[i, 5]
+        back = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+        com = [np.interp(t, f.t, f.pose[:, INDEX[c]]) for c in ("com_x", "com_y")]
+        vel = np.array([np.interp(t, f.t, f.velocity[:, INDEX[c]]) for c in ("com_x", "com_y")])
+        assert np.abs(vel).max() > 0.02  # the CoM moves here [m/s]
+        omega = math.sqrt(9.81 / 1.2)
+        np.testing.assert_allclose(
+            state.dcm, back @ (np.array(com) + vel / omega - f.support[i, :2]), atol=1e-9
+        )
+        np.testing.assert_allclose(
+            state.swing, back @ (f.swing_foot[i, :2] - f.support[i, :2]), atol=1e-9
+        )
+        assert state.swing_side == f.swing_side[i]
+        assert state.swing_yaw == pytest.approx(turn, abs=1e-9)
+        sides.append(state.swing_side)
+    assert sorted(sides) == [-1, 1]
+
+
+def test_each_search_runs_from_its_safe_value_to_its_bound() -> None:
+    from harmonic_gait.sim.robustness import searches
+
+    s = RobustnessSettings(
+        impulse_max=90.0, impulse_tolerance=1.5, slope_max=8.0, slope_tolerance=0.5,
+        scale_min=0.4, scale_max=3.0, scale_tolerance=0.05,
+    )  # fmt: skip
+    got = [(x.part, x.key, x.safe, x.bound, x.tolerance) for x in searches(s)]
+    pushes = [
+        (part, d, 0.0, 90.0, 1.5)
+        for part in ("push_impulse_Ns", "push_impulse_double_support_Ns")
+        for d in DIRECTIONS
+    ]
+    assert got == [
+        *pushes,
+        ("slope_deg", "up", 0.0, 8.0, 0.5),
+        ("slope_deg", "down", 0.0, 8.0, 0.5),
+        ("mass_scale", "min", 1.0, 0.4, 0.05),
+        ("mass_scale", "max", 1.0, 3.0, 0.05),
+        ("drive_scale", "min", 1.0, 0.4, 0.05),
+        ("drive_scale", "max", 1.0, 3.0, 0.05),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("safe", "bound", "tolerance", "limit", "tried"),
+    [
+        # survived to the bound: the scan's five points, no more
+        (0.0, 150.0, 2.0, math.inf, [9.375, 18.75, 37.5, 75.0, 150.0]),
+        # points nearer the safe value than the tolerance are skipped (1.1875, 1.375)
+        (1.0, 4.0, 0.5, math.inf, [1.75, 2.5, 4.0]),
+        # a point exactly one tolerance away is tried
+        (0.0, 16.0, 1.0, math.inf, [1.0, 2.0, 4.0, 8.0, 16.0]),
+        # the bound itself is tried even when nearer than the tolerance
+        (0.0, 0.5, 1.0, math.inf, [0.5]),
+        # the scan fails at 4, the bracket [2, 4] is halved until it is 0.5 wide: 3, 2.5
+        (0.0, 16.0, 0.5, 2.2, [1.0, 2.0, 4.0, 3.0, 2.5]),
+    ],
+)
+def test_the_bisection_tries_these_values(safe, bound, tolerance, limit, tried) -> None:
+    from harmonic_gait.sim.robustness import bisect_limit
+
+    calls: list[float] = []
+
+    def evaluate(x: float) -> Evaluation:
+        calls.append(x)
+        return Evaluation(x, x < limit)
+
+    b = bisect_limit(evaluate, safe, bound, tolerance)
+    assert calls == tried
+    assert [e.value for e in b.evaluations] == tried
+    if math.isinf(limit):
+        assert (b.value, b.failed) == (bound, None)
+    else:
+        assert (b.value, b.failed) == (2.0, 2.5)
+
+
+def test_the_bisection_needs_a_tolerance_above_zero() -> None:
+    from harmonic_gait.sim.robustness import bisect_limit
+
+    with pytest.raises(ConfigError) as caught:
+        bisect_limit(lambda x: Evaluation(x, True), 0.0, 1.0, 0.0)
+    assert str(caught.value) == "<library call>: tolerance = 0.0: > 0"
+
+
+def test_a_report_of_the_stabilised_mode_alone_and_its_capture_table(tmp_path) -> None:
+    """The open loop not run, the stabilised part still written; the capture table with
+    its heading, and "n/a" for a share of a zero bound and for a mode without pushes."""
+    part = {key: {sub: Bisection(10.0, 12.0, ()) for sub in subs} for key, subs in PARTS.items()}
+    report = _report(
+        parts={"open_loop": None, "stabilised": part},
+        nominal={"stabilised": Evaluation(0.0, True)},
+        missing={"open_loop": "not asked for"},
+        capture_bound={
+            "push_impulse_Ns": dict.fromkeys(DIRECTIONS, 40.0),
+            "push_impulse_no_step_Ns": {**dict.fromkeys(DIRECTIONS, 20.0), "left": 0.0},
+        },
+    )
+    got = report.as_json()
+    assert got["open_loop"] is None and got["stabilised"]["slope_deg"]["down"] == 10.0
+    assert set(report.cases()["searches"]) == {"stabilised"}
+    lines = report.markdown().splitlines()
+    start = lines.index(
+        "| push, single support | bound, one step [N s] | bound, no step [N s] | "
+        "open_loop | stabilised |"
+    )
+    assert lines[start - 2].startswith("The pendulum's capture bounds on the single-support")
+    assert lines[start + 1 : start + 6] == [
+        "|---|---|---|---|---|",
+        "| forward | 40 | 20 | n/a | 10 (25% / 50%) |",
+        "| backward | 40 | 20 | n/a | 10 (25% / 50%) |",
+        "| left | 40 | 0 | n/a | 10 (25% / n/a) |",
+        "| right | 40 | 20 | n/a | 10 (25% / 50%) |",
+    ]
+    assert lines[start + 6] == ""
+    paths = report.save(tmp_path)
+    assert paths[0].read_text() == json.dumps(got, indent=2)
+    assert paths[1].read_text() == json.dumps(report.cases(), indent=2)
