@@ -459,3 +459,13 @@ def test_a_report_of_the_stabilised_mode_alone_and_its_capture_table(tmp_path) -
     paths = report.save(tmp_path)
     assert paths[0].read_text() == json.dumps(got, indent=2)
     assert paths[1].read_text() == json.dumps(report.cases(), indent=2)
+
+
+def test_the_capture_problem_is_posed_in_single_support_only() -> None:
+    from harmonic_gait.sim.robustness import _prepare, capture_problem
+
+    gait = load_preset("paper")
+    case = _prepare(gait, None, RobustnessSettings(steps=3))
+    with pytest.raises(ConfigError) as caught:
+        capture_problem(gait, case.frames, case.trajectory, case.robot, 0.5)  # standing
+    assert str(caught.value) == "<library call>: t = 0.5: a time in single support"
