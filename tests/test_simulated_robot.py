@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.realtime.asrobot import RobotPlayStats, SimulatedRobot
 from harmonic_gait.realtime.protocol import SensorDatagram, decode_sensors, encode_frame
 from harmonic_gait.robot.robotfile import load_robot
@@ -158,15 +158,18 @@ def _assert_same_physics(sim: Simulator, replay: np.ndarray, states: np.ndarray)
     np.testing.assert_allclose(replay[:, time_col], states[:, time_col], atol=1e-9)
 
 
-def _slewed(start: np.ndarray, targets: list[np.ndarray], switch: list[int], n: int, du: float):
+def _slewed(
+    start: np.ndarray, targets: list[np.ndarray], switch: list[int], n: int, du: float
+) -> tuple[np.ndarray, int]:
     """Commands moved toward ``targets[i]`` from step ``switch[i]`` on, at most ``du`` per
-    step and joint."""
-    c, rows = start.copy(), np.empty((n, start.size))
+    step and joint, and the number of steps where that limit acted."""
+    c, rows, limited = start.copy(), np.empty((n, start.size)), 0
     for k in range(n):
         target = targets[sum(1 for s in switch if s <= k) - 1]
+        limited += bool(np.any(np.abs(target - c) > du))
         c = c + np.clip(target - c, -du, du)
         rows[k] = c
-    return rows
+    return rows, limited
 
 
 def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
@@ -214,10 +217,11 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     # the commands: from the standing pose toward a, then toward b from one step on
     du = sim.config.drive.velocity_limit * sim.config.timestep
     legs = recording.ctrl[:, : len(standing)]
-    switch = int(
-        np.flatnonzero(np.any(np.abs(legs - _slewed(standing, [a], [0], n, du)) > 0, 1))[0]
-    )
-    np.testing.assert_array_equal(legs, _slewed(standing, [a, b], [0, switch], n, du))
+    toward_a, _ = _slewed(standing, [a], [0], n, du)
+    switch = int(np.flatnonzero(np.any(np.abs(legs - toward_a) > 0, 1))[0])
+    expected, limited = _slewed(standing, [a, b], [0, switch], n, du)
+    np.testing.assert_array_equal(legs, expected)
+    assert recording.velocity_limit_hits == limited >= 6 + 4  # 20, 15 mrad at 3 mrad a step
     np.testing.assert_array_equal(legs[-1], b)
     # the recording's clock is walk time: from -0.2 s (the first frame's 5.0 s) on
     t = recording.states[:, sim.time_slice][:, 0]
@@ -270,12 +274,13 @@ def test_the_planned_duration_ends_the_run_and_pushes_act_on_the_walk_clock(
 ) -> None:
     """A first frame that walks (module 0) starts the walk clock with the robot's: the
     run ends once the planned 1.2 s are simulated (more than one block of the
-    recording), the push acts on exactly the steps of its window of walk time, and the
-    progress is reported at its start and then 0.5 s after the last report."""
+    recording), the push acts on exactly the steps of its window of walk time, the
+    progress is reported at its start and then 0.5 s after the last report, and the
+    sensor model's latency delays the datagrams' contents."""
     robot = sim.robot
     standing = robot.joints_of(robot.nominal_qpos)
     push = Push(t=0.5, fx=400.0, fy=-300.0, duration=0.02)
-    options = SimOptions(perturbations=Perturbations(pushes=(push,)))
+    options = SimOptions(perturbations=Perturbations(pushes=(push,)), sensor_latency=2)
     calls: list[tuple[float, float]] = []
     ctl = _Controller()
     try:
@@ -290,6 +295,13 @@ def test_the_planned_duration_ends_the_run_and_pushes_act_on_the_walk_clock(
     assert 1.2 - 1e-9 <= n * dt <= 1.2 + dt + 1e-9
     assert stats.walk_start_s == 2.0 and stats.frames_applied == 1
     assert [s.frame_seq for s in ctl.received] == [0] * stats.sensors_sent
+    # two datagrams late: each carries the leg angles before the step of the one two
+    # before it (the first ones the first's)
+    before = np.concatenate([recording.state0[None], recording.states[:-1]])
+    d = mujoco.MjData(sim.model)
+    for i, s in enumerate(ctl.received):
+        mujoco.mj_setState(sim.model, d, before[EVERY * max(i - 2, 0)], sim.state_spec)
+        np.testing.assert_array_equal(s.reading.joints, d.qpos[robot.qpos_adr])
     assert [d for _, d in calls] == [1.2] * 3
     times = [t for t, _ in calls]
     assert times[0] == 0.0  # then the first step at least 0.5 s after the last call
@@ -440,3 +452,14 @@ def test_play_robot_measures_what_the_streamer_made_it_walk(sim: Simulator, monk
     with pytest.raises(ConfigError, match=r"sensor_rate = 5000\.0: in \(0, 1000\] Hz"):
         asrobot.play_robot(gait, sim, listen=("127.0.0.1", 0), sensors_to=("127.0.0.1", 9),
                            sensor_rate=5000.0)  # fmt: skip
+
+
+def test_a_closed_robot_cannot_run(sim: Simulator) -> None:
+    player = _player(sim, 9)
+    player.close()
+    player.close()  # idempotent
+    with pytest.raises(HarmonicGaitError) as caught:
+        player.run()
+    assert str(caught.value) == "SimulatedRobot.run() after close(): create a new one"
+    with pytest.raises(HarmonicGaitError, match="SimulatedRobot is closed"):
+        _ = player.address
