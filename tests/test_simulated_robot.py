@@ -11,8 +11,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import socket
 import threading
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -463,3 +465,68 @@ def test_a_closed_robot_cannot_run(sim: Simulator) -> None:
     assert str(caught.value) == "SimulatedRobot.run() after close(): create a new one"
     with pytest.raises(HarmonicGaitError, match="SimulatedRobot is closed"):
         _ = player.address
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_FIFO"), reason="SCHED_FIFO is POSIX's")
+def test_a_realtime_robot_plays_under_sched_fifo_where_allowed_and_restores_the_policy(
+    sim: Simulator, monkeypatch
+) -> None:
+    """With ``realtime`` the loop runs under ``SCHED_FIFO`` at priority 10 where the
+    process may switch to it (root, ``CAP_SYS_NICE``); elsewhere it warns and plays at
+    normal priority. Either way the thread's own policy is back once the run ends."""
+    from harmonic_gait.realtime import asrobot
+
+    allowed: list[bool] = []
+
+    def probe() -> None:  # may a thread of this process switch to SCHED_FIFO?
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except OSError:
+            allowed.append(False)
+        else:
+            allowed.append(True)
+            os.sched_setscheduler(0, *before)
+
+    prober = threading.Thread(target=probe)
+    prober.start()
+    prober.join(WAIT)
+    policies: list[tuple[int, int]] = []
+    play = asrobot._PlayLoop.run
+
+    def probed(self, progress):  # the policy the loop runs under
+        policies.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+        return play(self, progress)
+
+    monkeypatch.setattr(asrobot._PlayLoop, "run", probed)
+    standing = sim.robot.joints_of(sim.robot.nominal_qpos)
+    box: dict[str, Any] = {}
+    ctl = _Controller()
+    try:
+        with _player(sim, ctl.port, duration=0.05, realtime=True) as player:
+
+            def run() -> None:
+                own = os.sched_getscheduler(0)
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    try:
+                        box["result"] = player.run()
+                    except BaseException as exc:
+                        box["error"] = exc
+                box["restored"] = os.sched_getscheduler(0) == own
+                box["warnings"] = [str(w.message) for w in caught]
+
+            thread = threading.Thread(target=run, daemon=True)
+            thread.start()
+            ctl.send(player.address, encode_frame(0, 0.0, 0, 1, POSE, standing))
+            _joined(thread, box)
+            active = player.realtime_active
+    finally:
+        ctl.close()
+    assert box["restored"] is True
+    if allowed == [True]:
+        assert policies == [(os.SCHED_FIFO, asrobot.REALTIME_PRIORITY)] and active is True
+        assert not [w for w in box["warnings"] if "SCHED_FIFO" in w]
+    else:
+        assert policies[0][0] != os.SCHED_FIFO and active is False
+        assert any("SCHED_FIFO refused" in w for w in box["warnings"])
