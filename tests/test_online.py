@@ -370,11 +370,12 @@ def test_a_command_sent_while_standing_is_settled_by_the_ticks() -> None:
     gen = OnlineGenerator(load_preset("paper"), rate=20, checker=StepLimit())
     with gen:
         reply = gen.submit("step_length", 0.3)
-        deadline = time.monotonic() + 60.0
-        while not reply.done():
-            assert time.monotonic() < deadline, "no verdict"
+
+        def settled_by_a_standing_tick() -> bool:
             assert gen.tick().module == -1
-            time.sleep(0.002)  # polling the reply, with a deadline
+            return reply.done()
+
+        _wait_for(settled_by_a_standing_tick, "the verdict", timeout=60.0)
         assert reply.result() == "step_length = 0.3 from the next module"
         gen.request("start")
         gen.tick()

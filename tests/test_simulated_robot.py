@@ -26,7 +26,6 @@ import pytest
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.realtime.asrobot import RobotPlayStats, SimulatedRobot
 from harmonic_gait.realtime.protocol import SensorDatagram, decode_sensors, encode_frame
-from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.perturbations import Perturbations, Push
 from harmonic_gait.sim.simulation import SimOptions, Simulator, standing_trajectory
 
@@ -37,9 +36,10 @@ WAIT = 60.0
 """Longest wait for a datagram the robot must send [s]: generous for a busy machine."""
 
 
-@pytest.fixture(scope="module")
-def sim() -> Simulator:
-    return Simulator(load_robot(None))
+@pytest.fixture
+def sim(lab_simulator: Simulator) -> Simulator:
+    """The session's laboratory biped (``tests/conftest.py``)."""
+    return lab_simulator
 
 
 class _Controller:
@@ -89,25 +89,26 @@ class _Controller:
 
 def _player(sim: Simulator, sensor_port: int, **settings: Any) -> SimulatedRobot:
     """The standing robot on a free loopback port, sending to ``sensor_port`` at
-    :data:`SENSOR_RATE`, waiting up to :data:`WAIT` for its first frame (and, unless
-    ``settings`` say otherwise, for the next)."""
-    settings = {"first_frame_timeout": WAIT, "idle_timeout": WAIT, **settings}
-    return SimulatedRobot(
-        sim,
-        standing_trajectory(sim.robot, 0.1),
-        listen=("127.0.0.1", 0),
-        sensors_to=("127.0.0.1", sensor_port),
-        sensor_rate=SENSOR_RATE,
+    :data:`SENSOR_RATE`, waiting up to :data:`WAIT` for its first frame and for the
+    next, unless ``settings`` say otherwise."""
+    settings = {
+        "listen": ("127.0.0.1", 0),
+        "sensors_to": ("127.0.0.1", sensor_port),
+        "sensor_rate": SENSOR_RATE,
+        "first_frame_timeout": WAIT,
+        "idle_timeout": WAIT,
         **settings,
-    )
+    }
+    return SimulatedRobot(sim, standing_trajectory(sim.robot, 0.1), **settings)
 
 
-def _in_thread(robot: SimulatedRobot, **kwargs: Any) -> tuple[threading.Thread, dict[str, Any]]:
+def _in_thread(work: Callable[[], Any]) -> tuple[threading.Thread, dict[str, Any]]:
+    """``work()`` started in a thread; its result (or error) lands in the box."""
     box: dict[str, Any] = {}
 
     def run() -> None:
         try:
-            box["result"] = robot.run(**kwargs)
+            box["result"] = work()
         except BaseException as exc:  # re-raised by the test
             box["error"] = exc
 
@@ -122,6 +123,11 @@ def _joined(thread: threading.Thread, box: dict[str, Any]) -> Any:
     if "error" in box:
         raise box["error"]
     return box["result"]
+
+
+def _before_each_step(recording: Any) -> np.ndarray:
+    """The state before each step of ``recording`` (what its sensor rows read)."""
+    return np.concatenate([recording.state0[None], recording.states[:-1]])
 
 
 def _replay(
@@ -178,9 +184,9 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     sim: Simulator, tmp_path: Path
 ) -> None:
     """Frames: the first is applied before the clock starts; a malformed datagram, one
-    longer than a frame and a frame without joints are counted bad (the last one's message kept), a frame older by
-    ``seq`` than one applied is ignored, a newer one becomes the target; silence ends
-    the run. Sensors: one datagram every 4 steps, numbered from 0, stamped 4 ms apart,
+    longer than a frame and a frame without joints are counted bad (the last one's
+    message kept), a frame older by ``seq`` than one applied is ignored, a newer one
+    becomes the target; silence ends the run. Sensors: one datagram every 4 steps, numbered from 0, stamped 4 ms apart,
     carrying the seq of the frame applied by then, and what the robot's sensors read
     before that step: its F/T sensors turned to the ground's reaction, its base attitude
     and body-frame rate, its leg angles."""
@@ -194,7 +200,7 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     try:
         with _player(sim, ctl.port, idle_timeout=3.0) as player:
             address = player.address
-            thread, box = _in_thread(player)
+            thread, box = _in_thread(player.run)
             ctl.send(address, encode_frame(0, 5.0, -1, 1, POSE, a))
             ctl.collect(lambda: len(ctl.received) >= 3)
             ctl.send(address, b"HGFX" + bytes(220))  # bad magic
@@ -229,7 +235,7 @@ def test_the_robot_applies_fresh_frames_and_reports_what_its_sensors_read(
     t = recording.states[:, sim.time_slice][:, 0]
     assert recording.state0[sim.time_slice][0] == pytest.approx(-0.2, abs=1e-12)
     np.testing.assert_allclose(t, -0.2 + 1e-3 * np.arange(1, n + 1), atol=1e-9)
-    before = np.concatenate([recording.state0[None], recording.states[:-1]])
+    before = _before_each_step(recording)
     clock = recording.sensordata[:, sim.sensor_columns("hg_clock")][:, 0]
     np.testing.assert_allclose(clock, before[:, sim.time_slice][:, 0], atol=1e-12)
     replay = _replay(sim, recording, 5.2, lambda k: (0.0, 0.0))
@@ -287,7 +293,9 @@ def test_the_planned_duration_ends_the_run_and_pushes_act_on_the_walk_clock(
     ctl = _Controller()
     try:
         with _player(sim, ctl.port, duration=1.2, options=options) as player:
-            thread, box = _in_thread(player, progress=lambda t, d: calls.append((t, d)))
+            thread, box = _in_thread(
+                lambda: player.run(progress=lambda t, d: calls.append((t, d)))
+            )
             ctl.send(player.address, encode_frame(0, 2.0, 0, 1, POSE, standing))
             recording, stats = _joined(thread, box)
             ctl.collect(lambda: len(ctl.received) == stats.sensors_sent)
@@ -299,7 +307,7 @@ def test_the_planned_duration_ends_the_run_and_pushes_act_on_the_walk_clock(
     assert [s.frame_seq for s in ctl.received] == [0] * stats.sensors_sent
     # two datagrams late: each carries the leg angles before the step of the one two
     # before it (the first ones the first's)
-    before = np.concatenate([recording.state0[None], recording.states[:-1]])
+    before = _before_each_step(recording)
     d = mujoco.MjData(sim.model)
     for i, s in enumerate(ctl.received):
         mujoco.mj_setState(sim.model, d, before[EVERY * max(i - 2, 0)], sim.state_spec)
@@ -340,7 +348,7 @@ def test_sensor_datagrams_nobody_receives_are_counted_and_the_robot_plays_on(
     ctl = _Controller()
     try:
         with _player(sim, closed_port, duration=0.2) as player:
-            thread, box = _in_thread(player)
+            thread, box = _in_thread(player.run)
             ctl.send(player.address, encode_frame(0, 0.0, 0, 1, POSE, standing))
             _, stats = _joined(thread, box)
     finally:
@@ -371,21 +379,14 @@ def test_bad_settings_name_their_field_value_and_what_is_allowed(
     sim: Simulator, settings: dict[str, Any], message: str
 ) -> None:
     """At 1 ms steps the sensors can send at most 1000 datagrams a second."""
-    kwargs: dict[str, Any] = {"listen": ("127.0.0.1", 0), "sensors_to": ("127.0.0.1", 9)}
     with pytest.raises(ConfigError) as caught:
-        SimulatedRobot(sim, standing_trajectory(sim.robot, 0.1), **{**kwargs, **settings})
+        _player(sim, 9, **settings)
     assert str(caught.value).startswith(f"<library call>: {message}")
 
 
 @pytest.mark.parametrize(("rate", "every"), [(1000.0, 1), (300.0, 3), (100.0, 10), (0.4, 2500)])
 def test_a_sensor_rate_is_a_whole_number_of_steps(sim: Simulator, rate: float, every: int) -> None:
-    with SimulatedRobot(
-        sim,
-        standing_trajectory(sim.robot, 0.1),
-        listen=("127.0.0.1", 0),
-        sensors_to=("127.0.0.1", 9),
-        sensor_rate=rate,
-    ) as player:
+    with _player(sim, 9, sensor_rate=rate) as player:
         assert player.sensor_every == every
         assert player.duration is None and player.realtime is False
 
@@ -410,25 +411,18 @@ def test_play_robot_measures_what_the_streamer_made_it_walk(sim: Simulator, monk
         listening.set()
 
     ctl = _Controller()
-    box: dict[str, Any] = {}
-
-    def play() -> None:
-        try:
-            box["result"] = asrobot.play_robot(
-                gait,
-                sim,
-                listen=("127.0.0.1", 0),
-                sensors_to=("127.0.0.1", ctl.port),
-                sensor_rate=SENSOR_RATE,
-                first_frame_timeout=WAIT,
-                idle_timeout=0.5,
-                ready=ready,
-            )
-        except BaseException as exc:
-            box["error"] = exc
-
-    thread = threading.Thread(target=play, daemon=True)
-    thread.start()
+    thread, box = _in_thread(
+        lambda: asrobot.play_robot(
+            gait,
+            sim,
+            listen=("127.0.0.1", 0),
+            sensors_to=("127.0.0.1", ctl.port),
+            sensor_rate=SENSOR_RATE,
+            first_frame_timeout=WAIT,
+            idle_timeout=0.5,
+            ready=ready,
+        )
+    )
     try:
         assert listening.wait(WAIT), "play_robot never said where it listens"
         sent = 31  # 0.3 s of frames at the plan's 100 Hz
@@ -500,33 +494,31 @@ def test_a_realtime_robot_plays_under_sched_fifo_where_allowed_and_restores_the_
 
     monkeypatch.setattr(asrobot._PlayLoop, "run", probed)
     standing = sim.robot.joints_of(sim.robot.nominal_qpos)
-    box: dict[str, Any] = {}
+    seen: dict[str, Any] = {}
     ctl = _Controller()
     try:
         with _player(sim, ctl.port, duration=0.05, realtime=True) as player:
 
-            def run() -> None:
+            def run() -> Any:
                 own = os.sched_getscheduler(0)
-                with warnings.catch_warnings(record=True) as caught:
-                    warnings.simplefilter("always")
-                    try:
-                        box["result"] = player.run()
-                    except BaseException as exc:
-                        box["error"] = exc
-                box["restored"] = os.sched_getscheduler(0) == own
-                box["warnings"] = [str(w.message) for w in caught]
+                try:
+                    with warnings.catch_warnings(record=True) as caught:
+                        warnings.simplefilter("always")
+                        return player.run()
+                finally:
+                    seen["restored"] = os.sched_getscheduler(0) == own
+                    seen["warnings"] = [str(w.message) for w in caught]
 
-            thread = threading.Thread(target=run, daemon=True)
-            thread.start()
+            thread, box = _in_thread(run)
             ctl.send(player.address, encode_frame(0, 0.0, 0, 1, POSE, standing))
             _joined(thread, box)
             active = player.realtime_active
     finally:
         ctl.close()
-    assert box["restored"] is True
+    assert seen["restored"] is True
     if allowed == [True]:
         assert policies == [(os.SCHED_FIFO, asrobot.REALTIME_PRIORITY)] and active is True
-        assert not [w for w in box["warnings"] if "SCHED_FIFO" in w]
+        assert not [w for w in seen["warnings"] if "SCHED_FIFO" in w]
     else:
         assert policies[0][0] != os.SCHED_FIFO and active is False
-        assert any("SCHED_FIFO refused" in w for w in box["warnings"])
+        assert any("SCHED_FIFO refused" in w for w in seen["warnings"])
