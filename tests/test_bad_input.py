@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import errno
 import functools
+import math
 import os
 import re
 import shlex
@@ -22,6 +23,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harmonic_gait.cli import describe_os_error, main
@@ -34,7 +36,7 @@ from harmonic_gait.commands.common import (
     positive_float,
     positive_int,
 )
-from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.exceptions import ConfigError, check_seconds
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.io import check_output_file, check_output_folder
 from harmonic_gait.robot.robotfile import ROBOTS_DIR
@@ -611,6 +613,24 @@ def test_number_types_at_their_bounds() -> None:
     for text in ("0", "-1", "nan", "inf", "fast"):
         with pytest.raises(argparse.ArgumentTypeError):
             positive_float(text)
+
+
+def test_a_time_must_be_finite_and_positive_and_says_so() -> None:
+    for value in (1e-9, 2, 0.5, np.float32(0.25), None):
+        check_seconds("f.toml", "t", value)  # None: not set
+    check_seconds("f.toml", "t", 0.0, allow_zero=True)
+    for value, allow_zero, allowed in [
+        (0.0, False, "a finite time > 0 s"),
+        (-1.0, False, "a finite time > 0 s"),
+        (math.inf, False, "a finite time > 0 s"),
+        (math.nan, True, "a finite time >= 0 s"),
+        (-1e-12, True, "a finite time >= 0 s"),
+        (math.inf, True, "a finite time >= 0 s"),
+        ("soon", False, "a finite time > 0 s"),
+    ]:
+        with pytest.raises(ConfigError) as err:
+            check_seconds("f.toml", "t", value, allow_zero=allow_zero)
+        assert str(err.value) == f"f.toml: t = {value!r}: {allowed}"
 
 
 def test_host_port_is_parsed_and_resolved() -> None:

@@ -181,22 +181,27 @@ def test_push_errors_name_the_source_field_value_and_what_is_allowed():
     # the value of a key is all that follows its first '=': "=1" is no number
     assert _error(Push.parse, "t==1,fx=2,fy=0") == ("--push", "push.t", "=1", "a finite number")
     # a range error of the parsed push names the source it came from
-    assert _error(Push.parse, "t=-1,fx=2,fy=0", "f") == ("f", "push.t", -1.0, ">= 0 s")
+    assert _error(Push.parse, "t=-1,fx=2,fy=0", "f") == (
+        "f",
+        "push.t",
+        -1.0,
+        "a finite time >= 0 s",
+    )
     assert _error(Push.parse, "t=1,fx=2,fy=0,duration=0", "f") == (
         "f",
         "push.duration",
         0.0,
-        "> 0 s",
+        "a finite time > 0 s",
     )
     lib = "<library call>"
     for kwargs, field, value, allowed in [
-        ({"t": -0.5}, "push.t", -0.5, ">= 0 s"),
-        ({"t": math.nan}, "push.t", math.nan, ">= 0 s"),
-        ({"t": "soon"}, "push.t", "soon", ">= 0 s"),
+        ({"t": -0.5}, "push.t", -0.5, "a finite time >= 0 s"),
+        ({"t": math.nan}, "push.t", math.nan, "a finite time >= 0 s"),
+        ({"t": "soon"}, "push.t", "soon", "a finite time >= 0 s"),
         ({"fx": math.inf}, "push.fx", math.inf, "a finite force in N"),
         ({"fy": None}, "push.fy", None, "a finite force in N"),
-        ({"duration": 0.0}, "push.duration", 0.0, "> 0 s"),
-        ({"duration": -math.inf}, "push.duration", -math.inf, "> 0 s"),
+        ({"duration": 0.0}, "push.duration", 0.0, "a finite time > 0 s"),
+        ({"duration": -math.inf}, "push.duration", -math.inf, "a finite time > 0 s"),
     ]:
         push = {"t": 0.0, "fx": 1.0, "fy": 1.0, "duration": 0.1, **kwargs}
         source, name, got, text = _error(Push, **push)

@@ -188,7 +188,7 @@ def test_hold_then_decay_formula() -> None:
 def test_hold_options_are_checked(kwargs: dict[str, float], field: str) -> None:
     with pytest.raises(ConfigError) as e:
         CorrectionHold(**kwargs)
-    allowed = ">= 0 s" if field == "hold_s" else "> 0 s"
+    allowed = "a finite time >= 0 s" if field == "hold_s" else "a finite time > 0 s"
     value = next(iter(kwargs.values()))
     assert (e.value.source, e.value.field, e.value.value, e.value.allowed) == (
         "<library call>",
@@ -208,8 +208,8 @@ def test_a_zero_hold_time_is_allowed_and_decays_at_once() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "field", "value", "allowed"),
     [
-        ({"max_age_s": 0.0}, "max_age_s", 0.0, "> 0 s"),
-        ({"max_age_s": math.nan}, "max_age_s", math.nan, "> 0 s"),
+        ({"max_age_s": 0.0}, "max_age_s", 0.0, "a finite time > 0 s"),
+        ({"max_age_s": math.nan}, "max_age_s", math.nan, "a finite time > 0 s"),
         ({"drift": -1e-4}, "drift", -1e-4, ">= 0 s/s"),
         ({"drift": math.inf}, "drift", math.inf, ">= 0 s/s"),
     ],

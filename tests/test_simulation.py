@@ -566,6 +566,11 @@ def test_chunked_rollout_equals_one_rollout(sim):
     b = simulate_walk(gait, steps=0, simulator=sim, options=SimOptions(chunk_duration=100.0))
     assert np.array_equal(a.series.qpos, b.series.qpos)
     assert np.array_equal(a.series.foot_moment, b.series.foot_moment)
+    # a chunk must be a finite time: an infinite one is refused before anything runs
+    for bad in (0.0, math.inf):
+        with pytest.raises(ConfigError) as err:
+            simulate_walk(gait, steps=0, simulator=sim, options=SimOptions(chunk_duration=bad))
+        assert str(err.value) == f"<library call>: chunk_duration = {bad!r}: a finite time > 0 s"
 
 
 def test_walk_whose_duration_is_no_multiple_of_the_frame_period_is_complete(sim):

@@ -151,7 +151,7 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
         ),
         (
             ["stream", "--to", "127.0.0.1:9870", "--duration", "-1"],
-            "hgait: error: --duration: duration = -1.0: > 0 s",
+            "hgait: error: --duration: duration = -1.0: a finite time > 0 s",
         ),
         (
             ["listen", "--port", "99999"],

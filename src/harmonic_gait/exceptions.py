@@ -8,6 +8,7 @@ and what is allowed; the CLI prints it and exits with code 2, no traceback.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 
@@ -31,6 +32,22 @@ class ConfigError(HarmonicGaitError, ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"{source}: {field} = {value!r}: {allowed}")
+
+
+def check_seconds(
+    source: str, field: str, value: float | None, *, allow_zero: bool = False
+) -> None:
+    """Raise a :class:`ConfigError` naming ``source`` and ``field`` unless ``value`` is
+    ``None`` (not set) or a finite time in [s], > 0 (``>= 0`` with ``allow_zero``)."""
+    if value is None:
+        return
+    try:
+        ok = math.isfinite(value)
+    except TypeError:  # not a number
+        ok = False
+    if not (ok and (value >= 0 if allow_zero else value > 0)):
+        bound = ">= 0 s" if allow_zero else "> 0 s"
+        raise ConfigError(source, field, value, f"a finite time {bound}")
 
 
 class GaitError(HarmonicGaitError, ValueError):

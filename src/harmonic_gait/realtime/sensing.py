@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from harmonic_gait.control.plan import in_support_frame, planned_support
 from harmonic_gait.control.sensors import SensorReading
-from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.exceptions import ConfigError, check_seconds
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.realtime.protocol import (
     N_JOINTS,
@@ -89,12 +89,6 @@ IDLE_TIMEOUT_S: Final[float] = 0.5
 """Default silence after the last joint frame that ends a simulated robot's run in [s]."""
 
 _WHERE: Final[str] = "<library call>"
-
-
-def _check_time(field: str, value: float, *, allow_zero: bool = False) -> None:
-    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        raise ConfigError(_WHERE, field, value, ">= 0 s" if allow_zero else "> 0 s")
 
 
 @dataclass(frozen=True)
@@ -142,7 +136,7 @@ class SensorGate:
     """
 
     def __init__(self, *, max_age_s: float = MAX_AGE_S, drift: float = CLOCK_DRIFT) -> None:
-        _check_time("max_age_s", max_age_s)
+        check_seconds(_WHERE, "max_age_s", max_age_s)
         if not (math.isfinite(drift) and drift >= 0):
             raise ConfigError(_WHERE, "drift", drift, ">= 0 s/s")
         self.max_age_ns = max_age_s * 1e9
@@ -228,8 +222,8 @@ class CorrectionHold:
     """
 
     def __init__(self, *, hold_s: float = HOLD_S, decay_s: float = DECAY_S, n: int = N_JOINTS):
-        _check_time("hold_s", hold_s, allow_zero=True)
-        _check_time("decay_s", decay_s)
+        check_seconds(_WHERE, "hold_s", hold_s, allow_zero=True)
+        check_seconds(_WHERE, "decay_s", decay_s)
         self.hold_s = hold_s
         self.decay_s = decay_s
         self._good = np.zeros(n)

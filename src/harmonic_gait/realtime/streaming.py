@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.exceptions import check_seconds as seconds_checked
 from harmonic_gait.realtime.protocol import (
     MAX_DATAGRAM,
     Command,
@@ -326,9 +327,9 @@ def resolve_host(host: str, *, field: str = "host", source: str = _WHERE) -> str
 
 
 def check_seconds(field: str, value: float | None, *, source: str = _WHERE) -> None:
-    """Raise a :class:`ConfigError` unless ``value`` is ``None`` or a time > 0 in [s]."""
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise ConfigError(source, field, value, "> 0 s")
+    """Raise a :class:`ConfigError` unless ``value`` is ``None`` or a finite time > 0 in
+    [s] (:func:`harmonic_gait.exceptions.check_seconds`)."""
+    seconds_checked(source, field, value)
 
 
 def check_rate(rate: float, *, source: str = _WHERE) -> None:
@@ -518,8 +519,7 @@ class Streamer(_Stoppable):
             raise ConfigError(
                 _WHERE, "realtime_priority", realtime_priority, "an integer in [1, 99]"
             )
-        if not (math.isfinite(progress_every) and progress_every > 0):
-            raise ConfigError(_WHERE, "progress_every", progress_every, "> 0 s")
+        check_seconds("progress_every", progress_every)
         self.source = source
         self.rate = float(rate)
         self.period_ns = 1e9 / self.rate

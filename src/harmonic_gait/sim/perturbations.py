@@ -94,12 +94,12 @@ class Push:
 
     def check(self, source: str = LIBRARY, name: str = "push") -> None:
         """Raise :class:`ConfigError` naming ``name.<field>`` for a value out of range."""
-        if not _finite(source, f"{name}.t", self.t, ">= 0 s") >= 0.0:
-            raise ConfigError(source, f"{name}.t", self.t, ">= 0 s")
+        if not _finite(source, f"{name}.t", self.t, "a finite time >= 0 s") >= 0.0:
+            raise ConfigError(source, f"{name}.t", self.t, "a finite time >= 0 s")
         _finite(source, f"{name}.fx", self.fx, "a finite force in N")
         _finite(source, f"{name}.fy", self.fy, "a finite force in N")
-        if not _finite(source, f"{name}.duration", self.duration, "> 0 s") > 0.0:
-            raise ConfigError(source, f"{name}.duration", self.duration, "> 0 s")
+        if not _finite(source, f"{name}.duration", self.duration, "a finite time > 0 s") > 0.0:
+            raise ConfigError(source, f"{name}.duration", self.duration, "a finite time > 0 s")
 
     @property
     def impulse(self) -> tuple[float, float]:

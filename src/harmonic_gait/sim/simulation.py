@@ -65,7 +65,7 @@ from harmonic_gait.control.stabiliser import (
     stabiliser_config,
 )
 from harmonic_gait.control.telemetry import StabiliserLog, StabiliserRecorder
-from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, check_seconds
 from harmonic_gait.gait.pose import INDEX, SIDES, rpy_from_rotation
 from harmonic_gait.io import write_csv, write_npz, write_text_atomic
 from harmonic_gait.robot.robotfile import Robot, load_robot
@@ -1481,8 +1481,7 @@ def _check_options(opts: SimOptions) -> None:
     """Raise :class:`ConfigError` for run options out of range."""
     if opts.log_decimation < 1:
         raise ConfigError("<library call>", "log_decimation", opts.log_decimation, ">= 1")
-    if not opts.chunk_duration > 0:
-        raise ConfigError("<library call>", "chunk_duration", opts.chunk_duration, "> 0 s")
+    check_seconds("<library call>", "chunk_duration", opts.chunk_duration)
 
 
 @dataclass
