@@ -3,13 +3,34 @@ split the README's test command into a parallel part and a serial one."""
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import pytest
 
+import harmonic_gait
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import load_robot
+
+
+def _children_import_this_package() -> str | None:
+    """Put the folder of the package the tests import first on the ``PYTHONPATH`` that
+    child processes inherit (``hgait`` run as ``python -m harmonic_gait.cli``, helper
+    scripts, the online generator's checking worker) when it is a source tree (a
+    ``src`` folder: an editable install, or the copy mutmut mutates, docs/mutation.md),
+    so that a test's child runs the very code the test does; an installed copy is left
+    as it is. Returns the folder put there, or ``None``."""
+    root = Path(harmonic_gait.__file__).resolve().parents[1]
+    if root.name != "src":
+        return None
+    inherited = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (str(root), inherited)))
+    return str(root)
+
+
+SOURCE_TREE = _children_import_this_package()
+"""The source tree child processes import the package from (``None``: as installed)."""
 
 SERIAL_MODULES = frozenset(
     {

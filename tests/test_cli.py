@@ -219,6 +219,25 @@ def test_output_piped_into_a_closed_reader_is_no_traceback() -> None:
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
 
 
+def test_child_processes_run_the_package_the_tests_import() -> None:
+    """The tests' ``hgait`` and helper processes import the same files as the tests
+    (conftest's ``SOURCE_TREE``): under mutmut, its mutated copy, not the editable
+    install's tree, so that a test whose check runs in a child can kill a mutant."""
+    import subprocess
+    import sys
+
+    import harmonic_gait
+
+    done = subprocess.run(
+        [sys.executable, "-c", "import harmonic_gait; print(harmonic_gait.__file__)"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert Path(done.stdout.strip()).resolve() == Path(harmonic_gait.__file__).resolve()
+
+
 def _help(argv: list[str]) -> str:
     import contextlib
     import io

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import itertools
 import json
@@ -39,6 +40,7 @@ from harmonic_gait.realtime.streaming import (
     NsHistogram,
     StopReason,
     Streamer,
+    StreamStats,
     frozen_heap,
     frozen_loops,
     listen,
@@ -293,6 +295,68 @@ def test_histogram_overflow_and_empty():
     assert hist.percentile(50) == pytest.approx(2_500)
 
 
+def test_stats_lines_print_every_field_in_its_unit() -> None:
+    """The ``stats`` reply and the listener's summary, written out by hand: floats with
+    three decimals, ``*_s`` fields in microseconds with one, enums by value, strings
+    quoted, the streamer's miss threshold left out."""
+    stats = StreamStats(
+        rate_hz=500.0,
+        ticks=7,
+        duration_s=0.012,
+        achieved_rate_hz=500.25,
+        misses=1,
+        miss_threshold_s=0.001,
+        jitter_p50_s=2.5e-6,
+        jitter_p99_s=1.25e-5,
+        jitter_max_s=4e-5,
+        source_mean_s=3e-6,
+        source_max_s=9e-6,
+        send_path_mean_s=1e-6,
+        send_path_max_s=2e-6,
+        send_errors=2,
+        commands_ok=3,
+        commands_refused=4,
+        commands_malformed=5,
+        realtime=True,
+        stop_reason=StopReason.STOP_COMMAND,
+    )
+    assert stats.summary() == (
+        "rate_hz=500.000 ticks=7 duration_us=12000.0 achieved_rate_hz=500.250 misses=1 "
+        "jitter_p50_us=2.5 jitter_p99_us=12.5 jitter_max_us=40.0 source_mean_us=3.0 "
+        "source_max_us=9.0 send_path_mean_us=1.0 send_path_max_us=2.0 send_errors=2 "
+        "commands_ok=3 commands_refused=4 commands_malformed=5 realtime=True "
+        "stop_reason=stop_command"
+    )
+    assert stats.miss_ratio == 1 / 7
+    assert dataclasses.replace(stats, ticks=0).miss_ratio == 0.0
+    heard = ListenStats(
+        received=3,
+        bad=1,
+        lost=0,
+        reordered=0,
+        duplicates=0,
+        restarts=0,
+        joints_frames=3,
+        first_seq=0,
+        last_seq=2,
+        duration_s=0.004,
+        rate_hz=500.0,
+        latency_p50_s=5e-5,
+        latency_p99_s=6e-5,
+        latency_max_s=7e-5,
+        interarrival_mean_s=0.002,
+        interarrival_std_s=1e-7,
+        jitter_s=3e-7,
+        last_error="frame too short",
+    )
+    assert heard.summary() == (
+        "received=3 bad=1 lost=0 reordered=0 duplicates=0 restarts=0 joints_frames=3 "
+        "first_seq=0 last_seq=2 duration_us=4000.0 rate_hz=500.000 latency_p50_us=50.0 "
+        "latency_p99_us=60.0 latency_max_us=70.0 interarrival_mean_us=2000.0 "
+        "interarrival_std_us=0.1 jitter_us=0.3 last_error='frame too short'"
+    )
+
+
 # -- listener accounting -------------------------------------------------------------------
 
 
@@ -482,7 +546,10 @@ def test_second_stop_or_non_graceful_stop_ends_the_stream_at_once(graceful):
         with client:
             if graceful:
                 assert ask("stop")[0].startswith("ok stop when the source finishes")
-                time.sleep(0.05)
+                k_stopped, deadline = source.k, time.monotonic() + 30.0
+                while source.k < k_stopped + 25:  # the walk goes on: 50 ms more of ticks
+                    assert time.monotonic() < deadline, "the stream ended at the first stop"
+                    time.sleep(0.001)
                 assert thread.is_alive()
             reply = ask("stop")[0]
         thread.join(timeout=3.0)
