@@ -862,3 +862,200 @@ def test_realtime_without_the_privilege_warns_and_streams_at_normal_priority():
         "streaming at normal priority"
     )
     assert len(lines) == 2
+
+
+# -- statistics against a second derivation ----------------------------------------------
+
+
+def _frame(seq: int, send_ns: int, joints: bool = True) -> memoryview:
+    pose = fake_pose(0.01 * seq, 0.08)
+    data = encode_frame(seq, 0.01 * seq, 0, 1, pose, fake_joints(0.0) if joints else None, send_ns)
+    return memoryview(data)
+
+
+def test_listener_arrival_statistics_are_welford_and_rfc3550_written_out() -> None:
+    from harmonic_gait.realtime.streaming import _ListenCounts
+
+    rng = np.random.default_rng(3)
+    send = np.cumsum(rng.integers(1_900_000, 2_100_000, 40))  # ~2 ms apart
+    recv = send + rng.integers(20_000, 400_000, 40)  # 20-400 us on the way
+    seen: list[tuple[int, int]] = []
+    counts = _ListenCounts(None, lambda f, r: seen.append((f.seq, r)))
+    for k in range(40):
+        counts.add(_frame(k, int(send[k]), joints=k % 3 != 0), int(recv[k]))
+    counts.add(memoryview(b"HG"), int(recv[-1]) + 5)  # malformed: counted, not timed
+    stats = counts.result()
+    interval = np.diff(recv).astype(float)
+    jitter = 0.0
+    for k in range(1, 40):  # RFC 3550, section 6.4.1
+        d = abs((recv[k] - recv[k - 1]) - (send[k] - send[k - 1]))
+        jitter += (d - jitter) / 16.0
+    latency = (recv - send).astype(float)
+    assert (stats.received, stats.bad, stats.lost, stats.first_seq, stats.last_seq) == (
+        40, 1, 0, 0, 39
+    )  # fmt: skip
+    assert stats.joints_frames == sum(k % 3 != 0 for k in range(40))
+    assert stats.last_error.startswith("datagram of 2 bytes")
+    assert stats.duration_s == (recv[-1] - recv[0]) / 1e9
+    assert stats.rate_hz == pytest.approx(39 / ((recv[-1] - recv[0]) / 1e9), rel=1e-12)
+    assert stats.interarrival_mean_s == pytest.approx(interval.mean() / 1e9, rel=1e-12)
+    assert stats.interarrival_std_s == pytest.approx(interval.std(ddof=1) / 1e9, rel=1e-9)
+    assert stats.jitter_s == pytest.approx(jitter / 1e9, rel=1e-12)
+    assert stats.latency_max_s == latency.max() / 1e9
+    for q, got in ((50, stats.latency_p50_s), (99, stats.latency_p99_s)):
+        ref = np.percentile(latency, q, method="inverted_cdf")
+        assert abs(got * 1e9 - ref) <= 1_000  # the histogram's 1-us bins
+    assert seen == [(k, int(recv[k])) for k in range(40)]
+
+
+def test_a_restarted_stream_has_no_interarrival_across_the_gap() -> None:
+    from harmonic_gait.realtime.streaming import _ListenCounts
+
+    counts = _ListenCounts(True, None)
+    times = [(0, 1_000), (1, 3_000), (2, 5_000), (0, 900_000), (1, 902_500)]
+    for seq, t in times:
+        counts.add(_frame(seq, t - 100), t)
+    stats = counts.result()
+    assert stats.restarts == 1 and stats.received == 5 and stats.last_seq == 1
+    # intervals 2000, 2000 and (after the restart) 2500 ns; the gap is not one
+    assert stats.interarrival_mean_s == pytest.approx(6_500 / 3 / 1e9, rel=1e-12)
+    assert stats.interarrival_std_s == pytest.approx(np.std([2e3, 2e3, 2.5e3], ddof=1) / 1e9)
+    counts.add(_frame(2, 903_000, joints=False), 904_000)  # expect_joints refuses it
+    assert counts.result().bad == 1
+    assert counts.result().last_error == (
+        "frame seq 2 has no joints (listening with expect_joints=True)"
+    )
+    empty = _ListenCounts(None, None).result()
+    assert (empty.received, empty.duration_s, empty.rate_hz, empty.interarrival_std_s) == (
+        0, 0.0, 0.0, 0.0
+    )  # fmt: skip
+    assert (empty.first_seq, empty.last_seq, empty.latency_p50_s) == (-1, -1, 0.0)
+
+
+class _SlowSource(FakeSource):
+    """A :class:`FakeSource` whose every frame takes at least ``cost`` seconds."""
+
+    def __init__(self, cost: float, **kwargs) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(**kwargs)
+        self.cost = cost
+
+    def next_frame(self):  # type: ignore[no-untyped-def]
+        end = time.perf_counter() + self.cost
+        while time.perf_counter() < end:
+            pass
+        return super().next_frame()
+
+
+def test_stream_statistics_agree_with_the_send_stamps_the_receiver_reads() -> None:
+    rate, n = 500.0, 60
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        rx.bind((LOOPBACK, 0))
+        source = _SlowSource(200e-6, rate=rate, n_frames=n)
+        with Streamer(source, LOOPBACK, rx.getsockname()[1], rate, miss_fraction=0.25) as st:
+            stats = st.run()
+        rx.settimeout(5.0)
+        stamps = [decode_frame(rx.recv(2048)).send_ns for _ in range(n)]
+    assert stats.ticks == n and stats.stop_reason is StopReason.FINISHED
+    assert stats.duration_s == (stamps[-1] - stamps[0]) / 1e9  # the stamps are the sends
+    assert stats.achieved_rate_hz == (n - 1) / stats.duration_s
+    assert stats.rate_hz == rate and stats.miss_threshold_s == 0.25 / rate
+    assert 0.0 <= stats.jitter_p50_s <= stats.jitter_p99_s <= stats.jitter_max_s < 1.0
+    assert 200e-6 <= stats.source_mean_s <= stats.source_max_s < 1.0
+    assert 0.0 < stats.send_path_mean_s <= stats.send_path_max_s < 1.0
+    assert 0 <= stats.misses <= n and stats.send_errors == 0 and not stats.realtime
+    # a stream of one frame has no duration and no rate; one of none, nothing at all
+    one = stream(FakeSource(rate, n_frames=1), LOOPBACK, free_udp_port(), rate)
+    assert (one.ticks, one.duration_s, one.achieved_rate_hz) == (1, 0.0, 0.0)
+    assert one.source_mean_s == one.source_max_s > 0.0
+    none = stream(FakeSource(rate, n_frames=0), LOOPBACK, free_udp_port(), rate)
+    assert none.ticks == 0 and none.stop_reason is StopReason.FINISHED
+    zeros = (none.duration_s, none.achieved_rate_hz, none.source_mean_s, none.send_path_mean_s)
+    assert zeros == (0.0, 0.0, 0.0, 0.0) and none.jitter_max_s == 0.0
+
+
+# -- the command client --------------------------------------------------------------------
+
+
+def test_send_command_returns_the_reply_line_and_names_what_failed() -> None:
+    from harmonic_gait.realtime.streaming import NoReplyError, send_command
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as server:
+        server.bind((LOOPBACK, 0))
+        port = server.getsockname()[1]
+        got: list[bytes] = []
+
+        def answer() -> None:
+            data, addr = server.recvfrom(4096)
+            got.append(data)
+            server.sendto(b"ok speed 0.1 \xff\n", addr)
+
+        thread = threading.Thread(target=answer)
+        thread.start()
+        assert send_command("localhost", port, "speed 0.1") == "ok speed 0.1 \ufffd"
+        thread.join(timeout=10.0)
+        assert got == [b"speed 0.1"]  # sent once, as typed
+        with pytest.raises(NoReplyError) as err:
+            send_command(LOOPBACK, port, "ping", timeout=0.05)  # nobody answers now
+        assert str(err.value) == (
+            f"no reply from {LOOPBACK}:{port} within 0.05 s "
+            f"(is 'hgait stream --command-port {port}' running there?)"
+        )
+    closed = free_udp_port()
+    with pytest.raises(NoReplyError) as err:
+        send_command(LOOPBACK, closed, "ping", timeout=5.0)
+    assert str(err.value) == (
+        f"nothing listens on {LOOPBACK}:{closed} "
+        f"(start 'hgait stream --command-port {closed}' first)"
+    )
+    for kwargs, message in [
+        ({"port": 0}, "<library call>: port = 0: an integer port in 1-65535"),
+        ({"timeout": 0.0}, "<library call>: timeout = 0.0: a finite time > 0 s"),
+    ]:
+        with pytest.raises(ConfigError) as cfg:
+            send_command(LOOPBACK, **{"port": 9871, "line": "ping", **kwargs})
+        assert str(cfg.value) == message
+
+
+# -- SCHED_FIFO ----------------------------------------------------------------------------
+
+
+def test_enter_realtime_switches_the_policy_and_says_why_it_cannot(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import os
+    import warnings
+
+    from harmonic_gait.realtime.streaming import RealtimeUnavailableWarning, enter_realtime
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        previous = enter_realtime(7, "testing")
+        granted = previous is not None
+        if granted:
+            assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == (
+                os.SCHED_FIFO, 7
+            )  # fmt: skip
+            assert (previous[0], previous[1].sched_priority) == before
+    finally:
+        os.sched_setscheduler(0, before[0], os.sched_param(before[1]))
+
+    def refuse(*args):  # type: ignore[no-untyped-def]
+        raise PermissionError(1, "Operation not permitted")
+
+    expected = (
+        "realtime: SCHED_FIFO refused ({}); testing at normal priority, so ticks can be "
+        "late by milliseconds on a loaded machine. Grant CAP_SYS_NICE (sudo setcap "
+        "cap_sys_nice+ep <python>) or an rtprio limit"
+    )
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert enter_realtime(7, "testing") is None
+    assert [(w.category, str(w.message)) for w in caught] == [
+        (RealtimeUnavailableWarning, expected.format("Operation not permitted"))
+    ]
+    monkeypatch.delattr(os, "sched_setscheduler")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert enter_realtime(7, "testing") is None
+    assert [str(w.message) for w in caught] == [expected.format("not available on this OS")]
+    assert caught[0].filename == __file__  # stacklevel 2: the caller's line
