@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import gc
 import itertools
 import json
 import math
+import os
 import socket
 import struct
 import subprocess
@@ -17,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, UnreachablePoseError
 from harmonic_gait.gait.pose import N_COMPONENTS
 from harmonic_gait.realtime.protocol import (
     HEADER,
@@ -1059,3 +1061,197 @@ def test_enter_realtime_switches_the_policy_and_says_why_it_cannot(monkeypatch) 
         assert enter_realtime(7, "testing") is None
     assert [str(w.message) for w in caught] == [expected.format("not available on this OS")]
     assert caught[0].filename == __file__  # stacklevel 2: the caller's line
+
+
+# -- the streamer's edges ------------------------------------------------------------------
+
+
+class _StopSource(FakeSource):
+    """A :class:`FakeSource` whose ``stop`` answers with ``reply`` (a value, a future or
+    an error to raise)."""
+
+    def __init__(self, reply, **kwargs) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(**kwargs)
+        self.reply = reply
+
+    def command(self, cmd: Command):  # type: ignore[no-untyped-def]
+        self.commands.append(cmd)
+        if isinstance(self.reply, Exception):
+            raise self.reply
+        return self.reply
+
+
+def test_stop_replies_carry_the_sources_answer_or_its_refusal() -> None:
+    from concurrent.futures import Future
+
+    done: Future[str] = Future()
+    done.set_result("stopping in 2 steps")
+    cases = [
+        (done, "ok stop when the source finishes: stopping in 2 steps; send stop again to end now"),
+        (Future(), "ok stop when the source finishes; send stop again to end now"),
+        ("at the next boundary", "ok stop when the source finishes: at the next boundary; "
+         "send stop again to end now"),
+        (ConfigError("<command>", "stop", None, "not now"),
+         "ok stop after seq 0 (source refused a graceful stop: <command>: stop = None: not now)"),
+    ]  # fmt: skip
+    for reply, expected in cases:
+        source = _StopSource(reply)
+        with Streamer(source, LOOPBACK, free_udp_port(), 100.0) as streamer:
+            assert streamer.handle_line("stop") == expected
+            graceful = not isinstance(reply, Exception)
+            assert streamer._stopping is graceful and streamer._stop_command is not graceful
+            second = streamer.handle_line("stop")
+            if graceful:  # the second stop: now, the source told once
+                assert second == "ok stop after seq 0"
+                assert source.commands == [Command("stop")]
+            else:  # refused: asked again, refused again
+                assert second == expected
+                assert source.commands == [Command("stop")] * 2
+            assert streamer.stats().commands_ok == 2
+    # not graceful: the source is told, and its refusal does not stop the stop
+    source = _StopSource(ConfigError("<command>", "stop", None, "no"))
+    with Streamer(source, LOOPBACK, free_udp_port(), 100.0, graceful_stop=False) as streamer:
+        assert streamer.handle_line("stop") == "ok stop after seq 0"
+        assert source.commands == [Command("stop")] and streamer._stop_command
+
+
+def test_handle_line_waits_for_a_deferred_verdict() -> None:
+    from concurrent.futures import Future
+
+    refused: Future[str] = Future()
+    refused.set_exception(ConfigError("<command>", "speed", 9.0, "<= 2"))
+    broken: Future[str] = Future()
+    broken.set_exception(RuntimeError("worker died"))
+    accepted: Future[str] = Future()
+    threading.Timer(0.05, lambda: accepted.set_result("from module 3")).start()
+    for reply, expected in [
+        (accepted, "ok speed 0.2: from module 3"),
+        (refused, "error speed refused: <command>: speed = 9.0: <= 2"),
+        (broken, "error speed refused: its check failed: RuntimeError('worker died')"),
+    ]:
+        with Streamer(_StopSource(reply), LOOPBACK, free_udp_port(), 100.0) as streamer:
+            assert streamer.handle_line("speed 0.2") == expected
+    with Streamer(FakeSource(), LOOPBACK, free_udp_port(), 100.0) as streamer:
+        assert streamer.handle_line("ping") == "ok pong"
+        assert streamer.handle_line(b"speed -1") == (
+            "error speed refused: <command>: speed = -1.0: >= 0"
+        )
+        assert streamer.handle_line("hop").startswith("error unknown command 'hop'")
+        s = streamer.stats()
+        assert (s.commands_ok, s.commands_refused, s.commands_malformed) == (1, 1, 1)
+
+
+def test_an_oversized_command_datagram_is_answered_and_counted() -> None:
+    from harmonic_gait.realtime.streaming import MAX_COMMAND_DATAGRAM
+
+    with Streamer(FakeSource(), LOOPBACK, free_udp_port(), 100.0, command_port=0) as streamer:
+        client, ask = _command_client(streamer.command_address)
+        with client:
+            thread, box = _streamer_in_thread(streamer, duration=30.0)
+            too_long = b"ping" + b" " * (MAX_COMMAND_DATAGRAM - 3)
+            assert ask(too_long) == [
+                f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes"
+            ]
+            at_limit = b"\n" * (MAX_COMMAND_DATAGRAM - 4) + b"ping"  # blank lines skipped
+            assert ask(at_limit) == ["ok pong"]
+            assert ask("stop") == ["ok stop when the source finishes; send stop again to end now"]
+            thread.join(timeout=10.0)
+    assert not thread.is_alive()
+    stats = box["stats"]
+    assert stats.commands_malformed == 1 and stats.stop_reason is StopReason.STOP_COMMAND
+
+
+def test_run_refuses_a_bad_duration_and_a_closed_streamer_and_ends_on_ctrl_c() -> None:
+    class Interrupted(FakeSource):
+        def next_frame(self):  # type: ignore[no-untyped-def]
+            if self.k == 3:
+                raise KeyboardInterrupt
+            return super().next_frame()
+
+    streamer = Streamer(Interrupted(), LOOPBACK, free_udp_port(), 200.0)
+    with streamer:
+        for bad in (0.0, -1.0, math.inf):
+            with pytest.raises(ConfigError) as err:
+                streamer.run(duration=bad)
+            assert str(err.value) == f"<library call>: duration = {bad!r}: a finite time > 0 s"
+        stats = streamer.run()
+        assert stats.stop_reason is StopReason.INTERRUPTED and stats.ticks == 3
+    with pytest.raises(HarmonicGaitError) as closed:
+        streamer.run()
+    assert str(closed.value) == "Streamer.run() after close(): create a new Streamer"
+    with pytest.raises(ConfigError) as err:
+        stream(FakeSource(), LOOPBACK, 9, 100.0, duration=-2.0)  # before any socket
+    assert str(err.value) == "<library call>: duration = -2.0: a finite time > 0 s"
+
+
+def test_a_busy_command_port_is_named() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind((LOOPBACK, 0))
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError) as err:
+            Streamer(FakeSource(), LOOPBACK, free_udp_port(), 100.0, command_port=port)
+    assert str(err.value) == (
+        f"<library call>: command_port = {port}: cannot bind {LOOPBACK}:{port}: "
+        f"{os.strerror(errno.EADDRINUSE)}"
+    )
+
+
+def test_a_realtime_stream_runs_under_sched_fifo_or_warns_from_the_callers_line(
+    monkeypatch,
+) -> None:  # type: ignore[no-untyped-def]
+    import warnings
+
+    from harmonic_gait.realtime.streaming import RealtimeUnavailableWarning
+
+    policy = os.sched_getscheduler(0)
+    seen: list[int] = []
+
+    class Watching(FakeSource):
+        def next_frame(self):  # type: ignore[no-untyped-def]
+            seen.append(os.sched_getscheduler(0))
+            return super().next_frame()
+
+    port = free_udp_port()
+    if os.geteuid() == 0:  # root may: the loop runs under SCHED_FIFO, then it is undone
+        stats = stream(Watching(n_frames=3), LOOPBACK, port, 200.0, realtime=True)
+        assert stats.realtime and seen == [os.SCHED_FIFO] * 3
+        assert os.sched_getscheduler(0) == policy
+
+    def refuse(*args):  # type: ignore[no-untyped-def]
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    seen.clear()
+    with (
+        warnings.catch_warnings(record=True) as caught,
+        Streamer(Watching(n_frames=3), LOOPBACK, port, 200.0, realtime=True) as streamer,
+    ):
+        warnings.simplefilter("always")
+        stats = streamer.run()
+    assert not stats.realtime and stats.ticks == 3 and seen == [policy] * 3
+    assert [w.category for w in caught] == [RealtimeUnavailableWarning]
+    assert "; streaming at normal priority" in str(caught[0].message)
+    assert caught[0].filename == __file__  # the line that called run()
+
+
+def test_sequence_accounting_by_hand() -> None:
+    from harmonic_gait.realtime.streaming import REORDER_WINDOW, _SequenceTracker
+
+    seqs = _SequenceTracker()
+    for s in (5, 6, 9, 7, 7, 10, 8, 12):
+        seqs.add(s)
+    # 5 first; 9 skips 7 and 8; 7 comes late, then again; 8 late; 12 skips 11
+    assert (seqs.first, seqs.highest) == (5, 12)
+    assert (seqs.lost, seqs.reordered, seqs.duplicates, seqs.restarts) == (1, 2, 1, 0)
+    seqs.add(0)  # a new stream
+    assert (seqs.restarts, seqs.highest, seqs.lost) == (1, 0, 1)
+    seqs.add(11)  # not missing any more after the restart: a loss of 1..10 instead
+    assert (seqs.highest, seqs.lost) == (11, 11)
+    far = _SequenceTracker()
+    far.add(0)
+    far.add(REORDER_WINDOW + 10)  # a gap wider than the window
+    assert far.lost == REORDER_WINDOW + 9
+    far.add(10)  # the oldest still in the window: a late frame
+    assert (far.reordered, far.lost) == (1, REORDER_WINDOW + 8)
+    far.add(9)  # forgotten by the window: older than it, so a new stream
+    assert (far.restarts, far.highest, far.reordered, far.duplicates) == (1, 9, 1, 0)
