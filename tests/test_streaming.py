@@ -1255,3 +1255,88 @@ def test_sequence_accounting_by_hand() -> None:
     assert (far.reordered, far.lost) == (1, REORDER_WINDOW + 8)
     far.add(9)  # forgotten by the window: older than it, so a new stream
     assert (far.restarts, far.highest, far.reordered, far.duplicates) == (1, 9, 1, 0)
+
+
+def test_listen_clock_by_hand(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from harmonic_gait.realtime.streaming import _ListenClock
+
+    start = 5_000_000_000
+    with monkeypatch.context() as m:
+        m.setattr(time, "monotonic_ns", lambda: start)
+        clock = _ListenClock(duration=2.0, idle_timeout=0.5, report_every=0.25)
+        quiet = _ListenClock(duration=None, idle_timeout=None, report_every=0)
+    assert (clock.end, clock.idle_ns, clock.report_ns) == (
+        start + 2 * 10**9,
+        5 * 10**8,
+        25 * 10**7,
+    )
+    assert clock.next_report == start + 25 * 10**7 and clock.last_activity == start
+    # reports: due from the interval's end, once each
+    assert not clock.report_due(start + 25 * 10**7 - 1)
+    assert clock.report_due(start + 25 * 10**7)
+    assert not clock.report_due(start + 25 * 10**7)
+    assert clock.next_report == start + 5 * 10**8
+    assert not quiet.report_due(start + 10**12) and quiet.next_report is None
+    # the end: idle from the last datagram, or the duration
+    assert not clock.expired(start + 5 * 10**8 - 1) and clock.expired(start + 5 * 10**8)
+    clock.last_activity = start + 17 * 10**8
+    assert not clock.expired(start + 2 * 10**9 - 1) and clock.expired(start + 2 * 10**9)
+    assert not quiet.expired(start + 10**15)
+    # a receive waits until the nearest of them, at most 0.1 s, at least 1 us
+    now = start + 45 * 10**7
+    assert clock.timeout_s(now) == 0.05  # the next report, at 0.5 s
+    assert clock.timeout_s(start + 6 * 10**8) == 1e-6  # a report overdue: at once
+    assert quiet.timeout_s(now) == 0.1
+    clock.next_report = None
+    assert clock.timeout_s(start + 19 * 10**8 + 95 * 10**6) == 0.005  # 5 ms before the end
+    assert clock.timeout_s(start + 3 * 10**9) == 1e-6
+    clock.end = None
+    assert clock.timeout_s(start + 21 * 10**8 + 50 * 10**6) == 0.05  # idle ends at 2.2 s
+    assert clock.timeout_s(start + 19 * 10**8) == 0.1  # at most 0.1 s
+
+
+def test_listener_errors_and_lines_are_whole() -> None:
+    with pytest.raises(ConfigError) as err:
+        Listener(70000)
+    assert str(err.value) == "<library call>: port = 70000: an integer port in 0-65535"
+    lines: list[str] = []
+    with Listener(0) as listener:
+        port = listener.address[1]
+        for kwargs, message in [
+            ({"duration": 0.0}, "<library call>: duration = 0.0: a finite time > 0 s"),
+            ({"idle_timeout": -1.0}, "<library call>: idle_timeout = -1.0: a finite time > 0 s"),
+        ]:
+            with pytest.raises(ConfigError) as err:
+                listener.run(**kwargs)
+            assert str(err.value) == message
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            for k in range(3):
+                tx.sendto(encode_frame(k, 0.0, 0, 1, fake_pose(0.0, 0.08)), (LOOPBACK, port))
+            stats = listener.run(max_frames=3, out=lines.append, report_every=60.0)
+        assert stats.received == 3
+        assert lines == ["listen: final: " + stats.summary()]
+        quiet: list[str] = []
+        listener.run(duration=0.01, out=quiet.append, report_every=None)
+        assert quiet == []  # no summary asked for
+    with pytest.raises(HarmonicGaitError) as closed:
+        listener.run()
+    assert str(closed.value) == "Listener.run() after close(): create a new Listener"
+    listener.close()  # twice: nothing more to do
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as again:
+        again.bind((LOOPBACK, port))  # the port is free: the socket was closed
+
+
+def test_bind_udp_names_the_flag_that_asked_for_the_port() -> None:
+    from harmonic_gait.realtime.streaming import bind_udp
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind((LOOPBACK, 0))
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError) as err:
+            bind_udp(LOOPBACK, port, field="sensor_port", source="--sensor-port")
+    assert str(err.value) == (
+        f"--sensor-port: sensor_port = {port}: cannot bind {LOOPBACK}:{port}: "
+        f"{os.strerror(errno.EADDRINUSE)}"
+    )
+    with bind_udp(LOOPBACK, 0, field="p") as sock:
+        assert sock.getblocking() is False
