@@ -795,23 +795,62 @@ def test_source_errors_end_the_stream_with_the_error():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "field"),
+    ("kwargs", "message"),
     [
-        (dict(rate=0.0), "rate"),
-        (dict(rate=-5.0), "rate"),
-        (dict(rate=math.inf), "rate"),
-        (dict(rate=1e6), "rate"),
-        (dict(port=0), "port"),
-        (dict(port=70000), "port"),
-        (dict(command_port=-1), "command_port"),
-        (dict(spin_s=0.01), "spin_s"),
+        (dict(rate=0.0), "rate = 0.0: a frame rate in (0, 10000] Hz"),
+        (dict(rate=-5.0), "rate = -5.0: a frame rate in (0, 10000] Hz"),
+        (dict(rate=math.inf), "rate = inf: a frame rate in (0, 10000] Hz"),
+        (dict(rate=1e6), "rate = 1000000.0: a frame rate in (0, 10000] Hz"),
+        (dict(rate="fast"), "rate = 'fast': a frame rate in (0, 10000] Hz"),
+        (dict(port=0), "port = 0: an integer port in 1-65535"),
+        (dict(port=70000), "port = 70000: an integer port in 1-65535"),
+        (dict(port=True), "port = True: an integer port in 1-65535"),
+        (dict(port=80.0), "port = 80.0: an integer port in 1-65535"),
+        (dict(command_port=-1), "command_port = -1: an integer port in 0-65535"),
+        (dict(command_port=65536), "command_port = 65536: an integer port in 0-65535"),
+        (dict(spin_s=0.01), "spin_s = 0.01: in [0, period = 0.002 s)"),
+        (dict(spin_s=0.002), "spin_s = 0.002: in [0, period = 0.002 s)"),
+        (dict(spin_s=-1e-6), "spin_s = -1e-06: in [0, period = 0.002 s)"),
+        (dict(spin_s=math.nan), "spin_s = nan: in [0, period = 0.002 s)"),
+        (dict(miss_fraction=0.0), "miss_fraction = 0.0: > 0"),
+        (dict(miss_fraction=math.inf), "miss_fraction = inf: > 0"),
+        (dict(realtime_priority=0), "realtime_priority = 0: an integer in [1, 99]"),
+        (dict(realtime_priority=100), "realtime_priority = 100: an integer in [1, 99]"),
+        (dict(realtime_priority=5.0), "realtime_priority = 5.0: an integer in [1, 99]"),
+        (dict(progress_every=0.0), "progress_every = 0.0: a finite time > 0 s"),
+        (dict(host="nohost.invalid"), "host = 'nohost.invalid': not a known host"),
+        (dict(command_port=0, command_host="nohost.invalid"), "host = 'nohost.invalid': "),
     ],
 )
-def test_streamer_rejects_bad_options(kwargs, field):
+def test_streamer_rejects_bad_options(kwargs, message):
     args = dict(source=FakeSource(), host=LOOPBACK, port=9, rate=500.0)
     args.update(kwargs)
-    with pytest.raises(ConfigError, match=f"{field} = "):
+    with pytest.raises(ConfigError) as err:
         Streamer(**args)
+    assert str(err.value).startswith(f"<library call>: {message}")
+
+
+def test_streamer_keeps_its_settings_and_resolves_its_addresses() -> None:
+    with Streamer(
+        FakeSource(), "localhost", 9, 250.0, command_port=0, command_host="localhost",
+        spin_s=0.001, miss_fraction=0.3, progress_every=2.5, realtime_priority=20,
+    ) as streamer:  # fmt: skip
+        assert streamer.destination == (LOOPBACK, 9)
+        assert streamer.command_address[0] == LOOPBACK and streamer.command_address[1] > 0
+        assert (streamer.rate, streamer.period_ns, streamer.spin_ns) == (250.0, 4e6, 1_000_000)
+        assert streamer.miss_ns == pytest.approx(0.3 * 4e6)
+        assert streamer.stats().miss_threshold_s == pytest.approx(0.0012)
+        assert (streamer.progress_every_ns, streamer.realtime_priority) == (2_500_000_000, 20)
+        assert streamer.realtime is False and streamer.graceful_stop is True
+        assert streamer.stats() == StreamStats(
+            rate_hz=250.0, ticks=0, duration_s=0.0, achieved_rate_hz=0.0, misses=0,
+            miss_threshold_s=streamer.miss_ns / 1e9, jitter_p50_s=0.0, jitter_p99_s=0.0,
+            jitter_max_s=0.0, source_mean_s=0.0, source_max_s=0.0, send_path_mean_s=0.0,
+            send_path_max_s=0.0, send_errors=0, commands_ok=0, commands_refused=0,
+            commands_malformed=0, realtime=False, stop_reason=None,
+        )  # fmt: skip
+    with Streamer(FakeSource(), LOOPBACK, 9, 500.0) as plain:
+        assert plain.command_address is None and plain.spin_ns == 500_000
 
 
 def test_sockets_are_closed_by_the_context_manager():
@@ -1340,3 +1379,17 @@ def test_bind_udp_names_the_flag_that_asked_for_the_port() -> None:
     )
     with bind_udp(LOOPBACK, 0, field="p") as sock:
         assert sock.getblocking() is False
+
+
+def test_a_second_run_counts_afresh() -> None:
+    source = FakeSource(500.0, n_frames=5)
+    with Streamer(source, LOOPBACK, free_udp_port(), 500.0) as streamer:
+        first = streamer.run()
+        assert streamer.handle_line("ping") == "ok pong"
+        assert streamer.handle_line("jump").startswith("error unknown command")
+        source.n_frames = source.k + 3
+        second = streamer.run()
+    assert (first.ticks, first.stop_reason) == (5, StopReason.FINISHED)
+    assert (second.ticks, second.commands_ok, second.commands_malformed) == (3, 0, 0)
+    assert second.stop_reason is StopReason.FINISHED and second.misses <= 3
+    assert second.duration_s < first.duration_s + 0.5  # not measured from the first run
