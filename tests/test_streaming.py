@@ -1393,3 +1393,39 @@ def test_a_second_run_counts_afresh() -> None:
     assert (second.ticks, second.commands_ok, second.commands_malformed) == (3, 0, 0)
     assert second.stop_reason is StopReason.FINISHED and second.misses <= 3
     assert second.duration_s < first.duration_s + 0.5  # not measured from the first run
+
+
+def test_commands_still_under_check_when_the_stream_ends_are_answered() -> None:
+    from concurrent.futures import Future
+
+    class Deferring(FakeSource):
+        """Commands wait for verdicts the test settles (or never does)."""
+
+        def __init__(self) -> None:
+            super().__init__(500.0, n_frames=None)
+            self.verdicts: list[Future[str]] = []
+
+        def command(self, cmd: Command):  # type: ignore[no-untyped-def]
+            self.commands.append(cmd)
+            self.verdicts.append(Future())
+            return self.verdicts[-1]
+
+    source = Deferring()
+    with Streamer(source, LOOPBACK, free_udp_port(), 500.0, command_port=0) as streamer:
+        client, _ = _command_client(streamer.command_address)
+        with client:
+            thread, box = _streamer_in_thread(streamer, duration=60.0)
+            client.sendto(b"speed 0.1\nturn 0.2\n", streamer.command_address)
+            deadline = time.monotonic() + 30.0
+            while len(source.verdicts) < 2:  # both are under check
+                assert time.monotonic() < deadline, "the commands never reached the source"
+                time.sleep(0.001)
+            source.verdicts[0].set_result("")  # settled, not yet answered ...
+            streamer.request_stop()  # ... when the stream ends
+            thread.join(timeout=10.0)
+            replies = [client.recv(4096).decode().rstrip("\n") for _ in range(2)]
+    assert not thread.is_alive()
+    assert sorted(replies) == ["error turn not applied: the stream ended first", "ok speed 0.1"]
+    stats = box["stats"]
+    assert (stats.commands_ok, stats.commands_refused) == (1, 1)
+    assert stats.stop_reason is StopReason.STOP_REQUESTED
