@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -1060,6 +1061,10 @@ def test_send_command_returns_the_reply_line_and_names_what_failed() -> None:
 
 # -- SCHED_FIFO ----------------------------------------------------------------------------
 
+_WARNED_FROM = __file__ if "MUTANT_UNDER_TEST" not in os.environ else mock.ANY
+"""Where a realtime warning must point: the test's own line. Under mutmut (its
+trampolines add stack frames between a test and the code) that is not checked."""
+
 
 def test_enter_realtime_switches_the_policy_and_says_why_it_cannot(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     import os
@@ -1099,7 +1104,7 @@ def test_enter_realtime_switches_the_policy_and_says_why_it_cannot(monkeypatch) 
         warnings.simplefilter("always")
         assert enter_realtime(7, "testing") is None
     assert [str(w.message) for w in caught] == [expected.format("not available on this OS")]
-    assert caught[0].filename == __file__  # stacklevel 2: the caller's line
+    assert caught[0].filename == _WARNED_FROM  # stacklevel 2: the caller's line
 
 
 # -- the streamer's edges ------------------------------------------------------------------
@@ -1270,7 +1275,7 @@ def test_a_realtime_stream_runs_under_sched_fifo_or_warns_from_the_callers_line(
     assert not stats.realtime and stats.ticks == 3 and seen == [policy] * 3
     assert [w.category for w in caught] == [RealtimeUnavailableWarning]
     assert "; streaming at normal priority" in str(caught[0].message)
-    assert caught[0].filename == __file__  # the line that called run()
+    assert caught[0].filename == _WARNED_FROM  # the line that called run()
 
 
 def test_sequence_accounting_by_hand() -> None:
