@@ -128,9 +128,11 @@ def test_a_session_refuses_a_replay_rate_that_is_not_positive(robot) -> None:  #
     assert DesignSession(gait).robot.name == robot.name  # the shipped biped by default
 
 
-def test_the_view_is_the_walk_planned_solved_and_measured_again(
-    session: DesignSession, robot
-) -> None:  # type: ignore[no-untyped-def]
+def test_the_view_is_the_walk_planned_solved_and_measured_again(robot) -> None:  # type: ignore[no-untyped-def]
+    # built here, not by the module's fixture: mutmut maps a function only a fixture
+    # calls to the first test that uses the fixture
+    session = DesignSession(load_preset("paper", {"steps": 2}), robot, replay_rate=0.5)
+    assert session.robot is robot and session.replay_rate == 0.5
     view = session.view
     walk = plan_walk(session.gait)
     rate = min(session.gait.gait.rate, PLOT_POINTS / walk.duration)
@@ -138,7 +140,9 @@ def test_the_view_is_the_walk_planned_solved_and_measured_again(
     np.testing.assert_array_equal(view.frames.t, frames.t)
     np.testing.assert_array_equal(view.series("t"), frames.t)
     np.testing.assert_array_equal(view.series("com_y"), frames["com_y"])
+    assert view.com_path.shape == (len(frames), 2) and view.zmp_path.shape == (len(frames), 2)
     np.testing.assert_array_equal(view.com_path, frames.com[:, :2])
+    np.testing.assert_allclose(view.zmp_path, frames.zmp(9.81), atol=1e-12)
     assert view.requested == requested(walk)
     module = walk.steady[0]
     assert view.timing_module.index == module.index
@@ -147,8 +151,13 @@ def test_the_view_is_the_walk_planned_solved_and_measured_again(
     ]
     replay = solve_replay(WholeBodyIK(robot), walk, session.replay_rate, session.gait.gait.k_h)
     assert view.replay.max_residual == pytest.approx(float(replay.residual.max()), abs=1e-12)
+    np.testing.assert_array_equal(view.replay.t, replay.t)
     assert set(view.seconds) == {"kinematics", "figures"}
     assert all(0.0 < s < 60.0 for s in view.seconds.values())
+    # a walk without steady steps shows its start module's timing
+    short = DesignSession(load_preset("paper", {"steps": 0}), robot).view
+    assert short.timing_module.index == 0 and not short.walk.steady
+    assert [b.name for b in short.timing] == [e.name for e in short.walk.modules[0].elements]
 
 
 def test_a_walk_of_many_frames_is_plotted_at_a_lower_rate(robot) -> None:  # type: ignore[no-untyped-def]
@@ -164,12 +173,16 @@ def test_added_elements_are_named_and_placed_and_a_missing_one_is_named(
 ) -> None:  # type: ignore[no-untyped-def]
     session = DesignSession(load_preset("paper", {"steps": 1}), robot)
     tm = session.gait.timing.module_duration
+    source = session.gait.source
     session.add_element("com_x", H=0.01)
     view = session.add_element("body_yaw", H=-0.02)
     assert [(e.name, e.component, e.t_b, e.T, e.H) for e in view.gait.element] == [
         ("com_x_0", "com_x", 0.25 * tm, 0.25 * tm, 0.01),
         ("body_yaw_1", "body_yaw", 0.25 * tm, 0.25 * tm, -0.02),
     ]
+    assert view.gait.source == source  # still the gait it came from
+    assert session.add_element("swing_z").gait.element[-1].H == 0.0  # no change by default
+    session.remove_element(2)
     for bad in (2, -1):
         with pytest.raises(ConfigError) as err:
             session.remove_element(bad)
@@ -210,13 +223,19 @@ def test_a_failed_simulation_is_reported_and_a_running_one_is_not_started_twice(
     import threading
 
     import harmonic_gait.design.session as session_module
+    from harmonic_gait.sim.simulation import Simulator
 
     gate = threading.Event()
     calls: list[tuple[object, object]] = []
+    during: list[tuple[str, float, bool]] = []
 
     def failing(gait, *, steps, options, simulator):  # type: ignore[no-untyped-def]
         calls.append((steps, simulator))
+        job = session.job
+        options.progress(0.0, 0.0)  # nothing to simulate: done
+        during.append((job.phase, job.progress, threading.current_thread().daemon))
         options.progress(1.0, 4.0)  # a quarter of the walk
+        during.append((job.phase, job.progress, threading.current_thread().daemon))
         gate.wait(30.0)
         raise ConfigError("g.toml", "gait.speed", 9.0, "<= 2 m/s")
 
@@ -228,7 +247,9 @@ def test_a_failed_simulation_is_reported_and_a_running_one_is_not_started_twice(
     assert job.wait(30.0)
     assert job.phase == "done" and job.result is None and job.progress == 0.25
     assert job.status == "error: g.toml: gait.speed = 9.0: <= 2 m/s"
-    assert calls[0][0] == 3 and calls[0][1] is session._simulator is not None
+    assert during[:2] == [("simulation", 1.0, True), ("simulation", 0.25, True)]
+    assert calls[0][0] == 3 and calls[0][1] is session._simulator
+    assert isinstance(session._simulator, Simulator)
     again = session.start_simulation()  # the last one ended: a new job
     assert again is not job
     assert again.wait(30.0)
@@ -304,6 +325,7 @@ _EVERY_GEOM = """
     <geom name="floor" type="plane" size="1 1 0.1"/>
     <body name="fixed">
       <geom name="ground" type="plane" size="1 1 0.1"/>
+      <geom name="post" type="box" size="0.01 0.01 0.5"/>
     </body>
     <body name="moving">
       <freejoint/>
@@ -324,9 +346,10 @@ def test_every_solid_geom_is_meshed_at_its_mujoco_size() -> None:
     model = mujoco.MjModel.from_xml_string(_EVERY_GEOM)
     shapes = robot_shapes(model)
     unnamed = f"geom{model.ngeom - 1}"
-    assert [s.name for s in shapes] == ["box", "ball", "pill", "can", "egg", unnamed]
+    assert [s.name for s in shapes] == ["post", "box", "ball", "pill", "can", "egg", unnamed]
     moving = model.body("moving").id
-    assert all(s.body == moving for s in shapes)  # the planes are skipped
+    assert shapes[0].body == model.body("fixed").id  # a static body's solid is drawn
+    assert all(s.body == moving for s in shapes[1:])  # the planes are skipped
     by = {s.name: s for s in shapes}
     for s in shapes:
         mesh = trimesh.Trimesh(s.vertices, s.faces, process=False)
@@ -360,4 +383,5 @@ def test_every_solid_geom_is_meshed_at_its_mujoco_size() -> None:
     assert volume["egg"] == pytest.approx(4 / 3 * math.pi * 0.1 * 0.2 * 0.3, rel=0.05)
     tet = by[unnamed]
     assert tet.vertices.shape == (4, 3) and tet.faces.shape == (4, 3)
+    assert all(x.vertices.dtype == np.float64 for x in shapes)  # MuJoCo's float32 widened
     assert volume[unnamed] == pytest.approx(1 / 6, rel=1e-6)  # MuJoCo keeps float32
