@@ -919,27 +919,28 @@ def test_listener_arrival_statistics_are_welford_and_rfc3550_written_out() -> No
     from harmonic_gait.realtime.streaming import _ListenCounts
 
     rng = np.random.default_rng(3)
-    send = np.cumsum(rng.integers(1_900_000, 2_100_000, 40))  # ~2 ms apart
-    recv = send + rng.integers(20_000, 400_000, 40)  # 20-400 us on the way
+    n = 200
+    send = np.cumsum(rng.integers(1_900_000, 2_100_000, n))  # ~2 ms apart
+    recv = send + rng.integers(20_000, 400_000, n)  # 20-400 us on the way
     seen: list[tuple[int, int]] = []
     counts = _ListenCounts(None, lambda f, r: seen.append((f.seq, r)))
-    for k in range(40):
+    for k in range(n):
         counts.add(_frame(k, int(send[k]), joints=k % 3 != 0), int(recv[k]))
     counts.add(memoryview(b"HG"), int(recv[-1]) + 5)  # malformed: counted, not timed
     stats = counts.result()
     interval = np.diff(recv).astype(float)
     jitter = 0.0
-    for k in range(1, 40):  # RFC 3550, section 6.4.1
+    for k in range(1, n):  # RFC 3550, section 6.4.1
         d = abs((recv[k] - recv[k - 1]) - (send[k] - send[k - 1]))
         jitter += (d - jitter) / 16.0
     latency = (recv - send).astype(float)
     assert (stats.received, stats.bad, stats.lost, stats.first_seq, stats.last_seq) == (
-        40, 1, 0, 0, 39
+        n, 1, 0, 0, n - 1
     )  # fmt: skip
-    assert stats.joints_frames == sum(k % 3 != 0 for k in range(40))
+    assert stats.joints_frames == sum(k % 3 != 0 for k in range(n))
     assert stats.last_error.startswith("datagram of 2 bytes")
     assert stats.duration_s == (recv[-1] - recv[0]) / 1e9
-    assert stats.rate_hz == pytest.approx(39 / ((recv[-1] - recv[0]) / 1e9), rel=1e-12)
+    assert stats.rate_hz == pytest.approx((n - 1) / ((recv[-1] - recv[0]) / 1e9), rel=1e-12)
     assert stats.interarrival_mean_s == pytest.approx(interval.mean() / 1e9, rel=1e-12)
     assert stats.interarrival_std_s == pytest.approx(interval.std(ddof=1) / 1e9, rel=1e-9)
     assert stats.jitter_s == pytest.approx(jitter / 1e9, rel=1e-12)
@@ -947,7 +948,16 @@ def test_listener_arrival_statistics_are_welford_and_rfc3550_written_out() -> No
     for q, got in ((50, stats.latency_p50_s), (99, stats.latency_p99_s)):
         ref = np.percentile(latency, q, method="inverted_cdf")
         assert abs(got * 1e9 - ref) <= 1_000  # the histogram's 1-us bins
-    assert seen == [(k, int(recv[k])) for k in range(40)]
+    assert seen == [(k, int(recv[k])) for k in range(n)]
+    # two and three frames: one interval (no spread yet), then two
+    for m, std in ((2, 0.0), (3, abs(interval[0] - interval[1]) / math.sqrt(2))):
+        few = _ListenCounts(None, None)
+        for k in range(m):
+            few.add(_frame(k, int(send[k])), int(recv[k]))
+        got = few.result()
+        assert got.duration_s == (recv[m - 1] - recv[0]) / 1e9
+        assert got.rate_hz == pytest.approx((m - 1) / got.duration_s, rel=1e-12)
+        assert got.interarrival_std_s == pytest.approx(std / 1e9, rel=1e-9, abs=0.0)
 
 
 def test_a_restarted_stream_has_no_interarrival_across_the_gap() -> None:
@@ -972,6 +982,12 @@ def test_a_restarted_stream_has_no_interarrival_across_the_gap() -> None:
         0, 0.0, 0.0, 0.0
     )  # fmt: skip
     assert (empty.first_seq, empty.last_seq, empty.latency_p50_s) == (-1, -1, 0.0)
+    assert empty.last_error == "" and empty.bad == 0
+    no_joints = _ListenCounts(False, None)
+    no_joints.add(_frame(0, 1), 2)
+    assert no_joints.result().last_error == (
+        "frame seq 0 has joints (listening with expect_joints=False)"
+    )
 
 
 class _SlowSource(FakeSource):
@@ -1009,6 +1025,7 @@ def test_stream_statistics_agree_with_the_send_stamps_the_receiver_reads() -> No
     # a stream of one frame has no duration and no rate; one of none, nothing at all
     one = stream(FakeSource(rate, n_frames=1), LOOPBACK, free_udp_port(), rate)
     assert (one.ticks, one.duration_s, one.achieved_rate_hz) == (1, 0.0, 0.0)
+    assert not one.realtime  # stream() asks for SCHED_FIFO only when told to
     assert one.source_mean_s == one.source_max_s > 0.0
     none = stream(FakeSource(rate, n_frames=0), LOOPBACK, free_udp_port(), rate)
     assert none.ticks == 0 and none.stop_reason is StopReason.FINISHED
@@ -1143,7 +1160,7 @@ def test_stop_replies_carry_the_sources_answer_or_its_refusal() -> None:
         with Streamer(source, LOOPBACK, free_udp_port(), 100.0) as streamer:
             assert streamer.handle_line("stop") == expected
             graceful = not isinstance(reply, Exception)
-            assert streamer._stopping is graceful and streamer._stop_command is not graceful
+            assert streamer._stopping is graceful and streamer._stop_command is (not graceful)
             second = streamer.handle_line("stop")
             if graceful:  # the second stop: now, the source told once
                 assert second == "ok stop after seq 0"
@@ -1175,14 +1192,18 @@ def test_handle_line_waits_for_a_deferred_verdict() -> None:
     ]:
         with Streamer(_StopSource(reply), LOOPBACK, free_udp_port(), 100.0) as streamer:
             assert streamer.handle_line("speed 0.2") == expected
+    with Streamer(_StopSource("from the next module"), LOOPBACK, free_udp_port(), 100.0) as plain:
+        assert plain.handle_line("speed 0.2") == "ok speed 0.2: from the next module"
     with Streamer(FakeSource(), LOOPBACK, free_udp_port(), 100.0) as streamer:
         assert streamer.handle_line("ping") == "ok pong"
-        assert streamer.handle_line(b"speed -1") == (
-            "error speed refused: <command>: speed = -1.0: >= 0"
-        )
+        assert streamer.handle_line("ping") == "ok pong"
+        for _ in range(2):
+            assert streamer.handle_line(b"speed -1") == (
+                "error speed refused: <command>: speed = -1.0: >= 0"
+            )
         assert streamer.handle_line("hop").startswith("error unknown command 'hop'")
         s = streamer.stats()
-        assert (s.commands_ok, s.commands_refused, s.commands_malformed) == (1, 1, 1)
+        assert (s.commands_ok, s.commands_refused, s.commands_malformed) == (2, 2, 1)
 
 
 def test_an_oversized_command_datagram_is_answered_and_counted() -> None:
@@ -1193,16 +1214,17 @@ def test_an_oversized_command_datagram_is_answered_and_counted() -> None:
         with client:
             thread, box = _streamer_in_thread(streamer, duration=30.0)
             too_long = b"ping" + b" " * (MAX_COMMAND_DATAGRAM - 3)
-            assert ask(too_long) == [
-                f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes"
-            ]
+            for _ in range(2):
+                assert ask(too_long) == [
+                    f"error command datagram longer than {MAX_COMMAND_DATAGRAM} bytes"
+                ]
             at_limit = b"\n" * (MAX_COMMAND_DATAGRAM - 4) + b"ping"  # blank lines skipped
             assert ask(at_limit) == ["ok pong"]
             assert ask("stop") == ["ok stop when the source finishes; send stop again to end now"]
             thread.join(timeout=10.0)
     assert not thread.is_alive()
     stats = box["stats"]
-    assert stats.commands_malformed == 1 and stats.stop_reason is StopReason.STOP_COMMAND
+    assert stats.commands_malformed == 2 and stats.stop_reason is StopReason.STOP_COMMAND
 
 
 def test_run_refuses_a_bad_duration_and_a_closed_streamer_and_ends_on_ctrl_c() -> None:
@@ -1291,6 +1313,11 @@ def test_sequence_accounting_by_hand() -> None:
     assert (seqs.restarts, seqs.highest, seqs.lost) == (1, 0, 1)
     seqs.add(11)  # not missing any more after the restart: a loss of 1..10 instead
     assert (seqs.highest, seqs.lost) == (11, 11)
+    seqs.add(11)  # the newest again: a duplicate, no loss
+    seqs.add(11)
+    assert (seqs.duplicates, seqs.lost, seqs.highest) == (3, 11, 11)
+    seqs.add(0)
+    assert seqs.restarts == 2
     far = _SequenceTracker()
     far.add(0)
     far.add(REORDER_WINDOW + 10)  # a gap wider than the window
@@ -1321,6 +1348,10 @@ def test_listen_clock_by_hand(monkeypatch) -> None:  # type: ignore[no-untyped-d
     assert not clock.report_due(start + 25 * 10**7)
     assert clock.next_report == start + 5 * 10**8
     assert not quiet.report_due(start + 10**12) and quiet.next_report is None
+    with monkeypatch.context() as m:
+        m.setattr(time, "monotonic_ns", lambda: 0)
+        odd = _ListenClock(duration=3.0, idle_timeout=7.0, report_every=9.0)
+    assert (odd.end, odd.idle_ns, odd.report_ns) == (3 * 10**9, 7 * 10**9, 9 * 10**9)
     # the end: idle from the last datagram, or the duration
     assert not clock.expired(start + 5 * 10**8 - 1) and clock.expired(start + 5 * 10**8)
     clock.last_activity = start + 17 * 10**8
@@ -1332,6 +1363,7 @@ def test_listen_clock_by_hand(monkeypatch) -> None:  # type: ignore[no-untyped-d
     assert clock.timeout_s(start + 6 * 10**8) == 1e-6  # a report overdue: at once
     assert quiet.timeout_s(now) == 0.1
     clock.next_report = None
+    assert not clock.report_due(start + 10**12)  # no report planned
     assert clock.timeout_s(start + 19 * 10**8 + 95 * 10**6) == 0.005  # 5 ms before the end
     assert clock.timeout_s(start + 3 * 10**9) == 1e-6
     clock.end = None
@@ -1359,6 +1391,10 @@ def test_listener_errors_and_lines_are_whole() -> None:
             stats = listener.run(max_frames=3, out=lines.append, report_every=60.0)
         assert stats.received == 3
         assert lines == ["listen: final: " + stats.summary()]
+        periodic: list[str] = []
+        listener.run(duration=0.2, out=periodic.append, report_every=0.05)
+        assert len(periodic) >= 2 and periodic[-1].startswith("listen: final: received=0 ")
+        assert all(line.startswith("listen: received=0 ") for line in periodic[:-1])
         quiet: list[str] = []
         listener.run(duration=0.01, out=quiet.append, report_every=None)
         assert quiet == []  # no summary asked for
