@@ -385,3 +385,18 @@ def test_every_solid_geom_is_meshed_at_its_mujoco_size() -> None:
     assert tet.vertices.shape == (4, 3) and tet.faces.shape == (4, 3)
     assert all(x.vertices.dtype == np.float64 for x in shapes)  # MuJoCo's float32 widened
     assert volume[unnamed] == pytest.approx(1 / 6, rel=1e-6)  # MuJoCo keeps float32
+
+
+def test_a_written_gait_says_what_it_is_and_an_edit_names_its_source(
+    session: DesignSession,
+) -> None:
+    from harmonic_gait.design.session import gait_file_text
+
+    gait = load_preset("paper", {"name": "mine", "steps": 3})
+    text = gait_file_text(gait)
+    assert text.startswith(f"# Gait 'mine', written by hgait design (from {gait.source}).\n")
+    with pytest.raises(ConfigError) as err:
+        session.apply({"step_length": -1.0}, source="page")
+    assert str(err.value) == (
+        "preset paper (page): gait.step_length = -1.0: Input should be greater than 0"
+    )
