@@ -1026,6 +1026,13 @@ def test_stream_statistics_agree_with_the_send_stamps_the_receiver_reads() -> No
     one = stream(FakeSource(rate, n_frames=1), LOOPBACK, free_udp_port(), rate)
     assert (one.ticks, one.duration_s, one.achieved_rate_hz) == (1, 0.0, 0.0)
     assert not one.realtime  # stream() asks for SCHED_FIFO only when told to
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind((LOOPBACK, 0))
+        two = stream(FakeSource(rate, n_frames=2), LOOPBACK, rx.getsockname()[1], rate)
+        rx.settimeout(5.0)
+        sent = [decode_frame(rx.recv(2048)).send_ns for _ in range(2)]
+    assert two.duration_s == (sent[1] - sent[0]) / 1e9 > 0.0
+    assert two.achieved_rate_hz == 1.0 / two.duration_s
     assert one.source_mean_s == one.source_max_s > 0.0
     none = stream(FakeSource(rate, n_frames=0), LOOPBACK, free_udp_port(), rate)
     assert none.ticks == 0 and none.stop_reason is StopReason.FINISHED
@@ -1470,3 +1477,48 @@ def test_commands_still_under_check_when_the_stream_ends_are_answered() -> None:
     stats = box["stats"]
     assert (stats.commands_ok, stats.commands_refused) == (1, 1)
     assert stats.stop_reason is StopReason.STOP_REQUESTED
+
+
+def test_stream_reports_progress_and_counts_sends_nobody_takes() -> None:
+    snapshots: list[StreamStats] = []
+    stats = stream(FakeSource(500.0, n_frames=700), LOOPBACK, free_udp_port(), 500.0,
+                   progress=snapshots.append)  # fmt: skip
+    # 1.4 s at 500 Hz: a snapshot about every second, taken while it ran
+    assert len(snapshots) >= 1 and all(s.stop_reason is None for s in snapshots)
+    assert all(0 < s.ticks < stats.ticks for s in snapshots)
+    # nobody listens: loopback's ICMP makes some sends fail, never more than were sent
+    assert 1 <= stats.send_errors <= stats.ticks
+
+
+def test_listen_takes_the_frames_it_is_told_to_expect() -> None:
+    from harmonic_gait.realtime.streaming import listen
+
+    port = free_udp_port()
+    box: dict[str, ListenStats] = {}
+    lines: list[str] = []
+    thread = threading.Thread(
+        target=lambda: box.setdefault(
+            "stats",
+            listen(
+                port,
+                duration=30.0,
+                expect_joints=False,
+                max_frames=1,
+                out=lines.append,
+                report_every=0.01,
+            ),
+        )
+    )
+    thread.start()
+    deadline = time.monotonic() + 30.0
+    while not lines:  # its first periodic line: it listens
+        assert time.monotonic() < deadline, "the listener never reported"
+        time.sleep(0.005)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        tx.sendto(_frame(0, 1, joints=True), (LOOPBACK, port))  # refused: it has joints
+        tx.sendto(_frame(1, 2, joints=False), (LOOPBACK, port))
+    thread.join(timeout=30.0)
+    assert not thread.is_alive()
+    stats = box["stats"]
+    assert (stats.received, stats.bad, stats.joints_frames) == (1, 1, 0)
+    assert lines[-1] == "listen: final: " + stats.summary()
