@@ -14,23 +14,20 @@ from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.robot.robotfile import load_robot
 
 
-def _children_import_this_package() -> str | None:
+def _children_import_this_package() -> None:
     """Put the folder of the package the tests import first on the ``PYTHONPATH`` that
     child processes inherit (``hgait`` run as ``python -m harmonic_gait.cli``, helper
     scripts, the online generator's checking worker) when it is a source tree (a
     ``src`` folder: an editable install, or the copy mutmut mutates, docs/mutation.md),
     so that a test's child runs the very code the test does; an installed copy is left
-    as it is. Returns the folder put there, or ``None``."""
+    as it is."""
     root = Path(harmonic_gait.__file__).resolve().parents[1]
-    if root.name != "src":
-        return None
-    inherited = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (str(root), inherited)))
-    return str(root)
+    if root.name == "src":
+        inherited = os.environ.get("PYTHONPATH")
+        os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (str(root), inherited)))
 
 
-SOURCE_TREE = _children_import_this_package()
-"""The source tree child processes import the package from (``None``: as installed)."""
+_children_import_this_package()
 
 SERIAL_MODULES = frozenset(
     {

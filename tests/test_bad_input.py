@@ -617,8 +617,8 @@ def test_number_types_at_their_bounds() -> None:
 
 def test_a_time_must_be_finite_and_positive_and_says_so() -> None:
     for value in (1e-9, 2, 0.5, np.float32(0.25), None):
-        check_seconds("f.toml", "t", value)  # None: not set
-    check_seconds("f.toml", "t", 0.0, allow_zero=True)
+        check_seconds("t", value, source="f.toml")  # None: not set
+    check_seconds("t", 0.0, source="f.toml", allow_zero=True)
     for value, allow_zero, allowed in [
         (0.0, False, "a finite time > 0 s"),
         (-1.0, False, "a finite time > 0 s"),
@@ -629,7 +629,7 @@ def test_a_time_must_be_finite_and_positive_and_says_so() -> None:
         ("soon", False, "a finite time > 0 s"),
     ]:
         with pytest.raises(ConfigError) as err:
-            check_seconds("f.toml", "t", value, allow_zero=allow_zero)
+            check_seconds("t", value, source="f.toml", allow_zero=allow_zero)
         assert str(err.value) == f"f.toml: t = {value!r}: {allowed}"
 
 

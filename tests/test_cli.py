@@ -221,7 +221,7 @@ def test_output_piped_into_a_closed_reader_is_no_traceback() -> None:
 
 def test_child_processes_run_the_package_the_tests_import() -> None:
     """The tests' ``hgait`` and helper processes import the same files as the tests
-    (conftest's ``SOURCE_TREE``): under mutmut, its mutated copy, not the editable
+    (``tests/conftest.py``): under mutmut, its mutated copy, not the editable
     install's tree, so that a test whose check runs in a child can kill a mutant."""
     import subprocess
     import sys

@@ -109,7 +109,7 @@ def test_get_path_reads_every_kind_of_key(session: DesignSession) -> None:
     assert get_path(gait, "gait.speed") == gait.gait.speed
     assert get_path(gait, "timing.lift.t_b") == gait.timing.lift.t_b
     assert get_path(gait, "timing.module_duration") == gait.timing.module_duration
-    with_element = gait.with_overrides({}).model_copy(
+    with_element = gait.model_copy(
         update={"element": [ExtraElement(name="e", component="com_x", t_b=1.0, T=2.0, H=0.03)]}
     )
     assert get_path(with_element, "element.0.H") == 0.03

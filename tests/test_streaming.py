@@ -1099,8 +1099,7 @@ def test_enter_realtime_switches_the_policy_and_says_why_it_cannot(monkeypatch) 
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     try:
         previous = enter_realtime(7, "testing")
-        granted = previous is not None
-        if granted:
+        if previous is not None:
             assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == (
                 os.SCHED_FIFO, 7
             )  # fmt: skip

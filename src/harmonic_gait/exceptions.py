@@ -35,7 +35,11 @@ class ConfigError(HarmonicGaitError, ValueError):
 
 
 def check_seconds(
-    source: str, field: str, value: float | None, *, allow_zero: bool = False
+    field: str,
+    value: float | None,
+    *,
+    source: str = "<library call>",
+    allow_zero: bool = False,
 ) -> None:
     """Raise a :class:`ConfigError` naming ``source`` and ``field`` unless ``value`` is
     ``None`` (not set) or a finite time in [s], > 0 (``>= 0`` with ``allow_zero``)."""

@@ -136,7 +136,7 @@ class SensorGate:
     """
 
     def __init__(self, *, max_age_s: float = MAX_AGE_S, drift: float = CLOCK_DRIFT) -> None:
-        check_seconds(_WHERE, "max_age_s", max_age_s)
+        check_seconds("max_age_s", max_age_s)
         if not (math.isfinite(drift) and drift >= 0):
             raise ConfigError(_WHERE, "drift", drift, ">= 0 s/s")
         self.max_age_ns = max_age_s * 1e9
@@ -222,8 +222,8 @@ class CorrectionHold:
     """
 
     def __init__(self, *, hold_s: float = HOLD_S, decay_s: float = DECAY_S, n: int = N_JOINTS):
-        check_seconds(_WHERE, "hold_s", hold_s, allow_zero=True)
-        check_seconds(_WHERE, "decay_s", decay_s)
+        check_seconds("hold_s", hold_s, allow_zero=True)
+        check_seconds("decay_s", decay_s)
         self.hold_s = hold_s
         self.decay_s = decay_s
         self._good = np.zeros(n)

@@ -46,8 +46,7 @@ from typing import Final, Protocol, Self, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
-from harmonic_gait.exceptions import check_seconds as seconds_checked
+from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, check_seconds
 from harmonic_gait.realtime.protocol import (
     MAX_DATAGRAM,
     Command,
@@ -324,12 +323,6 @@ def resolve_host(host: str, *, field: str = "host", source: str = _WHERE) -> str
             source, field, host, f"not a known host ({reason}); use an IPv4 address or a name"
         ) from None
     return str(infos[0][4][0])
-
-
-def check_seconds(field: str, value: float | None, *, source: str = _WHERE) -> None:
-    """Raise a :class:`ConfigError` unless ``value`` is ``None`` or a finite time > 0 in
-    [s] (:func:`harmonic_gait.exceptions.check_seconds`)."""
-    seconds_checked(source, field, value)
 
 
 def check_rate(rate: float, *, source: str = _WHERE) -> None:

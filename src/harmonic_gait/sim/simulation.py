@@ -1481,7 +1481,7 @@ def _check_options(opts: SimOptions) -> None:
     """Raise :class:`ConfigError` for run options out of range."""
     if opts.log_decimation < 1:
         raise ConfigError("<library call>", "log_decimation", opts.log_decimation, ">= 1")
-    check_seconds("<library call>", "chunk_duration", opts.chunk_duration)
+    check_seconds("chunk_duration", opts.chunk_duration)
 
 
 @dataclass
