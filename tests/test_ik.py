@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 
 import mujoco
@@ -241,6 +243,52 @@ def test_unreachable_swing_foot_raises(lab, frames):
         assert "\n" not in msg and "t = 2.4000 s" in msg and "left sole" in msg
 
 
+def test_the_fast_path_alone_says_which_sole_is_out_of_reach(lab):
+    """``method="analytic"`` has no Newton to fall back on: a swing foot 2 m away is
+    refused at its first frame, naming the leg whose closed form has no solution."""
+    f = synthetic_frames()
+    f.pose[120:, INDEX["swing_x"]] += 2.0  # the left foot swings
+    with pytest.raises(UnreachablePoseError) as exc:
+        WholeBodyIK(lab, method="analytic").solve_frames(f, K_H)
+    assert exc.value.time == pytest.approx(f.t[120])
+    assert str(exc.value).endswith(": analytic legs: left sole out of the leg's reach")
+
+
+def test_the_fast_path_gets_exactly_max_iterations(lab):
+    """As Newton's: a frame whose CoM the fast path meets in k iterations from the nominal
+    stance is solved with ``max_iterations = k`` and, with the fast path alone, refused
+    with k - 1, the error giving the CoM error left and the count; ``auto`` then tries
+    Newton."""
+    targets = _targets_of_pose(lab, _bent_pose(lab))
+    k = WholeBodyIK(lab, method="analytic").solve_frame(0.0, targets).iterations
+    assert k >= 2
+    sol = WholeBodyIK(lab, method="analytic", max_iterations=k).solve_frame(0.0, targets)
+    assert sol.iterations == k and sol.residual < 1e-10 and sol.method == "analytic"
+    with pytest.raises(UnreachablePoseError) as err:
+        WholeBodyIK(lab, method="analytic", max_iterations=k - 1).solve_frame(0.75, targets)
+    assert err.value.time == 0.75 and 1e-10 < err.value.residual < 1e-2
+    assert str(err.value).endswith(
+        f": analytic legs: the CoM did not converge in {k - 1} iterations (tol 1e-10)"
+    )
+    # "auto" falls back on Newton, which needs more than k - 1 iterations from the stance
+    with pytest.raises(UnreachablePoseError, match=f"Newton IK did not converge in {k - 1} "):
+        WholeBodyIK(lab, method="auto", max_iterations=k - 1).solve_frame(0.75, targets)
+
+
+@pytest.mark.parametrize("rate", [50.0, 100.0])
+def test_the_fast_path_converges_in_three_iterations_with_broyden_updates(lab, rate):
+    """The fast path solves c(p) = c* for the base position p with Broyden's method: the
+    inverse Jacobian from central differences at the walk's start, then a secant update
+    every iteration, carried from frame to frame. From a start extrapolated to O(h^2),
+    the update's superlinear convergence reaches 1e-10 in at most three iterations on the
+    synthetic step; with the Jacobian frozen (no update, or a wrong one) convergence is
+    linear and frames take four or five."""
+    traj = WholeBodyIK(lab, method="analytic").solve_frames(synthetic_frames(rate=rate), K_H)
+    assert set(traj.method) == {"analytic"}
+    assert traj.iterations.max() <= 3
+    assert (traj.iterations >= 2).mean() > 0.5  # most frames move: the test has teeth
+
+
 def test_joint_limit_violation_raises(lab):
     f = synthetic_frames(swing_yaw=1.4)  # hip yaw 0.7 rad, beyond its range of 0.6 rad
     with pytest.raises(UnreachablePoseError, match=r"left_hip_yaw = .* outside its range"):
@@ -278,6 +326,34 @@ def test_joint_velocities_are_the_derivative_of_the_ik_solution(lab):
     )
     # at the edges themselves the error is first order, ~ jump x (1/rate) / 4
     np.testing.assert_allclose(traj.joint_velocities, derivative, rtol=0, atol=2e-2)
+
+
+def test_batches_of_one_two_and_three_frames_and_what_a_trajectory_records(lab):
+    """Joint velocities of short batches by hand: zero for one frame, the forward
+    difference for two, the second-order one-sided differences at both ends of three
+    (numpy's ``edge_order=2``: (-3 q0 + 4 q1 - q2) / 2h and its mirror); the trajectory
+    keeps the frames' times, the robot's name and joint roles, ``k_h`` and the solve time."""
+    frames = synthetic_frames(t=np.array([2.5, 2.6, 2.7]))
+    solved = [
+        WholeBodyIK(lab).solve_frames(frames.slice(np.arange(3) < n), K_H) for n in (1, 2, 3)
+    ]
+    q = solved[2].joints
+    for n, traj in zip((1, 2, 3), solved, strict=True):
+        assert len(traj) == n and traj.joints.shape == (n, 12)
+        np.testing.assert_allclose(traj.joints, q[:n], atol=1e-12)  # warm starts alike
+        np.testing.assert_array_equal(traj.t, frames.t[:n])
+        assert traj.robot == lab.name and traj.joint_roles == lab.joint_roles
+        assert traj.joint_names == lab.joint_names
+        assert traj.meta["k_h"] == K_H and 0.0 < traj.meta["solve_seconds"] < 60.0
+    np.testing.assert_array_equal(solved[0].joint_velocities, 0.0)
+    h = 0.1
+    forward = (q[1] - q[0]) / h
+    np.testing.assert_allclose(solved[1].joint_velocities, [forward, forward], atol=1e-9)
+    first = (-3 * q[0] + 4 * q[1] - q[2]) / (2 * h)
+    last = (q[0] - 4 * q[1] + 3 * q[2]) / (2 * h)
+    middle = (q[2] - q[0]) / (2 * h)
+    np.testing.assert_allclose(solved[2].joint_velocities, [first, middle, last], atol=1e-9)
+    assert np.abs(middle).max() > 0.1  # the legs move between these frames
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
@@ -390,7 +466,7 @@ def test_fast_path_on_a_robot_with_a_mirrored_right_knee(lab, frames, tmp_path):
     assert a.joints[:, 9].max() < -0.3
 
 
-def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path):
+def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path, caplog):
     from harmonic_gait.exceptions import ConfigError
     from harmonic_gait.robot.ik import AnalyticLegs
 
@@ -407,10 +483,66 @@ def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path):
     robot = load_robot(tmp_path / "skew.toml")
     legs, reason = AnalyticLegs.build(robot)
     assert legs is None and reason.startswith("right leg: joint axes")
-    assert AnalyticLegs.from_robot(robot) is None
+    with caplog.at_level(logging.INFO, logger="harmonic_gait.robot.ik"):
+        assert AnalyticLegs.from_robot(robot) is None
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{robot.name}: no analytic fast path: {reason}"
+    ]
+    # from_robot hands its tolerance and sample count to build: a tolerance of 1 m lets
+    # the skewed axis through to the random configurations, which catch it; none of
+    # them, and the skewed leg passes
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="harmonic_gait.robot.ik"):
+        assert AnalyticLegs.from_robot(robot, tol=1.0) is None
+    (record,) = caplog.records
+    assert "right leg: the closed form does not give back the joints" in record.getMessage()
+    caplog.clear()
+    assert AnalyticLegs.from_robot(robot, tol=1.0, samples=0) is not None
+    assert not caplog.records  # a fit is not logged
     with pytest.raises(ConfigError, match="right leg: joint axes"):
         WholeBodyIK(robot, method="analytic")
     assert "right leg" in WholeBodyIK(robot).analytic_unfit
+
+
+def _lab_with(tmp_path, old: str, new: str):
+    """The laboratory biped with one line of its MJCF replaced."""
+    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
+    assert xml.count(old) == 1
+    (tmp_path / "changed.xml").write_text(xml.replace(old, new))
+    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
+    (tmp_path / "changed.toml").write_text(toml.replace('"lab_biped.xml"', '"changed.xml"'))
+    return load_robot(tmp_path / "changed.toml")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "why"),
+    [
+        (  # the ankle roll axis 2 cm below the pitch axis: the ankle axes do not meet
+            '<joint name="right_ankle_roll" axis="1 0 0"',
+            '<joint name="right_ankle_roll" axis="1 0 0" pos="0 0 -0.02"',
+            "right leg: hip or ankle axes do not intersect, or the knee is not between them",
+        ),
+        (  # the knee 3 cm off the line from hip to ankle (and the ankle with it)
+            '<body name="right_shank" pos="0 0 -0.5">',
+            '<body name="right_shank" pos="0.03 0 -0.5">',
+            "right leg: hip or ankle axes do not intersect, or the knee is not between them",
+        ),
+        (  # the knee axis moved up to the hip: no thigh
+            '<joint name="right_knee" axis="0 1 0" range="0 2.3"/>',
+            '<joint name="right_knee" axis="0 1 0" range="0 2.3" pos="0 0 0.5"/>',
+            "right leg: the knee is not below the hip and above the ankle at zero angles",
+        ),
+    ],
+)
+def test_a_leg_whose_axes_do_not_fit_the_closed_form_says_how(tmp_path, old, new, why):
+    """Each geometric condition of the closed form (class docstring), broken on the right
+    leg alone: the reason names it, and ``auto`` solves with Newton."""
+    from harmonic_gait.robot.ik import AnalyticLegs
+
+    robot = _lab_with(tmp_path, old, new)
+    assert AnalyticLegs.build(robot) == (None, why)
+    ik = WholeBodyIK(robot)
+    assert ik.analytic is None and ik.analytic_unfit == why
 
 
 # -- bring your own robot: Talos ----------------------------------------------------------
@@ -602,3 +734,65 @@ def test_a_newton_step_is_the_jacobian_step_cut_to_max_step(lab, spread, limited
     with pytest.raises(UnreachablePoseError) as err:
         WholeBodyIK(lab, method="newton", max_iterations=1).solve_frame(0.0, targets)
     assert err.value.residual == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("method", ["newton", "analytic"])
+def test_a_walk_translated_as_a_whole_is_predicted_exactly_after_its_first_frame(lab, method):
+    """Every target moving with one constant velocity (the synthetic step's pose at 1 s,
+    carried along at (0.3, -0.1) m/s): the warm start -- the base moved with the CoM
+    target (Newton), the base-to-CoM offset extrapolated linearly (the fast path) -- is
+    then the exact solution, so every frame after the first takes no iteration, the
+    base moves with the targets and the joints stay."""
+    t = np.arange(0.0, 0.4, 0.02)
+    # the frame at 1 s, repeated (an index array picks it again and again), then carried
+    still = synthetic_frames(t=np.array([1.0])).slice(np.zeros(t.size, dtype=np.int64))
+    velocity = np.array([0.3, -0.1])
+    pose, support = still.pose.copy(), still.support.copy()
+    for x, y in (("swing_x", "swing_y"), ("com_x", "com_y")):
+        pose[:, INDEX[x]] += velocity[0] * t
+        pose[:, INDEX[y]] += velocity[1] * t
+    support[:, :2] += velocity * t[:, None]
+    frames = dataclasses.replace(still, t=t, pose=pose, support=support)
+    traj = WholeBodyIK(lab, method=method).solve_frames(frames, K_H)
+    assert set(traj.method) == {method}
+    assert traj.iterations[0] >= 2
+    np.testing.assert_array_equal(traj.iterations[1:], 0)
+    moved = traj.base_position - traj.base_position[0]
+    np.testing.assert_allclose(moved[:, :2], velocity * t[:, None], atol=1e-9)
+    np.testing.assert_allclose(moved[:, 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(traj.joints - traj.joints[0], 0.0, atol=1e-9)
+    check_round_trip(lab, frames, traj, K_H)
+
+
+@pytest.mark.parametrize("rate", [50.0, 100.0])
+def test_newton_converges_in_two_iterations_from_its_extrapolated_start(lab, rate):
+    """On the synthetic step at 50 and 100 Hz the Newton warm start -- the base moved with
+    the CoM target, the leg joints extrapolated linearly from the two frames before --
+    is off by O(h^2), about 1e-4 at these rates, so two quadratically convergent
+    iterations reach the 1e-10 tolerance (1e-4 -> 1e-8 -> 1e-16); a start off by O(h)
+    (the joints not extrapolated, or extrapolated backwards) needs three. Only the first
+    frame starts from the nominal stance."""
+    traj = WholeBodyIK(lab, method="newton").solve_frames(synthetic_frames(rate=rate), K_H)
+    assert traj.iterations[0] > 2
+    assert traj.iterations[1:].max() == 2
+    assert (traj.iterations[1:] == 2).mean() > 0.4  # most frames move: the test has teeth
+
+
+def test_a_singular_jacobian_is_an_unreachable_pose_not_a_linalg_error(lab, monkeypatch):
+    """Where the Newton step cannot be solved (numpy's LinAlgError), the frame is refused
+    as unreachable with the iteration count, and the solver starts the next frame from
+    the nominal stance; the fast path is not tried with ``method="newton"``."""
+    targets = _targets_of_pose(lab, _bent_pose(lab))
+    ik = WholeBodyIK(lab, method="newton")
+
+    def singular(a, b):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(np.linalg, "solve", singular)
+    with pytest.raises(UnreachablePoseError) as err:
+        ik.solve_frame(0.5, targets)
+    assert err.value.time == 0.5 and err.value.residual > 1e-10
+    assert str(err.value).endswith(": Newton IK did not converge in 30 iterations (tol 1e-10)")
+    np.testing.assert_array_equal(ik.qpos, lab.nominal_qpos)
+    monkeypatch.undo()
+    assert ik.solve_frame(0.5, targets).residual < ik.tol

@@ -84,9 +84,11 @@ def _vex_skew(E: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def rotation_angle(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Angle in [rad] of ``Ra Rb^T`` (geodesic distance of rotations), batched over (..., 3, 3)."""
+    """Angle in [rad] of ``Ra Rb^T`` (geodesic distance of rotations), batched over (..., 3, 3):
+    :math:`\\theta = \\operatorname{atan2}(|\\operatorname{vex} E|, (\\operatorname{tr} E - 1)/2)`,
+    which needs no clipping where rounding puts the cosine just outside [-1, 1]."""
     E = Ra @ np.swapaxes(Rb, -1, -2)
-    c = np.clip((np.trace(E, axis1=-2, axis2=-1) - 1.0) * 0.5, -1.0, 1.0)
+    c = (np.trace(E, axis1=-2, axis2=-1) - 1.0) * 0.5
     s = np.linalg.norm(_vex_skew(E), axis=-1)
     return np.arctan2(s, c)
 
@@ -707,14 +709,14 @@ class WholeBodyIK:
         """
         method = self.method if method is None else method
         if method != "newton" and self.analytic is not None:
-            sol = self._solve_analytic(targets)
-            if sol is not None:
-                self._check_limits(t, targets, sol.residual)
+            fast = self._solve_analytic(targets)
+            if isinstance(fast, FrameSolution):
+                self._check_limits(t, targets, fast.residual)
                 self._remember(targets)
-                return sol
+                return fast
             if method == "analytic":
                 raise UnreachablePoseError(
-                    t, targets.describe(), float("nan"), "analytic legs out of reach"
+                    t, targets.describe(), fast[1], f"analytic legs: {fast[0]}"
                 )
         sol = self._solve_newton(t, targets)
         self._check_limits(t, targets, sol.residual)
@@ -779,10 +781,12 @@ class WholeBodyIK:
             f"Newton IK did not converge in {self.max_iterations} iterations (tol {self.tol:g})",
         )
 
-    def _solve_analytic(self, tg: FrameTargets) -> FrameSolution | None:
+    def _solve_analytic(self, tg: FrameTargets) -> FrameSolution | tuple[str, float]:
+        """The fast path (module docstring): the frame's solution, or why it has none and
+        the CoM error [m] left (``nan`` before the first iterate)."""
         fast = self.analytic
         if fast is None:
-            return None
+            return "not available", math.nan
         m, d = self.model, self.data
         Rb = tg.body_rotation
         pre_l = fast.prepare(0, Rb, tg.left_position, tg.left_rotation)
@@ -798,11 +802,12 @@ class WholeBodyIK:
         mass, total_mass = self._mass, self._total_mass
         Jinv = self._Jinv
         f_old = p_old = None
+        res = math.nan
         for it in range(self.max_iterations + 1):
             ql = fast.leg_prepared(pre_l, p[0], p[1], p[2])
             qr = fast.leg_prepared(pre_r, p[0], p[1], p[2])
             if ql is None or qr is None:
-                return None
+                return f"{'left' if ql is None else 'right'} sole out of the leg's reach", res
             q[a : a + 3] = p
             q[adr] = ql + qr
             mujoco.mj_kinematics(m, d)
@@ -816,16 +821,16 @@ class WholeBodyIK:
                     np.abs(xs[self._sr] - tg.right_position).max(),
                 )
                 if not err < 1e-9:
-                    return None
+                    return f"the closed form missed a sole target by {err:.3g} m", res
                 self.qpos[:] = q
                 self._Jinv = Jinv
                 return FrameSolution(it, res, "analytic")
             if it == self.max_iterations:
-                return None
+                break
             if Jinv is None:
                 Jinv = self._fast_jacobian_inverse(pre_l, pre_r, p)
                 if Jinv is None:
-                    return None
+                    return "no CoM Jacobian about the predicted base", res
             elif f_old is not None and p_old is not None:
                 s = p - p_old
                 y = f - f_old
@@ -835,7 +840,10 @@ class WholeBodyIK:
                     Jinv = Jinv + np.outer(s - Jy, s @ Jinv) / den
             p_old, f_old = p, f
             p = p - Jinv @ f
-        return None
+        return (
+            f"the CoM did not converge in {self.max_iterations} iterations (tol {self.tol:g})",
+            res,
+        )
 
     def _fast_jacobian_inverse(
         self,
