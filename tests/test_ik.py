@@ -356,6 +356,42 @@ def test_batches_of_one_two_and_three_frames_and_what_a_trajectory_records(lab):
     assert np.abs(middle).max() > 0.1  # the legs move between these frames
 
 
+def test_soles_tilted_in_roll_and_pitch_are_met(lab):
+    """Sole targets with roll and pitch (a support foot on a slope, a swing foot toeing
+    down) of distinct sizes, so that no angle can stand in for another: the replayed
+    soles meet Rz(yaw) Ry(pitch) Rx(roll), written in this file."""
+    f = synthetic_frames(rate=10, swing_yaw=0.2)
+    f.support[:, 3], f.support[:, 4] = 0.05, -0.08
+    f.pose[:, INDEX["swing_roll"]] = 0.03
+    f.pose[:, INDEX["swing_pitch"]] = 0.11
+    for method in ("newton", "analytic"):
+        traj = WholeBodyIK(lab, method=method).solve_frames(f, K_H)
+        check_round_trip(lab, f, traj, K_H)
+
+
+def test_each_batch_starts_from_the_stance_unless_told_to_go_on(lab, frames):
+    """``solve_frames`` resets the warm start by default: a second batch on the same
+    solver is solved as by a fresh one, iteration for iteration; with ``reset=False`` it
+    starts from the first batch's last solution. ``method`` overrides the solver's own
+    for that call only."""
+    first = frames.slice(frames.t < 1.0)
+    second = frames.slice(frames.t >= 3.0)
+    ik = WholeBodyIK(lab)
+    ik.solve_frames(first, K_H)
+    again = ik.solve_frames(second, K_H)
+    fresh = WholeBodyIK(lab).solve_frames(second, K_H)
+    np.testing.assert_array_equal(again.iterations, fresh.iterations)
+    np.testing.assert_array_equal(again.joints, fresh.joints)
+    ik.solve_frames(first, K_H)
+    going_on = ik.solve_frames(second, K_H, reset=False)
+    assert going_on.iterations[0] != fresh.iterations[0]
+    np.testing.assert_allclose(going_on.joints, fresh.joints, atol=1e-8)
+    newton = ik.solve_frames(second, K_H, method="newton")
+    assert set(newton.method) == {"newton"} and set(fresh.method) == {"analytic"}
+    assert set(ik.solve_frames(second, K_H).method) == {"analytic"}
+    assert fresh.iterations.dtype == np.int64
+
+
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
 def test_save_and_load_round_trip_field_by_field(lab, frames, tmp_path, suffix):
     traj = WholeBodyIK(lab).solve_frames(frames.slice(np.arange(len(frames)) < 20), K_H)
