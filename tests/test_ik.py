@@ -356,6 +356,15 @@ def test_batches_of_one_two_and_three_frames_and_what_a_trajectory_records(lab):
     assert np.abs(middle).max() > 0.1  # the legs move between these frames
 
 
+def test_a_frame_s_full_qpos_is_the_one_assembled_by_joint_name(lab, frames):
+    """``JointTrajectory.qpos`` against ``replay_qpos`` of this file (the free joint's
+    address and each joint's own address looked up by name), on three frames."""
+    traj = WholeBodyIK(lab).solve_frames(frames.slice(np.arange(len(frames)) % 100 == 0), K_H)
+    for i in range(len(traj)):
+        np.testing.assert_array_equal(traj.qpos(lab, i), replay_qpos(lab, traj, i))
+    assert not np.array_equal(traj.qpos(lab, 0), traj.qpos(lab, 2))
+
+
 def test_soles_tilted_in_roll_and_pitch_are_met(lab):
     """Sole targets with roll and pitch (a support foot on a slope, a swing foot toeing
     down) of distinct sizes, so that no angle can stand in for another: the replayed

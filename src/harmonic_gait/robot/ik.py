@@ -709,7 +709,7 @@ class WholeBodyIK:
         """
         method = self.method if method is None else method
         if method != "newton" and self.analytic is not None:
-            fast = self._solve_analytic(targets)
+            fast = self._solve_analytic(self.analytic, targets)
             if isinstance(fast, FrameSolution):
                 self._check_limits(t, targets, fast.residual)
                 self._remember(targets)
@@ -781,12 +781,11 @@ class WholeBodyIK:
             f"Newton IK did not converge in {self.max_iterations} iterations (tol {self.tol:g})",
         )
 
-    def _solve_analytic(self, tg: FrameTargets) -> FrameSolution | tuple[str, float]:
+    def _solve_analytic(
+        self, fast: AnalyticLegs, tg: FrameTargets
+    ) -> FrameSolution | tuple[str, float]:
         """The fast path (module docstring): the frame's solution, or why it has none and
         the CoM error [m] left (``nan`` before the first iterate)."""
-        fast = self.analytic
-        if fast is None:
-            return "not available", math.nan
         m, d = self.model, self.data
         Rb = tg.body_rotation
         pre_l = fast.prepare(0, Rb, tg.left_position, tg.left_rotation)
@@ -828,7 +827,7 @@ class WholeBodyIK:
             if it == self.max_iterations:
                 break
             if Jinv is None:
-                Jinv = self._fast_jacobian_inverse(pre_l, pre_r, p)
+                Jinv = self._fast_jacobian_inverse(fast, pre_l, pre_r, p)
                 if Jinv is None:
                     return "no CoM Jacobian about the predicted base", res
             elif f_old is not None and p_old is not None:
@@ -847,14 +846,12 @@ class WholeBodyIK:
 
     def _fast_jacobian_inverse(
         self,
+        fast: AnalyticLegs,
         pre_l: LegPrep,
         pre_r: LegPrep,
         p: NDArray[np.float64],
     ) -> NDArray[np.float64] | None:
         """Inverse of dc/dp by central differences (start of a walk only)."""
-        fast = self.analytic
-        if fast is None:
-            return None
         m, d = self.model, self.data
         a, adr = self._qa, self.robot.qpos_adr
         h = 1e-6
