@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 
@@ -267,6 +268,7 @@ def test_the_fast_path_gets_exactly_max_iterations(lab):
     with pytest.raises(UnreachablePoseError) as err:
         WholeBodyIK(lab, method="analytic", max_iterations=k - 1).solve_frame(0.75, targets)
     assert err.value.time == 0.75 and 1e-10 < err.value.residual < 1e-2
+    assert err.value.target == targets.describe()
     assert str(err.value).endswith(
         f": analytic legs: the CoM did not converge in {k - 1} iterations (tol 1e-10)"
     )
@@ -287,6 +289,40 @@ def test_the_fast_path_converges_in_three_iterations_with_broyden_updates(lab, r
     assert set(traj.method) == {"analytic"}
     assert traj.iterations.max() <= 3
     assert (traj.iterations >= 2).mean() > 0.5  # most frames move: the test has teeth
+
+
+def test_a_joint_out_of_range_is_named_with_the_frame_its_value_and_its_range(tmp_path, frames):
+    """The right knee's range cut to [0.95, 2.3] rad (the nominal stance's 1 rad inside
+    it; the step starts with the knee at 0.935 rad): the first frame is refused, naming the right knee (the tenth column, not the first), the
+    value that a solver with the limits relaxed finds there, the range and the frame's
+    targets and residual; the solver then starts again from the stance."""
+    robot = _lab_with(
+        tmp_path,
+        '<joint name="right_knee" axis="0 1 0" range="0 2.3"/>',
+        '<joint name="right_knee" axis="0 1 0" range="0.95 2.3"/>',
+    )
+    few = frames.slice(frames.t < 0.1)
+    relaxed = WholeBodyIK(robot, limit_tolerance=10.0).solve_frames(few, K_H)
+    knee = relaxed.joints[0, 9]
+    assert knee < 0.95
+    ik = WholeBodyIK(robot)
+    with pytest.raises(UnreachablePoseError) as err:
+        ik.solve_frames(few, K_H)
+    assert err.value.time == few.t[0]
+    assert err.value.target == ik.targets_of(few, K_H)[0].describe()
+    assert err.value.residual == relaxed.residual[0]
+    assert str(err.value).endswith(
+        f": joint right_knee = {knee:.4f} rad is outside its range [0.9500, 2.3000] rad"
+    )
+    np.testing.assert_array_equal(ik.qpos, robot.nominal_qpos)
+
+
+def test_an_unknown_method_is_a_one_line_error():
+    from harmonic_gait.exceptions import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        WholeBodyIK(load_robot(), method="exact")  # type: ignore[arg-type]
+    assert str(err.value) == ("<library call>: method = 'exact': 'auto', 'newton' or 'analytic'")
 
 
 def test_joint_limit_violation_raises(lab):
@@ -540,13 +576,45 @@ def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="harmonic_gait.robot.ik"):
         assert AnalyticLegs.from_robot(robot, tol=1.0) is None
     (record,) = caplog.records
-    assert "right leg: the closed form does not give back the joints" in record.getMessage()
+    head = f"{robot.name}: no analytic fast path: right leg: the closed form does not give "
+    assert record.getMessage().startswith(head + "back the joints [")
+    assert record.getMessage().endswith("] rad")
     caplog.clear()
-    assert AnalyticLegs.from_robot(robot, tol=1.0, samples=0) is not None
+    legs = AnalyticLegs.from_robot(robot, tol=1.0, samples=0)
+    assert legs is not None
     assert not caplog.records  # a fit is not logged
-    with pytest.raises(ConfigError, match="right leg: joint axes"):
+    # the joints the message gives are a real counterexample: six angles to 4 decimals,
+    # inside the right leg's ranges, the knee bent; put on the robot (base at rest),
+    # the closed form does not give them back
+    joints = json.loads(record.getMessage()[len(head + "back the joints ") : -len(" rad")])
+    assert len(joints) == 6 and joints == [round(v, 4) for v in joints]
+    lo, hi = robot.joint_range[6:].T
+    assert np.all(lo - 1e-4 <= joints) and np.all(np.asarray(joints) <= hi + 1e-4)
+    assert joints[3] >= 0.2
+    q = robot.nominal_qpos.copy()
+    q[robot.qpos_adr[6:]] = joints
+    d = mujoco.MjData(robot.model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(robot.model, d)
+    sole = robot.sole_site_ids[1]
+    back = legs.leg(
+        1,
+        d.xpos[robot.base_body_id],
+        d.xmat[robot.base_body_id].reshape(3, 3),
+        d.site_xpos[sole],
+        d.site_xmat[sole].reshape(3, 3),
+    )
+    assert back is None or not np.allclose(back, joints, atol=1e-3)
+    with pytest.raises(ConfigError) as err:
         WholeBodyIK(robot, method="analytic")
-    assert "right leg" in WholeBodyIK(robot).analytic_unfit
+    assert str(err.value) == (
+        f"{robot.path}: legs = 'analytic': the analytic fast path needs intersecting hip "
+        "and ankle axes on a straight leg (yaw, roll, pitch, knee, pitch, roll) "
+        f"({reason}); use method='newton'"
+    )
+    assert WholeBodyIK(robot).analytic_unfit == reason
+    newton = WholeBodyIK(load_robot(), method="newton")
+    assert newton.analytic is None and newton.analytic_unfit == "not tried (method='newton')"
 
 
 def _lab_with(tmp_path, old: str, new: str):
@@ -557,6 +625,76 @@ def _lab_with(tmp_path, old: str, new: str):
     toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
     (tmp_path / "changed.toml").write_text(toml.replace('"lab_biped.xml"', '"changed.xml"'))
     return load_robot(tmp_path / "changed.toml")
+
+
+def _zero_pose_points(robot, side: str):
+    """Hip point, ankle point, sole centre and sole frame of one leg at zero joint angles,
+    base at the origin, from MuJoCo's joint anchors and site (not the package's geometry)."""
+    m = robot.model
+    d = mujoco.MjData(m)
+    q = robot.nominal_qpos.copy()
+    a = robot.base_qpos_adr
+    q[a : a + 7] = (0, 0, 0, 1, 0, 0, 0)
+    q[robot.qpos_adr] = 0.0
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    hip = d.xanchor[m.joint(f"{side}_hip_yaw").id].copy()
+    ankle = d.xanchor[m.joint(f"{side}_ankle_pitch").id].copy()
+    site = m.site(SOLE_SITE[side]).id
+    return hip, ankle, d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy()
+
+
+def test_the_closed_form_leg_reaches_to_the_leg_length_and_no_further(lab):
+    """The left ankle put straight below the hip, the sole level: the laboratory biped's
+    thigh and shank are 0.5 m each, so the closed form has a solution up to 1 m, which
+    forward kinematics puts back on the target, and none beyond (cos q4 > 1: the law
+    of cosines has no angle), also where cos q4 would be below 2."""
+    from harmonic_gait.robot.ik import AnalyticLegs
+
+    legs = AnalyticLegs.from_robot(lab)
+    hip, ankle, sole, sole_rotation = _zero_pose_points(lab, "left")
+    base = np.zeros(3), np.eye(3)
+    for length in (0.6, 0.9, 0.999):
+        target = hip + (0.0, 0.0, -length) + (sole - ankle)
+        joints = legs.leg(0, *base, target, sole_rotation)
+        assert joints is not None
+        q = lab.nominal_qpos.copy()
+        a = lab.base_qpos_adr
+        q[a : a + 7] = (0, 0, 0, 1, 0, 0, 0)
+        q[lab.qpos_adr[:6]] = joints
+        kin = lab.forward(q)
+        np.testing.assert_allclose(kin.left_sole_position, target, atol=1e-9)
+        cos_knee = (length**2 - 0.5) / 0.5  # |r|^2 - A^2 - B^2 over 2AB, A = B = 0.5
+        assert joints[3] == pytest.approx(math.acos(cos_knee), abs=1e-9)
+    for length in (1.001, 1.05, 1.2):  # cos q4 = 1.004, 1.205, 1.88
+        assert (
+            legs.leg(0, *base, hip + (0.0, 0.0, -length) + (sole - ankle), sole_rotation) is None
+        )
+
+
+@pytest.mark.parametrize("roll", [1.2, -1.2, 0.3])
+def test_the_closed_form_gives_back_ankle_rolls_past_sixty_degrees(lab, roll):
+    """The ankle roll comes from atan2(r_y, r_z), wrapped into (-pi/2, pi/2]: forward
+    kinematics of a pose with the ankle rolled 1.2 rad either way (past its range; the
+    closed form does not know ranges) and every other joint bent is given back."""
+    from harmonic_gait.robot.ik import AnalyticLegs
+
+    legs = AnalyticLegs.from_robot(lab)
+    q = lab.nominal_qpos.copy()
+    want = np.array([0.2, -0.1, -0.6, 1.1, -0.3, roll])
+    q[lab.qpos_adr[6:]] = want
+    d = mujoco.MjData(lab.model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(lab.model, d)
+    b, sole = lab.base_body_id, lab.model.site(SOLE_SITE["right"]).id
+    got = legs.leg(
+        1,
+        d.xpos[b],
+        d.xmat[b].reshape(3, 3),
+        d.site_xpos[sole],
+        d.site_xmat[sole].reshape(3, 3),
+    )
+    np.testing.assert_allclose(got, want, atol=1e-9)
 
 
 @pytest.mark.parametrize(

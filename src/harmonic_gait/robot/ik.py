@@ -623,11 +623,13 @@ class WholeBodyIK:
         self._lo = robot.joint_range[:, 0] - self.limit_tolerance
         self._hi = robot.joint_range[:, 1] + self.limit_tolerance
         self.qpos = robot.nominal_qpos.copy()
-        self._trace_ok = False  # every rotation error of the last residual below 90 degrees
-        self._last_com: NDArray[np.float64] | None = None
-        self._offsets: list[NDArray[np.float64]] = []  # base position - CoM target history
-        self._joints: list[NDArray[np.float64]] = []  # leg joint history (Newton warm start)
-        self._Jinv: NDArray[np.float64] | None = None  # Broyden inverse Jacobian of the fast path
+        # set by each residual: every rotation error of it below 90 degrees
+        self._trace_ok: bool
+        # the warm start's history, emptied by reset()
+        self._last_com: NDArray[np.float64] | None
+        self._offsets: list[NDArray[np.float64]]  # base position - CoM target
+        self._joints: list[NDArray[np.float64]]  # leg joints (Newton's extrapolation)
+        self._Jinv: NDArray[np.float64] | None  # Broyden inverse Jacobian of the fast path
         self.reset()
 
     # -- state -------------------------------------------------------------------------
