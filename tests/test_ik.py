@@ -291,7 +291,10 @@ def test_the_fast_path_converges_in_three_iterations_with_broyden_updates(lab, r
     assert (traj.iterations >= 2).mean() > 0.5  # most frames move: the test has teeth
 
 
-def test_a_joint_out_of_range_is_named_with_the_frame_its_value_and_its_range(tmp_path, frames):
+@pytest.mark.parametrize("method", ["auto", "newton"])
+def test_a_joint_out_of_range_is_named_with_the_frame_its_value_and_its_range(
+    tmp_path, frames, method
+):
     """The right knee's range cut to [0.95, 2.3] rad (the nominal stance's 1 rad inside
     it; the step starts with the knee at 0.935 rad): the first frame is refused, naming the right knee (the tenth column, not the first), the
     value that a solver with the limits relaxed finds there, the range and the frame's
@@ -302,10 +305,10 @@ def test_a_joint_out_of_range_is_named_with_the_frame_its_value_and_its_range(tm
         '<joint name="right_knee" axis="0 1 0" range="0.95 2.3"/>',
     )
     few = frames.slice(frames.t < 0.1)
-    relaxed = WholeBodyIK(robot, limit_tolerance=10.0).solve_frames(few, K_H)
+    relaxed = WholeBodyIK(robot, limit_tolerance=10.0, method=method).solve_frames(few, K_H)
     knee = relaxed.joints[0, 9]
-    assert knee < 0.95
-    ik = WholeBodyIK(robot)
+    assert knee < 0.95 and relaxed.method[0] == ("analytic" if method == "auto" else method)
+    ik = WholeBodyIK(robot, method=method)
     with pytest.raises(UnreachablePoseError) as err:
         ik.solve_frames(few, K_H)
     assert err.value.time == few.t[0]
@@ -381,6 +384,7 @@ def test_batches_of_one_two_and_three_frames_and_what_a_trajectory_records(lab):
         assert traj.robot == lab.name and traj.joint_roles == lab.joint_roles
         assert traj.joint_names == lab.joint_names
         assert traj.meta["k_h"] == K_H and 0.0 < traj.meta["solve_seconds"] < 60.0
+    assert solved[0].joint_velocities.shape == (1, 12)
     np.testing.assert_array_equal(solved[0].joint_velocities, 0.0)
     h = 0.1
     forward = (q[1] - q[0]) / h
@@ -429,6 +433,12 @@ def test_each_batch_starts_from_the_stance_unless_told_to_go_on(lab, frames):
     np.testing.assert_array_equal(again.joints, fresh.joints)
     ik.solve_frames(first, K_H)
     going_on = ik.solve_frames(second, K_H, reset=False)
+    # reset(qpos) starts from the pose given, reset() from the stance
+    ik.reset(going_on.qpos(lab, 0))
+    np.testing.assert_array_equal(ik.qpos, going_on.qpos(lab, 0))
+    assert ik.solve_frame(0.0, ik.targets_of(second, K_H)[0]).iterations == 0
+    ik.reset()
+    np.testing.assert_array_equal(ik.qpos, lab.nominal_qpos)
     assert going_on.iterations[0] != fresh.iterations[0]
     np.testing.assert_allclose(going_on.joints, fresh.joints, atol=1e-8)
     newton = ik.solve_frames(second, K_H, method="newton")
