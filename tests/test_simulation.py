@@ -592,3 +592,104 @@ def test_walk_whose_duration_is_no_multiple_of_the_frame_period_is_complete(sim)
     assert t_m + slow.t_b * scale + s < result.duration  # the stop module's touch-down
     frame = 1.0 / gait.gait.rate  # the plan's single support is known per frame
     assert result.criteria.walk_end == pytest.approx(t_m + slow.t_b * scale + s, abs=frame)
+
+
+def test_the_loop_is_described_in_one_line_with_what_it_ran_on(paper_walk):
+    """``loop_description`` for each kind of run, written out: the open loop, its
+    feedforward and filter, and the closed loop's rate, sensor noise (each channel with
+    its unit) and latency (one tick, or several)."""
+    import dataclasses
+
+    from harmonic_gait.control.sensors import SensorNoise
+    from harmonic_gait.control.stabiliser import StabiliserConfig
+
+    run = paper_walk
+    assert run.loop_description() == "open loop"
+    assert dataclasses.replace(run, feedforward=True).loop_description() == (
+        "open loop, compliance feedforward"
+    )
+    filtered = dataclasses.replace(run, cop_bound=0.0125)
+    assert filtered.loop_description() == "open loop, CoP bound 12.5 mm"
+    closed = dataclasses.replace(run, stabiliser=StabiliserConfig(rate=250.0))
+    assert closed.loop_description() == "stabilised (250 Hz)"
+    noise = SensorNoise(force=2.5, torque=0.5, attitude=0.01, angular_velocity=0.02, joints=1e-3)
+    noisy = dataclasses.replace(
+        closed, sensor_noise=noise, sensor_latency=3, feedforward=True, cop_bound=0.03
+    )
+    assert noisy.loop_description() == (
+        "stabilised (250 Hz, sensor noise F/T 2.5 N 0.5 N·m, IMU 0.01 rad 0.02 rad/s, "
+        "encoders 0.001 rad, latency 3 ticks), compliance feedforward, CoP bound 30 mm"
+    )
+    late = dataclasses.replace(closed, sensor_latency=1)
+    assert late.loop_description() == "stabilised (250 Hz, latency 1 tick)"
+
+
+def test_the_headline_gives_the_summary_s_figures_in_its_units(paper_walk):
+    """The two console lines written out from the summary's own figures (the margin in
+    mm), and a fallen run's first line starting with its fall."""
+    import dataclasses
+
+    from harmonic_gait.sim.simulation import FallEvent
+
+    s = paper_walk.summary()
+    assert paper_walk.headline() == [
+        f"no fall; {s['steps_completed']} steps; whole walk {s['distance_m']:.2f} m at "
+        f"{s['mean_speed_mps']:.4f} m/s (steady part {s['steady_mean_speed_mps']:.4f} m/s)",
+        f"foot moment peak/RMS: whole walk {s['peak_foot_moment_Nm']:.0f}/"
+        f"{s['rms_foot_moment_Nm']:.0f} N·m, single support "
+        f"{s['single_support_peak_foot_moment_Nm']:.0f}/"
+        f"{s['single_support_rms_foot_moment_Nm']:.0f} N·m; min ZMP margin "
+        f"{1000 * s['min_zmp_margin_m']:.1f} mm",
+    ]
+    assert s["steps_completed"] == 12 and abs(s["min_zmp_margin_m"]) < 0.01
+    fall = FallEvent(time=1.25, cause="tilt", detail="base tilted 0.600 rad")
+    fell = dataclasses.replace(paper_walk, status="fell", fall=fall)
+    assert fell.headline()[0].startswith(
+        "fell at t = 1.25 s (tilt: base tilted 0.600 rad); 12 steps; whole walk "
+    )
+
+
+def test_a_standing_trajectory_holds_the_nominal_pose_at_its_rate(robot):
+    """Frames every 1 / rate s from 0 to the duration inclusive, even where the product
+    of the two rounds below an integer (0.29 s x 100 Hz = 28.999999999999996): 30
+    frames to 0.29 s; the nominal base pose and joints, no motion, no IK."""
+    traj = standing_trajectory(robot, 0.29)
+    assert len(traj) == 30
+    np.testing.assert_allclose(traj.t, np.arange(30) / 100.0, rtol=0, atol=1e-15)
+    assert traj.t[-1] == pytest.approx(0.29, abs=1e-12)
+    q, a = robot.nominal_qpos, robot.base_qpos_adr
+    np.testing.assert_array_equal(traj.base_position, np.tile(q[a : a + 3], (30, 1)))
+    np.testing.assert_array_equal(traj.base_quaternion, np.tile(q[a + 3 : a + 7], (30, 1)))
+    np.testing.assert_array_equal(traj.joints, np.tile(q[robot.qpos_adr], (30, 1)))
+    np.testing.assert_array_equal(traj.joint_velocities, 0.0)
+    assert traj.joint_velocities.shape == (30, 12)
+    assert traj.joint_names == robot.joint_names and traj.robot == robot.name
+    assert traj.iterations.dtype == np.int64 and not traj.iterations.any()
+    np.testing.assert_array_equal(traj.residual, np.zeros(30))
+    assert traj.method == ("nominal",) * 30
+    assert len(standing_trajectory(robot, 1.0, rate=20.0)) == 21  # its rate, not 100 Hz
+
+
+def test_simulate_trajectory_is_a_simulator_of_its_options_run_once(robot):
+    """The one-call form against the simulator built by hand with the same physics
+    (a 2-ms step) and perturbations (a heavier robot): the same series bit for bit,
+    and the frames and walk handed on to the result."""
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.sim.perturbations import Perturbations
+
+    config = simulation_config(robot).model_copy(update={"timestep": 0.002})
+    heavy = Perturbations(mass_scale=1.2)
+    opts = SimOptions(config=config, perturbations=heavy)
+    walk = plan_walk(load_preset("paper"), steps=1)
+    stand = standing_trajectory(robot, 0.2)
+    frames = walk.frames(rate=100.0)
+    frames = frames.slice(frames.t < 0.2 + 1e-9)  # one per trajectory sample
+    got = simulate_trajectory(stand, robot, frames=frames, walk=walk, options=opts)
+    ref = Simulator(robot, config, heavy).run(stand, frames=frames, walk=walk, options=opts)
+    np.testing.assert_array_equal(got.series.t, ref.series.t)
+    np.testing.assert_array_equal(got.series.foot_force, ref.series.foot_force)
+    assert np.diff(got.series.t)[0] == pytest.approx(0.002)
+    light = Simulator(robot, config).run(stand, options=SimOptions(config=config))
+    assert got.series.foot_force[-1, :, 2].sum() > 1.1 * light.series.foot_force[-1, :, 2].sum()
+    assert got.frames is frames and got.walk is walk
+    assert got.perturbations.mass_scale == 1.2 and got.robot == robot.name
