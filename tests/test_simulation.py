@@ -693,3 +693,92 @@ def test_simulate_trajectory_is_a_simulator_of_its_options_run_once(robot):
     assert got.series.foot_force[-1, :, 2].sum() > 1.1 * light.series.foot_force[-1, :, 2].sum()
     assert got.frames is frames and got.walk is walk
     assert got.perturbations.mass_scale == 1.2 and got.robot == robot.name
+
+
+def test_the_summary_has_every_key_and_what_each_run_put_there(paper_walk):
+    """Every key of ``summary()`` by name, the run's own values in the plain ones, and a
+    closed-loop, fallen variant: its fall, the stabiliser's and the noise's tables as
+    dicts, the latency."""
+    import dataclasses
+
+    from harmonic_gait.control.sensors import SensorNoise
+    from harmonic_gait.control.stabiliser import StabiliserConfig
+    from harmonic_gait.sim.simulation import FallEvent
+
+    run = paper_walk
+    s = run.summary()
+    assert set(s) == {
+        "robot", "gait", "status", "fell", "fall_time_s", "fall_cause", "fall_detail",
+        "duration_s", "simulated_s", "steps_completed", "whole_walk_s", "distance_m",
+        "mean_speed_mps", "peak_foot_moment_Nm", "rms_foot_moment_Nm",
+        "single_support_peak_foot_moment_Nm", "single_support_rms_foot_moment_Nm",
+        "min_zmp_margin_m", "steady_mean_speed_mps", "realtime_factor", "stabilised",
+        "feedforward", "cop_bound_m", "wall_time_s", "velocity_limit_hits",
+        "perturbations", "stabiliser", "sensor_noise", "sensor_latency_ticks",
+        "null_reasons", "criteria", "simulation",
+    }  # fmt: skip
+    assert (s["robot"], s["gait"], s["status"]) == ("lab_biped", run.gait, "completed")
+    assert run.gait == "paper"
+    assert s["duration_s"] == run.duration and s["simulated_s"] == float(run.series.t[-1])
+    assert s["wall_time_s"] == run.wall_time and s["wall_time_s"] is not run.wall_time
+    assert s["velocity_limit_hits"] == run.velocity_limit_hits
+    assert (s["stabilised"], s["feedforward"], s["sensor_latency_ticks"]) == (False, False, 0)
+    assert s["stabiliser"] is None and s["sensor_noise"] is None
+    cfg = StabiliserConfig(rate=250.0)
+    noise = SensorNoise(force=2.0, joints=1e-3)
+    fall = FallEvent(time=2.5, cause="base_drop", detail="base 0.300 m below")
+    closed = dataclasses.replace(
+        run,
+        status="fell",
+        fall=fall,
+        stabiliser=cfg,
+        sensor_noise=noise,
+        sensor_latency=2,
+        feedforward=True,
+        velocity_limit_hits=7,
+    )
+    c = closed.summary()
+    assert (c["fell"], c["fall_time_s"], c["fall_cause"], c["fall_detail"]) == (
+        True, 2.5, "base_drop", "base 0.300 m below"
+    )  # fmt: skip
+    assert c["status"] == "fell" and c["stabilised"] and c["feedforward"]
+    assert c["stabiliser"] == cfg.model_dump() and c["sensor_noise"] == noise.model_dump()
+    assert c["sensor_latency_ticks"] == 2 and c["velocity_limit_hits"] == 7
+    assert not {"fall_time_s", "stabiliser", "sensor_noise"} & set(c["null_reasons"])
+
+
+def test_a_run_is_saved_whole_every_fifth_step_by_default(tmp_path, robot):
+    """``save``: ``summary.json`` as the summary indented by 2, the series every 5th
+    step unless told (a decimation below 1 keeps all), the joint names in the npz,
+    floats to 7 significant digits in the csv, and in closed loop the stabiliser's
+    log as its own save writes it."""
+    from harmonic_gait.sim.simulation import stabilised_options
+
+    run = simulate_trajectory(
+        standing_trajectory(robot, 0.3), robot, options=stabilised_options(robot)
+    )
+    n = len(run.series)
+    files = run.save(tmp_path / "a")
+    assert [p.name for p in files] == [
+        "summary.json",
+        "series.npz",
+        "series.csv",
+        "stabiliser.csv",
+    ]
+    assert (tmp_path / "a" / "summary.json").read_text() == json.dumps(run.summary(), indent=2)
+    with np.load(tmp_path / "a" / "series.npz") as z:
+        kept = z["t"]
+        assert tuple(z["joint_names"]) == robot.joint_names
+    np.testing.assert_array_equal(kept, run.series.t[::5])
+    assert len(kept) == -(-n // 5) and n > 100
+    rows = (tmp_path / "a" / "series.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(kept)
+    mantissas = [
+        v.lstrip("-").split("e")[0].replace(".", "").lstrip("0") for v in rows[1].split(",")
+    ]
+    assert max(len(m) for m in mantissas) == 7  # %.7g: the forces carry 7 significant digits
+    run.stabiliser_log.save(tmp_path / "log.csv")
+    assert (tmp_path / "a" / "stabiliser.csv").read_text() == (tmp_path / "log.csv").read_text()
+    run.save(tmp_path / "b", decimation=0)
+    with np.load(tmp_path / "b" / "series.npz") as z:
+        assert len(z["t"]) == n
