@@ -745,6 +745,11 @@ def test_the_summary_has_every_key_and_what_each_run_put_there(paper_walk):
     assert c["stabiliser"] == cfg.model_dump() and c["sensor_noise"] == noise.model_dump()
     assert c["sensor_latency_ticks"] == 2 and c["velocity_limit_hits"] == 7
     assert not {"fall_time_s", "stabiliser", "sensor_noise"} & set(c["null_reasons"])
+    # a figure nobody measured: no wall time (an infinite factor), a duration not a number
+    unmeasured = dataclasses.replace(run, wall_time={}, duration=math.nan).summary()
+    assert unmeasured["realtime_factor"] is None and unmeasured["duration_s"] is None
+    assert unmeasured["null_reasons"]["realtime_factor"] == "no wall time was measured"
+    assert unmeasured["null_reasons"]["duration_s"] == "not computed"
 
 
 def test_a_run_is_saved_whole_every_fifth_step_by_default(tmp_path, robot):
