@@ -787,3 +787,60 @@ def test_a_run_is_saved_whole_every_fifth_step_by_default(tmp_path, robot):
     run.save(tmp_path / "b", decimation=0)
     with np.load(tmp_path / "b" / "series.npz") as z:
         assert len(z["t"]) == n
+
+
+def test_stabilised_options_read_the_robot_s_table_and_refuse_sensors_open_loop(robot):
+    """The closed loop's options: the robot file's ``[stabiliser]`` table, the typical
+    noise scaled, the latency and seed as given, other fields passed on; open loop none
+    of it, and sensor settings there refused, as are a negative or non-finite noise and
+    a negative latency, each in one line."""
+    from harmonic_gait.control.sensors import TYPICAL_NOISE
+    from harmonic_gait.control.stabiliser import stabiliser_config
+    from harmonic_gait.sim.simulation import stabilised_options
+
+    opts = stabilised_options(
+        robot, sensor_noise=2.0, sensor_latency=3, sensor_seed=9, log_decimation=4
+    )
+    assert opts.stabiliser == stabiliser_config(robot)
+    assert opts.sensor_noise == TYPICAL_NOISE.scaled(2.0)
+    assert opts.sensor_noise.force == 2.0 * TYPICAL_NOISE.force > 0.0
+    assert (opts.sensor_latency, opts.sensor_seed, opts.log_decimation) == (3, 9, 4)
+    exact = stabilised_options(robot)
+    assert exact.sensor_noise is None and (exact.sensor_latency, exact.sensor_seed) == (0, 0)
+    open_loop = stabilised_options(robot, stabiliser=False, log_decimation=4)
+    assert open_loop == SimOptions(log_decimation=4) and open_loop.stabiliser is None
+    refusals = [
+        ({"sensor_noise": -1.0}, "sensor_noise = -1.0: a finite number >= 0"),
+        ({"sensor_noise": math.inf}, "sensor_noise = inf: a finite number >= 0"),
+        ({"sensor_latency": -1}, "sensor_latency = -1: an integer >= 0"),
+        (
+            {"stabiliser": False, "sensor_noise": 0.5},
+            "sensor_noise = 0.5: only with the stabiliser (the open loop reads no sensor)",
+        ),
+        (
+            {"stabiliser": False, "sensor_latency": 2},
+            "sensor_latency = 2: only with the stabiliser (the open loop reads no sensor)",
+        ),
+    ]
+    for kwargs, message in refusals:
+        with pytest.raises(ConfigError) as err:
+            stabilised_options(robot, **kwargs)
+        assert str(err.value) == f"<library call>: {message}", kwargs
+
+
+def test_the_summary_is_plain_json_types_whatever_numpy_put_in(paper_walk):
+    """NumPy integers, booleans and floats in a result come out of ``summary()`` as
+    Python's own int, bool and float (a non-finite float as None)."""
+    import dataclasses
+
+    run = dataclasses.replace(
+        paper_walk,
+        velocity_limit_hits=np.int64(7),
+        feedforward=np.bool_(True),
+        duration=np.float64(36.5),
+    )
+    s = run.summary()
+    assert type(s["velocity_limit_hits"]) is int and s["velocity_limit_hits"] == 7
+    assert type(s["feedforward"]) is bool and s["feedforward"] is True
+    assert type(s["duration_s"]) is float and s["duration_s"] == 36.5
+    json.dumps(s, allow_nan=False)
