@@ -695,6 +695,19 @@ def test_simulate_trajectory_is_a_simulator_of_its_options_run_once(robot):
     assert got.perturbations.mass_scale == 1.2 and got.robot == robot.name
 
 
+def test_simulate_trajectory_loads_the_robot_file_it_is_given(tmp_path, robot):
+    """A robot file's path (here the laboratory biped under another name) is loaded; no
+    robot is the laboratory biped."""
+    toml = (
+        (ROBOTS_DIR / "lab_biped.toml").read_text().replace('name = "lab_biped"', 'name = "twin"')
+    )
+    toml = toml.replace('model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"')
+    (tmp_path / "twin.toml").write_text(toml)
+    stand = standing_trajectory(robot, 0.05)
+    assert simulate_trajectory(stand, tmp_path / "twin.toml").robot == "twin"
+    assert simulate_trajectory(stand).robot == "lab_biped"
+
+
 def test_the_summary_has_every_key_and_what_each_run_put_there(paper_walk):
     """Every key of ``summary()`` by name, the run's own values in the plain ones, and a
     closed-loop, fallen variant: its fall, the stabiliser's and the noise's tables as
