@@ -857,3 +857,21 @@ def test_the_summary_is_plain_json_types_whatever_numpy_put_in(paper_walk):
     assert type(s["feedforward"]) is bool and s["feedforward"] is True
     assert type(s["duration_s"]) is float and s["duration_s"] == 36.5
     json.dumps(s, allow_nan=False)
+
+
+def test_simulate_walk_hands_its_options_and_the_gait_s_on(robot):
+    """The one call of §7 plans at the options' rate, steps with the options' physics,
+    takes the drives' feedforward from the gait unless the options say, and reports the
+    gait's name and the time IK took."""
+    gait = load_preset("paper", {"feedforward": True})
+    config = simulation_config(robot).model_copy(update={"timestep": 0.002})
+    res = simulate_walk(gait, robot, steps=0, options=SimOptions(rate=40.0, config=config))
+    np.testing.assert_allclose(np.diff(res.trajectory.t), 0.025, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(res.series.t), 0.002, rtol=1e-6)
+    assert res.config.timestep == 0.002 and res.feedforward is True
+    assert res.gait == gait.gait.name == "paper" and res.wall_time["ik"] > 0.0
+    plain = simulate_walk(
+        gait, robot, steps=0, options=SimOptions(rate=40.0, config=config, feedforward=False)
+    )
+    assert plain.feedforward is False
+    assert not np.array_equal(plain.series.command, res.series.command)
