@@ -875,3 +875,41 @@ def test_simulate_walk_hands_its_options_and_the_gait_s_on(robot):
     )
     assert plain.feedforward is False
     assert not np.array_equal(plain.series.command, res.series.command)
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_progress_is_reported_after_each_chunk_and_ends_at_the_whole_duration(robot, closed):
+    """``progress(simulated, total)`` after every measured chunk: a 0.35-s stand whose
+    trajectory starts at t = 0.5 s, in chunks of 0.1 s at 1 ms, reports the time of the
+    chunk's last step from the start (0.099, 0.199, 0.299 s) and then the whole 0.35 s,
+    always of a total of 0.35 s, open and closed loop alike."""
+    import dataclasses
+
+    from harmonic_gait.sim.simulation import stabilised_options
+
+    stand = standing_trajectory(robot, 0.35)
+    stand = dataclasses.replace(stand, t=stand.t + 0.5)
+    calls: list[tuple[float, float]] = []
+    opts = stabilised_options(
+        robot, stabiliser=closed, chunk_duration=0.1, progress=lambda s, t: calls.append((s, t))
+    )
+    simulate_trajectory(stand, robot, options=opts)
+    assert [total for _, total in calls] == pytest.approx([0.35] * 4, abs=1e-12)
+    assert [done for done, _ in calls] == pytest.approx([0.099, 0.199, 0.299, 0.35], abs=1e-9)
+
+
+def test_the_simulation_table_s_errors_name_the_robot_file(tmp_path):
+    """A bad ``[simulation]`` value is refused with the robot file's path, the field and
+    what is allowed; a robot file without the table gets the defaults."""
+    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
+    toml = toml.replace('model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"')
+    assert toml.count("timestep = 0.001 ") == 1
+    (tmp_path / "bad.toml").write_text(toml.replace("timestep = 0.001 ", "timestep = -0.5 "))
+    with pytest.raises(ConfigError) as err:
+        simulation_config(load_robot(tmp_path / "bad.toml"))
+    assert str(err.value) == (
+        f"{tmp_path / 'bad.toml'}: simulation.timestep = -0.5: Input should be greater than 0"
+    )
+    bare = toml[: toml.index("[simulation]")]
+    (tmp_path / "bare.toml").write_text(bare)
+    assert simulation_config(load_robot(tmp_path / "bare.toml")) == SimulationConfig()
