@@ -913,3 +913,22 @@ def test_the_simulation_table_s_errors_name_the_robot_file(tmp_path):
     bare = toml[: toml.index("[simulation]")]
     (tmp_path / "bare.toml").write_text(bare)
     assert simulation_config(load_robot(tmp_path / "bare.toml")) == SimulationConfig()
+
+
+def test_a_perturbed_scene_keeps_the_nominal_model_beside_it(robot):
+    """Model errors (docs/method.md §17.2) act on the simulated scene only: with the body
+    mass scaled by 1.5, every body's mass and inertia in ``model`` is 1.5 times the
+    unperturbed scene's, and ``nominal_model`` (what the feedforward plans with) is that
+    unperturbed scene; without model errors the two are one model."""
+    from harmonic_gait.sim.perturbations import Perturbations
+
+    plain = Simulator(robot)
+    assert plain.nominal_model is plain.model
+    heavy = Simulator(robot, perturbations=Perturbations(mass_scale=1.5))
+    assert heavy.nominal_model is not heavy.model
+    np.testing.assert_array_equal(heavy.nominal_model.body_mass, plain.model.body_mass)
+    np.testing.assert_allclose(heavy.model.body_mass, 1.5 * plain.model.body_mass, rtol=1e-12)
+    np.testing.assert_allclose(
+        heavy.model.body_inertia, 1.5 * plain.model.body_inertia, rtol=1e-12
+    )
+    assert heavy.model.body_mass[1:].sum() == pytest.approx(1.5 * robot.total_mass, rel=1e-9)
