@@ -547,16 +547,22 @@ def test_unwritable_output_folder_is_a_one_line_error_before_any_work(
 
 
 def test_video(sim, standing, tmp_path):
-    pytest.importorskip("imageio")
-    pytest.importorskip("imageio_ffmpeg")
-    try:
-        mujoco.Renderer(sim.model, height=64, width=64).close()
-    except Exception as exc:  # no GL backend in this process (MUJOCO_GL read at import)
-        pytest.skip(f"no offscreen GL context: {exc}")
+    """An MP4 of the standing run read back with imageio-ffmpeg (a test dependency; the
+    suite runs headless with MUJOCO_GL=egl): 320 x 240, one frame every 1/5 s from the
+    first sample to the last (floor((t1 - t0) fps) + 1 frames), each a picture, not a
+    flat colour."""
+    import imageio_ffmpeg
+
     from harmonic_gait.viz.sim_plots import render_video
 
-    path = render_video(sim.model, standing, tmp_path / "stand.mp4", fps=5, width=320, height=240)
-    assert path.stat().st_size > 1000
+    path = render_video(sim.robot, standing, tmp_path / "stand.mp4", fps=5, width=320, height=240)
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (320, 240) and meta["fps"] == 5
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(240, 320, 3) for f in reader]
+    t = standing.series.t
+    assert len(frames) == math.floor((t[-1] - t[0]) * 5 + 1e-6) + 1 >= 5
+    assert all(f.std() > 10.0 for f in frames)
 
 
 def test_chunked_rollout_equals_one_rollout(sim):
