@@ -12,6 +12,7 @@ from harmonic_gait.cli import main
 from harmonic_gait.gait.frames import Frames
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.walk import plan_walk
+from robot_files import lab_robot_variant
 
 HEADER = (
     "t,module,swing_side,swing_x,swing_y,swing_z,swing_roll,swing_pitch,swing_yaw,"
@@ -327,15 +328,10 @@ def test_a_robot_files_com_height_is_used_unless_the_user_sets_one(tmp_path) -> 
 
     from harmonic_gait.commands.common import gait_on_robot
     from harmonic_gait.gait.gaitfile import load_preset
-    from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
+    from harmonic_gait.robot.robotfile import load_robot
 
-    text = (ROBOTS_DIR / "lab_biped.toml").read_text()
-    assert "com_height = 1.20" in text
-    robot_file = tmp_path / "lower.toml"
-    robot_file.write_text(
-        text.replace("com_height = 1.20", "com_height = 1.15").replace(
-            'model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"'
-        )
+    robot_file = lab_robot_variant(
+        tmp_path, "com_height = 1.20", "com_height = 1.15", "lower.toml"
     )
     robot = load_robot(robot_file)
     paper = load_preset("paper")

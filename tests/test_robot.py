@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import mujoco
 import numpy as np
 import pytest
 
 from harmonic_gait.exceptions import ConfigError, HarmonicGaitError, RobotModelError
 from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot, load_robot_config
+from robot_files import lab_robot_variant
 
 LEFT = [
     "left_hip_yaw",
@@ -119,17 +118,6 @@ def test_lab_config_parses():
 # -- error cases --------------------------------------------------------------------------
 
 
-def write_variant(tmp_path: Path, old: str, new: str, name: str = "robot.toml") -> Path:
-    text = LAB_BIPED.read_text()
-    assert old in text
-    text = text.replace(old, new).replace(
-        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
-    )
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 def one_line(exc: pytest.ExceptionInfo[BaseException]) -> str:
     msg = str(exc.value)
     assert "\n" not in msg
@@ -137,7 +125,7 @@ def one_line(exc: pytest.ExceptionInfo[BaseException]) -> str:
 
 
 def test_missing_joint_lists_valid_names(tmp_path):
-    path = write_variant(tmp_path, '"left_knee"', '"left_kne"')
+    path = lab_robot_variant(tmp_path, '"left_knee"', '"left_kne"')
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
     msg = one_line(exc)
@@ -146,7 +134,7 @@ def test_missing_joint_lists_valid_names(tmp_path):
 
 
 def test_five_joints_in_a_leg(tmp_path):
-    path = write_variant(tmp_path, ', "left_ankle_roll"]', "]")
+    path = lab_robot_variant(tmp_path, ', "left_ankle_roll"]', "]")
     with pytest.raises(ConfigError) as exc:
         load_robot(path)
     msg = one_line(exc)
@@ -154,14 +142,14 @@ def test_five_joints_in_a_leg(tmp_path):
 
 
 def test_joint_that_is_not_a_hinge(tmp_path):
-    path = write_variant(tmp_path, '"right_hip_yaw"', '"root"')
+    path = lab_robot_variant(tmp_path, '"right_hip_yaw"', '"root"')
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
     assert "hinge" in one_line(exc) and "'root'" in str(exc.value)
 
 
 def test_foot_above_hip(tmp_path):
-    path = write_variant(
+    path = lab_robot_variant(
         tmp_path, "sole_position = [0.0, 0.0, -0.12]   #", "sole_position = [0.0, 0.0, 1.5]   #"
     )
     with pytest.raises(RobotModelError) as exc:
@@ -192,7 +180,7 @@ def test_foot_above_hip_in_a_small_mjcf(tmp_path):
 
 
 def test_unknown_key(tmp_path):
-    path = write_variant(tmp_path, "com_height = 1.20", "com_height = 1.20\ncom_hieght = 1.0")
+    path = lab_robot_variant(tmp_path, "com_height = 1.20", "com_height = 1.20\ncom_hieght = 1.0")
     with pytest.raises(ConfigError) as exc:
         load_robot(path)
     msg = one_line(exc)
@@ -200,7 +188,9 @@ def test_unknown_key(tmp_path):
 
 
 def test_unknown_key_in_a_leg(tmp_path):
-    path = write_variant(tmp_path, 'foot_body = "left_foot"', 'foot_body = "left_foot"\nfoot = 1')
+    path = lab_robot_variant(
+        tmp_path, 'foot_body = "left_foot"', 'foot_body = "left_foot"\nfoot = 1'
+    )
     with pytest.raises(ConfigError, match=r"legs\.left\.foot.*valid keys"):
         load_robot(path)
 
@@ -237,7 +227,7 @@ def test_robot_file_errors_are_whole(tmp_path):
         ),
     ]
     for (old, new), expected in cases:
-        path = write_variant(tmp_path, old, new)
+        path = lab_robot_variant(tmp_path, old, new)
         with pytest.raises(ConfigError) as exc:
             load_robot(path)
         got = (exc.value.source, exc.value.field, exc.value.value, exc.value.allowed)
@@ -255,17 +245,17 @@ def test_missing_files(tmp_path):
 
 
 def test_missing_body(tmp_path):
-    path = write_variant(tmp_path, 'foot_body = "right_foot"', 'foot_body = "right_fot"')
+    path = lab_robot_variant(tmp_path, 'foot_body = "right_foot"', 'foot_body = "right_fot"')
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
     assert "legs.right.foot_body" in one_line(exc) and "right_foot" in str(exc.value)
 
 
 def test_wrong_type_and_missing_key(tmp_path):
-    path = write_variant(tmp_path, "com_height = 1.20", 'com_height = "tall"')
+    path = lab_robot_variant(tmp_path, "com_height = 1.20", 'com_height = "tall"')
     with pytest.raises(ConfigError, match="com_height"):
         load_robot(path)
-    path = write_variant(tmp_path, 'base_body = "body"', "", name="r2.toml")
+    path = lab_robot_variant(tmp_path, 'base_body = "body"', "", name="r2.toml")
     with pytest.raises(ConfigError, match=r"base_body.*missing"):
         load_robot(path)
 
@@ -377,7 +367,7 @@ def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
     with the soles' midpoint under it on the floor; a leg's own ``nominal`` replaces it;
     a list of the wrong length, or an angle outside its joint's range, is refused whole."""
     k = 0.8
-    robot = load_robot(write_variant(tmp_path, "knee = 1.0", f"knee = {k}"))
+    robot = load_robot(lab_robot_variant(tmp_path, "knee = 1.0", f"knee = {k}"))
     legs = robot.joints_of(robot.nominal_qpos)
     np.testing.assert_allclose(legs, [0.0, 0.0, -k / 2, k, -k / 2, 0.0] * 2, atol=0)
     a = robot.base_qpos_adr
@@ -388,7 +378,7 @@ def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
     assert min(kin.left_sole_position[2], kin.right_sole_position[2]) == pytest.approx(0.0)
     own = [0.0, 0.05, -0.3, 0.6, -0.3, -0.05]
     anchor = 'foot_body = "right_foot"'
-    robot = load_robot(write_variant(tmp_path, anchor, f"{anchor}\nnominal = {own}"))
+    robot = load_robot(lab_robot_variant(tmp_path, anchor, f"{anchor}\nnominal = {own}"))
     np.testing.assert_allclose(robot.joints_of(robot.nominal_qpos)[6:], own, atol=0)
     kin = robot.forward(robot.nominal_qpos)  # the soles now stand unevenly
     mid = 0.5 * (kin.left_sole_position + kin.right_sole_position)
@@ -408,7 +398,7 @@ def test_the_nominal_stance_by_role_and_by_leg(tmp_path, lab):
             f"{lab.joint_range[9][1]:.4g}] rad",
         ),
     ]:
-        path = write_variant(tmp_path, anchor, f"{anchor}\nnominal = {nominal}")
+        path = lab_robot_variant(tmp_path, anchor, f"{anchor}\nnominal = {nominal}")
         with pytest.raises(ConfigError) as exc:
             load_robot(path)
         got = (exc.value.source, exc.value.field, exc.value.value, exc.value.allowed)
@@ -442,7 +432,7 @@ def test_mass_summary_splits_the_robot_below_its_base(lab):
 
 
 def test_swapped_legs_are_named(tmp_path):
-    path = write_variant(tmp_path, "[legs.left]", "[legs.tmp]", name="swapped.toml")
+    path = lab_robot_variant(tmp_path, "[legs.left]", "[legs.tmp]", name="swapped.toml")
     swapped = path.read_text().replace("[legs.right]", "[legs.left]")
     path.write_text(swapped.replace("[legs.tmp]", "[legs.right]"))
     with pytest.raises(RobotModelError) as exc:
@@ -515,14 +505,14 @@ def _left_joints(*names: str) -> str:
     ],
 )
 def test_a_leg_off_its_chain_is_named_whole(tmp_path, old, new, message):
-    path = write_variant(tmp_path, old, new)
+    path = lab_robot_variant(tmp_path, old, new)
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
     assert str(exc.value) == f"{path}: {message}"
 
 
 def test_an_unknown_nominal_joint_lists_the_model_joints(tmp_path, lab):
-    path = write_variant(tmp_path, "knee = 1.0", "knee = 1.0\njoints = { elbow = 0.5 }")
+    path = lab_robot_variant(tmp_path, "knee = 1.0", "knee = 1.0\njoints = { elbow = 0.5 }")
     with pytest.raises(RobotModelError) as exc:
         load_robot(path)
     names = [lab.model.joint(j).name for j in range(lab.model.njnt)]
@@ -542,13 +532,13 @@ def test_leg_joints_that_are_no_hinges_of_the_model_are_named_whole(tmp_path, la
         ("left_hip_yawn", "no such joint in lab_biped.xml"),
         ("root", "is a mjJNT_FREE joint; leg joints must be hinges"),
     ]:
-        path = write_variant(tmp_path, swap, f'"{joint}", "left_hip_roll"')
+        path = lab_robot_variant(tmp_path, swap, f'"{joint}", "left_hip_roll"')
         with pytest.raises(RobotModelError) as exc:
             load_robot(path)
         assert str(exc.value) == (
             f"{path}: legs.left.joints[0] = '{joint}': {why}; valid hinge joints: {hinges}"
         )
-    path = write_variant(tmp_path, swap, '"left_hip_roll"')
+    path = lab_robot_variant(tmp_path, swap, '"left_hip_roll"')
     with pytest.raises(ConfigError) as err:
         load_robot(path)
     assert (err.value.field, len(err.value.value)) == ("legs.left.joints", 5)
@@ -560,7 +550,7 @@ def test_leg_joints_that_are_no_hinges_of_the_model_are_named_whole(tmp_path, la
 def test_roles_given_in_the_file_are_checked_whole(tmp_path):
     anchor = 'foot_body = "left_foot"'
     chain = ["hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"]
-    robot = load_robot(write_variant(tmp_path, anchor, f"{anchor}\nroles = {chain}"))
+    robot = load_robot(lab_robot_variant(tmp_path, anchor, f"{anchor}\nroles = {chain}"))
     assert robot.legs["left"].roles == tuple(chain)
     for roles, why in [
         (chain[:5], "each of " + str(chain) + " once"),
@@ -569,7 +559,7 @@ def test_roles_given_in_the_file_are_checked_whole(tmp_path):
             "the three hip_* roles first, then knee, then the two ankle_* roles (chain order)",
         ),
     ]:
-        path = write_variant(tmp_path, anchor, f"{anchor}\nroles = {roles}")
+        path = lab_robot_variant(tmp_path, anchor, f"{anchor}\nroles = {roles}")
         with pytest.raises(RobotModelError) as exc:
             load_robot(path)
         assert str(exc.value) == (

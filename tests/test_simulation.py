@@ -17,7 +17,7 @@ import pytest
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
 from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
-from harmonic_gait.robot.robotfile import LAB_BIPED, ROBOTS_DIR, load_robot
+from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.drives import (
     ContactConfig,
     DriveConfig,
@@ -36,6 +36,7 @@ from harmonic_gait.sim.simulation import (
     simulation_config,
     standing_trajectory,
 )
+from robot_files import lab_robot_text, lab_robot_variant
 
 G = 9.81
 
@@ -251,9 +252,7 @@ def test_drive_armature_adds_to_the_joint_inertia(robot):
 
 
 def test_robot_file_carries_a_simulation_table(tmp_path, robot):
-    text = LAB_BIPED.read_text(encoding="utf-8").replace(
-        'model = "lab_biped.xml"', f'model = "{(ROBOTS_DIR / "lab_biped.xml").as_posix()}"'
-    )
+    text = lab_robot_text()
     text = text[: text.index("[simulation]")]  # replace the shipped table
     text += "\n[simulation]\ntimestep = 0.002\n[simulation.drive]\nkp = 2.0e4\nbandwidth = 0\n"
     path = tmp_path / "biped.toml"
@@ -704,13 +703,9 @@ def test_simulate_trajectory_is_a_simulator_of_its_options_run_once(robot):
 def test_simulate_trajectory_loads_the_robot_file_it_is_given(tmp_path, robot):
     """A robot file's path (here the laboratory biped under another name) is loaded; no
     robot is the laboratory biped."""
-    toml = (
-        (ROBOTS_DIR / "lab_biped.toml").read_text().replace('name = "lab_biped"', 'name = "twin"')
-    )
-    toml = toml.replace('model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"')
-    (tmp_path / "twin.toml").write_text(toml)
+    twin = lab_robot_variant(tmp_path, 'name = "lab_biped"', 'name = "twin"', "twin.toml")
     stand = standing_trajectory(robot, 0.05)
-    assert simulate_trajectory(stand, tmp_path / "twin.toml").robot == "twin"
+    assert simulate_trajectory(stand, twin).robot == "twin"
     assert simulate_trajectory(stand).robot == "lab_biped"
 
 
@@ -907,8 +902,7 @@ def test_progress_is_reported_after_each_chunk_and_ends_at_the_whole_duration(ro
 def test_the_simulation_table_s_errors_name_the_robot_file(tmp_path):
     """A bad ``[simulation]`` value is refused with the robot file's path, the field and
     what is allowed; a robot file without the table gets the defaults."""
-    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
-    toml = toml.replace('model = "lab_biped.xml"', f'model = "{ROBOTS_DIR / "lab_biped.xml"}"')
+    toml = lab_robot_text()
     assert toml.count("timestep = 0.001 ") == 1
     (tmp_path / "bad.toml").write_text(toml.replace("timestep = 0.001 ", "timestep = -0.5 "))
     with pytest.raises(ConfigError) as err:

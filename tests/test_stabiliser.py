@@ -45,6 +45,7 @@ from harmonic_gait.sim.simulation import (
     stabilised_options,
     standing_trajectory,
 )
+from robot_files import lab_robot_text
 
 
 @pytest.fixture(scope="module")
@@ -836,17 +837,9 @@ def test_the_table_accepts_the_edges_of_what_is_allowed():
     assert e.value.source == "<robot file>"
 
 
-def _lab_robot_text() -> str:
-    """The shipped robot file's text, its model named by absolute path (for a copy
-    written elsewhere)."""
-    shipped = load_robot()
-    model = (shipped.path.parent / "lab_biped.xml").as_posix()
-    return shipped.path.read_text().replace('model = "lab_biped.xml"', f'model = "{model}"')
-
-
 def test_the_robot_files_stabiliser_table_is_read_and_its_errors_name_the_file(tmp_path):
     shipped = load_robot()
-    text = _lab_robot_text()
+    text = lab_robot_text()
     good = tmp_path / "tuned.toml"
     good.write_text(text + "\n[stabiliser]\ndcm_gain = 2.5\nankle_leak = 0.7\n")
     cfg = stabiliser_config(load_robot(good))
@@ -868,7 +861,7 @@ def test_a_robot_the_law_cannot_move_is_refused_by_a_one_line_error(tmp_path):
     """Legs straight in the nominal pose: hip pitch, knee and ankle pitch cannot lift the
     sole (their Jacobian is singular), and the error names the file, the leg and the key
     to set; two joint axes that span no horizontal plane are refused, named."""
-    text = _lab_robot_text()
+    text = lab_robot_text()
     assert "\nknee = 1.0\n" in text
     straight = tmp_path / "straight.toml"
     straight.write_text(text.replace("\nknee = 1.0\n", "\nknee = 0.0\n"))
