@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -14,6 +15,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorNoise
+from harmonic_gait.control.stabiliser import StabiliserConfig, stabiliser_config
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
 from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
@@ -27,13 +30,16 @@ from harmonic_gait.sim.drives import (
     slew_rows,
     slew_step,
 )
+from harmonic_gait.sim.perturbations import Perturbations
 from harmonic_gait.sim.simulation import (
     FLOOR,
+    FallEvent,
     SimOptions,
     Simulator,
     simulate_trajectory,
     simulate_walk,
     simulation_config,
+    stabilised_options,
     standing_trajectory,
 )
 from robot_files import lab_robot_text, lab_robot_variant
@@ -603,10 +609,6 @@ def test_the_loop_is_described_in_one_line_with_what_it_ran_on(paper_walk):
     """``loop_description`` for each kind of run, written out: the open loop, its
     feedforward and filter, and the closed loop's rate, sensor noise (each channel with
     its unit) and latency (one tick, or several)."""
-    import dataclasses
-
-    from harmonic_gait.control.sensors import SensorNoise
-    from harmonic_gait.control.stabiliser import StabiliserConfig
 
     run = paper_walk
     assert run.loop_description() == "open loop"
@@ -632,9 +634,6 @@ def test_the_loop_is_described_in_one_line_with_what_it_ran_on(paper_walk):
 def test_the_headline_gives_the_summary_s_figures_in_its_units(paper_walk):
     """The two console lines written out from the summary's own figures (the margin in
     mm), and a fallen run's first line starting with its fall."""
-    import dataclasses
-
-    from harmonic_gait.sim.simulation import FallEvent
 
     s = paper_walk.summary()
     assert paper_walk.headline() == [
@@ -680,7 +679,6 @@ def test_simulate_trajectory_is_a_simulator_of_its_options_run_once(robot):
     (a 2-ms step) and perturbations (a heavier robot): the same series bit for bit,
     and the frames and walk handed on to the result."""
     from harmonic_gait.gait.walk import plan_walk
-    from harmonic_gait.sim.perturbations import Perturbations
 
     config = simulation_config(robot).model_copy(update={"timestep": 0.002})
     heavy = Perturbations(mass_scale=1.2)
@@ -713,11 +711,6 @@ def test_the_summary_has_every_key_and_what_each_run_put_there(paper_walk):
     """Every key of ``summary()`` by name, the run's own values in the plain ones, and a
     closed-loop, fallen variant: its fall, the stabiliser's and the noise's tables as
     dicts, the latency."""
-    import dataclasses
-
-    from harmonic_gait.control.sensors import SensorNoise
-    from harmonic_gait.control.stabiliser import StabiliserConfig
-    from harmonic_gait.sim.simulation import FallEvent
 
     run = paper_walk
     s = run.summary()
@@ -771,8 +764,6 @@ def test_a_run_is_saved_whole_every_fifth_step_by_default(tmp_path, robot):
     step unless told (a decimation below 1 keeps all), the joint names in the npz,
     floats to 7 significant digits in the csv, and in closed loop the stabiliser's
     log as its own save writes it."""
-    from harmonic_gait.sim.simulation import stabilised_options
-
     run = simulate_trajectory(
         standing_trajectory(robot, 0.3), robot, options=stabilised_options(robot)
     )
@@ -808,10 +799,6 @@ def test_stabilised_options_read_the_robot_s_table_and_refuse_sensors_open_loop(
     noise scaled, the latency and seed as given, other fields passed on; open loop none
     of it, and sensor settings there refused, as are a negative or non-finite noise and
     a negative latency, each in one line."""
-    from harmonic_gait.control.sensors import TYPICAL_NOISE
-    from harmonic_gait.control.stabiliser import stabiliser_config
-    from harmonic_gait.sim.simulation import stabilised_options
-
     opts = stabilised_options(
         robot, sensor_noise=2.0, sensor_latency=3, sensor_seed=9, log_decimation=4
     )
@@ -845,8 +832,6 @@ def test_stabilised_options_read_the_robot_s_table_and_refuse_sensors_open_loop(
 def test_the_summary_is_plain_json_types_whatever_numpy_put_in(paper_walk):
     """NumPy integers, booleans and floats in a result come out of ``summary()`` as
     Python's own int, bool and float (a non-finite float as None)."""
-    import dataclasses
-
     run = dataclasses.replace(
         paper_walk,
         velocity_limit_hits=np.int64(7),
@@ -884,9 +869,6 @@ def test_progress_is_reported_after_each_chunk_and_ends_at_the_whole_duration(ro
     trajectory starts at t = 0.5 s, in chunks of 0.1 s at 1 ms, reports the time of the
     chunk's last step from the start (0.099, 0.199, 0.299 s) and then the whole 0.35 s,
     always of a total of 0.35 s, open and closed loop alike."""
-    import dataclasses
-
-    from harmonic_gait.sim.simulation import stabilised_options
 
     stand = standing_trajectory(robot, 0.35)
     stand = dataclasses.replace(stand, t=stand.t + 0.5)
@@ -920,8 +902,6 @@ def test_a_perturbed_scene_keeps_the_nominal_model_beside_it(robot):
     mass scaled by 1.5, every body's mass and inertia in ``model`` is 1.5 times the
     unperturbed scene's, and ``nominal_model`` (what the feedforward plans with) is that
     unperturbed scene; without model errors the two are one model."""
-    from harmonic_gait.sim.perturbations import Perturbations
-
     plain = Simulator(robot)
     assert plain.nominal_model is plain.model
     heavy = Simulator(robot, perturbations=Perturbations(mass_scale=1.5))
