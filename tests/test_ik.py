@@ -523,22 +523,32 @@ def test_loading_a_csv_without_the_diagnostics_names_the_file(lab, frames, tmp_p
         assert got == (str(path), "header", value, allowed), name
 
 
+def _lab_with(tmp_path, old: str, new: str, *, robot_file: tuple[str, str] | None = None):
+    """The laboratory biped with one line of its MJCF replaced (and, given, one text of
+    its robot file)."""
+    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
+    assert xml.count(old) == 1
+    (tmp_path / "changed.xml").write_text(xml.replace(old, new))
+    toml = (ROBOTS_DIR / "lab_biped.toml").read_text().replace('"lab_biped.xml"', '"changed.xml"')
+    if robot_file is not None:
+        assert robot_file[0] in toml
+        toml = toml.replace(*robot_file)
+    (tmp_path / "changed.toml").write_text(toml)
+    return load_robot(tmp_path / "changed.toml")
+
+
 def mirrored_knee_robot(tmp_path):
     """The lab biped with its right knee axis mirrored (-y, range [-2.3, 0]) and a
     nominal stance bending that knee the same way (negative angle)."""
-    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
-    old = '<joint name="right_knee" axis="0 1 0" range="0 2.3"/>'
-    assert xml.count(old) == 1
-    xml = xml.replace(old, '<joint name="right_knee" axis="0 -1 0" range="-2.3 0"/>')
-    (tmp_path / "mirrored.xml").write_text(xml)
-    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
-    toml = toml.replace('model = "lab_biped.xml"', 'model = "mirrored.xml"')
-    toml = toml.replace(
-        'foot_body = "right_foot"',
-        'foot_body = "right_foot"\nnominal = [0.0, 0.0, -0.5, -1.0, -0.5, 0.0]',
+    return _lab_with(
+        tmp_path,
+        '<joint name="right_knee" axis="0 1 0" range="0 2.3"/>',
+        '<joint name="right_knee" axis="0 -1 0" range="-2.3 0"/>',
+        robot_file=(
+            'foot_body = "right_foot"',
+            'foot_body = "right_foot"\nnominal = [0.0, 0.0, -0.5, -1.0, -0.5, 0.0]',
+        ),
     )
-    (tmp_path / "mirrored.toml").write_text(toml)
-    return load_robot(tmp_path / "mirrored.toml")
 
 
 def test_fast_path_on_a_robot_with_a_mirrored_right_knee(lab, frames, tmp_path):
@@ -561,17 +571,14 @@ def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path, caplog):
     from harmonic_gait.exceptions import ConfigError
     from harmonic_gait.robot.ik import AnalyticLegs
 
-    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
-    old = '<joint name="right_knee" axis="0 1 0"'
-    xml = xml.replace(old, '<joint name="right_knee" axis="0 0.6 0.8"')
-    (tmp_path / "skew.xml").write_text(xml)
-    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
     # the skewed knee axis is nearest to z: its role is given, not derived from the axis
     roles = '["hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"]'
-    toml = toml.replace('"lab_biped.xml"', '"skew.xml"')
-    toml = toml.replace("[legs.right]\n", f"[legs.right]\nroles = {roles}\n")
-    (tmp_path / "skew.toml").write_text(toml)
-    robot = load_robot(tmp_path / "skew.toml")
+    robot = _lab_with(
+        tmp_path,
+        '<joint name="right_knee" axis="0 1 0"',
+        '<joint name="right_knee" axis="0 0.6 0.8"',
+        robot_file=("[legs.right]\n", f"[legs.right]\nroles = {roles}\n"),
+    )
     legs, reason = AnalyticLegs.build(robot)
     assert legs is None and reason.startswith("right leg: joint axes")
     with caplog.at_level(logging.INFO, logger="harmonic_gait.robot.ik"):
@@ -625,16 +632,6 @@ def test_a_leg_the_closed_form_does_not_fit_says_why(tmp_path, caplog):
     assert WholeBodyIK(robot).analytic_unfit == reason
     newton = WholeBodyIK(load_robot(), method="newton")
     assert newton.analytic is None and newton.analytic_unfit == "not tried (method='newton')"
-
-
-def _lab_with(tmp_path, old: str, new: str):
-    """The laboratory biped with one line of its MJCF replaced."""
-    xml = (ROBOTS_DIR / "lab_biped.xml").read_text()
-    assert xml.count(old) == 1
-    (tmp_path / "changed.xml").write_text(xml.replace(old, new))
-    toml = (ROBOTS_DIR / "lab_biped.toml").read_text()
-    (tmp_path / "changed.toml").write_text(toml.replace('"lab_biped.xml"', '"changed.xml"'))
-    return load_robot(tmp_path / "changed.toml")
 
 
 def _zero_pose_points(robot, side: str):
