@@ -10,6 +10,10 @@ Measures, on the laboratory biped and the paper walk (10 steady steps by default
   the simulation's wall time), interleaved run by run;
 * the dynamics filter (:func:`~harmonic_gait.sim.dynamics_filter.filter_cop`, ``--bound``,
   3 cm by default) of the whole walk: its passes and wall time, median of ``--repeat``;
+* the stream's start-up with the filter
+  (:func:`~harmonic_gait.realtime.filter_shift.plan_filter_shifts`, docs/streaming.md
+  §6.5: the two short walks filtered before the stream starts), wall time, median of
+  ``--repeat``;
 * the stream's feedforward, tick by tick
   (:class:`~harmonic_gait.realtime.compliance.TickFeedforward`, docs/streaming.md §6.4):
   the online generator's tick at 500 Hz with its IK, without and with the feedforward's
@@ -30,6 +34,7 @@ import time
 import numpy as np
 
 from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.realtime.filter_shift import SHORT_WALKS, plan_filter_shifts
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.dynamics_filter import filter_cop
 from harmonic_gait.sim.feedforward import planned_dynamics
@@ -87,6 +92,14 @@ def main() -> None:
     print(
         f"dynamics filter at {1000 * args.bound:g} mm: {filtered.passes} passes, median "
         f"{np.median(filter_wall):.2f} s wall for the walk's {n} frames"
+    )
+    shifts_wall = []
+    for _ in range(args.repeat):
+        shifts = plan_filter_shifts(robot, load_preset("paper"), args.bound, 500.0)
+        shifts_wall.append(shifts.seconds)
+    print(
+        f"the stream's filter (two short walks, {SHORT_WALKS} steady steps): median "
+        f"{np.median(shifts_wall):.2f} s wall before the stream starts"
     )
     tick_costs(robot, args.repeat)
     print(f"load average after: {os.getloadavg()[0]:.2f}")

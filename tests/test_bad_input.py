@@ -336,6 +336,8 @@ CASES: list[Case] = [
         "--stabiliser-log",
         "stream --to 127.0.0.1:9 --joints --stabiliser on --stabiliser-log no/dir/s.csv",
     ),
+    case("stream-cop-bound-zero", "--cop-bound", "stream --to 127.0.0.1:9 --cop-bound 0"),
+    case("stream-cop-bound-text", "--cop-bound", "stream --to 127.0.0.1:9 --cop-bound wide"),
     case("stream-unresolvable", "--to", "stream --to nohost:9870 --duration 0.5 --command-port 0"),
     case("stream-port", "--to", "stream --to 127.0.0.1:99999 --duration 0.5 --command-port 0"),
     case(

@@ -257,22 +257,17 @@ def test_the_feedforward_leaves_the_robots_model_as_it_was(lab):
     assert lab.model.opt.disableflags == flags
 
 
-class _Module:
-    """A module whose CoM accelerates by a fixed (x, y) [m/s^2]."""
-
-    t_start, duration = 0.0, 5.0
+class _Generator:
+    """A walking generator whose planned CoM accelerates by a fixed (x, y) [m/s^2], or
+    (``None``) one standing."""
 
     def __init__(self, acc):
+        self.module = None if acc is None else object()
         self.acc = acc
-
-    def com_acceleration(self, tau):
-        return self.acc
-
-
-class _Generator:
-    def __init__(self, module):
-        self.module = module
         self.gait = load_preset("paper")  # com_height 1.2 m
+
+    def com_acceleration(self):
+        return (0.0, 0.0) if self.acc is None else self.acc
 
 
 def _frame(swing_side, swing, support, com):
@@ -290,7 +285,7 @@ def test_the_planned_share_by_hand_on_raised_ground():
     share is the cart-table ZMP's place between the soles, c - (z_c/g) a; standing, the
     CoM's."""
     g = 9.81
-    gen = _Generator(_Module((0.5, -0.4)))
+    gen = _Generator((0.5, -0.4))
     left, right = (0.0, 0.1, 0.1), (0.0, -0.1, 0.1)
     up = (0.0, 0.1, 0.12)
     assert planned_left_share(_frame(+1, up, right, (0.0, 0.0)), gen, g) == 0.0

@@ -195,6 +195,8 @@ def test_a_busy_port_is_a_one_line_error_naming_the_flag(capsys) -> None:
                 "--duration S stop streaming after S seconds (default: when the walk ends)",
                 "--steps N stop after N steady steps (default: no limit)",
                 "warns and goes on without the privilege (default: off)",
+                "--cop-bound M|auto walk the CoM of the dynamics filter",
+                "(docs/streaming.md §6.5): the dynamics filter moves the planned CoM",
             ],
         ),
         (

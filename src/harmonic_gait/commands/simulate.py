@@ -276,7 +276,8 @@ def run(args: argparse.Namespace) -> int:
             "--cop-bound",
             "cop_bound",
             args.cop_bound,
-            "not with --as-robot: the robot is commanded by the streamer's frames",
+            "not with --as-robot: the robot is commanded by the streamer's frames "
+            "(hgait stream --cop-bound)",
         )
     robot = load_robot(args.robot)
     options = stabiliser_options(args, robot, feedforward=feedforward_flag(args))

@@ -15,10 +15,12 @@ from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING
 
 from harmonic_gait.commands.common import (
+    add_cop_bound_argument,
     add_feedforward_argument,
     add_gait_arguments,
     add_robot_argument,
     blame_flags,
+    cop_bound_of,
     feedforward_flag,
     host_name,
     nonnegative_float,
@@ -122,6 +124,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         p,
         "add to the joints the planned motion's torques over the drives' kp (the robot "
         "file's [simulation] drive kp), computed tick by tick; needs --joints",
+    )
+    add_cop_bound_argument(
+        p,
+        "walk the CoM of the dynamics filter, its shift of each kind of step filtered on "
+        "two short walks before the stream starts (docs/streaming.md §6.5)",
     )
     p.set_defaults(func=run_stream)
 
@@ -238,6 +245,18 @@ def run_stream(args: argparse.Namespace) -> int:
         raise ConfigError(
             "--feedforward", "feedforward", "on", "needs --joints (it offsets the joint angles)"
         )
+    bound = cop_bound_of(args.cop_bound, gait)
+    shifts = None
+    if bound is not None:
+        from harmonic_gait.realtime.filter_shift import plan_filter_shifts
+
+        shifts = plan_filter_shifts(robot, gait, bound, args.rate)
+        print(
+            f"dynamics filter: the CoM shifts of '{gait.gait.name}' within {bound * 100:g} cm "
+            f"of the soles (planned CoP at most {shifts.cop_radius * 100:.2f} cm off), "
+            f"filtered in {shifts.seconds:.1f} s",
+            flush=True,
+        )
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
@@ -249,6 +268,7 @@ def run_stream(args: argparse.Namespace) -> int:
                 solver=ik if args.joints else None,
                 checker=ik.checker,
                 steps=args.steps,
+                filter_shifts=shifts,
             )
         )
         source: FrameSource = gen

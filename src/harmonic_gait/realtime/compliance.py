@@ -46,11 +46,7 @@ def planned_left_share(frame: OnlineFrame, generator: OnlineGenerator, gravity: 
     module = generator.module
     if module is not None and pose[2] - support[2] > LIFT_HEIGHT:
         return 0.0 if swing_left else 1.0
-    ax, ay = (
-        module.com_acceleration(min(frame.t - module.t_start, module.duration))
-        if module is not None
-        else (0.0, 0.0)
-    )
+    ax, ay = generator.com_acceleration()
     lean = generator.gait.gait.com_height / gravity
     zmp = (pose[6] - lean * ax, pose[7] - lean * ay)
     swing = (pose[0], pose[1])

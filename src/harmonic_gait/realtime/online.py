@@ -47,6 +47,7 @@ from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import N_COMPONENTS, mean_yaw, rotation_rpy
 from harmonic_gait.gait.walk import Module, ModuleKind, WalkState, plan_module
+from harmonic_gait.realtime.filter_shift import FilterShifts
 
 if TYPE_CHECKING:
     from harmonic_gait.robot.ik import WholeBodyIK
@@ -248,6 +249,13 @@ class OnlineGenerator:
             worker process shared by all generators (started on first use). A
             :class:`~concurrent.futures.ThreadPoolExecutor` accepts unpicklable
             checkers but delays the ticks while it runs (the GIL).
+        filter_shifts: the dynamics filter's CoM shifts of ``gait`` at ``rate``
+            (:func:`~harmonic_gait.realtime.filter_shift.plan_filter_shifts`,
+            docs/streaming.md §6.5), added to every module's CoM; ``None``: the gait's
+            CoM as planned.
+
+    Raises:
+        ConfigError: ``rate`` not > 0; ``filter_shifts`` sampled at another rate.
 
     Example:
         >>> gen = OnlineGenerator(load_preset("paper"), rate=500)
@@ -264,11 +272,25 @@ class OnlineGenerator:
         checker: ModuleChecker | None = None,
         steps: int | None = None,
         check_executor: Executor | None = None,
+        filter_shifts: FilterShifts | None = None,
     ) -> None:
         self.gait = gait
         self.rate = float(gait.gait.rate if rate is None else rate)
         if not (self.rate > 0 and math.isfinite(self.rate)):
             raise ConfigError("<library call>", "rate", rate, "must be > 0 Hz")
+        if filter_shifts is not None and filter_shifts.rate != self.rate:
+            raise ConfigError(
+                "<library call>",
+                "filter_shifts",
+                f"sampled at {filter_shifts.rate:g} Hz",
+                f"shifts sampled at the generator's rate, {self.rate:g} Hz",
+            )
+        self.filter_shifts = filter_shifts
+        # the filter's shift of the current module (table, weight; FilterShifts.add), its
+        # acceleration at the last tick, and whether the last module ended on the shift
+        self._shift: tuple[NDArray[np.float64], int] | None = None
+        self._shift_acceleration = [0.0, 0.0]
+        self._shift_continues = True  # standing, the shift is the start module's, 0
         self.solver = solver
         self.checker = checker
         self.steps = steps
@@ -492,8 +514,14 @@ class OnlineGenerator:
         if module is None:
             self._standing_pose()
         else:
-            module.value_into(min(t - module.t_start, module.duration), self._pose_list)
+            tau = min(t - module.t_start, module.duration)
+            module.value_into(tau, self._pose_list)
             frame.pose[:] = self._pose_list
+            if self._shift is not None:
+                table, weight = self._shift
+                FilterShifts.add(
+                    table, weight, module, tau, self.rate, frame.pose, self._shift_acceleration
+                )
             if frame.module != module.index:  # the support foot changes with the module
                 frame.support[:] = module.support.as_array()
             frame.module = module.index
@@ -501,6 +529,19 @@ class OnlineGenerator:
         if self.solver is not None:
             frame.joints = self.solver(frame, self.gait.gait.com_height)
         return frame
+
+    def com_acceleration(self) -> tuple[float, float]:
+        """The planned CoM acceleration (x, y) in [m/s^2], world frame, at the last tick:
+        its module's (:meth:`~harmonic_gait.gait.walk.Module.com_acceleration`) plus that
+        of the dynamics filter's shift, if any; 0 while standing."""
+        module = self.module
+        if module is None:
+            return 0.0, 0.0
+        ax, ay = module.com_acceleration(min(self._frame.t - module.t_start, module.duration))
+        if self._shift is not None:
+            ax += self._shift_acceleration[0]
+            ay += self._shift_acceleration[1]
+        return ax, ay
 
     # -- the streaming FrameSource protocol (harmonic_gait.realtime.streaming) ---------------
 
@@ -569,7 +610,26 @@ class OnlineGenerator:
         module = plan_module(self.gait, state, kind, turn)
         self.modules.append(module)
         self.module = module
+        self._choose_shift(module)
         return module
+
+    def _choose_shift(self, module: Module) -> None:
+        """The dynamics filter's shift of ``module`` (docs/streaming.md §6.5): whole when
+        it is of the filtered gait and the module before it ended on its shift, faded in
+        when that one had none, faded out in the first module of another gait, then none."""
+        shifts = self.filter_shifts
+        if shifts is None:
+            return
+        table = shifts.table(module)
+        ours = table is not None and shifts.applies_to(self.gait)
+        if ours:
+            weight = 1 if self._shift_continues else 0
+        elif self._shift_continues:
+            weight = -1
+        else:
+            table = None
+        self._shift = None if table is None else (table, weight)
+        self._shift_continues = ours
 
     def _standing_pose(self) -> None:
         s = self.state

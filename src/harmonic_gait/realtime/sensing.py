@@ -327,7 +327,7 @@ class OnlinePlan:
             tick.swing_offset[:] = 0.0
             return tick
         self._com[0] = frame.pose[INDEX["com_x"]], frame.pose[INDEX["com_y"]]
-        self._acc[0] = module.com_acceleration(min(frame.t - module.t_start, module.duration))
+        self._acc[0] = self.generator.com_acceleration()
         self._support[0] = frame.support
         self._lift[0] = frame.pose[INDEX["swing_z"]] - frame.support[2]
         self._side[0] = frame.swing_side

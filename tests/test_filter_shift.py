@@ -1,0 +1,239 @@
+"""The dynamics filter on the stream (docs/streaming.md §6.5): the online generator walks
+the CoM of the batch filter of the whole walk (a second method: the filter run over the
+planned walk at once), turned with a turning walk's heading; a change of gait fades the
+shift out and a return to the filtered gait fades it in, the CoM plan continuous; and
+``hgait stream --cop-bound`` sends the filtered CoM."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from harmonic_gait.cli import main
+from harmonic_gait.exceptions import ConfigError
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.realtime.filter_shift import SHORT_WALKS, plan_filter_shifts, role
+from harmonic_gait.realtime.online import OnlineGenerator
+from harmonic_gait.realtime.streaming import Listener
+from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.sim.simulation import plan_trajectory
+
+BOUND = 0.03
+"""The filter's bound [m] (the laboratory biped's default, docs/method.md §7.11)."""
+
+RATE = 100.0
+"""The paper gait's own frame rate [Hz]: the batch filter's frames are the ticks."""
+
+COM = [6, 7]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def shifts(robot):
+    return plan_filter_shifts(robot, load_preset("paper"), BOUND, RATE)
+
+
+def _walk(gen: OnlineGenerator, on_tick=None):
+    """Tick ``gen`` to the end of its walk: times, poses, modules, CoM accelerations."""
+    t, pose, module, acc = [], [], [], []
+    while not gen.finished:
+        f = gen.tick()
+        if on_tick is not None:
+            on_tick(gen, f)
+        t.append(f.t)
+        pose.append(f.pose.copy())
+        module.append(f.module)
+        acc.append(gen.com_acceleration())
+    return np.array(t), np.array(pose), np.array(module), np.array(acc)
+
+
+def test_the_short_walks_give_every_role_of_a_module_a_shift(shifts) -> None:
+    """A start, a first steady step, a steady step of each side and a stop of each
+    side, each a table from the module's start to its end at the stream's rate, from
+    rest to rest, each starting where the one before it in a walk ends (the steps'
+    shifts meet in the middle of the double support)."""
+    assert SHORT_WALKS == (4, 5)
+    assert sorted(shifts.tables) == [
+        ("first", -1),
+        ("start", 1),
+        ("steady", -1),
+        ("steady", 1),
+        ("stop", -1),
+        ("stop", 1),
+    ]
+    for steps in (3, 4):
+        walk = plan_walk(load_preset("paper"), steps)
+        assert [role(m) for m in walk.modules] == [
+            "start",
+            "first",
+            *["steady"] * (steps - 1),
+            "stop",
+        ]
+        tables = [shifts.table(m) for m in walk.modules]
+        for m, table in zip(walk.modules, tables, strict=True):
+            assert table.shape == (round(m.duration * RATE) + 1, 6)
+        np.testing.assert_allclose(tables[0][0, :2], 0.0, atol=1e-5)  # from rest
+        np.testing.assert_allclose(tables[-1][-1, :2], 0.0, atol=1e-5)  # to rest
+        for before, after in itertools.pairwise(tables):
+            np.testing.assert_allclose(before[-1, :2], after[0, :2], atol=2e-4)  # a frame
+    assert shifts.radius == BOUND and shifts.rate == RATE
+    assert 0.0 < shifts.cop_radius < 1.1 * BOUND
+    assert shifts.seconds > 0.0
+
+
+@pytest.mark.parametrize("turn", [0.0, 0.1])
+def test_the_stream_walks_the_batch_filters_com(robot, shifts, turn: float) -> None:
+    """Four steady steps (three of a turning gait), ticked at the gait's rate: the CoM
+    within 0.1 mm of the batch filter of the whole walk (shifts of up to 1.6 cm; in the
+    step before the stop of the turning gait within 0.6 mm, measured 0.49), its
+    acceleration within 2e-3 m/s^2 of the filtered frames' (up to 0.4; 1e-2 there), every other
+    component of S the unfiltered plan's."""
+    gait = load_preset("paper").with_overrides({"turn_per_step": turn})
+    steps = 3 if turn else 4
+    filtered = shifts if not turn else plan_filter_shifts(robot, gait, BOUND, RATE)
+    batch = plan_trajectory(gait, robot, steps=steps, cop_bound=BOUND).frames
+    plain = plan_walk(gait, steps).frames()
+    gen = OnlineGenerator(gait, rate=RATE, steps=steps, filter_shifts=filtered)
+    gen.request("start")
+    t, pose, module, acc = _walk(gen)
+    n = batch.t.shape[0] - 1  # the batch walk's last frame is its end, the stream stands
+    np.testing.assert_allclose(t[:n], batch.t[:n], atol=1e-12)
+    assert np.abs(batch.pose[:n, COM] - plain.pose[:n, COM]).max() > 0.01
+    # the step before the stop: the batch filter anticipates the stop, the stream cannot
+    before_stop = module[:n] == steps
+    np.testing.assert_allclose(
+        pose[:n][~before_stop][:, COM], batch.pose[:n][~before_stop][:, COM], rtol=0, atol=1e-4
+    )
+    off = np.abs(pose[:n][before_stop][:, COM] - batch.pose[:n][before_stop][:, COM]).max()
+    assert off < (6e-4 if turn else 1e-4)
+    others = [i for i in range(11) if i not in COM]
+    np.testing.assert_allclose(pose[:n, others], plain.pose[:n, others], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        acc[:n][~before_stop], batch.acceleration[:n][~before_stop][:, COM], rtol=0, atol=2e-3
+    )
+    off = np.abs(acc[:n][before_stop] - batch.acceleration[:n][before_stop][:, COM]).max()
+    assert off < (1e-2 if turn else 2e-3)
+    np.testing.assert_array_equal(module[:n], batch.module[:n])
+    if turn:
+        assert gen.modules[-1].heading == pytest.approx(steps * turn)
+
+
+def _shift_of(table, tau: float, module, weight: float) -> np.ndarray:
+    """``weight`` times the table's shift at module time ``tau``, turned into the world
+    frame by the module's heading (the docstring's formula, written out)."""
+    i = min(round(tau * RATE), table.shape[0] - 1)
+    c, s = math.cos(module.heading), math.sin(module.heading)
+    dx, dy = table[i, :2]
+    return weight * np.array([c * dx - s * dy, s * dx + c * dy])
+
+
+def test_a_change_of_gait_fades_the_shift_out_and_a_return_fades_it_in(shifts) -> None:
+    """Speed 0.1 m/s asked in module 1, 0.08 (the filtered gait's) in module 3: module 2
+    carries its shift times 1 - tau/D, module 3 none, module 4 its own times tau/D, the
+    rest the whole shift; against a twin generator without the filter given the same
+    commands at the same ticks. The shift stays continuous at every boundary, and the
+    CoM acceleration the generator reports is the second difference of its CoM."""
+    gait = load_preset("paper")
+    asks = {1: ("speed", 0.1), 3: ("speed", 0.08), 5: ("stop", None)}
+
+    def run(filter_shifts):
+        asked: set[int] = set()
+
+        def ask(g: OnlineGenerator, f) -> None:
+            m = g.modules[-1]
+            if f.module in asks and f.module not in asked and f.t > m.t_start + 1.0:
+                asked.add(f.module)
+                g.request(*asks[f.module])  # raises if refused
+
+        with ThreadPoolExecutor(1) as pool:
+            gen = OnlineGenerator(
+                gait, rate=RATE, check_executor=pool, filter_shifts=filter_shifts
+            )
+            gen.request("start")
+            return gen, _walk(gen, ask)
+
+    gen, (t, pose, module, acc) = run(shifts)
+    _, (t2, pose2, module2, acc2) = run(None)
+    np.testing.assert_array_equal(t, t2)
+    np.testing.assert_array_equal(module, module2)
+    assert [m.kind for m in gen.modules] == ["start", *["steady"] * 5, "stop"]
+    assert gen.modules[2].duration == pytest.approx(4.0)  # 0.4 m at 0.1 m/s
+    assert gen.modules[4].duration == pytest.approx(5.0)  # back at 0.08 m/s
+    diff = pose[:, COM] - pose2[:, COM]
+    weights = {2: "out", 3: None, 4: "in"}
+    for k, m in enumerate(gen.modules):
+        table = shifts.table(m)
+        for i in np.flatnonzero(module == k):
+            tau = min(t[i] - m.t_start, m.duration)
+            w = weights.get(k, "whole")
+            weight = {"whole": 1.0, "out": 1.0 - tau / m.duration, "in": tau / m.duration}.get(
+                w, 0.0
+            )
+            expected = _shift_of(table, tau, m, weight) if w else np.zeros(2)
+            np.testing.assert_allclose(diff[i], expected, rtol=0, atol=1e-12)
+    assert np.abs(diff[module == 2]).max() > 0.003  # the faded shift is not nothing
+    assert not diff[module == 3].any()
+    # continuous: the step from a module's last tick to the next one's first is no bigger
+    # than the shift's own motion in the ticks beside it
+    steps = np.abs(np.diff(diff, axis=0)).max(axis=1)
+    boundaries = np.flatnonzero(module[1:] != module[:-1])
+    assert len(boundaries) == len(gen.modules)  # and the last one, to standing
+    for i in boundaries[:-1]:
+        assert steps[i] <= 1.5 * max(steps[i - 1], steps[i + 1]) + 1e-6, (i, steps[i - 2 : i + 3])
+    # the reported acceleration of the shift against its second difference (inside the
+    # modules, where the shift is smooth)
+    shift_acc = acc - acc2
+    fd = (diff[2:] - 2 * diff[1:-1] + diff[:-2]) * RATE**2
+    inside = (module[2:] == module[:-2]) & (module[1:-1] >= 0)
+    np.testing.assert_allclose(shift_acc[1:-1][inside], fd[inside], rtol=0, atol=2e-3)
+    assert np.abs(shift_acc).max() > 0.02
+
+
+def test_shifts_of_another_rate_are_refused(shifts) -> None:
+    with pytest.raises(ConfigError) as info:
+        OnlineGenerator(load_preset("paper"), rate=500.0, filter_shifts=shifts)
+    assert str(info.value) == (
+        "<library call>: filter_shifts = 'sampled at 100 Hz': "
+        "shifts sampled at the generator's rate, 500 Hz"
+    )
+
+
+def test_the_stream_command_sends_the_filtered_com(shifts, capsys) -> None:
+    """``hgait stream --cop-bound 0.03`` at 100 Hz for 2 s: it says what it filtered,
+    and every frame's CoM is the unfiltered plan's plus the library's shift."""
+    listener = Listener(0)
+    frames = []
+
+    def receive() -> None:
+        with listener:
+            listener.run(max_frames=200, report_every=None, on_frame=lambda f, _: frames.append(f))
+
+    thread = threading.Thread(target=receive, daemon=True)
+    thread.start()
+    argv = ["stream", "--to", f"127.0.0.1:{listener.address[1]}", "--rate", "100"]
+    argv += ["--duration", "2.0", "--command-port", "0", "--cop-bound", "0.03"]
+    assert main(argv) == 0
+    thread.join(timeout=30)
+    out = capsys.readouterr().out
+    assert out.startswith(
+        "dynamics filter: the CoM shifts of 'paper' within 3 cm of the soles (planned CoP "
+        f"at most {shifts.cop_radius * 100:.2f} cm off), filtered in "
+    )
+    assert len(frames) == 200
+    t = np.array([f.t for f in frames])
+    com = np.array([f.pose[COM] for f in frames])
+    plain = plan_walk(load_preset("paper"), 2).evaluate(t).pose[:, COM]
+    table = shifts.table(plan_walk(load_preset("paper"), 2).modules[0])
+    expected = table[np.rint(t * RATE).astype(int), :2]
+    np.testing.assert_allclose(com - plain, expected, rtol=0, atol=1e-12)  # float64 on the wire
+    assert np.abs(expected).max() > 1e-5  # 20 µm by 2 s: the start leaves rest slowly
