@@ -15,12 +15,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorNoise
-from harmonic_gait.control.stabiliser import StabiliserConfig, stabiliser_config
+from harmonic_gait.control.sensors import TYPICAL_NOISE, SensorModel, SensorNoise, SensorReading
+from harmonic_gait.control.stabiliser import (
+    PlanTick,
+    Stabiliser,
+    StabiliserConfig,
+    stabiliser_config,
+)
 from harmonic_gait.exceptions import ConfigError, UnreachablePoseError
 from harmonic_gait.gait.frames import LIFT_HEIGHT
 from harmonic_gait.gait.gaitfile import load_preset
-from harmonic_gait.robot.robotfile import load_robot
+from harmonic_gait.robot.robotfile import ROBOTS_DIR, load_robot
 from harmonic_gait.sim.drives import (
     ContactConfig,
     DriveConfig,
@@ -30,9 +35,10 @@ from harmonic_gait.sim.drives import (
     slew_rows,
     slew_step,
 )
-from harmonic_gait.sim.perturbations import Perturbations
+from harmonic_gait.sim.perturbations import Perturbations, Push
 from harmonic_gait.sim.simulation import (
     FLOOR,
+    ControlPlan,
     FallEvent,
     SimOptions,
     Simulator,
@@ -42,7 +48,9 @@ from harmonic_gait.sim.simulation import (
     stabilised_options,
     standing_trajectory,
 )
-from robot_files import lab_robot_text, lab_robot_variant
+from robot_files import LAB_MODEL, lab_robot_text, lab_robot_variant
+
+LAB_MODEL_PATH = ROBOTS_DIR / "lab_biped.xml"
 
 G = 9.81
 
@@ -912,3 +920,243 @@ def test_a_perturbed_scene_keeps_the_nominal_model_beside_it(robot):
         heavy.model.body_inertia, 1.5 * plain.model.body_inertia, rtol=1e-12
     )
     assert heavy.model.body_mass[1:].sum() == pytest.approx(1.5 * robot.total_mass, rel=1e-9)
+
+
+# -- the closed loop's own mechanics (docs/method.md §16.4) ----------------------------
+
+PUSHED_STAND = Perturbations(pushes=(Push(t=0.3, fx=300.0, fy=-200.0, duration=0.2),))
+"""A 1-s stand pushed for 0.2 s: readings that change from tick to tick."""
+
+
+def _recording_law(seen: list[SensorReading]):
+    """``Stabiliser.update`` that keeps a copy of every reading it is given and corrects
+    nothing: the walk is then the open loop's, whatever the sensors say."""
+
+    def law(self, reading, plan):
+        kept = SensorReading.empty(len(reading.joints))
+        kept.copy_from(reading)
+        kept.t = reading.t
+        seen.append(kept)
+        return np.zeros(len(reading.joints))
+
+    return law
+
+
+def _closed_stand(robot, sim, monkeypatch, **options):
+    """The pushed stand in closed loop through :func:`_recording_law`: the result and
+    the readings its law was given, tick by tick."""
+    seen: list[SensorReading] = []
+    monkeypatch.setattr(Stabiliser, "update", _recording_law(seen))
+    opts = SimOptions(stabiliser=stabiliser_config(robot), perturbations=PUSHED_STAND, **options)
+    result = sim.run(standing_trajectory(robot, 1.0), options=opts)
+    monkeypatch.undo()
+    return result, seen
+
+
+def _series_equal(a, b) -> None:
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y, err_msg=f.name)
+
+
+def test_a_closed_loop_whose_law_corrects_nothing_is_the_open_loop_bit_for_bit(
+    robot, sim, monkeypatch
+):
+    """The closed loop steps the same physics as the open loop's C rollout: from the
+    same settled state and warm start, with the same commands and the same push, every
+    series is equal to the last bit. After the push the base body is pushed no more: an
+    unpushed run on the same simulator is a fresh simulator's."""
+    closed, seen = _closed_stand(robot, sim, monkeypatch)
+    assert len(seen) == 501  # 1 s at 500 Hz, both ends
+    stand = standing_trajectory(robot, 1.0)
+    open_loop = sim.run(stand, options=SimOptions(perturbations=PUSHED_STAND))
+    _series_equal(closed.series, open_loop.series)
+    assert np.ptp(closed.series.base_position[:, 1]) > 0.005  # the push moved it
+    _series_equal(sim.run(stand).series, Simulator(robot).run(stand).series)
+
+
+def test_the_loop_reads_its_sensors_through_the_noise_and_latency_it_is_given(
+    robot, sim, monkeypatch
+):
+    """The readings the law is given, against the exact ones of the same run (the law
+    corrects nothing, so the walk is the same): with noise, the exact readings through
+    a :class:`SensorModel` of the same noise and seed, built here; with a latency of 1 or
+    2 ticks, the exact reading of 1 or 2 ticks before (the first one until then)."""
+    _, exact = _closed_stand(robot, sim, monkeypatch)
+    noise = SensorNoise(force=2.0, torque=0.5, attitude=1e-3, angular_velocity=3e-3)
+    _, noisy = _closed_stand(robot, sim, monkeypatch, sensor_noise=noise, sensor_seed=7)
+    model = SensorModel(12, noise=noise, seed=7)
+    fields = ("foot_force", "foot_torque", "imu_quaternion", "imu_angular_velocity", "joints")
+    assert len(noisy) == len(exact)
+    for got, true in zip(noisy, exact, strict=True):
+        want = model.apply(true)
+        for name in fields:
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert np.abs(noisy[100].foot_force - exact[100].foot_force).max() > 0.1
+    for latency in (1, 2):
+        _, late = _closed_stand(robot, sim, monkeypatch, sensor_latency=latency)
+        for k, got in enumerate(late):
+            true = exact[max(k - latency, 0)]
+            for name in fields:
+                np.testing.assert_array_equal(getattr(got, name), getattr(true, name))
+        assert not np.array_equal(exact[200].foot_force, exact[199].foot_force)
+
+
+def test_the_stabiliser_rate_must_be_a_whole_number_of_time_steps(robot, sim):
+    """At 1 ms a step, 1000 Hz ticks every step (its log has a tick per step); 300 Hz
+    (3.33 steps) and 2000 Hz (half a step) are refused naming the robot file, the field,
+    the rate and the time step."""
+    stand = standing_trajectory(robot, 0.05)
+    every_step = SimOptions(
+        stabiliser=stabiliser_config(robot).model_copy(update={"rate": 1000.0})
+    )
+    result = sim.run(stand, options=every_step)
+    assert len(result.stabiliser_log) == len(result.series) == 51
+    for rate in (300.0, 2000.0):
+        cfg = stabiliser_config(robot).model_copy(update={"rate": rate})
+        with pytest.raises(ConfigError) as err:
+            sim.run(stand, options=SimOptions(stabiliser=cfg))
+        assert str(err.value) == (
+            f"{robot.path}: stabiliser.rate = {rate}: a rate whose period is a whole number "
+            "of time steps (0.001 s)"
+        )
+
+
+def test_the_control_plan_gives_the_stabiliser_its_row_of_every_field():
+    """``fill(tick, k)`` writes row ``k`` of every array, and the time, into the tick."""
+    rng = np.random.default_rng(3)
+    n, j = 5, 12
+    plan = ControlPlan(
+        joints=rng.normal(size=(n, j)),
+        base_quaternion=rng.normal(size=(n, 4)),
+        base_angular_velocity=rng.normal(size=(n, 3)),
+        contact=rng.random((n, 2)) > 0.5,
+        cop=rng.normal(size=(n, 2, 2)),
+        swing_offset=rng.normal(size=(n, 3)),
+        t=np.arange(n) * 0.002 + 1.0,
+    )
+    tick = PlanTick.empty(j)
+    for k in (3, 0, 4):
+        assert plan.fill(tick, k) is tick
+        assert tick.t == plan.t[k]
+        for name in ("joints", "base_quaternion", "base_angular_velocity", "contact", "cop"):
+            np.testing.assert_array_equal(getattr(tick, name), getattr(plan, name)[k])
+        np.testing.assert_array_equal(tick.swing_offset, plan.swing_offset[k])
+
+
+def test_a_force_torque_sensor_mounted_turned_is_read_in_the_sole_frame(tmp_path, robot, sim):
+    """The same biped with each foot's sensors on a site turned by 90 degrees about the
+    sole's z (and the left one also 30 degrees about its x): MuJoCo reads the wrench in
+    the turned frame, and the reading the stabiliser gets is turned back into the sole
+    frame, equal to the plain biped's in the same state."""
+    xml = LAB_MODEL_PATH.read_text(encoding="utf-8")
+    for side, quat in (
+        ("left", (0.6830127, 0.1830127, 0.1830127, 0.6830127)),  # Rz(90) Rx(30)
+        ("right", (0.7071068, 0.0, 0.0, 0.7071068)),  # Rz(90)
+    ):
+        q = " ".join(f"{v:.7f}" for v in quat)
+        xml = xml.replace(
+            f'<site name="{side}_sole"/>',
+            f'<site name="{side}_sole"/><site name="{side}_ft" quat="{q}"/>',
+        )
+        for kind in ("force", "torque"):
+            xml = xml.replace(
+                f'<{kind} name="{side}_foot_{kind}" site="{side}_sole"/>',
+                f'<{kind} name="{side}_foot_{kind}" site="{side}_ft"/>',
+            )
+    assert xml.count('_ft"/>') == 4
+    (tmp_path / "turned.xml").write_text(xml, encoding="utf-8")
+    path = lab_robot_variant(
+        tmp_path, f'model = "{LAB_MODEL}"', f'model = "{(tmp_path / "turned.xml").as_posix()}"'
+    )
+    turned = Simulator(load_robot(path))
+    sim.run(standing_trajectory(robot, 0.3))  # its data: the state after a stand
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(sim.model, spec))
+    mujoco.mj_getState(sim.model, sim.data, state, spec)
+    readings = []
+    for s in (sim, turned):
+        mujoco.mj_setState(s.model, s.data, state, spec)
+        mujoco.mj_forward(s.model, s.data)
+        reading = s.sensor_reading(SensorReading.empty(12), s.data.sensordata)
+        raw = s.data.sensordata[s.sensor_columns(s.ft_sensor_names["left"][0], 1)]
+        readings.append((reading, raw.copy()))
+    (plain, plain_raw), (got, got_raw) = readings
+    np.testing.assert_allclose(got.foot_force, plain.foot_force, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.foot_torque, plain.foot_torque, rtol=0, atol=1e-9)
+    assert plain.foot_force[0, 2] > 500.0  # the left foot carries half the robot
+    # MuJoCo's own reading is in the turned frame: the weight is no longer along its z
+    assert abs(got_raw[2]) < 0.9 * abs(plain_raw[2])
+
+
+def _yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)])
+
+
+def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitude(robot, sim):
+    """The plan at step times from before the first frame to after the last, on the
+    paper walk's frames at 20 Hz and a base that yaws at 0.3 rad/s for 5 s, then 0.1:
+    the attitude is the yaw at the (clipped) time, the rate that of the frame interval
+    the time lies in (the first one before the walk, the last one at and after its end),
+    and the planned support, CoP and swing offset those of the last frame at or before
+    the time (held); given CoPs replace the planned ones. A one-frame trajectory holds
+    its attitude without rate, and without frames every foot is planned on the ground
+    at its sole centre."""
+    from harmonic_gait.control.plan import in_support_frame, planned_support
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.ik import JointTrajectory
+
+    frames = plan_walk(load_preset("paper"), 0).frames(20.0)
+    tf = frames.t
+    yaw_of = lambda t: np.where(t < 5.0, 0.3 * t, 1.5 + 0.1 * (t - 5.0))  # noqa: E731
+    n_f = tf.shape[0]
+    traj = JointTrajectory(
+        t=tf,
+        base_position=np.zeros((n_f, 3)),
+        base_quaternion=_yaw_quaternions(yaw_of(tf)),
+        joints=np.zeros((n_f, 12)),
+        joint_velocities=np.zeros((n_f, 12)),
+        joint_names=robot.joint_names,
+        iterations=np.zeros(n_f, dtype=np.int64),
+        residual=np.zeros(n_f),
+    )
+    t = np.array([-0.5, 0.0, 0.013, 4.99, 5.0, 5.01, 7.777, tf[-1], tf[-1] + 1.0])
+    joints = np.random.default_rng(1).normal(size=(t.shape[0], 12))
+    plan = ControlPlan.build(traj, frames, t, joints, sim.model)
+    clipped = np.clip(t, tf[0], tf[-1])
+    q = plan.base_quaternion * np.sign(plan.base_quaternion[:, :1])
+    np.testing.assert_allclose(q, _yaw_quaternions(yaw_of(clipped)), atol=1e-12)
+    np.testing.assert_allclose(plan.base_angular_velocity[:, :2], 0.0, atol=1e-12)
+    rates = [0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]
+    np.testing.assert_allclose(plan.base_angular_velocity[:, 2], rates, atol=1e-9)
+    assert plan.joints is joints and plan.t is t
+    i = np.array([0, 0, 0, 99, 100, 100, 155, n_f - 1, n_f - 1])  # the frame at or before
+    assert np.all(tf[i] <= clipped + 1e-9) and np.all(i < n_f)
+    acc = frames.acceleration[:, [6, 7]]
+    lift = frames.swing_foot[:, 2] - frames.support[:, 2]
+    contact, cop = planned_support(
+        frames.com[:, :2], acc, frames.com_z, 9.81, frames.support, lift, frames.swing_side
+    )
+    np.testing.assert_array_equal(plan.contact, contact[i])
+    np.testing.assert_allclose(plan.cop, cop[i], atol=1e-12)
+    offset = in_support_frame(frames.support, frames.swing_foot[:, :2])
+    np.testing.assert_allclose(plan.swing_offset[:, :2], offset[i], atol=1e-12)
+    np.testing.assert_allclose(plan.swing_offset[:, 2], lift[i], atol=1e-12)
+    assert lift.max() > 0.03 and not contact.all()  # the walk swings its feet
+    given = np.random.default_rng(2).normal(size=(n_f, 2, 2))
+    np.testing.assert_array_equal(
+        ControlPlan.build(traj, frames, t, joints, sim.model, planned_cop=given).cop, given[i]
+    )
+    one = dataclasses.replace(
+        traj,
+        **{f: getattr(traj, f)[3:4] for f in ("t", "base_position", "base_quaternion")},
+        **{f: getattr(traj, f)[3:4] for f in ("joints", "joint_velocities", "iterations")},
+        residual=traj.residual[3:4],
+    )
+    still = ControlPlan.build(one, None, t, joints, sim.model)
+    np.testing.assert_allclose(still.base_quaternion, np.tile(traj.base_quaternion[3], (9, 1)))
+    np.testing.assert_array_equal(still.base_angular_velocity, np.zeros((9, 3)))
+    assert still.contact.dtype == bool and still.contact.all()
+    np.testing.assert_array_equal(still.cop, np.zeros((9, 2, 2)))
+    np.testing.assert_array_equal(still.swing_offset, np.zeros((9, 3)))

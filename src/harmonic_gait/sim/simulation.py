@@ -855,7 +855,7 @@ class Simulator:
                 else sole_cops(dynamics, frames),
             )
             series, fall, hits, log = self._walk_closed_loop(
-                state, warm, ctrl, plan, control, opts, duration, wrench
+                state, warm, ctrl, plan, control, cfg, opts, duration, wrench
             )
         return self._result(
             series,
@@ -1093,11 +1093,12 @@ class Simulator:
         ctrl: NDArray[np.float64],
         plan: _Plan,
         control: ControlPlan,
+        cfg: StabiliserConfig,
         opts: SimOptions,
         duration: float,
         wrench: NDArray[np.float64],
     ) -> tuple[SimSeries, FallEvent | None, int, StabiliserLog | None]:
-        """The walk with the stabiliser in the loop (docs/method.md §16.4).
+        """The walk with the stabiliser ``cfg`` in the loop (docs/method.md §16.4).
 
         Every ``1 / rate`` (a tick, every ``e`` time steps) the stabiliser reads the
         sensors (:meth:`sensor_reading`, through the
@@ -1121,9 +1122,6 @@ class Simulator:
         the steps where the flow limit acted and the stabiliser's log of every tick up
         to the fall (§16.10; ``None`` when ``opts.stabiliser_log`` is off).
         """
-        cfg = opts.stabiliser
-        if cfg is None:
-            raise ConfigError("<library call>", "stabiliser", None, "a StabiliserConfig")
         m, d = self.model, self.data
         dt = self.config.timestep
         # the stabiliser runs every `every` steps; its time step is 1 / rate
