@@ -1045,6 +1045,23 @@ def test_the_control_plan_gives_the_stabiliser_its_row_of_every_field():
         np.testing.assert_array_equal(tick.swing_offset, plan.swing_offset[k])
 
 
+def _stood_state(robot, sim):
+    """The full physics state of ``sim`` after a 0.3-s stand."""
+    sim.run(standing_trajectory(robot, 0.3))
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(sim.model, spec))
+    mujoco.mj_getState(sim.model, sim.data, state, spec)
+    return state
+
+
+def _reading_in(sim, state):
+    """What ``sim``'s sensors give the stabiliser in the full physics ``state``."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    mujoco.mj_setState(sim.model, sim.data, state, spec)
+    mujoco.mj_forward(sim.model, sim.data)
+    return sim.sensor_reading(SensorReading.empty(12), sim.data.sensordata)
+
+
 def test_a_force_torque_sensor_mounted_turned_is_read_in_the_sole_frame(tmp_path, robot, sim):
     """The same biped with each foot's sensors on a site turned by 90 degrees about the
     sole's z (and the left one also 30 degrees about its x): MuJoCo reads the wrench in
@@ -1071,15 +1088,10 @@ def test_a_force_torque_sensor_mounted_turned_is_read_in_the_sole_frame(tmp_path
         tmp_path, f'model = "{LAB_MODEL}"', f'model = "{(tmp_path / "turned.xml").as_posix()}"'
     )
     turned = Simulator(load_robot(path))
-    sim.run(standing_trajectory(robot, 0.3))  # its data: the state after a stand
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.empty(mujoco.mj_stateSize(sim.model, spec))
-    mujoco.mj_getState(sim.model, sim.data, state, spec)
+    state = _stood_state(robot, sim)
     readings = []
     for s in (sim, turned):
-        mujoco.mj_setState(s.model, s.data, state, spec)
-        mujoco.mj_forward(s.model, s.data)
-        reading = s.sensor_reading(SensorReading.empty(12), s.data.sensordata)
+        reading = _reading_in(s, state)
         raw = s.data.sensordata[s.sensor_columns(s.ft_sensor_names["left"][0], 1)]
         readings.append((reading, raw.copy()))
     (plain, plain_raw), (got, got_raw) = readings
@@ -1160,3 +1172,66 @@ def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitu
     assert still.contact.dtype == bool and still.contact.all()
     np.testing.assert_array_equal(still.cop, np.zeros((9, 2, 2)))
     np.testing.assert_array_equal(still.swing_offset, np.zeros((9, 3)))
+
+
+@pytest.mark.parametrize("removed", ["all", "torque"])
+def test_a_robot_without_both_foot_sensors_gets_its_own_at_the_soles(
+    tmp_path, robot, sim, removed
+):
+    """The biped's MJCF without its foot sensors, or with the force sensors only: the
+    simulation adds a force and a torque sensor at each sole (a foot needs both of its
+    own to keep them), on the foot body, where they read what the biped's own (on the
+    pad below the foot) read in the same state less the foot body's weight: at rest,
+    its force m g along the world's up in the sole frame, and that force's moment about
+    the sole centre from the foot's centre of mass."""
+    xml = LAB_MODEL_PATH.read_text(encoding="utf-8")
+    for side in ("left", "right"):
+        kinds = ("force", "torque") if removed == "all" else ("torque",)
+        for kind in kinds:
+            line = f'<{kind} name="{side}_foot_{kind}" site="{side}_sole"/>'
+            assert line in xml
+            xml = xml.replace(line, "")
+    if removed == "all":
+        xml = xml.replace("<sensor>", "").replace("</sensor>", "")
+    (tmp_path / "bare.xml").write_text(xml, encoding="utf-8")
+    path = lab_robot_variant(
+        tmp_path, f'model = "{LAB_MODEL}"', f'model = "{(tmp_path / "bare.xml").as_posix()}"'
+    )
+    bare = Simulator(load_robot(path))
+    assert sim.ft_sensor_names == {
+        "left": ("left_foot_force", "left_foot_torque"),
+        "right": ("right_foot_force", "right_foot_torque"),
+    }
+    assert bare.ft_sensor_names == {
+        side: (f"hg_{side}_ft_force", f"hg_{side}_ft_torque") for side in ("left", "right")
+    }
+    state = _stood_state(robot, sim)
+    plain, got = _reading_in(sim, state), _reading_in(bare, state)
+    d, m = bare.data, bare.model
+    for i, side in enumerate(("left", "right")):
+        leg = bare.robot.legs[side]
+        foot = m.body(leg.foot_body).id
+        sole = d.site_xmat[leg.sole_site_id].reshape(3, 3)
+        weight = sole.T @ np.array([0.0, 0.0, m.body_mass[foot] * G])  # sole frame
+        arm = sole.T @ (d.xipos[foot] - d.site_xpos[leg.sole_site_id])
+        # (to 1 mN: after a stand the foot is not quite at rest)
+        np.testing.assert_allclose(plain.foot_force[i] - got.foot_force[i], weight, atol=1e-3)
+        np.testing.assert_allclose(
+            plain.foot_torque[i] - got.foot_torque[i], np.cross(arm, weight), atol=1e-3
+        )
+    assert m.body_mass[m.body("left_foot").id] == 6.4
+    assert plain.foot_force[:, 2].min() > 500.0 and np.abs(plain.foot_torque).max() > 0.1
+
+
+def test_the_settling_scene_damps_the_free_base_and_nothing_else(sim):
+    """Settling (docs/method.md §7) adds viscous damping to the base's free joint only:
+    5000 N s/m on its three translations, 1000 N m s/rad on its three rotations; the
+    scene the walk runs in keeps its own."""
+    settle = sim._settle_model()
+    b = sim.robot.base_dof_adr
+    added = settle.dof_damping - sim.model.dof_damping
+    expected = np.zeros(sim.model.nv)
+    expected[b : b + 3] = 5.0e3
+    expected[b + 3 : b + 6] = 1.0e3
+    np.testing.assert_array_equal(added, expected)
+    assert settle is not sim.model
