@@ -1235,3 +1235,36 @@ def test_the_settling_scene_damps_the_free_base_and_nothing_else(sim):
     expected[b + 3 : b + 6] = 1.0e3
     np.testing.assert_array_equal(added, expected)
     assert settle is not sim.model
+
+
+def test_the_stabiliser_s_reading_is_what_each_sensor_measures(robot, sim):
+    """In a stood state set moving (a base turning at (0.1, -0.2, 0.3) rad/s, joints
+    at 0.05 rad/s) at t = 1.234 s, the reading the stabiliser gets holds, each from
+    MuJoCo's own quantities: minus each foot sensor's force and torque (the ground on
+    the foot), the base's attitude, its angular velocity in its own frame, every leg
+    joint's angle by name (each moved apart a little), and the time."""
+    state = _stood_state(robot, sim)
+    m, d = sim.model, sim.data
+    mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    b = robot.base_dof_adr
+    d.qvel[b + 3 : b + 6] = (0.1, -0.2, 0.3)
+    d.qvel[b + 6 :] = 0.05
+    for k, name in enumerate(robot.joint_names):  # every joint a little apart
+        d.qpos[m.joint(name).qposadr[0]] += 0.001 * (k + 1)
+    d.time = 1.234
+    mujoco.mj_forward(m, d)
+    reading = sim.sensor_reading(SensorReading.empty(12), d.sensordata)
+    for i, side in enumerate(("left", "right")):
+        force, torque = sim.ft_sensor_names[side]
+        np.testing.assert_array_equal(reading.foot_force[i], -d.sensor(force).data)
+        np.testing.assert_array_equal(reading.foot_torque[i], -d.sensor(torque).data)
+    base = robot.base_body_id
+    np.testing.assert_allclose(reading.imu_quaternion, d.xquat[base], atol=1e-12)
+    velocity = np.empty(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, base, velocity, 1)
+    np.testing.assert_allclose(reading.imu_angular_velocity, velocity[:3], atol=1e-12)
+    np.testing.assert_allclose(reading.imu_angular_velocity, (0.1, -0.2, 0.3), atol=1e-12)
+    angles = [d.qpos[m.joint(name).qposadr[0]] for name in robot.joint_names]
+    np.testing.assert_array_equal(reading.joints, angles)
+    assert len(set(np.round(angles, 6))) == 12  # the joints are told apart
+    assert reading.t == pytest.approx(1.234, abs=1e-12)
