@@ -1,26 +1,23 @@
 """The dynamics filter on the stream (docs/streaming.md §6.5): the online generator walks
 the CoM of the batch filter of the whole walk (a second method: the filter run over the
 planned walk at once), turned with a turning walk's heading; a change of gait fades the
-shift out and a return to the filtered gait fades it in, the CoM plan continuous; and
-``hgait stream --cop-bound`` sends the filtered CoM."""
+shift out and a return to the filtered gait fades it in, the CoM plan continuous.
+(``hgait stream --cop-bound`` is tested with the other streams, in test_stream_cli.py.)"""
 
 from __future__ import annotations
 
 import itertools
 import math
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 
-from harmonic_gait.cli import main
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.walk import plan_walk
 from harmonic_gait.realtime.filter_shift import SHORT_WALKS, plan_filter_shifts, role
 from harmonic_gait.realtime.online import OnlineGenerator
-from harmonic_gait.realtime.streaming import Listener
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import plan_trajectory
 
@@ -206,34 +203,3 @@ def test_shifts_of_another_rate_are_refused(shifts) -> None:
         "<library call>: filter_shifts = 'sampled at 100 Hz': "
         "shifts sampled at the generator's rate, 500 Hz"
     )
-
-
-def test_the_stream_command_sends_the_filtered_com(shifts, capsys) -> None:
-    """``hgait stream --cop-bound 0.03`` at 100 Hz for 2 s: it says what it filtered,
-    and every frame's CoM is the unfiltered plan's plus the library's shift."""
-    listener = Listener(0)
-    frames = []
-
-    def receive() -> None:
-        with listener:
-            listener.run(max_frames=200, report_every=None, on_frame=lambda f, _: frames.append(f))
-
-    thread = threading.Thread(target=receive, daemon=True)
-    thread.start()
-    argv = ["stream", "--to", f"127.0.0.1:{listener.address[1]}", "--rate", "100"]
-    argv += ["--duration", "2.0", "--command-port", "0", "--cop-bound", "0.03"]
-    assert main(argv) == 0
-    thread.join(timeout=30)
-    out = capsys.readouterr().out
-    assert out.startswith(
-        "dynamics filter: the CoM shifts of 'paper' within 3 cm of the soles (planned CoP "
-        f"at most {shifts.cop_radius * 100:.2f} cm off), filtered in "
-    )
-    assert len(frames) == 200
-    t = np.array([f.t for f in frames])
-    com = np.array([f.pose[COM] for f in frames])
-    plain = plan_walk(load_preset("paper"), 2).evaluate(t).pose[:, COM]
-    table = shifts.table(plan_walk(load_preset("paper"), 2).modules[0])
-    expected = table[np.rint(t * RATE).astype(int), :2]
-    np.testing.assert_allclose(com - plain, expected, rtol=0, atol=1e-12)  # float64 on the wire
-    assert np.abs(expected).max() > 1e-5  # 20 µm by 2 s: the start leaves rest slowly

@@ -8,10 +8,15 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from harmonic_gait.cli import main
+from harmonic_gait.gait.gaitfile import load_preset
+from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.realtime.filter_shift import plan_filter_shifts
 from harmonic_gait.realtime.streaming import Listener
+from harmonic_gait.robot.robotfile import load_robot
 
 
 def _free_port() -> int:
@@ -258,3 +263,37 @@ def test_hgait_command_without_a_stream_is_a_one_line_error(capsys) -> None:
     port = _free_port()
     err = _one_line_error(capsys, ["command", f"127.0.0.1:{port}", "ping", "--timeout", "0.5"])
     assert f"127.0.0.1:{port}" in err and "hgait stream --command-port" in err
+
+
+def test_the_stream_command_sends_the_filtered_com(capsys) -> None:
+    """``hgait stream --cop-bound 0.03`` at 100 Hz for 2.2 s (its first 200 frames read):
+    it says what it filtered,
+    and every frame's CoM is the unfiltered plan's plus the library's shift
+    (docs/streaming.md §6.5)."""
+    shifts = plan_filter_shifts(load_robot(), load_preset("paper"), 0.03, 100.0)
+    listener = Listener(0)
+    frames = []
+
+    def receive() -> None:
+        with listener:
+            listener.run(max_frames=200, report_every=None, on_frame=lambda f, _: frames.append(f))
+
+    thread = threading.Thread(target=receive, daemon=True)
+    thread.start()
+    argv = ["stream", "--to", f"127.0.0.1:{listener.address[1]}", "--rate", "100"]
+    argv += ["--duration", "2.2", "--command-port", "0", "--cop-bound", "0.03"]
+    assert main(argv) == 0
+    thread.join(timeout=30)
+    out = capsys.readouterr().out
+    assert out.startswith(
+        "dynamics filter: the CoM shifts of 'paper' within 3 cm of the soles (planned CoP "
+        f"at most {shifts.cop_radius * 100:.2f} cm off), filtered in "
+    )
+    assert len(frames) == 200
+    t = np.array([f.t for f in frames])
+    com = np.array([f.pose[[6, 7]] for f in frames])
+    plain = plan_walk(load_preset("paper"), 2).evaluate(t).pose[:, [6, 7]]
+    table = shifts.table(plan_walk(load_preset("paper"), 2).modules[0])
+    expected = table[np.rint(t * 100.0).astype(int), :2]
+    np.testing.assert_allclose(com - plain, expected, rtol=0, atol=1e-12)  # float64 on the wire
+    assert np.abs(expected).max() > 1e-5  # 20 µm by 2 s: the start leaves rest slowly
