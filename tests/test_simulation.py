@@ -1268,3 +1268,26 @@ def test_the_stabiliser_s_reading_is_what_each_sensor_measures(robot, sim):
     np.testing.assert_array_equal(reading.joints, angles)
     assert len(set(np.round(angles, 6))) == 12  # the joints are told apart
     assert reading.t == pytest.approx(1.234, abs=1e-12)
+
+
+def test_a_run_keeps_every_nth_step_and_lasts_its_trajectory_s_span(robot, sim):
+    """A 0.35-s stand whose trajectory starts at t = 0.5 s: it lasts 0.35 s, and with
+    ``log_decimation`` 5 its series holds every fifth step of the whole run's (from
+    the first), the same rows."""
+    stand = standing_trajectory(robot, 0.35)
+    stand = dataclasses.replace(stand, t=stand.t + 0.5)
+    whole = sim.run(stand)
+    fifth = sim.run(stand, options=SimOptions(log_decimation=5))
+    assert whole.duration == fifth.duration == pytest.approx(0.35, abs=1e-12)
+    assert len(whole.series) == 351 and len(fifth.series) == 71
+    _series_equal(fifth.series, whole.series.every(5))
+    np.testing.assert_allclose(fifth.series.t, 0.5 + 0.005 * np.arange(71), atol=1e-9)
+
+
+def test_the_feedforward_without_the_walk_s_frames_is_refused(robot, sim):
+    with pytest.raises(ConfigError) as err:
+        sim.run(standing_trajectory(robot, 0.1), options=SimOptions(feedforward=True))
+    assert str(err.value) == (
+        "<library call>: frames = None: the walk's frames with feedforward (the planned "
+        "contacts split the load)"
+    )
