@@ -1291,3 +1291,42 @@ def test_the_feedforward_without_the_walk_s_frames_is_refused(robot, sim):
         "<library call>: frames = None: the walk's frames with feedforward (the planned "
         "contacts split the load)"
     )
+
+
+def test_the_drive_command_is_the_command_through_the_drives_lag(tmp_path, robot, sim):
+    """On the paper walk's start and stop, the command inside each drive follows the
+    command by the exact first-order lag of the 20-Hz drives, step by step:
+    :math:`a_{k+1} = a_k + (u_k - a_k)(1 - e^{-\\Delta t/\\tau})`, :math:`\\tau = 1/(2\\pi
+    \\cdot 20)`; drives without a lag (bandwidth 0) hold the command itself."""
+    gait = load_preset("paper")
+    walk = simulate_walk(gait, steps=0, simulator=sim, options=SimOptions(feedforward=False))
+    u, a = walk.series.command, walk.series.drive_command
+    dt, tau = sim.config.timestep, 1.0 / (2 * math.pi * 20.0)
+    step = a[:-1] + (u[:-1] - a[:-1]) * (1.0 - math.exp(-dt / tau))
+    np.testing.assert_allclose(a[1:], step, rtol=0, atol=1e-12)
+    assert np.abs(a - u).max() > 1e-3  # the lag is seen
+    path = lab_robot_variant(tmp_path, "bandwidth = 20.0", "bandwidth = 0.0")
+    direct = Simulator(load_robot(path))
+    assert direct.model.na == 0
+    res = simulate_walk(gait, steps=0, simulator=direct, options=SimOptions(feedforward=False))
+    np.testing.assert_array_equal(res.series.drive_command, res.series.command)
+
+
+def test_a_result_says_what_its_loop_read_and_planned_with(robot, sim):
+    """The result carries the sensors' noise and latency of a closed loop (none open
+    loop, which reads no sensor, whatever its options say), the dynamics filter's bound
+    its trajectory was planned with, and its status."""
+    stand = standing_trajectory(robot, 0.05)
+    noise = SensorNoise(force=1.0)
+    closed = sim.run(
+        stand,
+        options=SimOptions(
+            stabiliser=stabiliser_config(robot), sensor_noise=noise, sensor_latency=2
+        ),
+    )
+    assert closed.sensor_noise == noise and closed.sensor_latency == 2
+    assert closed.status == "completed" and closed.cop_bound is None
+    filtered = dataclasses.replace(stand, meta={**stand.meta, "cop_bound": 0.025})
+    plain = sim.run(filtered, options=SimOptions(sensor_noise=noise, sensor_latency=2))
+    assert plain.sensor_noise is None and plain.sensor_latency == 0
+    assert plain.cop_bound == 0.025 and plain.status == "completed"
