@@ -1330,3 +1330,62 @@ def test_a_result_says_what_its_loop_read_and_planned_with(robot, sim):
     plain = sim.run(filtered, options=SimOptions(sensor_noise=noise, sensor_latency=2))
     assert plain.sensor_noise is None and plain.sensor_latency == 0
     assert plain.cop_bound == 0.025 and plain.status == "completed"
+
+
+def test_the_first_fall_is_the_first_step_past_a_limit_with_its_cause(sim, standing):
+    """Six steps of a stand measured against a plan, by hand: nothing past a limit is no
+    fall; the base more than 0.3 m below its planned height, tilted more than 0.5 rad
+    from its planned up axis, or another body on the floor is one, at the first step
+    where any is (each limit strict), with the first cause in that order and a detail
+    that gives the figure and the limit; a robot file that allows other contacts has
+    none of the third kind."""
+    import copy
+
+    from harmonic_gait.sim.drives import FallConfig
+    from harmonic_gait.sim.simulation import _Plan
+
+    s = standing.series.rows(slice(0, 6))
+    up = _quat_to_up(s.base_quaternion)
+    n = len(s)
+
+    def first(drop=(), tilt=(), contacts=(), simulator=sim):
+        base_z = s.base_position[:, 2].copy()
+        base_up = up.copy()
+        for k, metres in drop:
+            base_z[k] += metres
+        for k, angle in tilt:  # the plan's up turned by `angle` about the world x
+            c, si = math.cos(angle), math.sin(angle)
+            x, y, z = up[k]
+            base_up[k] = (x, c * y - si * z, si * y + c * z)
+        other = np.zeros(n)
+        for k, count in contacts:
+            other[k] = count
+        plan = _Plan(
+            t=s.t, module=np.zeros(n, int), swing_side=np.ones(n, int),
+            single_support=np.zeros(n, bool), base_z=base_z, base_up=base_up,
+        )  # fmt: skip
+        return simulator._first_fall(s, other, plan, slice(0, n))
+
+    assert first() is None
+    assert first(drop=[(2, 0.29)], tilt=[(3, 0.49)]) is None
+    fall = first(drop=[(3, 0.31)])
+    assert (fall.time, fall.cause) == (s.t[3], "base_drop")
+    assert fall.detail == "base 0.310 m below its planned height (limit 0.3 m)"
+    fall = first(tilt=[(2, 0.52)], drop=[(4, 0.4)])
+    assert (fall.time, fall.cause) == (s.t[2], "tilt")
+    assert fall.detail == "base tilted 0.520 rad from its planned attitude (limit 0.5 rad)"
+    fall = first(contacts=[(1, 2)], drop=[(5, 0.4)])
+    assert (fall.time, fall.cause) == (s.t[1], "other_contact")
+    assert fall.detail == "2 contact(s) between the floor and a body other than a foot"
+    assert first(drop=[(4, 0.5)], tilt=[(4, 0.6)], contacts=[(4, 1)]).cause == "base_drop"
+    assert first(tilt=[(4, 0.6)], contacts=[(4, 1)]).cause == "tilt"
+    allowed = copy.copy(sim)
+    allowed.config = sim.config.model_copy(update={"fall": FallConfig(other_contact=False)})
+    assert first(contacts=[(1, 3)], simulator=allowed) is None
+    assert first(contacts=[(1, 3)], tilt=[(5, 0.6)], simulator=allowed).time == s.t[5]
+
+
+def _quat_to_up(q):
+    """The up axis (third column of the rotation) of quaternions (w, x, y, z), (n, 3)."""
+    w, x, y, z = q.T
+    return np.column_stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
