@@ -1344,13 +1344,16 @@ def test_the_first_fall_is_the_first_step_past_a_limit_with_its_cause(sim, stand
     from harmonic_gait.sim.drives import FallConfig
     from harmonic_gait.sim.simulation import _Plan
 
-    s = standing.series.rows(slice(0, 6))
+    s = standing.series.rows(np.arange(6))  # a copy
+    s.base_position[0, 2] = 0.0  # a drop of exactly 0.3 m at step 0, when planned at 0.3
     up = _quat_to_up(s.base_quaternion)
     n = len(s)
 
-    def first(drop=(), tilt=(), contacts=(), simulator=sim):
+    def first(drop=(), tilt=(), contacts=(), simulator=sim, flip=()):
         base_z = s.base_position[:, 2].copy()
         base_up = up.copy()
+        for k in flip:
+            base_up[k] = -up[k] * (1.0 + 1e-12)
         for k, metres in drop:
             base_z[k] += metres
         for k, angle in tilt:  # the plan's up turned by `angle` about the world x
@@ -1368,6 +1371,11 @@ def test_the_first_fall_is_the_first_step_past_a_limit_with_its_cause(sim, stand
 
     assert first() is None
     assert first(drop=[(2, 0.29)], tilt=[(3, 0.49)]) is None
+    at_limit = first(drop=[(0, 0.3)])  # planned 0.3 m up, measured at 0: 0.3 m exactly
+    assert at_limit is None
+    # upside down, the plan's up a rounding longer than a unit vector: still a tilt of pi
+    flipped = first(flip=[2])
+    assert flipped.cause == "tilt" and flipped.detail.startswith("base tilted 3.142 rad")
     fall = first(drop=[(3, 0.31)])
     assert (fall.time, fall.cause) == (s.t[3], "base_drop")
     assert fall.detail == "base 0.310 m below its planned height (limit 0.3 m)"
