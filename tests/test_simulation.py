@@ -1397,3 +1397,36 @@ def _quat_to_up(q):
     """The up axis (third column of the rotation) of quaternions (w, x, y, z), (n, 3)."""
     w, x, y, z = q.T
     return np.column_stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def test_the_zmp_is_the_com_at_rest_and_the_load_weighted_centre_of_the_feet_s_cops(standing, sim):
+    """A second way to the whole robot's ZMP: standing still it lies under the CoM (to
+    0.5 mm; the biped's CoM is 1.6 cm ahead of its ankles), and on a walk it is the
+    mean of the feet's world CoPs weighted by their normal forces (to 2 mm: the soles
+    are not level at all times)."""
+    s = standing.series
+    rest = s.t > 0.5
+    np.testing.assert_allclose(s.zmp[rest], s.com[rest, :2], rtol=0, atol=5e-4)
+    assert s.com[-1, 0] > 0.01
+    w = simulate_walk(load_preset("paper"), steps=0, simulator=sim).series
+    fz = w.foot_force[:, :, 2]
+    weighted = (fz[:, :, None] * np.nan_to_num(w.cop_world)).sum(axis=1) / fz.sum(axis=1)[:, None]
+    loaded = ~np.isnan(w.zmp[:, 0])
+    assert loaded.mean() > 0.99
+    np.testing.assert_allclose(w.zmp[loaded], weighted[loaded], rtol=0, atol=2e-3)
+    assert np.ptp(w.zmp[loaded], axis=0).min() > 0.2  # it travels with the walk
+
+
+def test_a_run_stops_stepping_at_its_first_fall(sim):
+    """With ``stop_on_fall`` (the default) the run ends with the chunk where it fell:
+    no progress is reported past it, and the series ends at the fall."""
+    calls: list[float] = []
+    res = simulate_walk(
+        load_preset("paper", {"com_shift": 0.0}),
+        steps=1,
+        simulator=sim,
+        options=SimOptions(progress=lambda done, total: calls.append(done)),
+    )
+    assert res.fell
+    assert calls[-1] < res.fall.time + 0.5  # the fall's chunk is the last one stepped
+    assert res.series.t[-1] == pytest.approx(res.fall.time)
