@@ -1430,3 +1430,60 @@ def test_a_run_stops_stepping_at_its_first_fall(sim):
     assert res.fell
     assert calls[-1] < res.fall.time + 0.5  # the fall's chunk is the last one stepped
     assert res.series.t[-1] == pytest.approx(res.fall.time)
+
+
+def test_the_run_s_plan_holds_each_frame_s_module_and_interpolates_the_base(robot):
+    """The plan the fall check and the series read at step times, on the paper walk's
+    frames at 20 Hz and a base that rolls by 0.4 rad a frame and rises by 1 mm a frame:
+    its height and up axis interpolated linearly between the frames (the up axis
+    renormalised), and the module, swing side and single support of the last frame at
+    or before the time (held; the first before the walk, the last after it). Without
+    frames it is one module, the left foot swinging, no single support; frames that are
+    not one per trajectory sample are refused."""
+    from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.robot.ik import JointTrajectory
+    from harmonic_gait.sim.simulation import _Plan
+
+    frames = plan_walk(load_preset("paper"), 0).frames(20.0)
+    tf = frames.t
+    n_f = tf.shape[0]
+    roll = 0.4 * np.arange(n_f)
+    traj = JointTrajectory(
+        t=tf,
+        base_position=np.column_stack([0 * tf, 0 * tf, 1.0 + 0.001 * np.arange(n_f)]),
+        base_quaternion=np.column_stack([np.cos(roll / 2), np.sin(roll / 2), 0 * tf, 0 * tf]),
+        joints=np.zeros((n_f, 12)),
+        joint_velocities=np.zeros((n_f, 12)),
+        joint_names=robot.joint_names,
+        iterations=np.zeros(n_f, dtype=np.int64),
+        residual=np.zeros(n_f),
+    )
+    t = np.array([-0.5, 0.0, 0.013, 2.5, 2.525, 7.777, tf[-1], tf[-1] + 1.0])
+    plan = _Plan.build(traj, frames, t)
+    frame = np.clip(t, tf[0], tf[-1]) * 20.0  # in frames
+    k = np.minimum(np.floor(frame + 1e-6).astype(int), n_f - 1)
+    np.testing.assert_allclose(plan.base_z, 1.0 + 0.001 * frame, atol=1e-12)
+    # between frames k and k + 1 the up axis (0, -sin r, cos r) is interpolated
+    up = np.column_stack([0 * roll, -np.sin(roll), np.cos(roll)])
+    share = (frame - k)[:, None]
+    lerp = up[k] + share * (up[np.minimum(k + 1, n_f - 1)] - up[k])
+    np.testing.assert_allclose(
+        plan.base_up, lerp / np.linalg.norm(lerp, axis=1)[:, None], atol=1e-12
+    )
+    np.testing.assert_allclose(np.linalg.norm(plan.base_up, axis=1), 1.0, atol=1e-12)
+    assert np.linalg.norm(lerp[2]) < 0.99  # a 0.4-rad chord, a quarter of the way
+    held = np.array([0, 0, 0, 50, 50, 155, n_f - 1, n_f - 1])
+    np.testing.assert_array_equal(plan.module, frames.module[held])
+    np.testing.assert_array_equal(plan.swing_side, frames.swing_side[held])
+    np.testing.assert_array_equal(plan.single_support, frames.single_support[held])
+    assert plan.module.dtype == np.int64 and len(set(plan.module)) > 1
+    assert frames.single_support[held].any() and not frames.single_support[held].all()
+    bare = _Plan.build(traj, None, t)
+    np.testing.assert_array_equal(bare.module, np.zeros(8, dtype=np.int64))
+    np.testing.assert_array_equal(bare.swing_side, np.ones(8, dtype=np.int64))
+    np.testing.assert_array_equal(bare.single_support, np.zeros(8, dtype=bool))
+    with pytest.raises(ConfigError) as err:
+        _Plan.build(traj, frames.slice(np.arange(n_f) > 0), t)
+    assert str(err.value) == (
+        f"<library call>: frames = {n_f - 1}: {n_f} frames (one per trajectory sample)"
+    )
