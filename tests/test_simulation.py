@@ -1487,3 +1487,57 @@ def test_the_run_s_plan_holds_each_frame_s_module_and_interpolates_the_base(robo
     assert str(err.value) == (
         f"<library call>: frames = {n_f - 1}: {n_f} frames (one per trajectory sample)"
     )
+
+
+def test_a_bare_run_names_no_gait_and_spends_nothing_on_ik(robot, sim):
+    """Run without a gait's name or IK time: the result names no gait, its wall time has
+    the simulation's seconds and no IK seconds; given them, it carries them."""
+    stand = standing_trajectory(robot, 0.05)
+    bare = sim.run(stand)
+    assert bare.gait == "" and set(bare.wall_time) == {"simulation", "ik"}
+    assert bare.wall_time["ik"] == 0.0 and bare.wall_time["simulation"] > 0.0
+    named = sim.run(stand, gait_name="stand", ik_seconds=1.5)
+    assert named.gait == "stand" and named.wall_time["ik"] == 1.5
+
+
+def test_a_run_asking_other_model_changes_than_its_scene_is_refused(robot, sim):
+    """The model part of the perturbations is built into the scene: a run that asks for
+    another (20 % more mass on an unperturbed simulator) is refused, naming both."""
+    heavier = Perturbations(mass_scale=1.2)
+    with pytest.raises(ConfigError) as err:
+        sim.run(standing_trajectory(robot, 0.05), options=SimOptions(perturbations=heavier))
+    assert str(err.value) == (
+        f"<library call>: perturbations = {heavier.model_part()!r}: the simulator's "
+        f"{Perturbations()} (they are built into the scene: Simulator(robot, config, "
+        "perturbations))"
+    )
+
+
+def test_the_closed_loop_on_feedforward_drives_runs_its_feedforward_gains_and_cops(
+    robot, sim, monkeypatch
+):
+    """With the compliance feedforward the stabiliser runs the feedforward gains (the
+    result says which) and aims at the planned motion's CoPs: every tick's planned CoP
+    is that of the inverse dynamics of the walk, at the last frame at or before it."""
+    from harmonic_gait.sim.feedforward import sole_cops
+    from harmonic_gait.sim.simulation import plan_trajectory
+
+    planned = plan_trajectory(load_preset("paper"), robot, steps=0)
+    ticks: list[tuple[float, np.ndarray]] = []
+
+    def law(self, reading, plan):
+        ticks.append((plan.t, plan.cop.copy()))
+        return np.zeros(12)
+
+    monkeypatch.setattr(Stabiliser, "update", law)
+    opts = SimOptions(stabiliser=stabiliser_config(robot), feedforward=True)
+    res = sim.run(planned.trajectory, frames=planned.frames, walk=planned.walk, options=opts)
+    monkeypatch.undo()
+    assert res.feedforward and res.stabiliser == stabiliser_config(robot).with_feedforward()
+    assert res.stabiliser != stabiliser_config(robot)
+    _, dynamics = sim.feedforward_commands(planned.trajectory, planned.frames)
+    cops = sole_cops(dynamics, planned.frames)
+    t = np.array([tick for tick, _ in ticks])
+    frame = np.clip(np.searchsorted(planned.frames.t, t + 1e-9, side="right") - 1, 0, None)
+    np.testing.assert_array_equal(np.array([cop for _, cop in ticks]), cops[frame])
+    assert np.abs(cops).max() > 0.01  # not the sole centres
