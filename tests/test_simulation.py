@@ -1541,3 +1541,25 @@ def test_the_closed_loop_on_feedforward_drives_runs_its_feedforward_gains_and_co
     frame = np.clip(np.searchsorted(planned.frames.t, t + 1e-9, side="right") - 1, 0, None)
     np.testing.assert_array_equal(np.array([cop for _, cop in ticks]), cops[frame])
     assert np.abs(cops).max() > 0.01  # not the sole centres
+
+
+def test_a_robot_that_topples_onto_its_body_falls_by_another_contact(robot):
+    """The impossible gait with the drop and tilt limits out of reach: the robot topples
+    until a body other than a foot touches the floor, and that is the fall, counted as
+    the floor's contacts less the feet's."""
+    from harmonic_gait.sim.drives import FallConfig
+
+    config = simulation_config(robot).model_copy(
+        update={"fall": FallConfig(base_drop=5.0, tilt=math.pi)}
+    )
+    res = simulate_walk(
+        load_preset("paper", {"com_shift": 0.0}),
+        robot,
+        steps=1,
+        simulator=Simulator(robot, config),
+    )
+    assert res.fell and res.fall.cause == "other_contact"
+    count = int(res.fall.detail.split()[0])
+    assert count >= 1
+    assert res.fall.detail == f"{count} contact(s) between the floor and a body other than a foot"
+    assert 2.25 < res.fall.time < 8.0  # after lift-off
