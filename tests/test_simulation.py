@@ -966,14 +966,18 @@ def test_a_closed_loop_whose_law_corrects_nothing_is_the_open_loop_bit_for_bit(
     """The closed loop steps the same physics as the open loop's C rollout: from the
     same settled state and warm start, with the same commands and the same push, every
     series is equal to the last bit. After the push the base body is pushed no more: an
-    unpushed run on the same simulator is a fresh simulator's."""
+    unpushed closed loop on the same simulator is a fresh simulator's open loop."""
     closed, seen = _closed_stand(robot, sim, monkeypatch)
     assert len(seen) == 501  # 1 s at 500 Hz, both ends
     stand = standing_trajectory(robot, 1.0)
     open_loop = sim.run(stand, options=SimOptions(perturbations=PUSHED_STAND))
     _series_equal(closed.series, open_loop.series)
     assert np.ptp(closed.series.base_position[:, 1]) > 0.005  # the push moved it
-    _series_equal(sim.run(stand).series, Simulator(robot).run(stand).series)
+    seen.clear()
+    monkeypatch.setattr(Stabiliser, "update", _recording_law(seen))
+    unpushed = sim.run(stand, options=SimOptions(stabiliser=stabiliser_config(robot)))
+    monkeypatch.undo()
+    _series_equal(unpushed.series, Simulator(robot).run(stand).series)
 
 
 def test_the_loop_reads_its_sensors_through_the_noise_and_latency_it_is_given(
@@ -1112,9 +1116,10 @@ def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitu
     the attitude is the yaw at the (clipped) time, the rate that of the frame interval
     the time lies in (the first one before the walk, the last one at and after its end),
     and the planned support, CoP and swing offset those of the last frame at or before
-    the time (held); given CoPs replace the planned ones. A one-frame trajectory holds
-    its attitude without rate, and without frames every foot is planned on the ground
-    at its sole centre."""
+    the time (held), the swing height measured from the support sole (the same on
+    ground 0.1 m up); given CoPs replace the planned ones. Between two frames the
+    attitude is interpolated too; a one-frame trajectory holds its attitude without
+    rate, and without frames every foot is planned on the ground at its sole centre."""
     from harmonic_gait.control.plan import in_support_frame, planned_support
     from harmonic_gait.gait.walk import plan_walk
     from harmonic_gait.robot.ik import JointTrajectory
@@ -1166,6 +1171,24 @@ def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitu
         **{f: getattr(traj, f)[3:4] for f in ("joints", "joint_velocities", "iterations")},
         residual=traj.residual[3:4],
     )
+    two = dataclasses.replace(
+        traj,
+        **{f: getattr(traj, f)[3:5] for f in ("t", "base_position", "base_quaternion")},
+        **{f: getattr(traj, f)[3:5] for f in ("joints", "joint_velocities", "iterations")},
+        residual=traj.residual[3:5],
+    )
+    between = ControlPlan.build(two, None, tf[3:5].mean(keepdims=True), joints[:1], sim.model)
+    np.testing.assert_allclose(
+        between.base_quaternion, _yaw_quaternions(yaw_of(tf[3:5].mean(keepdims=True))), atol=1e-12
+    )
+    np.testing.assert_allclose(between.base_angular_velocity, [[0.0, 0.0, 0.3]], atol=1e-9)
+    # the ground 0.1 m up: the swing offset's height is still the lift above the support
+    raised_pose, raised_support = frames.pose.copy(), frames.support.copy()
+    raised_pose[:, 2] += 0.1  # swing_z
+    raised_support[:, 2] += 0.1
+    raised = dataclasses.replace(frames, pose=raised_pose, support=raised_support)
+    up = ControlPlan.build(traj, raised, t, joints, sim.model)
+    np.testing.assert_allclose(up.swing_offset, plan.swing_offset, atol=1e-12)
     still = ControlPlan.build(one, None, t, joints, sim.model)
     np.testing.assert_allclose(still.base_quaternion, np.tile(traj.base_quaternion[3], (9, 1)))
     np.testing.assert_array_equal(still.base_angular_velocity, np.zeros((9, 3)))
