@@ -1265,8 +1265,10 @@ def test_the_stabiliser_s_reading_is_what_each_sensor_measures(robot, sim):
     at 0.05 rad/s) at t = 1.234 s, the reading the stabiliser gets holds, each from
     MuJoCo's own quantities: minus each foot sensor's force and torque (the ground on
     the foot), the base's attitude, its angular velocity in its own frame, every leg
-    joint's angle by name (each moved apart a little), and the time."""
+    joint's angle by name (each moved apart a little), and the time. (A simulator of
+    its own: the reading's layout is built with it.)"""
     state = _stood_state(robot, sim)
+    sim = Simulator(robot)
     m, d = sim.model, sim.data
     mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     b = robot.base_dof_adr
