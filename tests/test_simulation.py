@@ -1307,6 +1307,9 @@ def test_a_run_keeps_every_nth_step_and_lasts_its_trajectory_s_span(robot, sim):
     assert len(whole.series) == 351 and len(fifth.series) == 71
     _series_equal(fifth.series, whole.series.every(5))
     np.testing.assert_allclose(fifth.series.t, 0.5 + 0.005 * np.arange(71), atol=1e-9)
+    with pytest.raises(ConfigError) as err:
+        sim.run(stand, options=SimOptions(log_decimation=0))
+    assert str(err.value) == "<library call>: log_decimation = 0: >= 1"
 
 
 def test_the_feedforward_without_the_walk_s_frames_is_refused(robot, sim):
@@ -1412,6 +1415,7 @@ def test_the_first_fall_is_the_first_step_past_a_limit_with_its_cause(sim, stand
     assert fall.detail == "2 contact(s) between the floor and a body other than a foot"
     assert first(drop=[(4, 0.5)], tilt=[(4, 0.6)], contacts=[(4, 1)]).cause == "base_drop"
     assert first(tilt=[(4, 0.6)], contacts=[(4, 1)]).cause == "tilt"
+    assert first(contacts=[(2, 1)]).time == s.t[2]  # one contact is enough
     allowed = copy.copy(sim)
     allowed.config = sim.config.model_copy(update={"fall": FallConfig(other_contact=False)})
     assert first(contacts=[(1, 3)], simulator=allowed) is None
