@@ -90,13 +90,13 @@ def test_the_short_walks_give_every_role_of_a_module_a_shift(shifts) -> None:
 
 @pytest.mark.parametrize("turn", [0.0, 0.1])
 def test_the_stream_walks_the_batch_filters_com(robot, shifts, turn: float) -> None:
-    """Four steady steps (three of a turning gait), ticked at the gait's rate: the CoM
+    """Six steady steps (three of a turning gait), ticked at the gait's rate: the CoM
     within 0.1 mm of the batch filter of the whole walk (shifts of up to 1.6 cm; in the
     step before the stop of the turning gait within 0.6 mm, measured 0.49), its
     acceleration within 2e-3 m/s^2 of the filtered frames' (up to 0.4; 1e-2 there), every other
     component of S the unfiltered plan's."""
     gait = load_preset("paper").with_overrides({"turn_per_step": turn})
-    steps = 3 if turn else 4
+    steps = 3 if turn else 6  # neither of the short walks (4 and 5 steady steps)
     filtered = shifts if not turn else plan_filter_shifts(robot, gait, BOUND, RATE)
     batch = plan_trajectory(gait, robot, steps=steps, cop_bound=BOUND).frames
     plain = plan_walk(gait, steps).frames()
