@@ -102,13 +102,12 @@ class FilterShifts:
         where it came from)."""
         return gait is self.gait or gait.model_dump() == self.gait.model_dump()
 
-    @staticmethod
     def add(
+        self,
         table: NDArray[np.float64],
         weight: int,
         module: Module,
         tau: float,
-        rate: float,
         pose: NDArray[np.float64],
         acceleration: list[float],
     ) -> None:
@@ -121,7 +120,7 @@ class FilterShifts:
         :math:`(\\tau / D)\\, \\Delta c`); the acceleration of a faded shift is
         :math:`w \\Delta\\ddot c + 2 \\dot w \\Delta\\dot c`, :math:`\\dot w = \\mp 1/D`.
         """
-        i = min(int(tau * rate + 0.5), table.shape[0] - 1)
+        i = min(int(tau * self.rate + 0.5), table.shape[0] - 1)
         dx, dy, vx, vy, ax, ay = table[i]
         if weight != 1:
             duration = module.duration
@@ -166,19 +165,24 @@ def plan_filter_shifts(
     tables: dict[tuple[Role, int], NDArray[np.float64]] = {}
     worst = 0.0
     k_h = gait.gait.k_h
+    ik = WholeBodyIK(robot)
     for steps in SHORT_WALKS:
         walk = plan_walk(gait, steps)
         frames = walk.frames()
-        trajectory = WholeBodyIK(robot).solve_frames(frames, k_h)
+        trajectory = ik.solve_frames(frames, k_h)
         filtered = filter_cop(
             robot.model if model is None else model, robot, frames, trajectory, k_h, radius
         )
         worst = max(worst, filtered.cop_radius)
-        dt = float(frames.t[1] - frames.t[0])
-        shift = filtered.com_shift
-        velocity = np.gradient(shift, dt, axis=0)
-        acceleration = filtered.frames.acceleration[:, _COM] - frames.acceleration[:, _COM]
-        every = np.concatenate([shift, velocity, acceleration], axis=1)
+        # the shift and its rate and acceleration, as the filter added them to the frames
+        every = np.concatenate(
+            [
+                filtered.com_shift,
+                filtered.frames.velocity[:, _COM] - frames.velocity[:, _COM],
+                filtered.frames.acceleration[:, _COM] - frames.acceleration[:, _COM],
+            ],
+            axis=1,
+        )
         # the first module of each role and side: the four-step walk's steady steps 2 and
         # 3 are between two steady ones, its step 4 (before the stop) comes after them
         for module in walk.modules:

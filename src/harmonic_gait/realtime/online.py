@@ -517,10 +517,10 @@ class OnlineGenerator:
             tau = min(t - module.t_start, module.duration)
             module.value_into(tau, self._pose_list)
             frame.pose[:] = self._pose_list
-            if self._shift is not None:
+            if self._shift is not None and self.filter_shifts is not None:
                 table, weight = self._shift
-                FilterShifts.add(
-                    table, weight, module, tau, self.rate, frame.pose, self._shift_acceleration
+                self.filter_shifts.add(
+                    table, weight, module, tau, frame.pose, self._shift_acceleration
                 )
             if frame.module != module.index:  # the support foot changes with the module
                 frame.support[:] = module.support.as_array()
