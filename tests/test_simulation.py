@@ -1106,6 +1106,33 @@ def test_a_force_torque_sensor_mounted_turned_is_read_in_the_sole_frame(tmp_path
     assert abs(got_raw[2]) < 0.9 * abs(plain_raw[2])
 
 
+def _base_trajectory(robot, t, base_position, base_quaternion):
+    """A trajectory of the base alone at times ``t`` (the legs at zero): the plans read
+    only its times and its base."""
+    from harmonic_gait.robot.ik import JointTrajectory
+
+    n = t.shape[0]
+    return JointTrajectory(
+        t=t,
+        base_position=base_position,
+        base_quaternion=base_quaternion,
+        joints=np.zeros((n, 12)),
+        joint_velocities=np.zeros((n, 12)),
+        joint_names=robot.joint_names,
+        iterations=np.zeros(n, dtype=np.int64),
+        residual=np.zeros(n),
+    )
+
+
+def _rows_of(traj, rows: slice):
+    """The frames ``rows`` of a trajectory, every per-frame field cut alike."""
+    fields = ("t", "base_position", "base_quaternion", "joints", "joint_velocities")
+    return dataclasses.replace(
+        traj,
+        **{f: getattr(traj, f)[rows] for f in (*fields, "iterations", "residual")},
+    )
+
+
 def _yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
     return np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)])
 
@@ -1122,22 +1149,12 @@ def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitu
     rate, and without frames every foot is planned on the ground at its sole centre."""
     from harmonic_gait.control.plan import in_support_frame, planned_support
     from harmonic_gait.gait.walk import plan_walk
-    from harmonic_gait.robot.ik import JointTrajectory
 
     frames = plan_walk(load_preset("paper"), 0).frames(20.0)
     tf = frames.t
     yaw_of = lambda t: np.where(t < 5.0, 0.3 * t, 1.5 + 0.1 * (t - 5.0))  # noqa: E731
     n_f = tf.shape[0]
-    traj = JointTrajectory(
-        t=tf,
-        base_position=np.zeros((n_f, 3)),
-        base_quaternion=_yaw_quaternions(yaw_of(tf)),
-        joints=np.zeros((n_f, 12)),
-        joint_velocities=np.zeros((n_f, 12)),
-        joint_names=robot.joint_names,
-        iterations=np.zeros(n_f, dtype=np.int64),
-        residual=np.zeros(n_f),
-    )
+    traj = _base_trajectory(robot, tf, np.zeros((n_f, 3)), _yaw_quaternions(yaw_of(tf)))
     t = np.array([-0.5, 0.0, 0.013, 4.99, 5.0, 5.01, 7.777, tf[-1], tf[-1] + 1.0])
     joints = np.random.default_rng(1).normal(size=(t.shape[0], 12))
     plan = ControlPlan.build(traj, frames, t, joints, sim.model)
@@ -1165,18 +1182,8 @@ def test_the_control_plan_holds_each_frame_s_support_and_interpolates_the_attitu
     np.testing.assert_array_equal(
         ControlPlan.build(traj, frames, t, joints, sim.model, planned_cop=given).cop, given[i]
     )
-    one = dataclasses.replace(
-        traj,
-        **{f: getattr(traj, f)[3:4] for f in ("t", "base_position", "base_quaternion")},
-        **{f: getattr(traj, f)[3:4] for f in ("joints", "joint_velocities", "iterations")},
-        residual=traj.residual[3:4],
-    )
-    two = dataclasses.replace(
-        traj,
-        **{f: getattr(traj, f)[3:5] for f in ("t", "base_position", "base_quaternion")},
-        **{f: getattr(traj, f)[3:5] for f in ("joints", "joint_velocities", "iterations")},
-        residual=traj.residual[3:5],
-    )
+    one = _rows_of(traj, slice(3, 4))
+    two = _rows_of(traj, slice(3, 5))
     between = ControlPlan.build(two, None, tf[3:5].mean(keepdims=True), joints[:1], sim.model)
     np.testing.assert_allclose(
         between.base_quaternion, _yaw_quaternions(yaw_of(tf[3:5].mean(keepdims=True))), atol=1e-12
@@ -1470,22 +1477,17 @@ def test_the_run_s_plan_holds_each_frame_s_module_and_interpolates_the_base(robo
     frames it is one module, the left foot swinging, no single support; frames that are
     not one per trajectory sample are refused."""
     from harmonic_gait.gait.walk import plan_walk
-    from harmonic_gait.robot.ik import JointTrajectory
     from harmonic_gait.sim.simulation import _Plan
 
     frames = plan_walk(load_preset("paper"), 0).frames(20.0)
     tf = frames.t
     n_f = tf.shape[0]
     roll = 0.4 * np.arange(n_f)
-    traj = JointTrajectory(
-        t=tf,
-        base_position=np.column_stack([0 * tf, 0 * tf, 1.0 + 0.001 * np.arange(n_f)]),
-        base_quaternion=np.column_stack([np.cos(roll / 2), np.sin(roll / 2), 0 * tf, 0 * tf]),
-        joints=np.zeros((n_f, 12)),
-        joint_velocities=np.zeros((n_f, 12)),
-        joint_names=robot.joint_names,
-        iterations=np.zeros(n_f, dtype=np.int64),
-        residual=np.zeros(n_f),
+    traj = _base_trajectory(
+        robot,
+        tf,
+        np.column_stack([0 * tf, 0 * tf, 1.0 + 0.001 * np.arange(n_f)]),
+        np.column_stack([np.cos(roll / 2), np.sin(roll / 2), 0 * tf, 0 * tf]),
     )
     t = np.array([-0.5, 0.0, 0.013, 2.5, 2.525, 7.777, tf[-1], tf[-1] + 1.0])
     plan = _Plan.build(traj, frames, t)
