@@ -239,6 +239,48 @@ def test_child_processes_run_the_package_the_tests_import() -> None:
     assert Path(done.stdout.strip()).resolve() == Path(harmonic_gait.__file__).resolve()
 
 
+HEAVY_PACKAGES = ("mujoco", "scipy", "matplotlib", "optuna", "viser", "trimesh", "OpenGL")
+"""What a command imports for its work, never for parsing its command line."""
+
+
+def test_parsing_a_command_line_imports_no_simulator_solver_or_plotter(tmp_path: Path) -> None:
+    """Every ``hgait`` call builds the parser of every subcommand, so a heavy import at
+    the top of one command module slows every call, a refused flag's one line too (it
+    took 1.8 s where it now takes 0.6). In a fresh interpreter: the whole parser built,
+    ``--help`` and a refused flag of each subcommand, and none of
+    :data:`HEAVY_PACKAGES` loaded; then ``hgait ik`` on a robot file with a wrong value,
+    to show the check sees a package that a command's work does load (reading a robot
+    file loads ``mujoco``)."""
+    import subprocess
+    import sys
+
+    robot, out = tmp_path / "robot.toml", tmp_path / "joints.csv"
+    script = (
+        "import contextlib, io, sys\n"
+        "from harmonic_gait.cli import main\n"
+        "codes = []\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+        "    codes.append(main(['--help']))\n"
+        "    for command in sys.argv[1:]:\n"
+        "        codes.append(main([command, '--no-such-flag']))\n"
+        f"    heavy = sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY_PACKAGES!r}))\n"
+        f"    codes.append(main(['ik', '--robot', {str(robot)!r}, '-o', {str(out)!r}]))\n"
+        "after = sorted({m.split('.')[0] for m in sys.modules} & {'mujoco'})\n"
+        "print(codes, heavy, after)\n"
+    )
+    commands = _subcommands()
+    robot.write_text('[robot]\nmodel = 3\n')
+    done = subprocess.run(
+        [sys.executable, "-c", script, *commands],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    codes = [0] + [2] * len(commands) + [2]
+    assert done.stdout.strip() == f"{codes} [] ['mujoco']", done.stdout + done.stderr
+
+
 def _help(argv: list[str]) -> str:
     import contextlib
     import io

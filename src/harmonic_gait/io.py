@@ -34,6 +34,10 @@ GAIT_SUFFIXES: Final[tuple[str, ...]] = (".toml",)
 JSON_SUFFIXES: Final[tuple[str, ...]] = (".json",)
 """Suffix of JSON summaries."""
 
+VIDEO_SUFFIXES: Final[tuple[str, ...]] = (".mp4", ".mkv", ".mov")
+"""File suffixes a video is written to (H.264 in each container,
+:func:`harmonic_gait.viz.render.render_video`)."""
+
 _LIBRARY_CALL: Final[str] = "<library call>"
 
 

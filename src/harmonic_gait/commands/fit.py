@@ -122,7 +122,7 @@ def run_lipm(args: argparse.Namespace) -> int:
 
 
 def _fit_modules(text: str) -> tuple[str, ...]:
-    from harmonic_gait.simplified.fit import fit_modules
+    from harmonic_gait.simplified.arguments import fit_modules
 
     return fit_modules([name.strip() for name in text.split(",")])
 

@@ -23,18 +23,8 @@ from harmonic_gait.commands.common import (
     robot_and_gait,
 )
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.io import check_output_file
-from harmonic_gait.viz.render import (
-    CAMERA_PRESETS,
-    VIDEO_SUFFIXES,
-    CameraSpec,
-    Markers,
-    check_video_output,
-    kinematic_replay,
-    render_stills,
-    render_video,
-    video_times,
-)
+from harmonic_gait.io import VIDEO_SUFFIXES, check_output_file
+from harmonic_gait.viz.camera import CAMERA_PRESETS, CameraSpec
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -124,6 +114,14 @@ def run_render(args: argparse.Namespace) -> int:
 
 def _render(args: argparse.Namespace) -> int:
     from harmonic_gait.gait.walk import plan_walk
+    from harmonic_gait.viz.render import (
+        Markers,
+        check_video_output,
+        kinematic_replay,
+        render_stills,
+        render_video,
+        video_times,
+    )
 
     width, height = args.size
     camera = CameraSpec.parse(args.camera)

@@ -23,7 +23,7 @@ from harmonic_gait.commands.common import (
     robot_and_gait,
     value_type,
 )
-from harmonic_gait.sim.robustness import LIMITS, MODES, PUSHED_STEP, RobustnessSettings
+from harmonic_gait.sim.robustness_settings import LIMITS, MODES, PUSHED_STEP, RobustnessSettings
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -31,14 +31,17 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from harmonic_gait.exceptions import ConfigError
-from harmonic_gait.sim.drives import DriveConfig
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
+
+    from harmonic_gait.sim.drives import DriveConfig
 
 LIBRARY = "<library call>"
 """Source named by a validation error raised for a library call."""
@@ -225,6 +228,8 @@ class Perturbations:
 
     def slope_rotation(self) -> Rotation:
         """:math:`R_y(\\theta)`: from the level (gravity-aligned) frame to the floor frame."""
+        from scipy.spatial.transform import Rotation  # not at import: the CLI parses fast
+
         return Rotation.from_euler("y", math.radians(self.slope_deg))
 
     def gravity(self, gravity: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -11,10 +11,14 @@ small pydantic model (a subclass of :class:`Arguments`) built of the field types
 The unit of a number is the ``description`` of its field type. Checks that relate two
 arguments (an inset against the foot spacing, an end time against a start time) are
 written where the arguments are used.
+
+The fit's module names (:func:`fit_modules`) are checked here too, so that ``hgait fit``
+checks ``--modules`` without importing the fit and its solver.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Annotated, Any, ClassVar, Final, Literal, TypeVar
 
 import numpy as np
@@ -142,7 +146,36 @@ def positive(field_name: str, value: Any, unit: str) -> float:
         raise ConfigError(SOURCE, field_name, value, allowed) from None
 
 
+FIT_MODULES: Final[tuple[str, ...]] = ("start", "steady", "stop")
+"""The modules the fit can cover (docs/method.md §9.5); ``steady`` is always fitted."""
+
+FitModule = Literal["start", "steady", "stop"]
+
+
+def fit_modules(modules: Sequence[str]) -> tuple[FitModule, ...]:
+    """The modules of a fit in walk order (docs/method.md §9.5).
+
+    Args:
+        modules: names from :data:`FIT_MODULES`; ``"steady"`` must be one of them (the
+            start and stop fits keep the steady fit's windows).
+
+    Raises:
+        ConfigError: on an unknown name, or without ``"steady"``.
+    """
+    names = [modules] if isinstance(modules, str) else list(modules)
+    unknown = [m for m in names if m not in FIT_MODULES]
+    if unknown or "steady" not in names:
+        raise ConfigError(
+            SOURCE,
+            "fit.modules",
+            ",".join(map(str, names)),
+            f"expected a comma-separated subset of {', '.join(FIT_MODULES)} that includes steady",
+        )
+    return tuple(m for m in FIT_MODULES if m in names)  # type: ignore[misc]
+
+
 __all__ = [
+    "FIT_MODULES",
     "NUMBER",
     "SOURCE",
     "WHOLE_NUMBER",
@@ -150,12 +183,14 @@ __all__ = [
     "Arguments",
     "Count",
     "Duration",
+    "FitModule",
     "Height",
     "Length",
     "ModuleShare",
     "Side",
     "Speed",
     "Time",
+    "fit_modules",
     "positive",
     "validated",
 ]

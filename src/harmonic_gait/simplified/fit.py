@@ -92,11 +92,14 @@ from harmonic_gait.gait.pose import INDEX, LEFT
 from harmonic_gait.gait.walk import Module, plan_walk
 from harmonic_gait.robot.robotfile import Robot, load_robot_config
 from harmonic_gait.simplified.arguments import (
+    FIT_MODULES,
     NUMBER,
     SOURCE,
     WHOLE_NUMBER,
     Arguments,
     Count,
+    FitModule,
+    fit_modules,
     validated,
 )
 from harmonic_gait.simplified.lipm import (
@@ -111,11 +114,6 @@ FloatArray = NDArray[np.float64]
 
 FIT_COMPONENTS: Final[tuple[str, ...]] = ("com_x", "com_y", "swing_x", "swing_z")
 """The components the fit reproduces (docs/method.md §9)."""
-
-FIT_MODULES: Final[tuple[str, ...]] = ("start", "steady", "stop")
-"""The modules the fit can cover (docs/method.md §9.5); ``steady`` is always fitted."""
-
-FitModule = Literal["start", "steady", "stop"]
 
 LAYERED_COMPONENTS: Final[tuple[str, ...]] = ("com_x", "com_y")
 """The components that carry zero-net layer pairs (docs/method.md §9.5)."""
@@ -1243,28 +1241,6 @@ def fit_gait(
             "modules": list(kinds),
         },
     )
-
-
-def fit_modules(modules: Sequence[str]) -> tuple[FitModule, ...]:
-    """The modules of a fit in walk order (docs/method.md §9.5).
-
-    Args:
-        modules: names from :data:`FIT_MODULES`; ``"steady"`` must be one of them (the
-            start and stop fits keep the steady fit's windows).
-
-    Raises:
-        ConfigError: on an unknown name, or without ``"steady"``.
-    """
-    names = [modules] if isinstance(modules, str) else list(modules)
-    unknown = [m for m in names if m not in FIT_MODULES]
-    if unknown or "steady" not in names:
-        raise ConfigError(
-            SOURCE,
-            "fit.modules",
-            ",".join(map(str, names)),
-            f"expected a comma-separated subset of {', '.join(FIT_MODULES)} that includes steady",
-        )
-    return tuple(m for m in FIT_MODULES if m in names)  # type: ignore[misc]
 
 
 def _fit_start_stop(

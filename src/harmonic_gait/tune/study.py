@@ -63,7 +63,6 @@ from harmonic_gait.gait.gaitfile import (
     shipped_names,
 )
 from harmonic_gait.io import read_toml
-from harmonic_gait.robot.robotfile import load_robot_config
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -476,6 +475,8 @@ def _resolve_robot(ref: str | None, base_dir: Path, source: str) -> Path | None:
         raise ConfigError(
             source, "study.robot", ref, f"an existing robot file (looked for {path})"
         )
+    from harmonic_gait.robot.robotfile import load_robot_config  # MuJoCo: not at import
+
     load_robot_config(path)  # errors name the robot file
     return path
 
