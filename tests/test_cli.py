@@ -269,7 +269,7 @@ def test_parsing_a_command_line_imports_no_simulator_solver_or_plotter(tmp_path:
         "print(codes, heavy, after)\n"
     )
     commands = _subcommands()
-    robot.write_text('[robot]\nmodel = 3\n')
+    robot.write_text("[robot]\nmodel = 3\n")
     done = subprocess.run(
         [sys.executable, "-c", script, *commands],
         capture_output=True,

@@ -1,14 +1,17 @@
 """The dynamics filter on the stream (docs/streaming.md §6.5): the online generator walks
 the CoM of the batch filter of the whole walk (a second method: the filter run over the
 planned walk at once), turned with a turning walk's heading; a change of gait fades the
-shift out and a return to the filtered gait fades it in, the CoM plan continuous.
-(``hgait stream --cop-bound`` is tested with the other streams, in test_stream_cli.py.)"""
+shift out and a return to the filtered gait fades it in, the CoM plan continuous; a
+library of shifts filters a commanded gait in a worker and its shift is faded in.
+(``hgait stream --cop-bound`` is tested with the other streams, in test_stream_cli.py;
+the library's own worker, at idle priority, in test_online.py.)"""
 
 from __future__ import annotations
 
 import itertools
 import math
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -16,7 +19,12 @@ import pytest
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.gaitfile import load_preset
 from harmonic_gait.gait.walk import plan_walk
-from harmonic_gait.realtime.filter_shift import SHORT_WALKS, plan_filter_shifts, role
+from harmonic_gait.realtime.filter_shift import (
+    SHORT_WALKS,
+    FilterShiftLibrary,
+    plan_filter_shifts,
+    role,
+)
 from harmonic_gait.realtime.online import OnlineGenerator
 from harmonic_gait.robot.robotfile import load_robot
 from harmonic_gait.sim.simulation import plan_trajectory
@@ -134,59 +142,75 @@ def _shift_of(table, tau: float, module, weight: float) -> np.ndarray:
     return weight * np.array([c * dx - s * dy, s * dx + c * dy])
 
 
+def _commanded_walk(filter_shifts, asks, on_tick=None):
+    """A walk of the paper gait at the gait's rate, asked ``asks[k]`` (a command) once in
+    module ``k`` 1 s after it began, its checks on a thread; ``on_tick(gen, frame)`` after
+    each tick. Returns the generator and :func:`_walk`'s series."""
+    asked: set[int] = set()
+
+    def ask(g: OnlineGenerator, f) -> None:
+        m = g.modules[-1]
+        if f.module in asks and f.module not in asked and f.t > m.t_start + 1.0:
+            asked.add(f.module)
+            g.request(*asks[f.module])  # raises if refused
+        if on_tick is not None:
+            on_tick(g, f)
+
+    with ThreadPoolExecutor(1) as pool:
+        gen = OnlineGenerator(
+            load_preset("paper"), rate=RATE, check_executor=pool, filter_shifts=filter_shifts
+        )
+        gen.request("start")
+        return gen, _walk(gen, ask)
+
+
+def _check_shifts(gen, t, module, diff, weights, whole) -> None:
+    """Each tick's CoM shift ``diff`` is the table its module's role has in the shifts
+    ``weights[k]`` names for module ``k`` (``(shifts, "out" or "in")``; ``None``: no
+    shift; not named: the whole shift of ``whole``), faded as the docstring of
+    :meth:`FilterShifts.add` says."""
+    for k, m in enumerate(gen.modules):
+        named = weights.get(k, (whole, "whole"))
+        for i in np.flatnonzero(module == k):
+            if named is None:
+                np.testing.assert_array_equal(diff[i], 0.0)
+                continue
+            shifts, w = named
+            tau = min(t[i] - m.t_start, m.duration)
+            weight = {"whole": 1.0, "out": 1.0 - tau / m.duration, "in": tau / m.duration}[w]
+            expected = _shift_of(shifts.table(m), tau, m, weight)
+            np.testing.assert_allclose(diff[i], expected, rtol=0, atol=1e-12)
+
+
+def _check_continuous(gen, module, diff) -> None:
+    """The step of the shift from a module's last tick to the next one's first is no
+    bigger than its own motion in the ticks beside it."""
+    steps = np.abs(np.diff(diff, axis=0)).max(axis=1)
+    boundaries = np.flatnonzero(module[1:] != module[:-1])
+    assert len(boundaries) == len(gen.modules)  # and the last one, to standing
+    for i in boundaries[:-1]:
+        assert steps[i] <= 1.5 * max(steps[i - 1], steps[i + 1]) + 1e-6, (i, steps[i - 2 : i + 3])
+
+
 def test_a_change_of_gait_fades_the_shift_out_and_a_return_fades_it_in(shifts) -> None:
     """Speed 0.1 m/s asked in module 1, 0.08 (the filtered gait's) in module 3: module 2
     carries its shift times 1 - tau/D, module 3 none, module 4 its own times tau/D, the
     rest the whole shift; against a twin generator without the filter given the same
     commands at the same ticks. The shift stays continuous at every boundary, and the
     CoM acceleration the generator reports is the second difference of its CoM."""
-    gait = load_preset("paper")
     asks = {1: ("speed", 0.1), 3: ("speed", 0.08), 5: ("stop", None)}
-
-    def run(filter_shifts):
-        asked: set[int] = set()
-
-        def ask(g: OnlineGenerator, f) -> None:
-            m = g.modules[-1]
-            if f.module in asks and f.module not in asked and f.t > m.t_start + 1.0:
-                asked.add(f.module)
-                g.request(*asks[f.module])  # raises if refused
-
-        with ThreadPoolExecutor(1) as pool:
-            gen = OnlineGenerator(
-                gait, rate=RATE, check_executor=pool, filter_shifts=filter_shifts
-            )
-            gen.request("start")
-            return gen, _walk(gen, ask)
-
-    gen, (t, pose, module, acc) = run(shifts)
-    _, (t2, pose2, module2, acc2) = run(None)
+    gen, (t, pose, module, acc) = _commanded_walk(shifts, asks)
+    _, (t2, pose2, module2, acc2) = _commanded_walk(None, asks)
     np.testing.assert_array_equal(t, t2)
     np.testing.assert_array_equal(module, module2)
     assert [m.kind for m in gen.modules] == ["start", *["steady"] * 5, "stop"]
     assert gen.modules[2].duration == pytest.approx(4.0)  # 0.4 m at 0.1 m/s
     assert gen.modules[4].duration == pytest.approx(5.0)  # back at 0.08 m/s
     diff = pose[:, COM] - pose2[:, COM]
-    weights = {2: "out", 3: None, 4: "in"}
-    for k, m in enumerate(gen.modules):
-        table = shifts.table(m)
-        for i in np.flatnonzero(module == k):
-            tau = min(t[i] - m.t_start, m.duration)
-            w = weights.get(k, "whole")
-            weight = {"whole": 1.0, "out": 1.0 - tau / m.duration, "in": tau / m.duration}.get(
-                w, 0.0
-            )
-            expected = _shift_of(table, tau, m, weight) if w else np.zeros(2)
-            np.testing.assert_allclose(diff[i], expected, rtol=0, atol=1e-12)
+    _check_shifts(gen, t, module, diff, {2: (shifts, "out"), 3: None, 4: (shifts, "in")}, shifts)
     assert np.abs(diff[module == 2]).max() > 0.003  # the faded shift is not nothing
     assert not diff[module == 3].any()
-    # continuous: the step from a module's last tick to the next one's first is no bigger
-    # than the shift's own motion in the ticks beside it
-    steps = np.abs(np.diff(diff, axis=0)).max(axis=1)
-    boundaries = np.flatnonzero(module[1:] != module[:-1])
-    assert len(boundaries) == len(gen.modules)  # and the last one, to standing
-    for i in boundaries[:-1]:
-        assert steps[i] <= 1.5 * max(steps[i - 1], steps[i + 1]) + 1e-6, (i, steps[i - 2 : i + 3])
+    _check_continuous(gen, module, diff)
     # the reported acceleration of the shift against its second difference (inside the
     # modules, where the shift is smooth)
     shift_acc = acc - acc2
@@ -194,6 +218,86 @@ def test_a_change_of_gait_fades_the_shift_out_and_a_return_fades_it_in(shifts) -
     inside = (module[2:] == module[:-2]) & (module[1:-1] >= 0)
     np.testing.assert_allclose(shift_acc[1:-1][inside], fd[inside], rtol=0, atol=2e-3)
     assert np.abs(shift_acc).max() > 0.02
+
+
+def test_a_commanded_gait_is_filtered_while_streaming_and_its_shift_faded_in(
+    robot, shifts
+) -> None:
+    """A library that filters a commanded gait in a worker process: speed 0.1 m/s asked
+    in module 1, 0.08 (the first gait's) in module 4, a stop in module 6. Module 2, the
+    new gait's first, fades the first gait's shift out; the new gait's filtering starts
+    as module 2 is planned and is waited for in it, so module 3 fades the new gait's
+    shift in and module 4 carries it whole; module 5 (0.08 again) fades it out, module 6
+    fades the first gait's in, kept in the library (nothing is filtered again), and the
+    stop carries it whole. Each tick's shift against a twin generator without the
+    filter given the same commands at the same ticks; the new gait's shifts are its own
+    (tables of its 4-s modules, unlike the first gait's) and the CoM plan continuous at
+    every boundary. (The worker here runs at normal priority, which a machine whose
+    cores are busy still serves; the library's own steps down, test_online.py.)"""
+    fast = load_preset("paper").with_overrides({"speed": 0.1})
+    asks = {1: ("speed", 0.1), 4: ("speed", 0.08), 6: ("stop", None)}
+    waited: list[object] = []
+
+    def wait_in_module_2(gen: OnlineGenerator, frame) -> None:
+        if frame.module == 2 and not waited:
+            assert library.get(gen.gait) is None  # under way, not waited for by the ticks
+            waited.append(library.wait(gen.gait, timeout=600.0))
+
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        library = FilterShiftLibrary(shifts, robot.path, executor=pool)
+        gen, (t, pose, module, _) = _commanded_walk(library, asks, wait_in_module_2)
+    _, (t2, pose2, module2, _) = _commanded_walk(None, asks)
+    np.testing.assert_array_equal(t, t2)
+    np.testing.assert_array_equal(module, module2)
+    assert [m.kind for m in gen.modules] == ["start", *["steady"] * 6, "stop"]
+    filtered = library.get(fast)
+    assert waited == [filtered] and filtered is not None
+    assert filtered.applies_to(fast) and (filtered.radius, filtered.rate) == (BOUND, RATE)
+    assert library.filtered == [shifts, filtered] and library.failures == {}
+    assert "1 commanded gait filtered while streaming" in library.summary()
+    for m in gen.modules[2:5]:
+        assert m.duration == pytest.approx(4.0)  # 0.4 m at 0.1 m/s
+        assert filtered.table(m).shape == (401, 6) != shifts.table(m).shape
+    diff = pose[:, COM] - pose2[:, COM]
+    weights = {2: (shifts, "out"), 3: (filtered, "in"), 4: (filtered, "whole")}
+    weights |= {5: (filtered, "out"), 6: (shifts, "in")}
+    _check_shifts(gen, t, module, diff, weights, shifts)
+    assert np.abs(diff[module == 4]).max() > 0.003  # the new gait's shift is not nothing
+    _check_continuous(gen, module, diff)
+
+
+class _CountingPool(ThreadPoolExecutor):
+    """A thread pool that counts what it is given."""
+
+    def __init__(self) -> None:
+        super().__init__(1)
+        self.submitted = 0
+
+    def submit(self, *args, **kwargs):
+        self.submitted += 1
+        return super().submit(*args, **kwargs)
+
+
+def test_a_gait_the_filter_cannot_plan_stays_unfiltered_and_is_not_tried_again(
+    robot, shifts
+) -> None:
+    """A CoM 1.5 m high, out of the legs' reach: its filtering fails once, the library
+    says why and returns ``None`` for it from then on without filtering it again; a gait
+    of the first gait's parameters, another object, is the first gait's; and a library
+    without a robot file filters nothing."""
+    high = load_preset("paper").with_overrides({"com_height": 1.5})
+    with _CountingPool() as pool:
+        library = FilterShiftLibrary(shifts, robot.path, executor=pool)
+        assert library.get(load_preset("paper")) is shifts
+        assert library.wait(high, timeout=600.0) is None
+        assert library.get(high) is None and pool.submitted == 1
+        assert len(library.failures) == 1
+        assert "cannot reach" in next(iter(library.failures.values()))
+        assert "1 could not be: " in library.summary()
+        fixed = FilterShiftLibrary(shifts, executor=pool)
+        assert fixed.get(high) is None and fixed.wait(high, timeout=1.0) is None
+        assert pool.submitted == 1 and fixed.failures == {}
 
 
 def test_shifts_of_another_rate_are_refused(shifts) -> None:

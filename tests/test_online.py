@@ -332,6 +332,32 @@ def test_end_checks_ends_the_shared_worker_and_a_new_one_serves_later() -> None:
     assert list(online._shared_executor()._processes) != pids
 
 
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_the_filter_librarys_own_worker_runs_at_idle_priority_and_close_ends_it() -> None:
+    """The worker that filters a commanded gait while a stream runs (docs/streaming.md
+    §6.5) takes only CPU time nothing else wants, from its first job on (no stream waits
+    for it), and ignores Ctrl-C (the streamer's); ``close`` ends it at once, without the
+    shutdown it would wait for at idle priority."""
+    import signal
+
+    from harmonic_gait.realtime.filter_shift import FilterShiftLibrary, FilterShifts
+    from harmonic_gait.robot.robotfile import LAB_BIPED
+
+    first = FilterShifts(load_preset("paper"), 0.03, 100.0, {}, 0.0, 0.0)
+    library = FilterShiftLibrary(first, LAB_BIPED)
+    pool = library._pool()
+    try:
+        policy = pool.submit(os.sched_getscheduler, 0).result(timeout=120)
+        handler = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+    finally:
+        pids = list(pool._processes)
+        library.close()
+    assert (policy, handler) == (os.SCHED_IDLE, signal.SIG_IGN)
+    assert len(pids) == 1
+    _wait_for(lambda: not _alive(pids[0]), "the worker to end")
+    library.close()  # nothing runs: nothing to do
+
+
 def _alive(pid: int) -> bool:
     """The process runs and is not a zombie (``/proc``, Linux)."""
     try:

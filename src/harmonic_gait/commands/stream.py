@@ -248,19 +248,23 @@ def run_stream(args: argparse.Namespace) -> int:
     bound = cop_bound_of(args.cop_bound, gait)
     shifts = None
     if bound is not None:
-        from harmonic_gait.realtime.filter_shift import plan_filter_shifts
+        from harmonic_gait.realtime.filter_shift import FilterShiftLibrary, plan_filter_shifts
 
-        shifts = plan_filter_shifts(robot, gait, bound, args.rate)
+        first = plan_filter_shifts(robot, gait, bound, args.rate)
         print(
             f"dynamics filter: the CoM shifts of '{gait.gait.name}' within {bound * 100:g} cm "
-            f"of the soles (planned CoP at most {shifts.cop_radius * 100:.2f} cm off), "
-            f"filtered in {shifts.seconds:.1f} s",
+            f"of the soles (planned CoP at most {first.cop_radius * 100:.2f} cm off), "
+            f"filtered in {first.seconds:.1f} s; a commanded gait's are filtered while "
+            "streaming",
             flush=True,
         )
+        shifts = FilterShiftLibrary(first, robot.path)
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
         stack.callback(end_checks)  # last: the worker's own exit would wait at idle priority
+        if shifts is not None:
+            stack.callback(shifts.close)  # its worker too
         gen = stack.enter_context(
             OnlineGenerator(
                 gait,
@@ -286,6 +290,8 @@ def run_stream(args: argparse.Namespace) -> int:
         stack.enter_context(flags_named(STREAM_FLAGS))
         stack.enter_context(realtime_warnings_to_stderr())
         gen.prepare_checks()  # start the checking worker before the first tick
+        if shifts is not None:
+            shifts.prepare()  # and the filtering one
         if not args.wait:
             gen.request("start")
         sensors = (
@@ -310,7 +316,10 @@ def run_stream(args: argparse.Namespace) -> int:
             duration=args.duration,
             realtime=args.realtime,
         )
+        filtered = None if shifts is None else shifts.summary()  # before its worker ends
     print(stats.summary())
+    if filtered is not None:
+        print(filtered)
     if stabilised_source is not None:
         print(f"stabiliser: {stabilised_source.stats().summary()}")
     return 0

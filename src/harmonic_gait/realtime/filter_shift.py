@@ -22,27 +22,38 @@ it is asked for: the steady step before a stop carries a steady step's shift, wh
 batch filter, knowing the stop, anticipates it (0.03 mm apart on the paper walk, 0.5 mm
 on the same gait turning 0.1 rad a step).
 
-A command that changes the gait (docs/streaming.md §5) makes the shifts of the gait they
+A command that changes the gait (docs/streaming.md §3) makes the shifts of the gait they
 were filtered for wrong for the modules planned after it. The first module of another
 gait carries the shift it would have had, faded linearly to zero over the module, the
-modules after it none; a module of the filtered gait after one without the shift fades
-its shift in the same way. The CoM plan stays continuous: every shift starts where the
-one of the module before it ended (the steps' shifts meet at their boundaries, in the
-middle of the double support).
+modules after it none, until that gait's own shifts are there: a
+:class:`FilterShiftLibrary` filters every gait the generator walks once, in a worker
+process at the lowest CPU priority, and keeps them; the first module planned after they
+have come fades them in the same way. The CoM plan stays continuous: every shift starts
+where the one of the module before it ended (the steps' shifts meet at their boundaries,
+in the middle of the double support).
 """
 
 from __future__ import annotations
 
+import functools
+import json
 import math
+import multiprocessing
+import signal
 import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import wait as wait_for
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from harmonic_gait.exceptions import HarmonicGaitError
 from harmonic_gait.gait.pose import INDEX
 from harmonic_gait.gait.walk import plan_walk
+from harmonic_gait.realtime.streaming import lowest_priority, terminate_workers
 
 if TYPE_CHECKING:
     import mujoco
@@ -209,4 +220,156 @@ def _module_table(
     return out
 
 
-__all__ = ["SHORT_WALKS", "FilterShifts", "Role", "plan_filter_shifts", "role"]
+def _key(gait: Gait) -> str:
+    """The parameters of ``gait`` as one string (two gaits of equal parameters, one key)."""
+    return json.dumps(gait.model_dump(mode="json"), sort_keys=True)
+
+
+class FilterShiftLibrary:
+    """The dynamics filter's shifts of every gait a stream walks (docs/streaming.md §6.5).
+
+    It starts with the shifts of the stream's first gait, filtered before the stream
+    starts (:func:`plan_filter_shifts`). A gait asked for that it does not have (a
+    commanded change, :meth:`get`) is filtered in the background, once, and kept: in a
+    worker process of its own, which steps down to the lowest CPU priority there is (the
+    stream's ticks keep their cores; on a machine with no idle CPU time the filtering
+    waits), or on ``executor``. Until its shifts have come :meth:`get` returns ``None``
+    and the generator walks that gait unfiltered; a gait whose filtering failed (a frame
+    the IK cannot reach) stays unfiltered. Without ``robot_path`` nothing is filtered:
+    only the first gait has its shifts.
+
+    Args:
+        first: the shifts of the first gait; the library's radius and rate are theirs.
+        robot_path: the robot file (:attr:`~harmonic_gait.robot.robotfile.Robot.path`)
+            the worker reads to filter another gait.
+        executor: where another gait is filtered (it runs
+            :func:`plan_filter_shifts` on a picklable call); default: the library's own
+            worker, started on first use and ended by :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        first: FilterShifts,
+        robot_path: str | Path | None = None,
+        *,
+        executor: Executor | None = None,
+    ) -> None:
+        self.first = first
+        self.radius, self.rate = first.radius, first.rate
+        self.robot_path = None if robot_path is None else Path(robot_path)
+        self._executor = executor
+        self._own: ProcessPoolExecutor | None = None
+        self._done: dict[str, FilterShifts | None] = {_key(first.gait): first}
+        self._running: dict[str, Future[FilterShifts]] = {}
+        self.failures: dict[str, str] = {}  # a gait's parameters (key) -> why not filtered
+
+    def get(self, gait: Gait) -> FilterShifts | None:
+        """The shifts of ``gait`` if they are here (never waits); if not, its filtering
+        is started (once) and ``None`` returned until it has ended."""
+        key = _key(gait)
+        if key in self._done:
+            return self._done[key]
+        future = self._running.get(key)
+        if future is None:
+            if self.robot_path is not None:
+                self._running[key] = self._pool().submit(
+                    _filter_in_worker, str(self.robot_path), gait, self.radius, self.rate
+                )
+            return None
+        if not future.done():
+            return None
+        del self._running[key]
+        try:
+            shifts: FilterShifts | None = future.result()
+        except HarmonicGaitError as exc:  # e.g. a frame out of reach: that gait unfiltered
+            self.failures[key] = str(exc)
+            shifts = None
+        self._done[key] = shifts
+        return shifts
+
+    def prepare(self) -> None:
+        """Start the library's own worker now, without waiting for it: a stream calls it
+        before its first tick (starting a process takes milliseconds of the caller's
+        time, a tick at 500 Hz has 2)."""
+        if self._executor is None and self._own is None and self.robot_path is not None:
+            self._pool().submit(int)
+
+    def wait(self, gait: Gait, timeout: float | None = None) -> FilterShifts | None:
+        """:meth:`get`, after waiting up to ``timeout`` [s] for a filtering of ``gait``
+        under way to end (one not started is started first)."""
+        if self.get(gait) is None and (future := self._running.get(_key(gait))) is not None:
+            wait_for([future], timeout)
+        return self.get(gait)
+
+    @property
+    def filtered(self) -> list[FilterShifts]:
+        """The shifts the library holds, the first gait's first."""
+        return [s for s in self._done.values() if s is not None]
+
+    def summary(self) -> str:
+        """One line: the gaits filtered while streaming, those still under way or failed."""
+        later = self.filtered[1:]
+        parts = [
+            f"{len(later)} commanded gait{'s' * (len(later) != 1)} filtered while streaming"
+            + (f" ({', '.join(f'{s.seconds:.1f}' for s in later)} s)" if later else "")
+        ]
+        if self._running:
+            parts.append(f"{len(self._running)} still filtering")
+        if self.failures:
+            parts.append(
+                f"{len(self.failures)} could not be: {next(iter(self.failures.values()))}"
+            )
+        return "dynamics filter: " + "; ".join(parts)
+
+    def close(self) -> None:
+        """End the library's own worker now, if it runs (terminated: at its idle priority
+        its own shutdown would wait, :func:`~harmonic_gait.realtime.streaming.terminate_workers`)."""
+        pool, self._own = self._own, None
+        if pool is not None:
+            terminate_workers(pool)
+            self._running.clear()
+
+    def __enter__(self) -> FilterShiftLibrary:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _pool(self) -> Executor:
+        if self._executor is not None:
+            return self._executor
+        if self._own is None:
+            self._own = ProcessPoolExecutor(
+                max_workers=1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_filter_worker,
+            )
+        return self._own
+
+
+def _init_filter_worker() -> None:
+    """The filtering worker: Ctrl-C is the parent's, and it runs at the lowest priority."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    lowest_priority()
+
+
+@functools.cache
+def _worker_robot(robot_path: str) -> Robot:
+    from harmonic_gait.robot.robotfile import load_robot
+
+    return load_robot(robot_path)
+
+
+def _filter_in_worker(robot_path: str, gait: Gait, radius: float, rate: float) -> FilterShifts:
+    """:func:`plan_filter_shifts` on the robot of ``robot_path`` (loaded once per worker)."""
+    return plan_filter_shifts(_worker_robot(robot_path), gait, radius, rate)
+
+
+__all__ = [
+    "SHORT_WALKS",
+    "FilterShiftLibrary",
+    "FilterShifts",
+    "Role",
+    "plan_filter_shifts",
+    "role",
+]

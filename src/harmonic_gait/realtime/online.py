@@ -27,11 +27,9 @@ again).
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import multiprocessing
-import os
 import signal
 from collections import deque
 from collections.abc import Callable
@@ -47,7 +45,8 @@ from harmonic_gait.exceptions import ConfigError, HarmonicGaitError
 from harmonic_gait.gait.gaitfile import Gait
 from harmonic_gait.gait.pose import N_COMPONENTS, mean_yaw, rotation_rpy
 from harmonic_gait.gait.walk import Module, ModuleKind, WalkState, plan_module
-from harmonic_gait.realtime.filter_shift import FilterShifts
+from harmonic_gait.realtime.filter_shift import FilterShiftLibrary, FilterShifts
+from harmonic_gait.realtime.streaming import lowest_priority, terminate_workers
 
 if TYPE_CHECKING:
     from harmonic_gait.robot.ik import WholeBodyIK
@@ -175,11 +174,7 @@ def _worker_trial(*trial: Any) -> TrialVerdict:
     finally:
         if not _STEPPED_DOWN:
             _STEPPED_DOWN = True
-            try:
-                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-            except (AttributeError, OSError):  # not Linux
-                with contextlib.suppress(OSError):
-                    os.nice(19)
+            lowest_priority()
 
 
 @functools.cache
@@ -205,11 +200,7 @@ def end_checks() -> None:
         return
     executor = _shared_executor()
     _shared_executor.cache_clear()
-    # its worker processes (CPython's executor keeps them by pid; nothing else is touched)
-    workers: dict[int, Any] = getattr(executor, "_processes", None) or {}
-    for process in list(workers.values()):
-        process.terminate()
-    executor.shutdown(wait=True, cancel_futures=True)
+    terminate_workers(executor)
 
 
 @dataclass(frozen=True)
@@ -249,10 +240,11 @@ class OnlineGenerator:
             worker process shared by all generators (started on first use). A
             :class:`~concurrent.futures.ThreadPoolExecutor` accepts unpicklable
             checkers but delays the ticks while it runs (the GIL).
-        filter_shifts: the dynamics filter's CoM shifts of ``gait`` at ``rate``
-            (:func:`~harmonic_gait.realtime.filter_shift.plan_filter_shifts`,
-            docs/streaming.md §6.5), added to every module's CoM; ``None``: the gait's
-            CoM as planned.
+        filter_shifts: the dynamics filter's CoM shifts at ``rate``, added to every
+            module's CoM (docs/streaming.md §6.5): those of ``gait``
+            (:func:`~harmonic_gait.realtime.filter_shift.plan_filter_shifts`), or a
+            :class:`~harmonic_gait.realtime.filter_shift.FilterShiftLibrary` that filters
+            a commanded gait in the background; ``None``: the gait's CoM as planned.
 
     Raises:
         ConfigError: ``rate`` not > 0; ``filter_shifts`` sampled at another rate.
@@ -272,7 +264,7 @@ class OnlineGenerator:
         checker: ModuleChecker | None = None,
         steps: int | None = None,
         check_executor: Executor | None = None,
-        filter_shifts: FilterShifts | None = None,
+        filter_shifts: FilterShifts | FilterShiftLibrary | None = None,
     ) -> None:
         self.gait = gait
         self.rate = float(gait.gait.rate if rate is None else rate)
@@ -285,12 +277,15 @@ class OnlineGenerator:
                 f"sampled at {filter_shifts.rate:g} Hz",
                 f"shifts sampled at the generator's rate, {self.rate:g} Hz",
             )
+        if isinstance(filter_shifts, FilterShifts):
+            filter_shifts = FilterShiftLibrary(filter_shifts)  # that gait's shifts alone
         self.filter_shifts = filter_shifts
-        # the filter's shift of the current module (table, weight; FilterShifts.add), its
-        # acceleration at the last tick, and whether the last module ended on the shift
-        self._shift: tuple[NDArray[np.float64], int] | None = None
+        # the filter's shift of the current module (its shifts, table, weight;
+        # FilterShifts.add), its acceleration at the last tick, and the shifts whose table
+        # the last module ended on whole (None: it ended on no shift, as a standing robot)
+        self._shift: tuple[FilterShifts, NDArray[np.float64], int] | None = None
         self._shift_acceleration = [0.0, 0.0]
-        self._shift_continues = True  # standing, the shift is the start module's, 0
+        self._shift_source: FilterShifts | None = None
         self.solver = solver
         self.checker = checker
         self.steps = steps
@@ -517,11 +512,9 @@ class OnlineGenerator:
             tau = min(t - module.t_start, module.duration)
             module.value_into(tau, self._pose_list)
             frame.pose[:] = self._pose_list
-            if self._shift is not None and self.filter_shifts is not None:
-                table, weight = self._shift
-                self.filter_shifts.add(
-                    table, weight, module, tau, frame.pose, self._shift_acceleration
-                )
+            if self._shift is not None:
+                shifts, table, weight = self._shift
+                shifts.add(table, weight, module, tau, frame.pose, self._shift_acceleration)
             if frame.module != module.index:  # the support foot changes with the module
                 frame.support[:] = module.support.as_array()
             frame.module = module.index
@@ -614,22 +607,29 @@ class OnlineGenerator:
         return module
 
     def _choose_shift(self, module: Module) -> None:
-        """The dynamics filter's shift of ``module`` (docs/streaming.md §6.5): whole when
-        it is of the filtered gait and the module before it ended on its shift, faded in
-        when that one had none, faded out in the first module of another gait, then none."""
-        shifts = self.filter_shifts
-        if shifts is None:
+        """The dynamics filter's shift of ``module`` (docs/streaming.md §6.5), continuous
+        from the module before: the whole shift of its gait when the module before ended
+        on the whole shift of the same gait's table (or the robot stood: every start
+        begins at rest); faded out, the table the last gait's shifts have for this
+        module, when it ended on another gait's; faded in when it ended on none and the
+        gait's shifts are here (a commanded gait's, once filtered); else none."""
+        library = self.filter_shifts
+        if library is None:
             return
-        table = shifts.table(module)
-        ours = table is not None and shifts.applies_to(self.gait)
-        if ours:
-            weight = 1 if self._shift_continues else 0
-        elif self._shift_continues:
-            weight = -1
-        else:
-            table = None
-        self._shift = None if table is None else (table, weight)
-        self._shift_continues = ours
+        shifts = library.get(self.gait)
+        last = self._shift_source
+        chosen: tuple[FilterShifts, int] | None = None
+        if last is not None and last is not shifts:
+            chosen = (last, -1)
+        elif shifts is not None:
+            at_rest = last is None and module.kind == "start"
+            chosen = (shifts, 1 if last is not None or at_rest else 0)
+        table = None if chosen is None else chosen[0].table(module)
+        if chosen is None or table is None:
+            self._shift, self._shift_source = None, None
+            return
+        self._shift = (chosen[0], table, chosen[1])
+        self._shift_source = None if chosen[1] < 0 else chosen[0]
 
     def _standing_pose(self) -> None:
         s = self.state

@@ -39,9 +39,9 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, fields
-from typing import Final, Protocol, Self, runtime_checkable
+from typing import Any, Final, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -354,6 +354,31 @@ def enter_realtime(
         )
         return None
     return previous
+
+
+def lowest_priority() -> None:
+    """Step the calling process down to the lowest CPU priority there is: ``SCHED_IDLE`` on
+    Linux, else ``nice`` 19 (a background worker beside a stream, docs/streaming.md
+    section 8.3: it then uses only CPU time nothing else needs, and a streamer waking up
+    for its next tick takes the core from it at once). Lowering one's own priority needs
+    no privilege; where it is refused the process runs as it is."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux
+        with contextlib.suppress(OSError):
+            os.nice(19)
+
+
+def terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """End the worker processes of ``pool`` now (``SIGTERM``) and shut it down. A worker
+    stepped down to idle priority (:func:`lowest_priority`) would wait, in its own
+    shutdown, for a CPU no other process wants (with both cores of a 2-core machine
+    busy, ``hgait stream`` took 50 s to exit); for a worker that holds nothing to save."""
+    # CPython's executor keeps its processes by pid; nothing else is touched
+    workers: dict[int, Any] = getattr(pool, "_processes", None) or {}
+    for process in list(workers.values()):
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 _FROZEN_LOCK = threading.Lock()
