@@ -339,6 +339,16 @@ CASES: list[Case] = [
     case("stream-cop-bound-zero", "--cop-bound", "stream --to 127.0.0.1:9 --cop-bound 0"),
     case("stream-cop-bound-text", "--cop-bound", "stream --to 127.0.0.1:9 --cop-bound wide"),
     case("stream-unresolvable", "--to", "stream --to nohost:9870 --duration 0.5 --command-port 0"),
+    case(
+        "stream-refilter-without-bound",
+        "--refilter",
+        "stream --to 127.0.0.1:9 --refilter on --duration 0.5 --command-port 0",
+    ),
+    case(
+        "stream-refilter-value",
+        "--refilter",
+        "stream --to 127.0.0.1:9 --cop-bound auto --refilter yes --duration 0.5 --command-port 0",
+    ),
     case("stream-port", "--to", "stream --to 127.0.0.1:99999 --duration 0.5 --command-port 0"),
     case(
         "stream-rate-zero",

@@ -267,7 +267,7 @@ def test_hgait_command_without_a_stream_is_a_one_line_error(capsys) -> None:
 
 def test_the_stream_command_sends_the_filtered_com(capsys) -> None:
     """``hgait stream --cop-bound 0.03`` at 100 Hz for 2.2 s (its first 200 frames read):
-    it says what it filtered (and, at its end, that no commanded gait was),
+    it says what it filtered (and that a commanded gait would walk unfiltered),
     and every frame's CoM is the unfiltered plan's plus the library's shift
     (docs/streaming.md §6.5)."""
     shifts = plan_filter_shifts(load_robot(), load_preset("paper"), 0.03, 100.0)
@@ -289,8 +289,8 @@ def test_the_stream_command_sends_the_filtered_com(capsys) -> None:
         "dynamics filter: the CoM shifts of 'paper' within 3 cm of the soles (planned CoP "
         f"at most {shifts.cop_radius * 100:.2f} cm off), filtered in "
     )
-    assert out.splitlines()[0].endswith(" s; a commanded gait's are filtered while streaming")
-    assert out.splitlines()[-1] == "dynamics filter: 0 commanded gaits filtered while streaming"
+    assert out.splitlines()[0].endswith(" s; a commanded gait walks unfiltered (--refilter on)")
+    assert "commanded gaits filtered" not in out  # nothing filtered in the background
     assert len(frames) == 200
     t = np.array([f.t for f in frames])
     com = np.array([f.pose[[6, 7]] for f in frames])

@@ -130,6 +130,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "walk the CoM of the dynamics filter, its shift of each kind of step filtered on "
         "two short walks before the stream starts (docs/streaming.md §6.5)",
     )
+    p.add_argument(
+        "--refilter",
+        choices=("on", "off"),
+        default="off",
+        help="with --cop-bound: filter a commanded gait too, in a worker at idle priority "
+        "while the stream runs (docs/streaming.md §6.5; on a 2-core machine it makes ticks "
+        "late); off: a commanded gait walks unfiltered (default: off)",
+    )
     p.set_defaults(func=run_stream)
 
     summary = (
@@ -246,19 +254,22 @@ def run_stream(args: argparse.Namespace) -> int:
             "--feedforward", "feedforward", "on", "needs --joints (it offsets the joint angles)"
         )
     bound = cop_bound_of(args.cop_bound, gait)
+    refilter = args.refilter == "on"
+    if refilter and bound is None:
+        raise ConfigError("--refilter", "refilter", "on", "needs --cop-bound (what it filters)")
     shifts = None
     if bound is not None:
         from harmonic_gait.realtime.filter_shift import FilterShiftLibrary, plan_filter_shifts
 
         first = plan_filter_shifts(robot, gait, bound, args.rate)
+        commanded = "filtered while streaming" if refilter else "walks unfiltered (--refilter on)"
         print(
             f"dynamics filter: the CoM shifts of '{gait.gait.name}' within {bound * 100:g} cm "
             f"of the soles (planned CoP at most {first.cop_radius * 100:.2f} cm off), "
-            f"filtered in {first.seconds:.1f} s; a commanded gait's are filtered while "
-            "streaming",
+            f"filtered in {first.seconds:.1f} s; a commanded gait {commanded}",
             flush=True,
         )
-        shifts = FilterShiftLibrary(first, robot.path)
+        shifts = FilterShiftLibrary(first, robot.path if refilter else None)
     ik = JointSolver(robot, gait.gait.k_h)
     # every commanded step is IK-checked before it takes effect, joints sent or not
     with contextlib.ExitStack() as stack:
@@ -316,7 +327,7 @@ def run_stream(args: argparse.Namespace) -> int:
             duration=args.duration,
             realtime=args.realtime,
         )
-        filtered = None if shifts is None else shifts.summary()  # before its worker ends
+        filtered = shifts.summary() if shifts is not None and refilter else None  # its worker on
     print(stats.summary())
     if filtered is not None:
         print(filtered)
