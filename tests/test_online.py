@@ -349,13 +349,25 @@ def test_the_filter_librarys_own_worker_runs_at_idle_priority_and_close_ends_it(
     try:
         policy = pool.submit(os.sched_getscheduler, 0).result(timeout=120)
         handler = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+        threads = _thread_policies(next(iter(pool._processes)))
     finally:
         pids = list(pool._processes)
         library.close()
     assert (policy, handler) == (os.SCHED_IDLE, signal.SIG_IGN)
     assert len(pids) == 1
+    assert set(threads.values()) == {os.SCHED_IDLE}, threads  # every thread, not the main one
     _wait_for(lambda: not _alive(pids[0]), "the worker to end")
     library.close()  # nothing runs: nothing to do
+
+
+def _thread_policies(pid: int) -> dict[int, int]:
+    """The scheduling policy of each thread of process ``pid``, read from ``/proc``
+    (field 41 of a task's ``stat``), not from the process itself."""
+    policies = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/stat") as stat:
+            policies[int(tid)] = int(stat.read().rsplit(") ", 1)[1].split()[38])
+    return policies
 
 
 def _alive(pid: int) -> bool:

@@ -360,13 +360,23 @@ def lowest_priority() -> None:
     """Step the calling process down to the lowest CPU priority there is: ``SCHED_IDLE`` on
     Linux, else ``nice`` 19 (a background worker beside a stream, docs/streaming.md
     section 8.3: it then uses only CPU time nothing else needs, and a streamer waking up
-    for its next tick takes the core from it at once). Lowering one's own priority needs
-    no privilege; where it is refused the process runs as it is."""
+    for its next tick takes the core from it at once). On Linux a policy is a thread's:
+    every thread the process has is stepped down (the ones its imports started, such as
+    a BLAS pool's; threads started later take the policy of the thread that starts
+    them). Lowering one's own priority needs no privilege; where it is refused the
+    process runs as it is."""
+    idle = getattr(os, "SCHED_IDLE", None)
     try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):  # not Linux
+        threads = [int(tid) for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        threads = [0]
+    if idle is None:  # not Linux
         with contextlib.suppress(OSError):
             os.nice(19)
+        return
+    for tid in threads:
+        with contextlib.suppress(OSError):  # refused, or the thread has ended
+            os.sched_setscheduler(tid, idle, os.sched_param(0))
 
 
 def terminate_workers(pool: ProcessPoolExecutor) -> None:
