@@ -335,9 +335,10 @@ def test_end_checks_ends_the_shared_worker_and_a_new_one_serves_later() -> None:
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
 def test_the_filter_librarys_own_worker_runs_at_idle_priority_and_close_ends_it() -> None:
     """The worker that filters a commanded gait while a stream runs (docs/streaming.md
-    §6.5) takes only CPU time nothing else wants, from its first job on (no stream waits
-    for it), and ignores Ctrl-C (the streamer's); ``close`` ends it at once, without the
-    shutdown it would wait for at idle priority."""
+    §6.5), started by ``prepare`` with the robot read, takes only CPU time nothing else
+    wants, in every thread, from its first job on (no stream waits for it), and ignores
+    Ctrl-C (the streamer's); ``close`` ends it at once, without the shutdown it would
+    wait for at idle priority."""
     import signal
 
     from harmonic_gait.realtime.filter_shift import FilterShiftLibrary, FilterShifts
@@ -345,15 +346,20 @@ def test_the_filter_librarys_own_worker_runs_at_idle_priority_and_close_ends_it(
 
     first = FilterShifts(load_preset("paper"), 0.03, 100.0, {}, 0.0, 0.0)
     library = FilterShiftLibrary(first, LAB_BIPED)
+    library.prepare()  # started, and the robot read before any gait is asked for
     pool = library._pool()
     try:
         policy = pool.submit(os.sched_getscheduler, 0).result(timeout=120)
         handler = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+        # the jobs run in order: the robot's model, read first, is in the worker's memory
+        with open(f"/proc/{next(iter(pool._processes))}/maps") as maps:
+            model_loaded = "libmujoco" in maps.read()
         threads = _thread_policies(next(iter(pool._processes)))
     finally:
         pids = list(pool._processes)
         library.close()
     assert (policy, handler) == (os.SCHED_IDLE, signal.SIG_IGN)
+    assert model_loaded  # the filter's own modules import MuJoCo only to read a robot
     assert len(pids) == 1
     assert set(threads.values()) == {os.SCHED_IDLE}, threads  # every thread, not the main one
     _wait_for(lambda: not _alive(pids[0]), "the worker to end")

@@ -135,8 +135,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("on", "off"),
         default="off",
         help="with --cop-bound: filter a commanded gait too, in a worker at idle priority "
-        "while the stream runs (docs/streaming.md §6.5; on a 2-core machine it makes ticks "
-        "late); off: a commanded gait walks unfiltered (default: off)",
+        "while the stream runs (docs/streaming.md §6.5: it takes the CPU time the stream "
+        "leaves); off: a commanded gait walks unfiltered (default: off)",
     )
     p.set_defaults(func=run_stream)
 

@@ -290,9 +290,10 @@ class FilterShiftLibrary:
     def prepare(self) -> None:
         """Start the library's own worker now, without waiting for it: a stream calls it
         before its first tick (starting a process takes milliseconds of the caller's
-        time, a tick at 500 Hz has 2)."""
+        time, a tick at 500 Hz has 2). The worker then reads the robot file and imports
+        the filter, so that a commanded gait's filtering starts with the work itself."""
         if self._executor is None and self._own is None and self.robot_path is not None:
-            self._pool().submit(int)
+            self._pool().submit(_worker_robot, str(self.robot_path))
 
     def wait(self, gait: Gait, timeout: float | None = None) -> FilterShifts | None:
         """:meth:`get`, after waiting up to ``timeout`` [s] for a filtering of ``gait``
@@ -355,6 +356,9 @@ def _init_filter_worker() -> None:
 
 @functools.cache
 def _worker_robot(robot_path: str) -> Robot:
+    """The robot of ``robot_path``, read once per worker, with the filter's modules."""
+    import harmonic_gait.robot.ik
+    import harmonic_gait.sim.dynamics_filter  # noqa: F401
     from harmonic_gait.robot.robotfile import load_robot
 
     return load_robot(robot_path)
