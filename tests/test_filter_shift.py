@@ -255,7 +255,9 @@ def test_a_commanded_gait_is_filtered_while_streaming_and_its_shift_faded_in(
     assert waited == [filtered] and filtered is not None
     assert filtered.applies_to(fast) and (filtered.radius, filtered.rate) == (BOUND, RATE)
     assert library.filtered == [shifts, filtered] and library.failures == {}
-    assert "1 commanded gait filtered while streaming" in library.summary()
+    assert library.summary() == (
+        f"dynamics filter: 1 commanded gait filtered while streaming ({filtered.seconds:.1f} s)"
+    )
     for m in gen.modules[2:5]:
         assert m.duration == pytest.approx(4.0)  # 0.4 m at 0.1 m/s
         assert filtered.table(m).shape == (401, 6) != shifts.table(m).shape
@@ -280,11 +282,12 @@ class _CountingPool(ThreadPoolExecutor):
 
 
 def test_a_gait_the_filter_cannot_plan_stays_unfiltered_and_is_not_tried_again(
-    robot, shifts
+    robot, shifts, tmp_path
 ) -> None:
     """A CoM 1.5 m high, out of the legs' reach: its filtering fails once, the library
     says why and returns ``None`` for it from then on without filtering it again; a gait
-    of the first gait's parameters, another object, is the first gait's; and a library
+    of the first gait's parameters, another object, is the first gait's; the worker
+    reads the library's robot file (a missing one is the failure); and a library
     without a robot file filters nothing."""
     high = load_preset("paper").with_overrides({"com_height": 1.5})
     with _CountingPool() as pool:
@@ -292,12 +295,55 @@ def test_a_gait_the_filter_cannot_plan_stays_unfiltered_and_is_not_tried_again(
         assert library.get(load_preset("paper")) is shifts
         assert library.wait(high, timeout=600.0) is None
         assert library.get(high) is None and pool.submitted == 1
-        assert len(library.failures) == 1
-        assert "cannot reach" in next(iter(library.failures.values()))
-        assert "1 could not be: " in library.summary()
+        (reason,) = library.failures.values()
+        assert "cannot reach" in reason
+        assert library.summary() == (
+            f"dynamics filter: 0 commanded gaits filtered while streaming; 1 could not be: {reason}"
+        )
+        missing = FilterShiftLibrary(shifts, tmp_path / "gone.toml", executor=pool)
+        assert missing.wait(high, timeout=600.0) is None
+        assert "gone.toml" in next(iter(missing.failures.values()))
         fixed = FilterShiftLibrary(shifts, executor=pool)
         assert fixed.get(high) is None and fixed.wait(high, timeout=1.0) is None
-        assert pool.submitted == 1 and fixed.failures == {}
+        assert pool.submitted == 2 and fixed.failures == {}
+
+
+def test_waiting_for_a_filtering_ends_at_its_timeout(robot, shifts) -> None:
+    """A filtering queued behind a job that holds the library's worker: ``wait`` gives
+    ``None`` after its timeout (and not before), and the summary counts it as under way
+    (then cancelled unrun: the filtering itself is the other tests')."""
+    import threading
+    import time
+
+    gate = threading.Event()
+    fast = load_preset("paper").with_overrides({"speed": 0.1})
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(gate.wait, 5.0)  # the worker, busy until the gate opens (5 s at most)
+        library = FilterShiftLibrary(shifts, robot.path, executor=pool)
+        t0 = time.monotonic()
+        assert library.wait(fast, timeout=0.3) is None
+        assert time.monotonic() - t0 >= 0.3
+        assert library.summary() == (
+            "dynamics filter: 0 commanded gaits filtered while streaming; 1 still filtering"
+        )
+        pool.shutdown(wait=False, cancel_futures=True)
+        gate.set()
+
+
+def test_a_module_whose_role_has_no_table_carries_no_shift() -> None:
+    """Shifts without a table for a module's role (made by hand, none at all here): the
+    module walks as planned, nothing added, and the walk goes on."""
+    from harmonic_gait.realtime.filter_shift import FilterShifts
+
+    gait = load_preset("paper")
+    empty = FilterShifts(gait, BOUND, RATE, {}, 0.0, 0.0)
+    gen = OnlineGenerator(gait, rate=RATE, steps=1, filter_shifts=empty)
+    gen.request("start")
+    _, pose, _, acc = _walk(gen)
+    plain = plan_walk(gait, 1).frames()
+    n = plain.t.shape[0] - 1
+    np.testing.assert_allclose(pose[:n], plain.pose[:n], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(acc[:n], plain.acceleration[:n][:, COM], rtol=0, atol=1e-9)
 
 
 def test_shifts_of_another_rate_are_refused(shifts) -> None:

@@ -254,7 +254,6 @@ class FilterShiftLibrary:
         *,
         executor: Executor | None = None,
     ) -> None:
-        self.first = first
         self.radius, self.rate = first.radius, first.rate
         self.robot_path = None if robot_path is None else Path(robot_path)
         self._executor = executor
