@@ -287,8 +287,8 @@ def test_a_gait_the_filter_cannot_plan_stays_unfiltered_and_is_not_tried_again(
     """A CoM 1.5 m high, out of the legs' reach: its filtering fails once, the library
     says why and returns ``None`` for it from then on without filtering it again; a gait
     of the first gait's parameters, another object, is the first gait's; the worker
-    reads the library's robot file (a missing one is the failure); and a library
-    without a robot file filters nothing."""
+    reads the library's robot file (a missing one is the failure); a library without a
+    robot file filters nothing; and ``prepare`` starts no worker in either."""
     high = load_preset("paper").with_overrides({"com_height": 1.5})
     with _CountingPool() as pool:
         library = FilterShiftLibrary(shifts, robot.path, executor=pool)
@@ -306,6 +306,12 @@ def test_a_gait_the_filter_cannot_plan_stays_unfiltered_and_is_not_tried_again(
         fixed = FilterShiftLibrary(shifts, executor=pool)
         assert fixed.get(high) is None and fixed.wait(high, timeout=1.0) is None
         assert pool.submitted == 2 and fixed.failures == {}
+        # prepare starts the library's own worker only: none with an executor given or
+        # without a robot file
+        children = set(multiprocessing.active_children())
+        for other in (library, fixed, FilterShiftLibrary(shifts)):
+            other.prepare()
+        assert pool.submitted == 2 and set(multiprocessing.active_children()) == children
 
 
 def test_waiting_for_a_filtering_ends_at_its_timeout(robot, shifts) -> None:
