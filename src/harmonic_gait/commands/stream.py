@@ -327,7 +327,8 @@ def run_stream(args: argparse.Namespace) -> int:
             duration=args.duration,
             realtime=args.realtime,
         )
-        filtered = shifts.summary() if shifts is not None and refilter else None  # its worker on
+        # what the library filtered, read before the stack ends its worker
+        filtered = shifts.summary() if shifts is not None and refilter else None
     print(stats.summary())
     if filtered is not None:
         print(filtered)

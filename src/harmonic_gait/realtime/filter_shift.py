@@ -80,6 +80,11 @@ def role(module: Module) -> Role:
     return module.kind
 
 
+def _key(gait: Gait) -> str:
+    """The parameters of ``gait`` as one string (two gaits of equal parameters, one key)."""
+    return json.dumps(gait.model_dump(mode="json"), sort_keys=True)
+
+
 @dataclass(frozen=True)
 class FilterShifts:
     """The dynamics filter's CoM shift of each kind of module, for one gait.
@@ -111,7 +116,7 @@ class FilterShifts:
     def applies_to(self, gait: Gait) -> bool:
         """Whether ``gait`` is the one the shifts were filtered for (its parameters, not
         where it came from)."""
-        return gait is self.gait or gait.model_dump() == self.gait.model_dump()
+        return gait is self.gait or _key(gait) == _key(self.gait)
 
     def add(
         self,
@@ -218,11 +223,6 @@ def _module_table(
         out[:, j] = c * x + s * y
         out[:, j + 1] = -s * x + c * y
     return out
-
-
-def _key(gait: Gait) -> str:
-    """The parameters of ``gait`` as one string (two gaits of equal parameters, one key)."""
-    return json.dumps(gait.model_dump(mode="json"), sort_keys=True)
 
 
 class FilterShiftLibrary:

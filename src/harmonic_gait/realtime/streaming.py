@@ -366,17 +366,20 @@ def lowest_priority() -> None:
     them). Lowering one's own priority needs no privilege; where it is refused the
     process runs as it is."""
     idle = getattr(os, "SCHED_IDLE", None)
-    try:
-        threads = [int(tid) for tid in os.listdir("/proc/self/task")]
-    except OSError:
-        threads = [0]
-    if idle is None:  # not Linux
-        with contextlib.suppress(OSError):
-            os.nice(19)
-        return
-    for tid in threads:
-        with contextlib.suppress(OSError):  # refused, or the thread has ended
-            os.sched_setscheduler(tid, idle, os.sched_param(0))
+    if idle is not None:
+        try:
+            threads = [int(tid) for tid in os.listdir("/proc/self/task")]
+        except OSError:
+            threads = [0]  # the calling thread
+        try:
+            for tid in threads:
+                with contextlib.suppress(ProcessLookupError):  # the thread has ended
+                    os.sched_setscheduler(tid, idle, os.sched_param(0))
+            return
+        except OSError:  # refused: nice instead
+            pass
+    with contextlib.suppress(OSError):
+        os.nice(19)
 
 
 def terminate_workers(pool: ProcessPoolExecutor) -> None:
