@@ -986,3 +986,53 @@ def test_a_singular_jacobian_is_an_unreachable_pose_not_a_linalg_error(lab, monk
     np.testing.assert_array_equal(ik.qpos, lab.nominal_qpos)
     monkeypatch.undo()
     assert ik.solve_frame(0.5, targets).residual < ik.tol
+
+
+def test_a_legs_per_frame_constants_are_the_rotations_and_points_of_the_closed_form(lab):
+    """``AnalyticLegs.prepare`` (Python floats) against its docstring's formulas in NumPy,
+    on random base and sole attitudes: :math:`R_7 = R^*_{sole} R_{s0}^T`, the ankle
+    :math:`a = p^*_{sole} + R_7 (a_0 - s_0)`, :math:`c_0 = R_7^T (R_{base} h - a)` and
+    :math:`R_{base}^T R_7`; the leg's lengths and joint signs as the geometry has them."""
+    from scipy.spatial.transform import Rotation
+
+    fast = WholeBodyIK(lab).analytic
+    rng = np.random.default_rng(7)
+    for i in (0, 1):
+        g = fast.legs[i]
+        for _ in range(20):
+            base, sole = Rotation.random(2, random_state=rng).as_matrix()
+            p = rng.normal(size=3)
+            T, c0, rb7, A, B, signs = fast.prepare(i, base, p, sole)
+            R7 = sole @ g.R_s0.T
+            ankle = p + R7 @ g.ankle_from_sole
+            np.testing.assert_allclose(np.reshape(T, (3, 3)), R7.T, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(c0, R7.T @ (base @ g.hip - ankle), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(np.reshape(rb7, (3, 3)), base.T @ R7, rtol=0, atol=1e-14)
+            assert (A, B, signs) == (g.A, g.B, tuple(g.signs))
+            assert all(type(x) is float for x in (*T, *c0, *rb7, *signs))
+
+
+def test_broydens_update_meets_the_secant_equation_and_keeps_a_vanishing_step():
+    """The updated inverse Jacobian maps the last change of the residual onto the last
+    step, :math:`J_{new}^{-1} y = s`, and differs from the old one by a rank-one term
+    along :math:`s - J^{-1} y` (the "good" update); a step that makes the denominator
+    vanish leaves it as it was."""
+    from harmonic_gait.robot.ik import _broyden_update
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        Jinv = rng.normal(size=(3, 3))
+        p_old, p = rng.normal(size=3), rng.normal(size=3)
+        f_old, f = rng.normal(size=3), rng.normal(size=3)
+        s, y = p - p_old, f - f_old
+        new = np.reshape(
+            _broyden_update(tuple(Jinv.ravel()), tuple(p), tuple(f), (*p_old, *f_old)), (3, 3)
+        )
+        np.testing.assert_allclose(new @ y, s, rtol=0, atol=1e-9 * (1 + np.abs(s).max()))
+        expected = Jinv + np.outer(s - Jinv @ y, s @ Jinv) / (s @ Jinv @ y)
+        np.testing.assert_allclose(new, expected, rtol=1e-10, atol=1e-12)
+    same = tuple(np.eye(3).ravel())
+    assert (
+        _broyden_update(same, (1.0, 2.0, 3.0), (0.5, 0.5, 0.5), (1.0, 2.0, 3.0, 0.0, 0.0, 0.0))
+        == same
+    )

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.robot.orientation import (
     body_rotation_from,
+    body_rotation_of_frame,
     check_k_h,
     initial_body_rotation,
     nd_rotation,
@@ -88,6 +89,41 @@ def test_body_rotation_composes_nd_extra_angles_and_the_initial_rotation() -> No
             @ formula_initial(heading[i], origin[i], com[i], 0.8)
         )
         np.testing.assert_allclose(got[i], expected, atol=1e-14)
+
+
+@pytest.mark.parametrize("k_h", [0.0, 0.8, 1.0])
+def test_one_frames_body_rotation_is_the_formula_and_writes_where_told(k_h: float) -> None:
+    """The per-tick function (Python floats) against the same formula as the batch one:
+    :math:`R_{nd} R_z R_y R_x R'_b` from scipy's rotations, origins off the ground
+    included; into ``out`` when given, a new array otherwise."""
+    heading, origin, com = random_case(12)
+    origin[:, 2] = RNG.uniform(-0.1, 0.1, 12)
+    angles = RNG.uniform(-0.3, 0.3, (12, 3))
+    out = np.full((3, 3), np.nan)
+    for i in range(12):
+        extra = Rotation.from_euler("ZYX", angles[i, ::-1]).as_matrix()  # Rz Ry Rx
+        expected = (
+            Rotation.from_euler("z", heading[i]).as_matrix()
+            @ extra
+            @ formula_initial(heading[i], origin[i], com[i], k_h)
+        )
+        args = (float(heading[i]), tuple(origin[i]), tuple(com[i]), tuple(angles[i]), k_h)
+        np.testing.assert_allclose(body_rotation_of_frame(*args), expected, atol=1e-14)
+        assert body_rotation_of_frame(*args, out=out) is out
+        np.testing.assert_allclose(out, expected, atol=1e-14)
+
+
+def test_one_frames_body_rotation_refuses_what_the_batch_refuses() -> None:
+    """A CoM at or below the ND origin's height, and a bad K_H, with the batch function's
+    one-line messages."""
+    for com_z in (0.0, -0.2):
+        with pytest.raises(ConfigError) as batch:
+            body_rotation_from([0.1], [[0, 0, 0]], [[0.1, 0.2, com_z]], [[0, 0, 0]], 0.5)
+        with pytest.raises(ConfigError) as one:
+            body_rotation_of_frame(0.1, (0, 0, 0), (0.1, 0.2, com_z), (0, 0, 0), 0.5)
+        assert str(one.value) == str(batch.value)
+    with pytest.raises(ConfigError, match="k_h"):
+        body_rotation_of_frame(0.0, (0, 0, 0), (0, 0, 1), (0, 0, 0), 1.5)
 
 
 @pytest.mark.parametrize("k_h", [0.0, 0.5, 1.0, 1])

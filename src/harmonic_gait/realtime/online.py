@@ -672,14 +672,10 @@ class JointSolver:
             com=np.zeros(3),
             body_rotation=np.eye(3),
         )
-        self._heading = np.zeros(1)
-        self._origin = np.zeros((1, 3))
-        self._com = np.zeros((1, 3))
-        self._angles = np.zeros((1, 3))
 
     def __call__(self, frame: OnlineFrame, com_z: float) -> NDArray[np.float64]:
         """Joint angles of ``frame`` in [rad], shape (12,) (reused between calls)."""
-        from harmonic_gait.robot.orientation import body_rotation_from
+        from harmonic_gait.robot.orientation import body_rotation_of_frame
 
         pose, support, tg = frame.pose, frame.support, self._targets
         swing_left = frame.swing_side > 0
@@ -690,14 +686,16 @@ class JointSolver:
         tg.right_position[:] = right[0:3]
         tg.right_rotation[:] = rotation_rpy(right[3], right[4], right[5])
         tg.com[0], tg.com[1], tg.com[2] = pose[6], pose[7], com_z
-        self._heading[0] = mean_yaw(left[5], right[5])
-        self._origin[0, 0] = 0.5 * (left[0] + right[0])
-        self._origin[0, 1] = 0.5 * (left[1] + right[1])
-        self._com[0] = tg.com
-        self._angles[0] = pose[8:11]
-        tg.body_rotation[:] = body_rotation_from(
-            self._heading, self._origin, self._com, self._angles, self.k_h
-        )[0]
+        lx, ly, _, _, _, l_yaw = left.tolist()
+        rx, ry, _, _, _, r_yaw = right.tolist()
+        body_rotation_of_frame(
+            float(mean_yaw(l_yaw, r_yaw)),
+            (0.5 * (lx + rx), 0.5 * (ly + ry), 0.0),
+            (float(pose[6]), float(pose[7]), float(com_z)),
+            tuple(pose[8:11].tolist()),
+            self.k_h,
+            out=tg.body_rotation,
+        )
         self.ik.solve_frame(frame.t, tg)
         self._joints[:] = self.robot.joints_of(self.ik.qpos)
         return self._joints

@@ -311,6 +311,11 @@ class _LegGeometry:
         self.ankle_from_sole = ankle_from_sole  # ankle - sole at q = 0, base frame
         self.R_s0 = sole_rotation0  # sole frame in the base frame at q = 0
         self.signs = signs
+        # the same as Python floats, for the per-frame arithmetic of AnalyticLegs.prepare
+        self.hip_f: tuple[float, ...] = tuple(hip.tolist())
+        self.ankle_from_sole_f: tuple[float, ...] = tuple(ankle_from_sole.tolist())
+        self.R_s0_f: tuple[float, ...] = tuple(sole_rotation0.ravel().tolist())
+        self.signs_f: tuple[float, ...] = tuple(signs.tolist())
 
 
 def _leg_geometry(
@@ -485,21 +490,55 @@ class AnalyticLegs:
         sole_position: NDArray[np.float64],
         sole_rotation: NDArray[np.float64],
     ) -> LegPrep:
-        """Per-frame constants of leg ``i`` (everything but the base position)."""
+        """Per-frame constants of leg ``i`` (everything but the base position).
+
+        In Python floats (3x3 products of NumPy arrays cost a microsecond or two each; this
+        runs twice per IK frame and on every tick of the stabiliser's exact sole moves):
+        :math:`R_7 = R^*_{sole} R_{s0}^T`, the ankle :math:`a = p^*_{sole} + R_7 (a_0 - s_0)`,
+        :math:`c_0 = R_7^T (R_{base} h - a)` and :math:`R_{base}^T R_7`.
+        """
         g = self.legs[i]
-        R7 = sole_rotation @ g.R_s0.T
-        # ankle - sole turns with the chain: R_base R_chain = R7
-        ankle = sole_position + R7 @ g.ankle_from_sole
-        R7T = R7.T
-        c0 = R7T @ (base_rotation @ g.hip - ankle)
-        R_base7 = base_rotation.T @ R7
+        s0, s1, s2, s3, s4, s5, s6, s7, s8 = sole_rotation.ravel().tolist()
+        b0, b1, b2, b3, b4, b5, b6, b7, b8 = base_rotation.ravel().tolist()
+        z0, z1, z2, z3, z4, z5, z6, z7, z8 = g.R_s0_f
+        # R7 = S Z^T (row-major r..)
+        r0 = s0 * z0 + s1 * z1 + s2 * z2
+        r1 = s0 * z3 + s1 * z4 + s2 * z5
+        r2 = s0 * z6 + s1 * z7 + s2 * z8
+        r3 = s3 * z0 + s4 * z1 + s5 * z2
+        r4 = s3 * z3 + s4 * z4 + s5 * z5
+        r5 = s3 * z6 + s4 * z7 + s5 * z8
+        r6 = s6 * z0 + s7 * z1 + s8 * z2
+        r7 = s6 * z3 + s7 * z4 + s8 * z5
+        r8 = s6 * z6 + s7 * z7 + s8 * z8
+        px, py, pz = sole_position.tolist()
+        ax, ay, az = g.ankle_from_sole_f
+        hx, hy, hz = g.hip_f
+        # v = R_base h - ankle, ankle = p + R7 (a0 - s0)
+        vx = b0 * hx + b1 * hy + b2 * hz - (px + r0 * ax + r1 * ay + r2 * az)
+        vy = b3 * hx + b4 * hy + b5 * hz - (py + r3 * ax + r4 * ay + r5 * az)
+        vz = b6 * hx + b7 * hy + b8 * hz - (pz + r6 * ax + r7 * ay + r8 * az)
         return (
-            tuple(R7T.ravel().tolist()),
-            tuple(c0.tolist()),
-            tuple(R_base7.ravel().tolist()),
+            (r0, r3, r6, r1, r4, r7, r2, r5, r8),  # R7^T
+            (
+                r0 * vx + r3 * vy + r6 * vz,
+                r1 * vx + r4 * vy + r7 * vz,
+                r2 * vx + r5 * vy + r8 * vz,
+            ),
+            (  # R_base^T R7
+                b0 * r0 + b3 * r3 + b6 * r6,
+                b0 * r1 + b3 * r4 + b6 * r7,
+                b0 * r2 + b3 * r5 + b6 * r8,
+                b1 * r0 + b4 * r3 + b7 * r6,
+                b1 * r1 + b4 * r4 + b7 * r7,
+                b1 * r2 + b4 * r5 + b7 * r8,
+                b2 * r0 + b5 * r3 + b8 * r6,
+                b2 * r1 + b5 * r4 + b8 * r7,
+                b2 * r2 + b5 * r5 + b8 * r8,
+            ),
             g.A,
             g.B,
-            tuple(g.signs.tolist()),
+            g.signs_f,
         )
 
     @staticmethod
@@ -540,6 +579,44 @@ class AnalyticLegs:
         q3 = math.atan2(-R20, R22)
         s0, s1, s2, s3, s4, s5 = s
         return [s0 * q1, s1 * q2, s2 * q3, s3 * q4, s4 * q5, s5 * q6]
+
+
+def _broyden_update(
+    Jinv: tuple[float, ...],
+    p: tuple[float, float, float],
+    f: tuple[float, float, float],
+    old: tuple[float, float, float, float, float, float],
+) -> tuple[float, ...]:
+    """Broyden's ("good") update of the inverse Jacobian ``Jinv`` (3x3, row-major) from the
+    step :math:`s = p - p_{old}` and the change :math:`y = f - f_{old}` of the residual:
+    :math:`J^{-1} + (s - J^{-1} y)(s^T J^{-1}) / (s^T J^{-1} y)` (left as it was when the
+    denominator vanishes)."""
+    j0, j1, j2, j3, j4, j5, j6, j7, j8 = Jinv
+    s0, s1, s2 = p[0] - old[0], p[1] - old[1], p[2] - old[2]
+    y0, y1, y2 = f[0] - old[3], f[1] - old[4], f[2] - old[5]
+    u0 = j0 * y0 + j1 * y1 + j2 * y2  # J^-1 y
+    u1 = j3 * y0 + j4 * y1 + j5 * y2
+    u2 = j6 * y0 + j7 * y1 + j8 * y2
+    den = s0 * u0 + s1 * u1 + s2 * u2
+    if not abs(den) > 1e-300:
+        return Jinv
+    w0 = s0 * j0 + s1 * j3 + s2 * j6  # s^T J^-1
+    w1 = s0 * j1 + s1 * j4 + s2 * j7
+    w2 = s0 * j2 + s1 * j5 + s2 * j8
+    a0, a1, a2 = (s0 - u0) / den, (s1 - u1) / den, (s2 - u2) / den
+    return (
+        j0 + a0 * w0, j1 + a0 * w1, j2 + a0 * w2,
+        j3 + a1 * w0, j4 + a1 * w1, j5 + a1 * w2,
+        j6 + a2 * w0, j7 + a2 * w1, j8 + a2 * w2,
+    )  # fmt: skip
+
+
+def _as_slice(index: NDArray[np.intp]) -> slice | NDArray[np.intp]:
+    """``index`` as the slice it is when its entries are consecutive, else itself."""
+    i = np.asarray(index)
+    if i.size and np.array_equal(i, np.arange(i[0], i[0] + i.size)):
+        return slice(int(i[0]), int(i[0]) + i.size)
+    return i
 
 
 # ---------------------------------------------------------------------------------------
@@ -620,6 +697,9 @@ class WholeBodyIK:
         self._sl, self._sr = robot.sole_site_ids
         self._base = robot.base_body_id
         self._qa = robot.base_qpos_adr
+        self._quat = np.empty(4)
+        # the leg joints' qpos: a slice when they are consecutive (a cheaper assignment)
+        self._leg_qpos = _as_slice(robot.qpos_adr)
         self._lo = robot.joint_range[:, 0] - self.limit_tolerance
         self._hi = robot.joint_range[:, 1] + self.limit_tolerance
         self.qpos = robot.nominal_qpos.copy()
@@ -629,7 +709,8 @@ class WholeBodyIK:
         self._last_com: NDArray[np.float64] | None
         self._offsets: list[NDArray[np.float64]]  # base position - CoM target
         self._joints: list[NDArray[np.float64]]  # leg joints (Newton's extrapolation)
-        self._Jinv: NDArray[np.float64] | None  # Broyden inverse Jacobian of the fast path
+        # Broyden's inverse Jacobian of the fast path, 3x3 row-major
+        self._Jinv: tuple[float, ...] | None
         self.reset()
 
     # -- state -------------------------------------------------------------------------
@@ -731,7 +812,7 @@ class WholeBodyIK:
         self._offsets.append(off)
         if len(self._offsets) > 2:
             del self._offsets[0]
-        self._joints.append(self.qpos[self.robot.qpos_adr])
+        self._joints.append(self.qpos[self._leg_qpos].copy())
         if len(self._joints) > 2:
             del self._joints[0]
         self._last_com = tg.com
@@ -793,33 +874,38 @@ class WholeBodyIK:
         pre_l = fast.prepare(0, Rb, tg.left_position, tg.left_rotation)
         pre_r = fast.prepare(1, Rb, tg.right_position, tg.right_rotation)
         a = self._qa
-        quat = np.empty(4)
+        quat = self._quat
         mujoco.mju_mat2Quat(quat, Rb.reshape(-1))
-        p = self._predict_base(tg)  # may run forward kinematics on self.data
+        # may run forward kinematics on self.data
+        p0, p1, p2 = self._predict_base(tg).tolist()
         q = d.qpos
         q[:] = self.qpos
         q[a + 3 : a + 7] = quat
-        adr = self.robot.qpos_adr
+        adr = self._leg_qpos
         mass, total_mass = self._mass, self._total_mass
+        t0, t1, t2 = tg.com.tolist()
+        leg = fast.leg_prepared
+        # the iteration in Python floats: NumPy's calls on 3-vectors cost more than the math
         Jinv = self._Jinv
-        f_old = p_old = None
+        old: tuple[float, float, float, float, float, float] | None = None
         res = math.nan
         for it in range(self.max_iterations + 1):
-            ql = fast.leg_prepared(pre_l, p[0], p[1], p[2])
-            qr = fast.leg_prepared(pre_r, p[0], p[1], p[2])
+            ql = leg(pre_l, p0, p1, p2)
+            qr = leg(pre_r, p0, p1, p2)
             if ql is None or qr is None:
                 return f"{'left' if ql is None else 'right'} sole out of the leg's reach", res
-            q[a : a + 3] = p
+            q[a : a + 3] = (p0, p1, p2)
             q[adr] = ql + qr
             mujoco.mj_kinematics(m, d)
-            f = mass @ d.xipos / total_mass - tg.com
-            res = float(np.max(np.abs(f)))
+            c0, c1, c2 = (mass @ d.xipos).tolist()
+            f0, f1, f2 = c0 / total_mass - t0, c1 / total_mass - t1, c2 / total_mass - t2
+            res = max(abs(f0), abs(f1), abs(f2))
             if res < self.tol:
                 # safety net: the closed form must have put both soles on target
                 xs = d.site_xpos
                 err = max(
-                    np.abs(xs[self._sl] - tg.left_position).max(),
-                    np.abs(xs[self._sr] - tg.right_position).max(),
+                    max(map(abs, map(float.__sub__, xs[self._sl].tolist(), tg.left_position))),
+                    max(map(abs, map(float.__sub__, xs[self._sr].tolist(), tg.right_position))),
                 )
                 if not err < 1e-9:
                     return f"the closed form missed a sole target by {err:.3g} m", res
@@ -829,18 +915,17 @@ class WholeBodyIK:
             if it == self.max_iterations:
                 break
             if Jinv is None:
-                Jinv = self._fast_jacobian_inverse(fast, pre_l, pre_r, p)
-                if Jinv is None:
+                inverse = self._fast_jacobian_inverse(fast, pre_l, pre_r, np.array((p0, p1, p2)))
+                if inverse is None:
                     return "no CoM Jacobian about the predicted base", res
-            elif f_old is not None and p_old is not None:
-                s = p - p_old
-                y = f - f_old
-                Jy = Jinv @ y
-                den = s @ Jy
-                if abs(den) > 1e-300:
-                    Jinv = Jinv + np.outer(s - Jy, s @ Jinv) / den
-            p_old, f_old = p, f
-            p = p - Jinv @ f
+                Jinv = tuple(inverse.ravel().tolist())
+            elif old is not None:
+                Jinv = _broyden_update(Jinv, (p0, p1, p2), (f0, f1, f2), old)
+            old = (p0, p1, p2, f0, f1, f2)
+            j0, j1, j2, j3, j4, j5, j6, j7, j8 = Jinv
+            p0 -= j0 * f0 + j1 * f1 + j2 * f2
+            p1 -= j3 * f0 + j4 * f1 + j5 * f2
+            p2 -= j6 * f0 + j7 * f1 + j8 * f2
         return (
             f"the CoM did not converge in {self.max_iterations} iterations (tol {self.tol:g})",
             res,
@@ -878,10 +963,10 @@ class WholeBodyIK:
             return None
 
     def _check_limits(self, t: float, tg: FrameTargets, residual: float) -> None:
-        qj = self.qpos[self.robot.qpos_adr]
-        bad = (qj < self._lo) | (qj > self._hi)
-        if bad.any():
-            k = int(np.argmax(bad))
+        qj = self.qpos[self._leg_qpos]  # a view when the legs' qpos are consecutive
+        if (qj < self._lo).any() or (qj > self._hi).any():
+            k = int(np.argmax((qj < self._lo) | (qj > self._hi)))
+            value = float(qj[k])  # before reset() overwrites the solution
             lo, hi = self.robot.joint_range[k]
             name = self.robot.joint_names[k]
             self.reset()
@@ -889,7 +974,7 @@ class WholeBodyIK:
                 t,
                 tg.describe(),
                 residual,
-                f"joint {name} = {qj[k]:.4f} rad is outside its range [{lo:.4f}, {hi:.4f}] rad",
+                f"joint {name} = {value:.4f} rad is outside its range [{lo:.4f}, {hi:.4f}] rad",
             )
 
     # -- a batch of frames ---------------------------------------------------------------

@@ -31,12 +31,15 @@ with :math:`(\\alpha_k, \\beta_k, \\gamma_k)` = ``(body_roll, body_pitch, body_y
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.frames import Frames
-from harmonic_gait.gait.pose import rotation_rpy_batch
+from harmonic_gait.gait.pose import rotation_rpy, rotation_rpy_batch
 
 
 def _rz_batch(yaw: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -126,6 +129,48 @@ def body_rotation_from(
     return nd_rotation(heading) @ extra @ rb0
 
 
+def body_rotation_of_frame(
+    heading: float,
+    nd_origin: Sequence[float],
+    com: Sequence[float],
+    body_angles: Sequence[float],
+    k_h: float,
+    out: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """:func:`body_rotation_from` of one frame, in Python floats: the per-tick path of the
+    online generator (docs/method.md §5, §10), where the batch function's NumPy calls on
+    arrays of one frame cost some 0.1 ms. The same arguments as scalars and 3-tuples
+    (world frame, [rad], [m]); writes into ``out`` (3, 3) when given.
+
+    With :math:`R_{nd} R_z(\\gamma_k) = R_z(\\psi + \\gamma_k)`, :math:`R_b` is the roll-pitch-yaw
+    rotation of :math:`(\\alpha_k, \\beta_k, \\psi + \\gamma_k)` times :math:`R'_b`, whose
+    second and third columns are :math:`(0, z_z, -z_y)` and :math:`(0, z_y, z_z)`.
+
+    Raises:
+        ConfigError: the CoM is not above the ground (as :func:`initial_body_rotation`).
+    """
+    k = check_k_h(k_h)
+    c, s = math.cos(heading), math.sin(heading)
+    dx, dy, dz = com[0] - nd_origin[0], com[1] - nd_origin[1], com[2] - nd_origin[2]
+    ry = k * (-s * dx + c * dy)
+    norm = math.hypot(ry, dz)
+    if not (norm > 0.0 and dz > 0.0):
+        raise ConfigError(
+            "<library call>", "com_z", float(com[2]), "the CoM must be above the ground (> 0)"
+        )
+    zy, zz = ry / norm, dz / norm
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = (
+        rotation_rpy(body_angles[0], body_angles[1], body_angles[2] + heading).ravel().tolist()
+    )
+    rb = np.empty((3, 3)) if out is None else out
+    rb[...] = (
+        (e0, zz * e1 - zy * e2, zy * e1 + zz * e2),
+        (e3, zz * e4 - zy * e5, zy * e4 + zz * e5),
+        (e6, zz * e7 - zy * e8, zy * e7 + zz * e8),
+    )
+    return rb
+
+
 def body_rotation(frames: Frames, k_h: float) -> NDArray[np.float64]:
     """Body orientation :math:`R_b` of every frame, world frame, shape (n, 3, 3) (docs/method.md §5).
 
@@ -140,6 +185,7 @@ def body_rotation(frames: Frames, k_h: float) -> NDArray[np.float64]:
 __all__ = [
     "body_rotation",
     "body_rotation_from",
+    "body_rotation_of_frame",
     "check_k_h",
     "initial_body_rotation",
     "nd_rotation",

@@ -120,15 +120,21 @@ def com_shift(
     """The bounded CoM shift :math:`\\Delta c` that moves the cart-table ZMP by
     ``correction`` (n, 2) [m], sampled every ``dt`` [s] (module docstring), and its
     acceleration :math:`\\omega_0^2 (\\Delta c - e)`; ``omega`` = :math:`\\omega_0` [1/s]."""
-    from scipy.signal import fftconvolve
+    # scipy.fft, not scipy.signal.fftconvolve (the same transforms): importing
+    # scipy.signal takes most of a second, in the stream's start and in its filter worker
+    import scipy.fft
 
     n = correction.shape[0]
     lags = dt * np.arange(-(n - 1), n)
     kernel = 0.5 * omega * dt * np.exp(-omega * np.abs(lags))
-    # the kernel spans every lag of the walk; by FFT, O(n log n) for a long walk
-    shift = np.stack(
-        [fftconvolve(correction[:, j], kernel, mode="same") for j in range(2)], axis=1
+    # the kernel spans every lag of the walk; by FFT, O(n log n) for a long walk: the full
+    # convolution has 3n - 2 samples, and the n centred on the walk's are its "same" part
+    size = scipy.fft.next_fast_len(3 * n - 2, True)
+    spectrum = scipy.fft.rfft(kernel, size)
+    full = scipy.fft.irfft(
+        scipy.fft.rfft(correction, size, axis=0) * spectrum[:, None], size, axis=0
     )
+    shift = np.ascontiguousarray(full[n - 1 : 2 * n - 1])
     return shift, omega**2 * (shift - correction)
 
 
