@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -299,3 +300,39 @@ def test_the_stream_command_sends_the_filtered_com(capsys) -> None:
     expected = table[np.rint(t * 100.0).astype(int), :2]
     np.testing.assert_allclose(com - plain, expected, rtol=0, atol=1e-12)  # float64 on the wire
     assert np.abs(expected).max() > 1e-5  # 20 µm by 2 s: the start leaves rest slowly
+
+
+def test_a_stream_on_command_port_0_names_the_port_it_bound_and_answers_there() -> None:
+    """``--command-port 0`` (any free port): the stream's first line names the port the
+    system gave it, not 0, and ``hgait command`` on that port reaches the stream (two
+    ``stop``: the first lets the walk finish, the second ends it now). As a user runs it:
+    both in processes of their own."""
+    cli = [sys.executable, "-m", "harmonic_gait.cli"]
+    argv = ["stream", "--to", "127.0.0.1:9", "--rate", "100", "--duration", "600"]
+    proc = subprocess.Popen(
+        [*cli, *argv, "--command-port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # waits for the line (or the end of the process)
+        found = re.search(r"; commands on UDP (\d+)", first)
+        assert found is not None and int(found.group(1)) > 0, first
+        address = f"127.0.0.1:{found.group(1)}"
+        replies = []
+        for _ in range(2):
+            done = subprocess.run(
+                [*cli, "command", address, "stop"], capture_output=True, text=True, timeout=120
+            )
+            assert (done.returncode, done.stderr) == (0, ""), done
+            replies.append(done.stdout)
+        assert replies[0].startswith("ok stop when the source finishes")
+        assert replies[1].startswith("ok stop after seq ")
+        assert proc.wait(timeout=120) == 0
+        assert "stop_reason=stop_command" in proc.stdout.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -228,7 +228,7 @@ SENSOR_PORT = 9872
 def run_stream(args: argparse.Namespace) -> int:
     from harmonic_gait.realtime.compliance import FeedforwardSource
     from harmonic_gait.realtime.online import JointSolver, OnlineGenerator, end_checks
-    from harmonic_gait.realtime.streaming import check_port, check_rate, check_seconds, stream
+    from harmonic_gait.realtime.streaming import Streamer, check_port, check_rate, check_seconds
 
     host, port = parse_host_port(args.to, "--to")
     check_rate(args.rate, source="--rate")
@@ -310,23 +310,23 @@ def run_stream(args: argparse.Namespace) -> int:
             if stabilised_source is not None
             else ""
         )
+        streamer = stack.enter_context(
+            Streamer(
+                source, host, port, args.rate, command_port=args.command_port,
+                realtime=args.realtime,
+            )
+        )  # fmt: skip
+        # the command port bound: the one asked for, or the system's pick for 0
+        command_address = streamer.command_address
         print(
             f"streaming '{gait.gait.name}' at {args.rate:g} Hz to {host}:{port}"
             f"{' with joints' if args.joints else ''}"
             f"{' and the compliance feedforward' if feedforward else ''}; "
-            f"commands on UDP {args.command_port}"
+            f"commands on UDP {command_address[1] if command_address else args.command_port}"
             f"{sensors}",
             flush=True,
         )
-        stats = stream(
-            source,
-            host,
-            port,
-            args.rate,
-            command_port=args.command_port,
-            duration=args.duration,
-            realtime=args.realtime,
-        )
+        stats = streamer.run(duration=args.duration)
         # what the library filtered, read before the stack ends its worker
         filtered = shifts.summary() if shifts is not None and refilter else None
     print(stats.summary())
