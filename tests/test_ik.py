@@ -992,24 +992,109 @@ def test_a_legs_per_frame_constants_are_the_rotations_and_points_of_the_closed_f
     """``AnalyticLegs.prepare`` (Python floats) against its docstring's formulas in NumPy,
     on random base and sole attitudes: :math:`R_7 = R^*_{sole} R_{s0}^T`, the ankle
     :math:`a = p^*_{sole} + R_7 (a_0 - s_0)`, :math:`c_0 = R_7^T (R_{base} h - a)` and
-    :math:`R_{base}^T R_7`; the leg's lengths and joint signs as the geometry has them."""
+    :math:`R_{base}^T R_7`; the leg's lengths and joint signs as the geometry has them.
+    On the laboratory biped's legs and on legs of a made-up geometry whose sole frame is
+    turned against the base and whose ankle is off the sole centre in all three axes (the
+    lab biped's are neither, so a term of those would pass unseen there)."""
     from scipy.spatial.transform import Rotation
 
-    fast = WholeBodyIK(lab).analytic
+    from harmonic_gait.robot.ik import AnalyticLegs, _LegGeometry
+
     rng = np.random.default_rng(7)
-    for i in (0, 1):
-        g = fast.legs[i]
-        for _ in range(20):
-            base, sole = Rotation.random(2, random_state=rng).as_matrix()
-            p = rng.normal(size=3)
-            T, c0, rb7, A, B, signs = fast.prepare(i, base, p, sole)
-            R7 = sole @ g.R_s0.T
-            ankle = p + R7 @ g.ankle_from_sole
-            np.testing.assert_allclose(np.reshape(T, (3, 3)), R7.T, rtol=0, atol=1e-14)
-            np.testing.assert_allclose(c0, R7.T @ (base @ g.hip - ankle), rtol=0, atol=1e-14)
-            np.testing.assert_allclose(np.reshape(rb7, (3, 3)), base.T @ R7, rtol=0, atol=1e-14)
-            assert (A, B, signs) == (g.A, g.B, tuple(g.signs))
-            assert all(type(x) is float for x in (*T, *c0, *rb7, *signs))
+    lab_legs = WholeBodyIK(lab).analytic
+    made_up = AnalyticLegs(
+        lab,
+        tuple(
+            _LegGeometry(
+                hip=rng.normal(size=3),
+                thigh=0.4,
+                shank=0.35,
+                ankle_from_sole=rng.normal(size=3),
+                sole_rotation0=Rotation.random(random_state=rng).as_matrix(),
+                signs=np.array([1.0, -1.0, 1.0, 1.0, -1.0, 1.0]),
+            )
+            for _ in range(2)
+        ),
+    )
+    for fast in (lab_legs, made_up):
+        for i in (0, 1):
+            g = fast.legs[i]
+            for _ in range(20):
+                base, sole = Rotation.random(2, random_state=rng).as_matrix()
+                p = rng.normal(size=3)
+                T, c0, rb7, A, B, signs = fast.prepare(i, base, p, sole)
+                R7 = sole @ g.R_s0.T
+                ankle = p + R7 @ g.ankle_from_sole
+                np.testing.assert_allclose(np.reshape(T, (3, 3)), R7.T, rtol=0, atol=1e-14)
+                expected_c0 = R7.T @ (base @ g.hip - ankle)
+                np.testing.assert_allclose(c0, expected_c0, rtol=0, atol=1e-13)
+                np.testing.assert_allclose(
+                    np.reshape(rb7, (3, 3)), base.T @ R7, rtol=0, atol=1e-14
+                )
+                assert (A, B, signs) == (g.A, g.B, tuple(g.signs))
+                assert all(type(x) is float for x in (*T, *c0, *rb7, *signs))
+
+
+def test_consecutive_indices_become_the_slice_they_are():
+    """The leg joints' ``qpos`` addresses as a slice when they are consecutive (a view,
+    the cheaper assignment), else as they are; the slice covers exactly them."""
+    from harmonic_gait.robot.ik import _as_slice
+
+    assert _as_slice(np.arange(7, 19)) == slice(7, 19)
+    assert _as_slice(np.array([3])) == slice(3, 4)
+    for index in ([7, 8, 10], [8, 7], [0, 2, 4]):
+        got = _as_slice(np.array(index))
+        assert isinstance(got, np.ndarray) and got.tolist() == index
+    assert isinstance(_as_slice(np.array([], dtype=np.intp)), np.ndarray)
+    q = np.arange(30.0)
+    np.testing.assert_array_equal(q[_as_slice(np.arange(7, 19))], q[np.arange(7, 19)])
+
+
+def test_the_fast_paths_com_is_on_target_in_every_coordinate(lab, frames):
+    """Every frame the closed form solves puts the robot's CoM, by MuJoCo's own forward
+    kinematics (``subtree_com``, not the solver's sum), within the tolerance of its target
+    in x, y and z, and both soles on theirs."""
+    ik = WholeBodyIK(lab, method="analytic", tol=1e-10)
+    traj = ik.solve_frames(frames, K_H)
+    targets = ik.targets_of(frames, K_H)
+    worst_com = worst_sole = 0.0
+    for i, tg in enumerate(targets):
+        kin = lab.forward(traj.qpos(lab, i))
+        worst_com = max(worst_com, float(np.abs(kin.com - tg.com).max()))
+        worst_sole = max(
+            worst_sole,
+            float(np.abs(kin.left_sole_position - tg.left_position).max()),
+            float(np.abs(kin.right_sole_position - tg.right_position).max()),
+        )
+    assert worst_com <= 1e-10 + 1e-13 and worst_sole < 1e-9
+
+
+def test_the_fast_path_names_the_right_sole_out_of_reach(lab):
+    """The mirror of the left case: the support (right) foot 2 m away is refused at its
+    first frame, naming the right leg."""
+    f = synthetic_frames()
+    f.support[120:, 0] += 2.0
+    with pytest.raises(UnreachablePoseError) as exc:
+        WholeBodyIK(lab, method="analytic").solve_frames(f, K_H)
+    assert exc.value.time == pytest.approx(f.t[120])
+    assert str(exc.value).endswith(": analytic legs: right sole out of the leg's reach")
+
+
+def test_a_closed_form_that_misses_a_sole_is_caught_and_newton_decides(lab, frames):
+    """The fast path's safety net: a closed form whose angles are 1e-6 rad off (a bug
+    this test plants) puts a sole micrometres off its target; ``method="analytic"``
+    refuses the frame saying so, and ``"auto"`` falls back to Newton, which solves it."""
+    ik = WholeBodyIK(lab, method="analytic")
+    exact = ik.analytic.leg_prepared
+    ik.analytic.leg_prepared = lambda pre, px, py, pz: [  # type: ignore[method-assign]
+        x + 1e-6 for x in exact(pre, px, py, pz)
+    ]
+    one = frames.slice(frames.t < 0.03)
+    with pytest.raises(UnreachablePoseError, match="the closed form missed a sole target"):
+        ik.solve_frames(one, K_H)
+    auto = WholeBodyIK(lab)
+    auto.analytic.leg_prepared = ik.analytic.leg_prepared  # type: ignore[method-assign]
+    assert set(auto.solve_frames(one, K_H).method) == {"newton"}
 
 
 def test_broydens_update_meets_the_secant_equation_and_keeps_a_vanishing_step():
@@ -1036,3 +1121,35 @@ def test_broydens_update_meets_the_secant_equation_and_keeps_a_vanishing_step():
         _broyden_update(same, (1.0, 2.0, 3.0), (0.5, 0.5, 0.5), (1.0, 2.0, 3.0, 0.0, 0.0, 0.0))
         == same
     )
+
+
+def test_the_newton_residuals_rotation_error_is_vex_and_trace_of_the_product():
+    """The per-iteration rotation error in Python floats against NumPy: vex and trace of
+    :math:`E = R^* R^T` for random rotations; a rotation by 0.3 rad about z against none
+    gives :math:`(0, 0, \\sin 0.3)` and the trace :math:`1 + 2 \\cos 0.3`."""
+    from scipy.spatial.transform import Rotation
+
+    from harmonic_gait.robot.ik import _rotation_error, _vex_skew
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        target, actual = Rotation.random(2, random_state=rng).as_matrix()
+        E = target @ actual.T
+        *vex, trace = _rotation_error(target, actual)
+        np.testing.assert_allclose(vex, _vex_skew(E[None])[0], rtol=0, atol=1e-15)
+        assert trace == pytest.approx(np.trace(E), abs=1e-15)
+    turned = Rotation.from_rotvec([0.0, 0.0, 0.3]).as_matrix()
+    *vex, trace = _rotation_error(turned, np.eye(3))
+    np.testing.assert_allclose(vex, [0.0, 0.0, math.sin(0.3)], atol=1e-15)
+    assert trace == pytest.approx(1.0 + 2.0 * math.cos(0.3), abs=1e-15)
+
+
+def test_the_largest_error_is_nan_when_any_error_is_nan():
+    """A NaN anywhere among the errors makes their largest magnitude NaN, so no frame
+    with one is taken as converged (Python's ``max`` alone would skip a NaN that is not
+    first); otherwise it is the largest absolute value."""
+    from harmonic_gait.robot.ik import _max_abs
+
+    assert _max_abs((0.5, -2.0, 1.0)) == 2.0
+    for values in ((math.nan, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.nan)):
+        assert math.isnan(_max_abs(values))

@@ -46,6 +46,7 @@ import json
 import logging
 import math
 import time as _time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -81,6 +82,34 @@ def _vex_skew(E: NDArray[np.float64]) -> NDArray[np.float64]:
         [E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0], E[..., 1, 0] - E[..., 0, 1]],
         axis=-1,
     )
+
+
+def _max_abs(values: Sequence[float]) -> float:
+    """The largest magnitude of ``values``, NaN when one is NaN (as ``np.max`` gives it;
+    Python's ``max`` would pass over a NaN that is not first)."""
+    return math.nan if math.isnan(sum(values)) else max(map(abs, values))
+
+
+def _rotation_error(
+    target: NDArray[np.float64], actual: NDArray[np.float64]
+) -> tuple[float, float, float, float]:
+    """:math:`\\operatorname{vex}(E)` and :math:`\\operatorname{tr} E` of
+    :math:`E = R^* R^T`, ``target`` :math:`R^*` and ``actual`` :math:`R` (3, 3) (or nine
+    row-major values), in Python floats: the per-iteration path of the Newton solver."""
+    t0, t1, t2, t3, t4, t5, t6, t7, t8 = target.ravel().tolist()
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = actual.ravel().tolist()
+    e01 = t0 * c3 + t1 * c4 + t2 * c5
+    e02 = t0 * c6 + t1 * c7 + t2 * c8
+    e10 = t3 * c0 + t4 * c1 + t5 * c2
+    e12 = t3 * c6 + t4 * c7 + t5 * c8
+    e20 = t6 * c0 + t7 * c1 + t8 * c2
+    e21 = t6 * c3 + t7 * c4 + t8 * c5
+    trace = (
+        (t0 * c0 + t1 * c1 + t2 * c2)
+        + (t3 * c3 + t4 * c4 + t5 * c5)
+        + (t6 * c6 + t7 * c7 + t8 * c8)
+    )
+    return 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01), trace
 
 
 def rotation_angle(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -690,8 +719,6 @@ class WholeBodyIK:
         self._J = np.zeros((18, 18))
         self._e = np.zeros(18)
         self._dq = np.zeros(nv)
-        self._Rt = np.zeros((3, 3, 3))
-        self._Rc = np.zeros((3, 3, 3))
         self._mass = m.body_mass.copy()
         self._total_mass = float(self._mass.sum())
         self._sl, self._sr = robot.sole_site_ids
@@ -742,29 +769,27 @@ class WholeBodyIK:
         return self._J.copy()
 
     def _evaluate(self, tg: FrameTargets) -> float:
-        m, d, e = self.model, self.data, self._e
+        m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         sl, sr = self._sl, self._sr
-        xpos = d.site_xpos
-        e[0:3] = tg.left_position - xpos[sl]
-        e[6:9] = tg.right_position - xpos[sr]
-        e[12:15] = tg.com - d.subtree_com[0]
-        Rc = self._Rc
-        Rc[0] = d.site_xmat[sl].reshape(3, 3)
-        Rc[1] = d.site_xmat[sr].reshape(3, 3)
-        Rc[2] = d.xmat[self._base].reshape(3, 3)
-        Rt = self._Rt
-        Rt[0] = tg.left_rotation
-        Rt[1] = tg.right_rotation
-        Rt[2] = tg.body_rotation
-        E = Rt @ Rc.transpose(0, 2, 1)
-        w = _vex_skew(E)
-        e[3:6] = w[0]
-        e[9:12] = w[1]
-        e[15:18] = w[2]
-        self._trace_ok = bool(np.all(np.trace(E, axis1=1, axis2=2) > 1.0))
-        return float(np.max(np.abs(e)))
+        xpos, xmat = d.site_xpos, d.site_xmat
+        # in Python floats (NumPy's calls on 3-vectors and 3x3 matrices cost more than the
+        # math): the position errors and vex(R* R^T) of each rotation
+        lx, ly, lz, l_tr = _rotation_error(tg.left_rotation, xmat[sl])
+        rx, ry, rz, r_tr = _rotation_error(tg.right_rotation, xmat[sr])
+        bx, by, bz, b_tr = _rotation_error(tg.body_rotation, d.xmat[self._base])
+        e = [
+            *map(float.__sub__, tg.left_position.tolist(), xpos[sl].tolist()),
+            lx, ly, lz,
+            *map(float.__sub__, tg.right_position.tolist(), xpos[sr].tolist()),
+            rx, ry, rz,
+            *map(float.__sub__, tg.com.tolist(), d.subtree_com[0].tolist()),
+            bx, by, bz,
+        ]  # fmt: skip
+        self._e[:] = e
+        self._trace_ok = l_tr > 1.0 and r_tr > 1.0 and b_tr > 1.0
+        return _max_abs(e)
 
     def _fill_jacobian(self) -> None:
         m, d, J, jp, jr, cols = self.model, self.data, self._J, self._jp, self._jr, self.columns
@@ -899,7 +924,7 @@ class WholeBodyIK:
             mujoco.mj_kinematics(m, d)
             c0, c1, c2 = (mass @ d.xipos).tolist()
             f0, f1, f2 = c0 / total_mass - t0, c1 / total_mass - t1, c2 / total_mass - t2
-            res = max(abs(f0), abs(f1), abs(f2))
+            res = _max_abs((f0, f1, f2))
             if res < self.tol:
                 # safety net: the closed form must have put both soles on target
                 xs = d.site_xpos
