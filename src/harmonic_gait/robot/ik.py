@@ -90,26 +90,29 @@ def _max_abs(values: Sequence[float]) -> float:
     return math.nan if math.isnan(sum(values)) else max(map(abs, values))
 
 
+def _times_transpose(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
+    """:math:`A B^T` of two 3x3 matrices given as nine row-major floats, the same: the
+    per-frame 3x3 product in Python floats (:meth:`AnalyticLegs.prepare`,
+    :func:`_rotation_error`), where NumPy's call on 3x3 arrays costs more than the math."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (
+        a0 * b0 + a1 * b1 + a2 * b2, a0 * b3 + a1 * b4 + a2 * b5, a0 * b6 + a1 * b7 + a2 * b8,
+        a3 * b0 + a4 * b1 + a5 * b2, a3 * b3 + a4 * b4 + a5 * b5, a3 * b6 + a4 * b7 + a5 * b8,
+        a6 * b0 + a7 * b1 + a8 * b2, a6 * b3 + a7 * b4 + a8 * b5, a6 * b6 + a7 * b7 + a8 * b8,
+    )  # fmt: skip
+
+
 def _rotation_error(
     target: NDArray[np.float64], actual: NDArray[np.float64]
 ) -> tuple[float, float, float, float]:
     """:math:`\\operatorname{vex}(E)` and :math:`\\operatorname{tr} E` of
-    :math:`E = R^* R^T`, ``target`` :math:`R^*` and ``actual`` :math:`R` (3, 3) (or nine
-    row-major values), in Python floats: the per-iteration path of the Newton solver."""
-    t0, t1, t2, t3, t4, t5, t6, t7, t8 = target.ravel().tolist()
-    c0, c1, c2, c3, c4, c5, c6, c7, c8 = actual.ravel().tolist()
-    e01 = t0 * c3 + t1 * c4 + t2 * c5
-    e02 = t0 * c6 + t1 * c7 + t2 * c8
-    e10 = t3 * c0 + t4 * c1 + t5 * c2
-    e12 = t3 * c6 + t4 * c7 + t5 * c8
-    e20 = t6 * c0 + t7 * c1 + t8 * c2
-    e21 = t6 * c3 + t7 * c4 + t8 * c5
-    trace = (
-        (t0 * c0 + t1 * c1 + t2 * c2)
-        + (t3 * c3 + t4 * c4 + t5 * c5)
-        + (t6 * c6 + t7 * c7 + t8 * c8)
+    :math:`E = R^* R^T`, ``target`` :math:`R^*` and ``actual`` :math:`R` (3, 3), in Python
+    floats: the per-iteration path of the Newton solver."""
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = _times_transpose(
+        target.ravel().tolist(), actual.ravel().tolist()
     )
-    return 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01), trace
+    return 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01), e00 + e11 + e22
 
 
 def rotation_angle(Ra: NDArray[np.float64], Rb: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -527,19 +530,11 @@ class AnalyticLegs:
         :math:`c_0 = R_7^T (R_{base} h - a)` and :math:`R_{base}^T R_7`.
         """
         g = self.legs[i]
-        s0, s1, s2, s3, s4, s5, s6, s7, s8 = sole_rotation.ravel().tolist()
         b0, b1, b2, b3, b4, b5, b6, b7, b8 = base_rotation.ravel().tolist()
-        z0, z1, z2, z3, z4, z5, z6, z7, z8 = g.R_s0_f
-        # R7 = S Z^T (row-major r..)
-        r0 = s0 * z0 + s1 * z1 + s2 * z2
-        r1 = s0 * z3 + s1 * z4 + s2 * z5
-        r2 = s0 * z6 + s1 * z7 + s2 * z8
-        r3 = s3 * z0 + s4 * z1 + s5 * z2
-        r4 = s3 * z3 + s4 * z4 + s5 * z5
-        r5 = s3 * z6 + s4 * z7 + s5 * z8
-        r6 = s6 * z0 + s7 * z1 + s8 * z2
-        r7 = s6 * z3 + s7 * z4 + s8 * z5
-        r8 = s6 * z6 + s7 * z7 + s8 * z8
+        # R7 = S Z^T, row-major r0..r8
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = _times_transpose(
+            sole_rotation.ravel().tolist(), g.R_s0_f
+        )
         px, py, pz = sole_position.tolist()
         ax, ay, az = g.ankle_from_sole_f
         hx, hy, hz = g.hip_f
