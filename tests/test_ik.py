@@ -1153,3 +1153,33 @@ def test_the_largest_error_is_nan_when_any_error_is_nan():
     assert _max_abs((0.5, -2.0, 1.0)) == 2.0
     for values in ((math.nan, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.nan)):
         assert math.isnan(_max_abs(values))
+
+
+def test_a_newton_residual_flags_a_rotation_error_past_ninety_degrees(lab):
+    """vex of :math:`R^* R^T` is zero for a half turn as for no turn, so the residual also
+    checks each rotation's trace: at a state whose soles and body are exactly on their
+    targets it is fine; with one target turned by 80 degrees (trace 1.35) still fine, and
+    with any one of the three turned by a half turn (zero vex, trace -1) not."""
+    from scipy.spatial.transform import Rotation
+
+    ik = WholeBodyIK(lab, method="newton")
+    q = lab.nominal_qpos.copy()
+    kin = lab.forward(q)
+    exact = FrameTargets(
+        left_position=kin.left_sole_position,
+        left_rotation=kin.left_sole_rotation,
+        right_position=kin.right_sole_position,
+        right_rotation=kin.right_sole_rotation,
+        com=kin.com,
+        body_rotation=kin.base_rotation,
+    )
+    np.testing.assert_allclose(ik.residual(q, exact), 0.0, atol=1e-12)
+    assert ik._trace_ok
+    for name in ("left_rotation", "right_rotation", "body_rotation"):
+        for angle, fine in ((np.radians(80.0), True), (np.pi, False)):
+            turn = Rotation.from_rotvec([angle, 0.0, 0.0]).as_matrix()
+            turned = dataclasses.replace(exact, **{name: getattr(exact, name) @ turn})
+            e = ik.residual(q, turned)
+            assert ik._trace_ok is fine, (name, angle)
+            if not fine:  # the half turn is invisible to vex
+                np.testing.assert_allclose(e, 0.0, atol=1e-12)
