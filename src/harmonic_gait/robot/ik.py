@@ -91,9 +91,10 @@ def _max_abs(values: Sequence[float]) -> float:
 
 
 def _times_transpose(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
-    """:math:`A B^T` of two 3x3 matrices given as nine row-major floats, the same: the
-    per-frame 3x3 product in Python floats (:meth:`AnalyticLegs.prepare`,
-    :func:`_rotation_error`), where NumPy's call on 3x3 arrays costs more than the math."""
+    """:math:`A B^T` of two 3x3 matrices, each given and the product returned as nine
+    row-major floats: the per-frame 3x3 product in Python floats
+    (:meth:`AnalyticLegs.prepare`, :func:`_rotation_error`), where NumPy's call on 3x3
+    arrays costs more than the math."""
     a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
     b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
     return (
