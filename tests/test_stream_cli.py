@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import re
 import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -302,37 +304,81 @@ def test_the_stream_command_sends_the_filtered_com(capsys) -> None:
     assert np.abs(expected).max() > 1e-5  # 20 µm by 2 s: the start leaves rest slowly
 
 
+CLI = [sys.executable, "-m", "harmonic_gait.cli"]
+"""``hgait`` as a user runs it, in a process of its own."""
+
+
+@contextlib.contextmanager
+def _bound_port(argv: list[str], first_line: str) -> Iterator[tuple[subprocess.Popen[str], int]]:
+    """``hgait ARGV`` in a process of its own, and the port its first line names (the
+    regular expression ``first_line``, the port its one group); killed on the way out if
+    it still runs. Reading the line waits for it (or for the end of the process)."""
+    proc = subprocess.Popen(
+        [*CLI, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        found = re.fullmatch(first_line, first.rstrip("\n"))
+        assert found is not None and int(found.group(1)) > 0, first
+        yield proc, int(found.group(1))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def test_a_stream_on_command_port_0_names_the_port_it_bound_and_answers_there() -> None:
     """``--command-port 0`` (any free port): the stream's first line names the port the
     system gave it, not 0, and ``hgait command`` on that port reaches the stream (two
     ``stop``: the first lets the walk finish, the second ends it now). As a user runs it:
     both in processes of their own."""
-    cli = [sys.executable, "-m", "harmonic_gait.cli"]
     argv = ["stream", "--to", "127.0.0.1:9", "--rate", "100", "--duration", "600"]
-    proc = subprocess.Popen(
-        [*cli, *argv, "--command-port", "0"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline()  # waits for the line (or the end of the process)
-        found = re.search(r"; commands on UDP (\d+)", first)
-        assert found is not None and int(found.group(1)) > 0, first
-        address = f"127.0.0.1:{found.group(1)}"
+    with _bound_port([*argv, "--command-port", "0"], r".*; commands on UDP (\d+)") as (
+        proc,
+        port,
+    ):
         replies = []
         for _ in range(2):
             done = subprocess.run(
-                [*cli, "command", address, "stop"], capture_output=True, text=True, timeout=120
+                [*CLI, "command", f"127.0.0.1:{port}", "stop"],
+                capture_output=True,
+                text=True,
+                timeout=120,
             )
             assert (done.returncode, done.stderr) == (0, ""), done
             replies.append(done.stdout)
         assert replies[0].startswith("ok stop when the source finishes")
         assert replies[1].startswith("ok stop after seq ")
         assert proc.wait(timeout=120) == 0
-        assert "stop_reason=stop_command" in proc.stdout.read()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        assert proc.stdout is not None and "stop_reason=stop_command" in proc.stdout.read()
+
+
+def test_a_listener_on_port_0_names_the_port_it_bound_and_counts_what_arrives_there() -> None:
+    """``hgait listen --port 0``, as a user runs it: its first line names the port the
+    system gave it; five frames sent there (and one datagram that is no frame) are what
+    its final line counts, once Ctrl-C has ended it."""
+    import signal
+
+    from harmonic_gait.realtime.protocol import encode_frame
+
+    with _bound_port(["listen", "--port", "0"], r"listening on UDP 127\.0\.0\.1:(\d+)") as (
+        proc,
+        port,
+    ):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for seq in range(5):
+                s.sendto(encode_frame(seq, 0.01 * seq, 0, 1, np.zeros(11)), ("127.0.0.1", port))
+            s.sendto(b"not a frame", ("127.0.0.1", port))
+        # the listener has them once its periodic line (every second) counts them
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 120.0
+        line = ""
+        while "received=5 bad=1" not in line:
+            assert time.monotonic() < deadline, f"the listener never counted them: {line!r}"
+            line = proc.stdout.readline()
+            assert line, "the listener ended early"
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stdout.read()
+        assert proc.wait(timeout=60) == 1  # a bad datagram: exit 1 (docs/streaming.md §4)
+        assert "listen: final: received=5 bad=1 lost=0" in rest

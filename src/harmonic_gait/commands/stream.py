@@ -144,7 +144,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "receive, decode and check a frame stream: loss, rate, latency, jitter (docs/streaming.md)"
     )
     p = sub.add_parser("listen", help=summary, description=summary)
-    p.add_argument("--port", type=int, required=True, metavar="PORT", help="UDP port to listen on")
+    p.add_argument(
+        "--port",
+        type=int,
+        required=True,
+        metavar="PORT",
+        help="UDP port to listen on, 0: any free (the first line names it)",
+    )
     p.add_argument(
         "--host", default="127.0.0.1", metavar="HOST", help="address to bind (default: 127.0.0.1)"
     )
@@ -386,16 +392,16 @@ SENSOR_FLAGS = {"sensor_port": "--sensor-port", "sensor_host": "--sensor-host"}
 
 
 def run_listen(args: argparse.Namespace) -> int:
-    from harmonic_gait.realtime.streaming import check_port, check_seconds, listen, resolve_host
+    from harmonic_gait.realtime.streaming import Listener, check_port, check_seconds, resolve_host
 
     check_port(args.port, field="port", allow_zero=True, source="--port")
     resolve_host(args.host, source="--host")
     check_seconds("duration", args.duration, source="--duration")
     check_seconds("idle_timeout", args.idle_timeout, source="--idle-timeout")
-    with flags_named(LISTEN_FLAGS):
-        stats = listen(
-            args.port,
-            host=args.host,
+    with flags_named(LISTEN_FLAGS), Listener(args.port, host=args.host) as listener:
+        # the port bound: the one asked for, or the system's pick for 0
+        print(f"listening on UDP {args.host}:{listener.address[1]}", flush=True)
+        stats = listener.run(
             duration=args.duration,
             expect_joints=True if args.joints else None,
             idle_timeout=args.idle_timeout,
