@@ -139,3 +139,19 @@ def test_mean_yaw_is_circular_for_scalars_and_arrays():
     np.testing.assert_allclose(
         mean_yaw(np.array([0.2, 3.1]), np.array([0.4, -3.1])), [0.3, -np.pi]
     )
+
+
+def test_mean_yaw_of_two_floats_is_a_float_equal_to_the_array_path():
+    """The per-tick path (two Python floats, by ``math``) against the array path (NumPy)
+    on random pairs all round the circle, across +-pi included: the same mean to 1e-15
+    rad, as a Python float; a NumPy scalar still takes the array path."""
+    from harmonic_gait.gait.pose import mean_yaw
+
+    rng = np.random.default_rng(5)
+    a, b = rng.uniform(-np.pi, np.pi, (2, 200))
+    batch = mean_yaw(a, b)
+    for i in range(200):
+        one = mean_yaw(float(a[i]), float(b[i]))
+        assert type(one) is float
+        assert one == pytest.approx(float(batch[i]), abs=1e-15)
+    assert isinstance(mean_yaw(np.float64(0.2), 0.4), np.floating)

@@ -61,9 +61,15 @@ def mean_yaw(yaw_a: ArrayLike, yaw_b: ArrayLike) -> Any:
     """Circular mean of two yaws [rad] (scalars or arrays): the walking direction of the
     direction-of-motion frame from the two foot yaws (docs/method.md §5).
 
-    .. math:: \bar\\gamma = \\gamma_b + \tfrac12\\,\\operatorname{atan2}(\\sin(\\gamma_a -
+    .. math:: \\bar\\gamma = \\gamma_b + \\tfrac12\\,\\operatorname{atan2}(\\sin(\\gamma_a -
         \\gamma_b), \\cos(\\gamma_a - \\gamma_b))
+
+    Two Python floats (the online generator's tick) give a Python float, by ``math``:
+    NumPy's calls on scalars cost several microseconds.
     """
+    if type(yaw_a) is float and type(yaw_b) is float:
+        e = yaw_a - yaw_b
+        return yaw_b + 0.5 * math.atan2(math.sin(e), math.cos(e))
     d = np.subtract(yaw_a, yaw_b)
     return np.add(yaw_b, 0.5 * np.arctan2(np.sin(d), np.cos(d)))
 
