@@ -37,3 +37,23 @@ def test_mypy() -> None:
         timeout=600,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_no_string_holds_a_control_character_a_latex_backslash_made() -> None:
+    """Docstrings carry maths (``\\gamma``, ``\\tfrac``) in ordinary strings, where a
+    single backslash before ``a``, ``b``, ``f``, ``t`` or ``v`` is a control character
+    (``\\bar`` a backspace and ``ar``) that Python accepts without a warning: no string
+    constant of the package, the tests or the benchmarks holds one. (A tab would be
+    legitimate in data; none is used.)"""
+    import ast
+
+    found = []
+    for folder in ("src", "tests", "benchmarks"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                    # BEL, BS, TAB, VT, FF: \a \b \t \v \f (by code: not themselves here)
+                    hits = [c for c in map(chr, (7, 8, 9, 11, 12)) if c in node.value]
+                    if hits:
+                        found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {hits!r}")
+    assert not found, found
