@@ -74,18 +74,22 @@ def mean_yaw(yaw_a: ArrayLike, yaw_b: ArrayLike) -> Any:
     return np.add(yaw_b, 0.5 * np.arctan2(np.sin(d), np.cos(d)))
 
 
-def rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    """Rotation matrix ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (docs/method.md, Conventions)."""
+def rotation_rpy_values(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """:func:`rotation_rpy` as nine row-major Python floats (the per-tick path, where the
+    floats are used as they are: :func:`~harmonic_gait.robot.orientation.body_rotation_of_frame`)."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+    return (
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp, cp * sr, cp * cr,
+    )  # fmt: skip
+
+
+def rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """Rotation matrix ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (docs/method.md, Conventions)."""
+    return np.array(rotation_rpy_values(roll, pitch, yaw)).reshape(3, 3)
 
 
 def rotation_rpy_batch(

@@ -689,7 +689,7 @@ class JointSolver:
         lx, ly, _, _, _, l_yaw = left.tolist()
         rx, ry, _, _, _, r_yaw = right.tolist()
         body_rotation_of_frame(
-            float(mean_yaw(l_yaw, r_yaw)),
+            mean_yaw(l_yaw, r_yaw),  # two floats: a float
             (0.5 * (lx + rx), 0.5 * (ly + ry), 0.0),
             (float(pose[6]), float(pose[7]), float(com_z)),
             tuple(pose[8:11].tolist()),

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from harmonic_gait.exceptions import ConfigError
 from harmonic_gait.gait.frames import Frames
-from harmonic_gait.gait.pose import rotation_rpy, rotation_rpy_batch
+from harmonic_gait.gait.pose import rotation_rpy_batch, rotation_rpy_values
 
 
 def _rz_batch(yaw: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -159,8 +159,8 @@ def body_rotation_of_frame(
             "<library call>", "com_z", float(com[2]), "the CoM must be above the ground (> 0)"
         )
     zy, zz = ry / norm, dz / norm
-    e0, e1, e2, e3, e4, e5, e6, e7, e8 = (
-        rotation_rpy(body_angles[0], body_angles[1], body_angles[2] + heading).ravel().tolist()
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = rotation_rpy_values(
+        body_angles[0], body_angles[1], body_angles[2] + heading
     )
     rb = np.empty((3, 3)) if out is None else out
     rb[...] = (
