@@ -924,9 +924,11 @@ class WholeBodyIK:
             if res < self.tol:
                 # safety net: the closed form must have put both soles on target
                 xs = d.site_xpos
-                err = max(
-                    max(map(abs, map(float.__sub__, xs[self._sl].tolist(), tg.left_position))),
-                    max(map(abs, map(float.__sub__, xs[self._sr].tolist(), tg.right_position))),
+                err = _max_abs(
+                    [
+                        *map(float.__sub__, xs[self._sl].tolist(), tg.left_position.tolist()),
+                        *map(float.__sub__, xs[self._sr].tolist(), tg.right_position.tolist()),
+                    ]
                 )
                 if not err < 1e-9:
                     return f"the closed form missed a sole target by {err:.3g} m", res
